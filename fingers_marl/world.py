@@ -1,0 +1,510 @@
+"""One PyBullet client: stepping, friction rules, actuation, per-fingertip contact state.
+
+The world owns the only mutable simulator state. Everything else sees contact states
+(``fingers_marl.contact.ContactState``) and joint states, so another physics engine could stand
+in for this module. Several worlds can live in one process: each has its own client and nothing
+is kept at module level.
+
+Actuation follows FACTS.md section 5: a commanded joint velocity is integrated into a position
+set-point held by PyBullet's torque-limited position servo; the compliant BioTac-like fingertip
+(contact stiffness about 1e4 N/m) turns the set-point's lead into force gradually, so pushing into
+a contact builds force instead of jumping to the torque limit.
+
+Contact state comes from one batched ``getContactPoints`` query for the whole hand per physics
+step. Sign rule (FACTS.md section 5): ``contactNormalOnB`` points from B to A, and the reported
+lateral friction acts on the body with the lower unique id, whatever the query order.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pybullet as p
+
+from fingers_marl.contact import SLIP_SPEED_THRESHOLD_MPS, ContactState
+from fingers_marl.errors import FingersMarlError, check_choice
+from fingers_marl.scenes.objects import FixtureSpec, ObjectSpec
+from fingers_marl.scenes.spec import HandSpec
+
+
+@dataclass(frozen=True)
+class PhysicsSettings:
+    """Solver settings; the defaults are the ones FACTS.md section 5 measured for hands."""
+
+    dt_s: float = 1e-3  # 1 kHz; 240 Hz grasps are unusable (FACTS.md section 5)
+    solver_iterations: int = 150  # 100-150 for hands; 10-20 drop the object (FACTS.md section 5)
+    gravity_mps2: float = -9.81
+    friction_anchor: bool = True  # removes creep above the Coulomb threshold (FACTS.md section 5)
+    #: a contact point counts when its normal force exceeds this (assumption: far below BioTac's
+    #: Pdc resolution of 0.0365 kPa per count, FACTS.md section 2)
+    contact_force_threshold_n: float = 1e-4
+    #: the position set-point may lead the measured joint angle by at most this (assumption: keeps a
+    #: blocked finger from winding up; with a 1e4 N/m tip on a 0.1 m lever 0.1 rad is 100 N, beyond
+    #: every torque limit, so it never limits a real press)
+    max_setpoint_lead_rad: float = 0.1
+    #: position-servo gain of PyBullet's motor (assumption, tuned with the compliant tips)
+    servo_position_gain: float = 0.3
+    servo_velocity_gain: float = 1.0
+
+
+@dataclass
+class FingerJoints:
+    """PyBullet indices and limits of one finger's actuated joints."""
+
+    name: str
+    joint_indices: list[int]
+    lower_rad: np.ndarray
+    upper_rad: np.ndarray
+    max_torque_nm: np.ndarray
+    max_velocity_rad_s: np.ndarray
+    tip_link: int
+
+
+@dataclass
+class HandInWorld:
+    """A hand loaded into a world: its body id, its fingers' joints and its fingertip links."""
+
+    spec: HandSpec
+    body_id: int
+    fingers: list[FingerJoints]
+    coupling_constraints: list[int] = field(default_factory=list)
+
+    @property
+    def actuated_joint_indices(self) -> list[int]:
+        return [j for f in self.fingers for j in f.joint_indices]
+
+    def finger_slice(self, finger: str) -> slice:
+        """Where ``finger``'s joints sit in the hand's actuated-joint vector."""
+        start = 0
+        for f in self.fingers:
+            if f.name == finger:
+                return slice(start, start + len(f.joint_indices))
+            start += len(f.joint_indices)
+        check_choice("finger", finger, [f.name for f in self.fingers])
+        raise AssertionError("unreachable")
+
+
+class World:
+    """A PyBullet scene at 1 kHz with one hand, objects and fixtures."""
+
+    def __init__(self, settings: PhysicsSettings | None = None, *, gui: bool = False) -> None:
+        self.settings = settings or PhysicsSettings()
+        self._client = p.connect(p.GUI if gui else p.DIRECT)
+        if self._client < 0:
+            raise FingersMarlError("could not connect to PyBullet (gui=True needs a display)")
+        self.reset()
+
+    # -- life cycle ---------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Empty the scene and apply the solver settings (deterministic: FACTS.md section 5)."""
+        c = self._client
+        p.resetSimulation(physicsClientId=c)
+        p.setPhysicsEngineParameter(
+            fixedTimeStep=self.settings.dt_s,
+            numSolverIterations=self.settings.solver_iterations,
+            deterministicOverlappingPairs=1,
+            physicsClientId=c,
+        )
+        p.setGravity(0, 0, self.settings.gravity_mps2, physicsClientId=c)
+        self.hand: HandInWorld | None = None
+        self._setpoints_rad = np.zeros(0)
+        self._velocity_command_rad_s = np.zeros(0)
+        self._friction: dict[tuple[int, int], float] = {}
+        self._static_bodies: set[int] = set()
+        self._body_names: dict[int, str] = {}
+        self._contact = ContactState.empty(0)
+        self.time_s = 0.0
+
+    def close(self) -> None:
+        if self._client >= 0 and p.isConnected(self._client):
+            p.disconnect(self._client)
+        self._client = -1
+
+    def __enter__(self) -> World:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __del__(self) -> None:
+        try:
+            self.close()
+        except Exception:  # interpreter shutdown: pybullet may already be gone
+            pass
+
+    @property
+    def client_id(self) -> int:
+        return self._client
+
+    # -- building -----------------------------------------------------------------------------
+    def add_hand(
+        self,
+        spec: HandSpec,
+        base_position_m: tuple[float, float, float] = (0.0, 0.0, 0.0),
+        base_orientation_xyzw: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0),
+    ) -> HandInWorld:
+        """Load ``spec`` (URDF generated from its tables) with a fixed base and set up its servos."""
+        from fingers_marl.scenes.urdf import add_coupling_constraints, hand_urdf_path
+
+        if self.hand is not None:
+            raise FingersMarlError("this world has a hand already; one hand per world")
+        c = self._client
+        body = p.loadURDF(
+            str(hand_urdf_path(spec)), base_position_m, base_orientation_xyzw, useFixedBase=True,
+            flags=p.URDF_USE_INERTIA_FROM_FILE, physicsClientId=c,
+        )
+        by_name = {}
+        tip_links = {}
+        for j in range(p.getNumJoints(body, physicsClientId=c)):
+            info = p.getJointInfo(body, j, physicsClientId=c)
+            by_name[info[1].decode()] = j
+            tip_links[info[12].decode()] = j
+        fingers = []
+        for finger in spec.fingers:
+            actuated = finger.actuated_joints
+            fingers.append(FingerJoints(
+                name=finger.name,
+                joint_indices=[by_name[f"{finger.name}_{j.name}"] for j in actuated],
+                lower_rad=np.array([j.lower_rad for j in actuated]),
+                upper_rad=np.array([j.upper_rad for j in actuated]),
+                max_torque_nm=np.array([j.max_torque_nm for j in actuated]),
+                max_velocity_rad_s=np.array([j.max_velocity_rad_s for j in actuated]),
+                tip_link=tip_links[f"{finger.name}_tip"],
+            ))
+        # Passive joints must not be held by PyBullet's default velocity motor.
+        passive = [by_name[f"{f.name}_{j.name}"] for f in spec.fingers for j in f.joints if not j.actuated]
+        if passive:
+            p.setJointMotorControlArray(body, passive, p.VELOCITY_CONTROL, forces=[0.0] * len(passive),
+                                        physicsClientId=c)
+        constraints = add_coupling_constraints(c, body, spec)
+        self.hand = HandInWorld(spec=spec, body_id=body, fingers=fingers, coupling_constraints=constraints)
+        self._body_names[body] = spec.name
+        self._cache_friction(body)
+        for link in [f.tip_link for f in fingers]:
+            p.changeDynamics(body, link, frictionAnchor=int(self.settings.friction_anchor), physicsClientId=c)
+        self._tip_row = {f.tip_link: i for i, f in enumerate(fingers)}
+        self._tip_links = [f.tip_link for f in fingers]
+        n = len(self.hand.actuated_joint_indices)
+        self._setpoints_rad = np.zeros(n)
+        self._velocity_command_rad_s = np.zeros(n)
+        self._contact = ContactState.empty(len(fingers))
+        self.set_joint_positions(np.zeros(n))
+        return self.hand
+
+    def add_object(
+        self,
+        spec: ObjectSpec,
+        position_m: tuple[float, float, float],
+        orientation_xyzw: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0),
+        *,
+        mass_kg: float | None = None,
+    ) -> int:
+        """Create ``spec`` as a primitive rigid body; ``mass_kg`` overrides the table (randomisation)."""
+        c = self._client
+        if spec.shape == "sphere":
+            shape = p.createCollisionShape(p.GEOM_SPHERE, radius=spec.radius_m, physicsClientId=c)
+        elif spec.shape == "cylinder":
+            shape = p.createCollisionShape(p.GEOM_CYLINDER, radius=spec.radius_m, height=spec.height_m,
+                                           physicsClientId=c)
+        else:
+            shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=spec.half_extents_m, physicsClientId=c)
+        mass = spec.mass_kg if mass_kg is None else mass_kg
+        body = p.createMultiBody(mass, shape, -1, position_m, orientation_xyzw, physicsClientId=c)
+        dynamics = dict(lateralFriction=spec.lateral_friction, spinningFriction=0.0, rollingFriction=0.0,
+                        frictionAnchor=int(self.settings.friction_anchor))
+        if spec.contact_stiffness_n_per_m is not None:
+            dynamics.update(contactStiffness=spec.contact_stiffness_n_per_m,
+                            contactDamping=spec.contact_damping_n_s_per_m)
+        if spec.thin_walled and spec.shape == "cylinder":
+            r, h = spec.radius_m, spec.height_m
+            lateral = mass * (r * r / 2 + h * h / 12)
+            dynamics["localInertiaDiagonal"] = (lateral, lateral, mass * r * r)
+        p.changeDynamics(body, -1, physicsClientId=c, **dynamics)
+        self._body_names[body] = spec.name
+        self._cache_friction(body)
+        return body
+
+    def add_fixture(
+        self,
+        spec: FixtureSpec,
+        position_m: tuple[float, float, float],
+        orientation_xyzw: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0),
+    ) -> int:
+        """A static box (mass 0): table, wall or support plate."""
+        c = self._client
+        shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=spec.half_extents_m, physicsClientId=c)
+        body = p.createMultiBody(0.0, shape, -1, position_m, orientation_xyzw, physicsClientId=c)
+        p.changeDynamics(body, -1, lateralFriction=spec.lateral_friction,
+                         frictionAnchor=int(self.settings.friction_anchor), physicsClientId=c)
+        self._static_bodies.add(body)
+        self._body_names[body] = spec.name
+        self._cache_friction(body)
+        return body
+
+    def fix_body(self, body: int) -> int:
+        """Hold ``body`` where it is with a fixed constraint (data collection); returns the constraint."""
+        position, orientation = p.getBasePositionAndOrientation(body, physicsClientId=self._client)
+        return p.createConstraint(body, -1, -1, -1, p.JOINT_FIXED, (0, 0, 0), (0, 0, 0), position,
+                                  childFrameOrientation=orientation, physicsClientId=self._client)
+
+    def release(self, constraint: int) -> None:
+        p.removeConstraint(constraint, physicsClientId=self._client)
+
+    def body_name(self, body: int) -> str:
+        return self._body_names.get(body, f"body{body}")
+
+    def _cache_friction(self, body: int) -> None:
+        c = self._client
+        for link in range(-1, p.getNumJoints(body, physicsClientId=c)):
+            self._friction[(body, link)] = p.getDynamicsInfo(body, link, physicsClientId=c)[1]
+
+    def set_lateral_friction(self, body: int, link: int, mu: float) -> None:
+        """Change one link's friction (domain randomisation); keeps the cached value in step."""
+        if not mu >= 0:
+            raise FingersMarlError(f"lateral friction mu={mu!r} is not allowed; it must be >= 0")
+        p.changeDynamics(body, link, lateralFriction=mu, physicsClientId=self._client)
+        self._friction[(body, link)] = mu
+
+    # -- actuation ----------------------------------------------------------------------------
+    def _require_hand(self) -> HandInWorld:
+        if self.hand is None:
+            raise FingersMarlError("this world has no hand yet; call add_hand first")
+        return self.hand
+
+    def set_joint_positions(self, positions_rad: np.ndarray) -> None:
+        """Teleport the actuated joints (and their coupled followers) and hold them there."""
+        hand = self._require_hand()
+        q = self._check_joint_vector("positions_rad", positions_rad)
+        q = np.clip(q, self._lower, self._upper)
+        c = self._client
+        for index, value in zip(hand.actuated_joint_indices, q, strict=True):
+            p.resetJointState(hand.body_id, index, float(value), physicsClientId=c)
+        self._reset_coupled_followers()
+        self._setpoints_rad = q.copy()
+        self._velocity_command_rad_s[:] = 0.0
+        self._send_setpoints()
+
+    def command_joint_velocities(self, velocities_rad_s: np.ndarray) -> None:
+        """Hold these actuated-joint velocities (clipped to each joint's limit) until the next command."""
+        hand = self._require_hand()
+        qdot = self._check_joint_vector("velocities_rad_s", velocities_rad_s)
+        limit = np.concatenate([f.max_velocity_rad_s for f in hand.fingers])
+        self._velocity_command_rad_s = np.clip(qdot, -limit, limit)
+
+    def _check_joint_vector(self, argument: str, values: np.ndarray) -> np.ndarray:
+        values = np.asarray(values, dtype=float)
+        n = len(self._require_hand().actuated_joint_indices)
+        if values.shape != (n,):
+            raise FingersMarlError(f"{argument} has shape {values.shape}; this hand needs ({n},)")
+        if not np.all(np.isfinite(values)):
+            raise FingersMarlError(f"{argument}={values.tolist()} contains NaN or infinity")
+        return values
+
+    @property
+    def _lower(self) -> np.ndarray:
+        return np.concatenate([f.lower_rad for f in self._require_hand().fingers])
+
+    @property
+    def _upper(self) -> np.ndarray:
+        return np.concatenate([f.upper_rad for f in self._require_hand().fingers])
+
+    def _reset_coupled_followers(self) -> None:
+        hand = self._require_hand()
+        c = self._client
+        by_name = {p.getJointInfo(hand.body_id, j, physicsClientId=c)[1].decode(): j
+                   for j in range(p.getNumJoints(hand.body_id, physicsClientId=c))}
+        for finger in hand.spec.fingers:
+            for joint in finger.joints:
+                if joint.coupled_to is not None:
+                    driver = by_name[f"{finger.name}_{joint.coupled_to}"]
+                    angle = p.getJointState(hand.body_id, driver, physicsClientId=c)[0]
+                    p.resetJointState(hand.body_id, by_name[f"{finger.name}_{joint.name}"], angle,
+                                      physicsClientId=c)
+
+    def _send_setpoints(self) -> None:
+        hand = self._require_hand()
+        s = self.settings
+        n = len(self._setpoints_rad)
+        p.setJointMotorControlArray(
+            hand.body_id, hand.actuated_joint_indices, p.POSITION_CONTROL,
+            targetPositions=self._setpoints_rad.tolist(),
+            targetVelocities=self._velocity_command_rad_s.tolist(),
+            forces=self._max_torques.tolist(),
+            positionGains=[s.servo_position_gain] * n, velocityGains=[s.servo_velocity_gain] * n,
+            physicsClientId=self._client,
+        )
+
+    @property
+    def _max_torques(self) -> np.ndarray:
+        return np.concatenate([f.max_torque_nm for f in self._require_hand().fingers])
+
+    # -- stepping -----------------------------------------------------------------------------
+    def step(self, n_steps: int = 1) -> ContactState:
+        """Advance ``n_steps`` physics steps of dt; returns the contact state after the last one."""
+        c = self._client
+        moving = self.hand is not None and bool(np.any(self._velocity_command_rad_s))
+        for _ in range(n_steps):
+            if moving:
+                self._advance_setpoints()
+            p.stepSimulation(physicsClientId=c)
+            self.time_s += self.settings.dt_s
+            if self.hand is not None:
+                self._contact = self._measure_contacts()
+        return self._contact
+
+    def _advance_setpoints(self) -> None:
+        q = self.joint_positions()
+        lead = self.settings.max_setpoint_lead_rad
+        target = self._setpoints_rad + self._velocity_command_rad_s * self.settings.dt_s
+        target = np.clip(target, q - lead, q + lead)
+        self._setpoints_rad = np.clip(target, self._lower, self._upper)
+        self._send_setpoints()
+
+    @property
+    def contact_state(self) -> ContactState:
+        """The per-fingertip contact state of the last physics step."""
+        return self._contact
+
+    def joint_positions(self) -> np.ndarray:
+        hand = self._require_hand()
+        states = p.getJointStates(hand.body_id, hand.actuated_joint_indices, physicsClientId=self._client)
+        return np.array([s[0] for s in states])
+
+    def joint_velocities(self) -> np.ndarray:
+        hand = self._require_hand()
+        states = p.getJointStates(hand.body_id, hand.actuated_joint_indices, physicsClientId=self._client)
+        return np.array([s[1] for s in states])
+
+    def joint_setpoints(self) -> np.ndarray:
+        return self._setpoints_rad.copy()
+
+    def tip_poses(self) -> tuple[np.ndarray, np.ndarray]:
+        """World positions (n, 3) m and orientations (n, 4) xyzw of every fingertip (sensor) frame."""
+        hand = self._require_hand()
+        states = p.getLinkStates(hand.body_id, self._tip_links, computeForwardKinematics=1,
+                                 physicsClientId=self._client)
+        return np.array([s[4] for s in states]), np.array([s[5] for s in states])
+
+    def body_pose(self, body: int) -> tuple[np.ndarray, np.ndarray]:
+        position, orientation = p.getBasePositionAndOrientation(body, physicsClientId=self._client)
+        return np.array(position), np.array(orientation)
+
+    def body_velocity(self, body: int) -> tuple[np.ndarray, np.ndarray]:
+        linear, angular = p.getBaseVelocity(body, physicsClientId=self._client)
+        return np.array(linear), np.array(angular)
+
+    def apply_external_wrench(self, body: int, force_n: np.ndarray, torque_nm: np.ndarray) -> None:
+        """Apply a force at the body's centre of mass and a torque, world frame, for the next step."""
+        c = self._client
+        position, _ = p.getBasePositionAndOrientation(body, physicsClientId=c)
+        p.applyExternalForce(body, -1, [float(v) for v in force_n], position, p.WORLD_FRAME,
+                             physicsClientId=c)
+        p.applyExternalTorque(body, -1, [float(v) for v in torque_nm], p.WORLD_FRAME, physicsClientId=c)
+
+    # -- contact state ------------------------------------------------------------------------
+    def _measure_contacts(self) -> ContactState:
+        hand = self.hand
+        c = self._client
+        threshold = self.settings.contact_force_threshold_n
+        tip_row = self._tip_row
+        points = [pt for pt in p.getContactPoints(bodyA=hand.body_id, physicsClientId=c)
+                  if pt[9] > threshold and pt[3] in tip_row]
+        n = len(hand.fingers)
+        if not points:
+            return ContactState.empty(n)
+        hand_id = hand.body_id
+        # One pass over the points into one array: the per-step cost is the Python loop, keep it short.
+        table = np.array([(tip_row[pt[3]], pt[2], self._friction[(hand_id, pt[3])]
+                           * self._friction.get((pt[2], pt[4]), 0.0), pt[9], pt[10], pt[12],
+                           *pt[5], *pt[7], *pt[11], *pt[13]) for pt in points])
+        rows = table[:, 0].astype(np.intp)
+        bodies = table[:, 1].astype(np.intp)
+        mu = table[:, 2]
+        force = table[:, 3]
+        position = table[:, 6:9]
+        # normalOnB points from the other body into the tip: the tip's outward normal is its negative.
+        outward = -table[:, 9:12]
+        # Friction acts on the body with the lower unique id as reported; flip it onto the tip.
+        sign = np.where(bodies > hand_id, 1.0, -1.0)
+        friction = sign[:, None] * (table[:, 4:5] * table[:, 12:15] + table[:, 5:6] * table[:, 15:18])
+        touched = np.unique(rows)
+        links = [hand.fingers[r].tip_link for r in touched]
+        states = p.getLinkStates(hand_id, links, computeLinkVelocity=1, computeForwardKinematics=1,
+                                 physicsClientId=c)
+        tip_motion = np.zeros((n, 9))  # centre of mass, linear, angular velocity per tip
+        for r, state in zip(touched, states, strict=True):
+            tip_motion[r] = (*state[0], *state[6], *state[7])
+        motion_of = {b: self._body_motion(b) for b in set(bodies.tolist())}
+        other = np.array([motion_of[b] for b in bodies.tolist()])
+        tip_com, tip_v, tip_w = tip_motion[rows, 0:3], tip_motion[rows, 3:6], tip_motion[rows, 6:9]
+        other_com, other_v, other_w = other[:, 0:3], other[:, 3:6], other[:, 6:9]
+        tip_point_v = tip_v + _cross(tip_w, position - tip_com)
+        relative = tip_point_v - (other_v + _cross(other_w, position - other_com))
+        sliding = relative - np.sum(relative * outward, axis=1, keepdims=True) * outward
+
+        # Force-weighted sums per tip.
+        total = np.zeros(n)
+        np.add.at(total, rows, force)
+        def weighted(values: np.ndarray) -> np.ndarray:
+            out = np.zeros((n, values.shape[1]))
+            np.add.at(out, rows, force[:, None] * values)
+            return out
+        in_contact = total > 0
+        safe = np.where(in_contact, total, 1.0)[:, None]
+        location_world = weighted(position) / safe
+        normal_world = weighted(outward)
+        normal_world /= np.maximum(np.linalg.norm(normal_world, axis=1, keepdims=True), 1e-12)
+        sliding_world = weighted(sliding) / safe
+        mu_tip = weighted(mu[:, None])[:, 0] / safe[:, 0]
+        friction_world = np.zeros((n, 3))
+        np.add.at(friction_world, rows, friction)
+
+        # Into the tip (sensor) frames.
+        rotation = np.zeros((n, 3, 3))
+        origin = np.zeros((n, 3))
+        for r, state in zip(touched, states, strict=True):
+            origin[r] = state[4]
+            rotation[r] = np.reshape(p.getMatrixFromQuaternion(state[5], physicsClientId=c), (3, 3))
+
+        def to_tip(vectors: np.ndarray) -> np.ndarray:
+            return np.einsum("nji,nj->ni", rotation, vectors)
+
+        normal_tip = to_tip(normal_world)
+        normal_tip[~in_contact] = (0.0, 0.0, -1.0)
+        sliding_tip = to_tip(sliding_world)
+        speed = np.linalg.norm(sliding_tip, axis=1)
+        return ContactState(
+            normal_force_n=total,
+            tangential_force_tip_n=to_tip(friction_world),
+            location_tip_m=np.where(in_contact[:, None], to_tip(location_world - origin), 0.0),
+            normal_tip=normal_tip,
+            sliding_velocity_tip_mps=sliding_tip,
+            friction_coefficient=mu_tip,
+            in_contact=in_contact,
+            slip=in_contact & (speed > SLIP_SPEED_THRESHOLD_MPS),
+        )
+
+    def _body_motion(self, body: int) -> tuple[float, ...]:
+        """Centre of mass, linear and angular velocity of a touched body's base (zero for fixtures)."""
+        if body in self._static_bodies:
+            return (0.0,) * 9
+        c = self._client
+        position, _ = p.getBasePositionAndOrientation(body, physicsClientId=c)
+        linear, angular = p.getBaseVelocity(body, physicsClientId=c)
+        return (*position, *linear, *angular)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product; np.cross costs several times more on a handful of rows."""
+    return np.stack((a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+                     a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]), axis=1)
+
+
+def quaternion_from_euler(rpy_rad: tuple[float, float, float]) -> tuple[float, float, float, float]:
+    """xyzw quaternion of roll-pitch-yaw angles (PyBullet's convention), without a client."""
+    r, pch, y = (a / 2 for a in rpy_rad)
+    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(pch), math.sin(pch), math.cos(y), math.sin(y)
+    return (sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy,
+            cr * cp * cy + sr * sp * sy)
