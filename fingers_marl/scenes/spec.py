@@ -20,6 +20,39 @@ import numpy as np
 Vec3 = tuple[float, float, float]
 
 
+def rpy_matrix(rpy_rad: Vec3) -> np.ndarray:
+    """Rotation matrix of URDF roll-pitch-yaw angles (fixed axes x, then y, then z: R = Rz Ry Rx)."""
+    roll, pitch, yaw = rpy_rad
+    cr, sr = np.cos(roll), np.sin(roll)
+    cp, sp = np.cos(pitch), np.sin(pitch)
+    cy, sy = np.cos(yaw), np.sin(yaw)
+    rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
+    ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
+    rz = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
+    return rz @ ry @ rx
+
+
+def matrix_rpy(rotation: np.ndarray) -> Vec3:
+    """URDF roll-pitch-yaw angles of a rotation matrix (the inverse of ``rpy_matrix``)."""
+    r = np.asarray(rotation, dtype=float)
+    pitch = float(np.arcsin(np.clip(-r[2, 0], -1.0, 1.0)))
+    if abs(r[2, 0]) < 1.0 - 1e-12:
+        roll = float(np.arctan2(r[2, 1], r[2, 2]))
+        yaw = float(np.arctan2(r[1, 0], r[0, 0]))
+    else:  # gimbal lock: pitch = +-90 deg, only roll - yaw (or roll + yaw) is defined; put it in roll
+        roll = float(np.arctan2(-r[1, 2], r[1, 1]))
+        yaw = 0.0
+    return (roll, pitch, yaw)
+
+
+def origin_transform(xyz_m: Vec3, rpy_rad: Vec3) -> np.ndarray:
+    """4x4 homogeneous transform of a URDF ``<origin xyz rpy>``."""
+    pose = np.eye(4)
+    pose[:3, :3] = rpy_matrix(rpy_rad)
+    pose[:3, 3] = xyz_m
+    return pose
+
+
 @dataclass(frozen=True)
 class JointSpec:
     """A revolute joint and the link it moves (the link reaches to the next joint)."""
@@ -75,10 +108,21 @@ class FingerSpec:
         return tuple(j for j in self.joints if j.actuated)
 
     @property
+    def tip_pose_at_zero(self) -> np.ndarray:
+        """4x4 pose of the tip (sensor) frame in the finger base frame with all joints at zero.
+
+        Composes every joint origin (translation, then rotation) and the tip origin, so links
+        whose origins carry a rotation (DH chains, the Allegro thumb) are handled exactly.
+        """
+        pose = np.eye(4)
+        for joint in self.joints:
+            pose = pose @ origin_transform(joint.origin_xyz_m, joint.origin_rpy_rad)
+        return pose @ origin_transform(self.tip.origin_xyz_m, self.tip.origin_rpy_rad)
+
+    @property
     def reach_at_zero_m(self) -> float:
         """Distance from the finger base to the tip frame with all joints at zero (the link sum)."""
-        offsets = [np.asarray(j.origin_xyz_m) for j in self.joints[1:]] + [np.asarray(self.tip.origin_xyz_m)]
-        return float(np.linalg.norm(np.sum(offsets, axis=0)))
+        return float(np.linalg.norm(self.tip_pose_at_zero[:3, 3]))
 
 
 @dataclass(frozen=True)
@@ -99,10 +143,90 @@ class HandSpec:
     description: str = ""
     source: str = ""
     notes: tuple[str, ...] = field(default_factory=tuple)
+    default_base_xyz_m: Vec3 = (0.0, 0.0, 0.0)  # where a scene puts the palm (base link) unless told
+    default_base_rpy_rad: Vec3 = (0.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self) -> None:
+        """Raise FingersMarlError naming the hand, the field and the value for any impossible number.
+
+        Called on construction, so a bad table never reaches the simulator (PyBullet accepts
+        negative masses and inverted limits silently and then misbehaves).
+        """
+        from fingers_marl.errors import FingersMarlError
+
+        def fail(where: str, name: str, value: object, rule: str) -> None:
+            raise FingersMarlError(f"hand {self.name!r}: {where}{name}={value!r} is not allowed; {rule}")
+
+        def positive(where: str, name: str, value: float) -> None:
+            if not (np.isfinite(value) and value > 0):
+                fail(where, name, value, "it must be a finite number > 0")
+
+        def non_negative(where: str, name: str, value: float) -> None:
+            if not (np.isfinite(value) and value >= 0):
+                fail(where, name, value, "it must be a finite number >= 0")
+
+        if not self.fingers:
+            fail("", "fingers", self.fingers, "a hand needs at least one finger")
+        names = self.finger_names
+        if len(set(names)) != len(names):
+            fail("", "fingers", names, "finger names must be unique")
+        positive("palm.", "mass_kg", self.palm.mass_kg)
+        for k, size in enumerate(self.palm.box_m):
+            positive("palm.", f"box_m[{k}]", size)
+        for finger in self.fingers:
+            joint_names = [j.name for j in finger.joints]
+            where = f"finger {finger.name!r}: "
+            if not joint_names:
+                fail(where, "joints", finger.joints, "a finger needs at least one joint")
+            if len(set(joint_names)) != len(joint_names):
+                fail(where, "joints", joint_names, "joint names must be unique")
+            for joint in finger.joints:
+                where = f"finger {finger.name!r} joint {joint.name!r}: "
+                positive(where, "link_mass_kg", joint.link_mass_kg)
+                positive(where, "max_torque_nm", joint.max_torque_nm)
+                positive(where, "max_velocity_rad_s", joint.max_velocity_rad_s)
+                for k, size in enumerate(joint.link_box_m):
+                    positive(where, f"link_box_m[{k}]", size)
+                if not joint.lower_rad <= joint.upper_rad:
+                    fail(where, "lower_rad", joint.lower_rad, f"it must be <= upper_rad={joint.upper_rad!r}")
+                if float(np.linalg.norm(joint.axis)) == 0.0:
+                    fail(where, "axis", joint.axis, "it must be a non-zero vector")
+                if joint.coupled_to is not None:
+                    drivers = [j for j in finger.joints if j.name == joint.coupled_to and j.actuated]
+                    if not drivers:
+                        fail(where, "coupled_to", joint.coupled_to,
+                             f"it must name an actuated joint of the same finger, one of {joint_names}")
+            tip, where = finger.tip, f"finger {finger.name!r} tip: "
+            positive(where, "mass_kg", tip.mass_kg)
+            positive(where, "capsule_radius_m", tip.capsule_radius_m)
+            non_negative(where, "capsule_length_m", tip.capsule_length_m)
+            positive(where, "contact_stiffness_n_per_m", tip.contact_stiffness_n_per_m)
+            non_negative(where, "contact_damping_n_s_per_m", tip.contact_damping_n_s_per_m)
+            non_negative(where, "lateral_friction", tip.lateral_friction)
+            non_negative(where, "spinning_friction_m", tip.spinning_friction_m)
 
     @property
     def finger_names(self) -> tuple[str, ...]:
         return tuple(f.name for f in self.fingers)
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        """URDF names of every joint, finger by finger (``f"{finger}_{joint}"``)."""
+        return tuple(f"{f.name}_{j.name}" for f in self.fingers for j in f.joints)
+
+    @property
+    def actuated_joint_names(self) -> tuple[str, ...]:
+        """URDF names of the motor-driven joints (coupled ones excluded), finger by finger."""
+        return tuple(f"{f.name}_{j.name}" for f in self.fingers for j in f.actuated_joints)
+
+    @property
+    def total_mass_kg(self) -> float:
+        """Palm, every link and every tip."""
+        links = sum(j.link_mass_kg for f in self.fingers for j in f.joints)
+        return self.palm.mass_kg + links + sum(f.tip.mass_kg for f in self.fingers)
 
     def finger(self, name: str) -> FingerSpec:
         from fingers_marl.errors import check_choice
