@@ -28,6 +28,9 @@ from fingers_marl.errors import FingersMarlError, check_choice
 from fingers_marl.scenes.objects import FixtureSpec, ObjectSpec
 from fingers_marl.scenes.spec import HandSpec
 
+#: outward normal of the pad in the tip frame, reported for tips that touch nothing
+_PAD_NORMAL_TIP = np.array([0.0, 0.0, -1.0])
+
 
 @dataclass(frozen=True)
 class PhysicsSettings:
@@ -405,83 +408,78 @@ class World:
 
     # -- contact state ------------------------------------------------------------------------
     def _measure_contacts(self) -> ContactState:
+        # Plain Python over the few contact points, numpy once at the end: on a handful of points
+        # numpy's per-call overhead would cost more than the physics step (benchmarks/world_speed.py).
         hand = self.hand
         c = self._client
+        hand_id = hand.body_id
         threshold = self.settings.contact_force_threshold_n
         tip_row = self._tip_row
-        points = [pt for pt in p.getContactPoints(bodyA=hand.body_id, physicsClientId=c)
+        points = [pt for pt in p.getContactPoints(bodyA=hand_id, physicsClientId=c)
                   if pt[9] > threshold and pt[3] in tip_row]
         n = len(hand.fingers)
         if not points:
             return ContactState.empty(n)
-        hand_id = hand.body_id
-        # One pass over the points into one array: the per-step cost is the Python loop, keep it short.
-        table = np.array([(tip_row[pt[3]], pt[2], self._friction[(hand_id, pt[3])]
-                           * self._friction.get((pt[2], pt[4]), 0.0), pt[9], pt[10], pt[12],
-                           *pt[5], *pt[7], *pt[11], *pt[13]) for pt in points])
-        rows = table[:, 0].astype(np.intp)
-        bodies = table[:, 1].astype(np.intp)
-        mu = table[:, 2]
-        force = table[:, 3]
-        position = table[:, 6:9]
-        # normalOnB points from the other body into the tip: the tip's outward normal is its negative.
-        outward = -table[:, 9:12]
-        # Friction acts on the body with the lower unique id as reported; flip it onto the tip.
-        sign = np.where(bodies > hand_id, 1.0, -1.0)
-        friction = sign[:, None] * (table[:, 4:5] * table[:, 12:15] + table[:, 5:6] * table[:, 15:18])
-        touched = np.unique(rows)
-        links = [hand.fingers[r].tip_link for r in touched]
-        states = p.getLinkStates(hand_id, links, computeLinkVelocity=1, computeForwardKinematics=1,
-                                 physicsClientId=c)
-        tip_motion = np.zeros((n, 9))  # centre of mass, linear, angular velocity per tip
-        for r, state in zip(touched, states, strict=True):
-            tip_motion[r] = (*state[0], *state[6], *state[7])
-        motion_of = {b: self._body_motion(b) for b in set(bodies.tolist())}
-        other = np.array([motion_of[b] for b in bodies.tolist()])
-        tip_com, tip_v, tip_w = tip_motion[rows, 0:3], tip_motion[rows, 3:6], tip_motion[rows, 6:9]
-        other_com, other_v, other_w = other[:, 0:3], other[:, 3:6], other[:, 6:9]
-        tip_point_v = tip_v + _cross(tip_w, position - tip_com)
-        relative = tip_point_v - (other_v + _cross(other_w, position - other_com))
-        sliding = relative - np.sum(relative * outward, axis=1, keepdims=True) * outward
-
-        # Force-weighted sums per tip.
-        total = np.zeros(n)
-        np.add.at(total, rows, force)
-        def weighted(values: np.ndarray) -> np.ndarray:
-            out = np.zeros((n, values.shape[1]))
-            np.add.at(out, rows, force[:, None] * values)
-            return out
+        links = sorted({pt[3] for pt in points})
+        states = dict(zip(links, p.getLinkStates(hand_id, links, computeLinkVelocity=1,
+                                                 computeForwardKinematics=1, physicsClientId=c), strict=True))
+        motion = {}
+        # Per tip: [N, friction xyz, N*location xyz, N*normal xyz, N*sliding xyz, N*mu]
+        sums = np.zeros((n, 14))
+        friction_of = self._friction
+        for pt in points:
+            other, link, force = pt[2], pt[3], pt[9]
+            if other not in motion:
+                motion[other] = self._body_motion(other)
+            ox, oy, oz, ovx, ovy, ovz, owx, owy, owz = motion[other]
+            state = states[link]
+            (tx, ty, tz), (tvx, tvy, tvz), (twx, twy, twz) = state[0], state[6], state[7]
+            px, py, pz = pt[5]
+            # normalOnB points from the other body into the tip: the tip's outward normal is its negative.
+            nx, ny, nz = -pt[7][0], -pt[7][1], -pt[7][2]
+            # Surface velocities at the contact point: v + w x r, tip minus touched body.
+            rx, ry, rz = px - tx, py - ty, pz - tz
+            sx, sy, sz = px - ox, py - oy, pz - oz
+            vx = (tvx + twy * rz - twz * ry) - (ovx + owy * sz - owz * sy)
+            vy = (tvy + twz * rx - twx * rz) - (ovy + owz * sx - owx * sz)
+            vz = (tvz + twx * ry - twy * rx) - (ovz + owx * sy - owy * sx)
+            vn = vx * nx + vy * ny + vz * nz
+            # Friction acts on the body with the lower unique id as reported; flip it onto the tip.
+            sign = 1.0 if hand_id < other else -1.0
+            f1, d1, f2, d2 = pt[10], pt[11], pt[12], pt[13]
+            mu = friction_of[(hand_id, link)] * friction_of.get((other, pt[4]), 0.0)
+            row = sums[tip_row[link]]
+            row += (force,
+                    sign * (f1 * d1[0] + f2 * d2[0]), sign * (f1 * d1[1] + f2 * d2[1]),
+                    sign * (f1 * d1[2] + f2 * d2[2]),
+                    force * px, force * py, force * pz, force * nx, force * ny, force * nz,
+                    force * (vx - vn * nx), force * (vy - vn * ny), force * (vz - vn * nz), force * mu)
+        total = sums[:, 0]
         in_contact = total > 0
-        safe = np.where(in_contact, total, 1.0)[:, None]
-        location_world = weighted(position) / safe
-        normal_world = weighted(outward)
-        normal_world /= np.maximum(np.linalg.norm(normal_world, axis=1, keepdims=True), 1e-12)
-        sliding_world = weighted(sliding) / safe
-        mu_tip = weighted(mu[:, None])[:, 0] / safe[:, 0]
-        friction_world = np.zeros((n, 3))
-        np.add.at(friction_world, rows, friction)
-
-        # Into the tip (sensor) frames.
+        safe = np.where(in_contact, total, 1.0)
+        # World vectors of every tip into its own sensor frame: v_tip = R^T v_world, one matmul.
         rotation = np.zeros((n, 3, 3))
         origin = np.zeros((n, 3))
-        for r, state in zip(touched, states, strict=True):
-            origin[r] = state[4]
-            rotation[r] = np.reshape(p.getMatrixFromQuaternion(state[5], physicsClientId=c), (3, 3))
-
-        def to_tip(vectors: np.ndarray) -> np.ndarray:
-            return np.einsum("nji,nj->ni", rotation, vectors)
-
-        normal_tip = to_tip(normal_world)
-        normal_tip[~in_contact] = (0.0, 0.0, -1.0)
-        sliding_tip = to_tip(sliding_world)
-        speed = np.linalg.norm(sliding_tip, axis=1)
+        for link in links:
+            r = tip_row[link]
+            origin[r] = states[link][4]
+            rotation[r] = np.reshape(p.getMatrixFromQuaternion(states[link][5], physicsClientId=c), (3, 3))
+        world = np.stack((sums[:, 1:4], sums[:, 4:7] / safe[:, None] - origin, sums[:, 7:10],
+                          sums[:, 10:13] / safe[:, None]), axis=2)
+        tip = np.matmul(rotation.transpose(0, 2, 1), world)
+        normal = tip[:, :, 2]
+        length = np.sqrt(np.sum(normal * normal, axis=1))
+        normal = np.where(in_contact[:, None], normal / np.where(in_contact, length, 1.0)[:, None],
+                          _PAD_NORMAL_TIP)
+        sliding = tip[:, :, 3]
+        speed = np.sqrt(np.sum(sliding * sliding, axis=1))
         return ContactState(
             normal_force_n=total,
-            tangential_force_tip_n=to_tip(friction_world),
-            location_tip_m=np.where(in_contact[:, None], to_tip(location_world - origin), 0.0),
-            normal_tip=normal_tip,
-            sliding_velocity_tip_mps=sliding_tip,
-            friction_coefficient=mu_tip,
+            tangential_force_tip_n=tip[:, :, 0],
+            location_tip_m=tip[:, :, 1],
+            normal_tip=normal,
+            sliding_velocity_tip_mps=sliding,
+            friction_coefficient=sums[:, 13] / safe,
             in_contact=in_contact,
             slip=in_contact & (speed > SLIP_SPEED_THRESHOLD_MPS),
         )
@@ -494,12 +492,6 @@ class World:
         position, _ = p.getBasePositionAndOrientation(body, physicsClientId=c)
         linear, angular = p.getBaseVelocity(body, physicsClientId=c)
         return (*position, *linear, *angular)
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise cross product; np.cross costs several times more on a handful of rows."""
-    return np.stack((a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
-                     a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]), axis=1)
 
 
 def quaternion_from_euler(rpy_rad: tuple[float, float, float]) -> tuple[float, float, float, float]:

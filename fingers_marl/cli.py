@@ -1,0 +1,73 @@
+"""The ``fingers-marl`` command: one sub-command per job, each a thin layer over the Python API."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Callable, Sequence
+
+
+def _describe_configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("hand", help="allegro, wessling or pa10")
+    parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
+
+
+def _describe_run(args: argparse.Namespace) -> int:
+    from fingers_marl.scenes.hands import get_hand_spec
+    from fingers_marl.scenes.urdf import describe_hand
+
+    info = describe_hand(get_hand_spec(args.hand))
+    if args.json:
+        print(json.dumps(info, indent=2))
+        return 0
+    print(_format_description(info))
+    return 0
+
+
+def _format_description(info: dict) -> str:
+    lines = [f"hand {info['name']}: {info.get('description', '')}".rstrip()]
+    for key in ("n_fingers", "n_joints", "n_actuated", "total_mass_kg"):
+        if key in info:
+            lines.append(f"  {key}: {info[key]}")
+    for finger in info["fingers"]:
+        lines.append(f"  finger {finger['name']}: sensor {finger.get('sensor', '?')}, "
+                     f"reach at zero {1000 * finger['reach_at_zero_m']:.1f} mm")
+        for joint in finger["joints"]:
+            kind = "actuated" if joint["actuated"] else f"coupled to {joint['coupled_to']}"
+            lines.append(f"    {joint['name']:<14} {kind:<22} [{joint['lower_rad']:+.3f}, "
+                         f"{joint['upper_rad']:+.3f}] rad  link {joint['link_mass_kg']:.4f} kg")
+    return "\n".join(lines)
+
+
+Configure = Callable[[argparse.ArgumentParser], None]
+Run = Callable[[argparse.Namespace], int]
+
+#: name -> (help, add its arguments, run it and return the exit code)
+COMMANDS: dict[str, tuple[str, Configure, Run]] = {
+    "describe": ("print a hand's fingers, joints, limits, masses and reach",
+                 _describe_configure, _describe_run),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="fingers-marl", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    for name, (help_text, configure, _run) in COMMANDS.items():
+        configure(sub.add_parser(name, help=help_text, description=help_text))
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    from fingers_marl.errors import FingersMarlError
+
+    args = build_parser().parse_args(argv)
+    try:
+        return COMMANDS[args.command][2](args)
+    except FingersMarlError as error:
+        print(f"fingers-marl {args.command}: error: {error}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
