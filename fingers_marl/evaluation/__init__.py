@@ -1,0 +1,1 @@
+"""Evaluation: automatic labels, tactile datasets, predictor evaluation."""
