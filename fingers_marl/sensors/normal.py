@@ -1,0 +1,93 @@
+"""Contact normal from one grounded frame: the N(x_t) of the paper's control law.
+
+Method (model-based template matching): the fingertip surface (the spec's capsule) is sampled
+every ~1 mm; for each surface point the electrode kernel of the sensor model (the same Gaussian
+of distance, ``ModelParameters.electrode_spread_m``) gives the expected pattern of electrode
+drops. The estimate is the score-weighted mean outward normal of the best-matching points
+(score = drop pattern . template / |template|). Electrodes alone carry the location; Pdc/Pac are
+not used. With no electrode drop above ``NO_CONTACT_DROP_COUNTS`` the pad normal (0, 0, -1) is
+returned. Against real sensors the kernel width would be fitted from presses.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+
+from fingers_marl.errors import FingersMarlError
+from fingers_marl.sensors.model import DEFAULT_PARAMETERS, ModelParameters
+from fingers_marl.sensors.specs import SensorSpec, get_sensor_spec
+
+#: about 2.5 x the noisiest real rest electrode (12.2 counts std, specs.REST_STATISTICS)
+NO_CONTACT_DROP_COUNTS = 30.0
+#: surface sampling step of the template grid (assumption: finer than the 3.5 mm electrode pitch)
+GRID_STEP_M = 1.0e-3
+#: how many best-matching surface points are averaged
+TOP_K = 6
+PAD_NORMAL = (0.0, 0.0, -1.0)
+
+
+def capsule_surface_grid(spec: SensorSpec, step_m: float = GRID_STEP_M) -> tuple[np.ndarray, np.ndarray]:
+    """Points (m) and outward normals on the spec's fingertip capsule (cylinder plus two caps)."""
+    tip = spec.tip
+    r = tip.radius_m
+    n_around = max(8, int(round(2 * np.pi * r / step_m)))
+    theta = np.linspace(0, 2 * np.pi, n_around, endpoint=False)
+    xs = np.arange(tip.x_back_m, tip.x_front_m + step_m / 2, step_m)
+    tx, tt = np.meshgrid(xs, theta, indexing="ij")
+    cyl_n = np.stack([np.zeros_like(tt), np.cos(tt), np.sin(tt)], axis=-1).reshape(-1, 3)
+    cyl_p = cyl_n * r
+    cyl_p[:, 0] = tx.ravel()
+    caps_p, caps_n = [], []
+    n_polar = max(2, int(round(np.pi / 2 * r / step_m)))
+    for sign, x0 in ((1.0, tip.x_front_m), (-1.0, tip.x_back_m)):
+        for j in range(1, n_polar + 1):
+            polar = j * (np.pi / 2) / n_polar  # angle from the cylinder rim toward the pole
+            m = max(1, int(round(n_around * np.cos(polar))))
+            phi = np.linspace(0, 2 * np.pi, m, endpoint=False)
+            nrm = np.stack([np.full(m, sign * np.sin(polar)), np.cos(polar) * np.cos(phi),
+                            np.cos(polar) * np.sin(phi)], axis=-1)
+            caps_n.append(nrm)
+            caps_p.append(nrm * r + np.array([x0, 0.0, 0.0]))
+    normals = np.concatenate([cyl_n, *caps_n])
+    points = np.concatenate([cyl_p, *caps_p])
+    return points, normals
+
+
+@lru_cache(maxsize=8)
+def _templates(name: str, params: ModelParameters) -> tuple[np.ndarray, np.ndarray]:
+    spec = get_sensor_spec(name)
+    points, normals = capsule_surface_grid(spec)
+    e = spec.electrode_positions_m
+    d2 = ((points[:, None, :] - e[None, :, :]) ** 2).sum(-1) - params.skin_thickness_m**2
+    t = np.exp(-np.maximum(d2, 0.0) / (2 * params.electrode_spread_m**2))
+    t /= np.linalg.norm(t, axis=1, keepdims=True)
+    return t, normals
+
+
+def estimate_contact_normal(grounded_frame: np.ndarray, spec: SensorSpec | str,
+                            params: ModelParameters = DEFAULT_PARAMETERS) -> np.ndarray:
+    """Outward contact normal (unit, tip frame) from grounded frame(s).
+
+    ``grounded_frame`` has shape (frame_len,) -> returns (3,), or (n, frame_len) -> (n, 3).
+    """
+    spec = get_sensor_spec(spec) if isinstance(spec, str) else spec
+    g = np.asarray(grounded_frame, dtype=float)
+    if g.shape[-1:] != (spec.frame_len,) or g.ndim not in (1, 2):
+        raise FingersMarlError(f"grounded_frame has shape {g.shape}; expected ({spec.frame_len},) or "
+                               f"(n, {spec.frame_len}) for {spec.name}")
+    if not np.isfinite(g).all():
+        raise FingersMarlError("grounded_frame holds NaN or inf")
+    single = g.ndim == 1
+    g = np.atleast_2d(g)
+    drop = np.maximum(-g[:, spec.channel_slices["electrodes"]], 0.0)
+    templates, normals = _templates(spec.name, params)
+    scores = drop @ templates.T  # (n, n_points)
+    top = np.argpartition(-scores, TOP_K, axis=1)[:, :TOP_K]
+    w = np.take_along_axis(scores, top, axis=1)
+    est = (normals[top] * w[..., None]).sum(axis=1)
+    norm = np.linalg.norm(est, axis=1, keepdims=True)
+    no_signal = (drop.max(axis=1) < NO_CONTACT_DROP_COUNTS) | (norm[:, 0] <= 0)
+    est = np.where(no_signal[:, None], np.array(PAD_NORMAL), est / np.where(norm > 0, norm, 1.0))
+    return est[0] if single else est
