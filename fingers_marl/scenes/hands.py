@@ -234,6 +234,11 @@ DLR_PIP_LEVER_M = DLR_MEDIAL_M + DLR_DISTAL_M
 DLR_MCP_TORQUE_NM = DLR_FINGERTIP_FORCE_N * DLR_MCP_LEVER_M  # 1.05 N m
 DLR_PIP_TORQUE_NM = DLR_FINGERTIP_FORCE_N * DLR_PIP_LEVER_M  # 0.5 N m
 SRC_DLR_TORQUE = f"~{DLR_FINGERTIP_FORCE_N} N fingertip force (DLR/HIT II paper) x lever arm (derived)"
+# Assumption: reflected inertia of each actuated drive (a ~1e-8 kg m^2 rotor through a ~50:1 gear gives
+# ~2.5e-5; real geared drives reflect at least this much). Without it PyBullet's solver lets the 1:1
+# DIP gear lag its PIP by 0.011 rad at 5 N and 150 iterations; with it the lag is ~2e-4 rad.
+DLR_DRIVE_INERTIA_KG_M2 = 2.0e-5
+SRC_DLR_DRIVE = "drive inertia: assumption (reflected rotor inertia; keeps the DIP gear converged)"
 # Assumption: palm box spanning the finger bases below the MCP joints, 30 mm thick behind the palm face.
 WESSLING_PALM_BOX_M = (0.030, 0.100, 0.090)
 WESSLING_PALM_CENTRE_M = (-0.005, 0.0, 0.045)
@@ -243,27 +248,28 @@ def _wessling_finger(name: str) -> FingerSpec:
     position, dlr_rpy = DLR_FINGER_BASES[name]
     base_rpy = matrix_rpy(rpy_matrix(dlr_rpy) @ DLR_TO_FINGER_FRAME)
     src = f"{SRC_DLR}; {SRC_DLR_PAPER}"
+    actuated_src = f"{src}; torque {SRC_DLR_TORQUE}; {SRC_DLR_DRIVE}"
     section = DLR_LINK_SECTION_M
     flex_lo, flex_hi = DLR_FLEX_LIMITS_RAD
-    common = dict(max_velocity_rad_s=DLR_MAX_VELOCITY_RAD_S)
+    driven = dict(max_velocity_rad_s=DLR_MAX_VELOCITY_RAD_S, drive_inertia_kg_m2=DLR_DRIVE_INERTIA_KG_M2)
     joints = (
         JointSpec("abd", ZERO, X_AXIS, -DLR_ABD_LIMIT_RAD, DLR_ABD_LIMIT_RAD, DLR_MCP_TORQUE_NM,
                   link_mass_kg=DLR_ABD_MASS_KG, link_box_m=DLR_ABD_BLOCK_M,
-                  source=f"{src}; torque {SRC_DLR_TORQUE}; mass and block: assumption", **common),
+                  source=f"{actuated_src}; mass and block: assumption", **driven),
         JointSpec("mcp", ZERO, Y_AXIS, flex_lo, flex_hi, DLR_MCP_TORQUE_NM,
                   link_mass_kg=DLR_PROXIMAL_MASS_KG, link_box_m=(*section, DLR_PROXIMAL_M),
                   link_box_offset_m=(0.0, 0.0, DLR_PROXIMAL_M / 2),
-                  source=f"{src}; torque {SRC_DLR_TORQUE}; box section: assumption", **common),
+                  source=f"{actuated_src}; box section: assumption", **driven),
         JointSpec("pip", (0.0, 0.0, DLR_PROXIMAL_M), Y_AXIS, flex_lo, flex_hi, DLR_PIP_TORQUE_NM,
                   link_mass_kg=DLR_MEDIAL_MASS_KG, link_box_m=(*section, DLR_MEDIAL_M),
                   link_box_offset_m=(0.0, 0.0, DLR_MEDIAL_M / 2),
-                  source=f"{src}; torque {SRC_DLR_TORQUE}; box section: assumption", **common),
+                  source=f"{actuated_src}; box section: assumption", **driven),
         JointSpec("dip", (0.0, 0.0, DLR_MEDIAL_M), Y_AXIS, flex_lo, flex_hi, DLR_PIP_TORQUE_NM,
                   link_mass_kg=DLR_SP_MOUNT_MASS_KG, link_box_m=DLR_SP_MOUNT_BOX_M,
                   link_box_offset_m=(0.0, 0.0, DLR_SP_MOUNT_BOX_M[2] / 2), coupled_to="pip",
                   source=(f"{src}; coupled 1:1 to pip by a steel coupling; torque = pip's (it drives it); "
                           "the BioTac SP replaces the distal phalanx: mount box and mass are assumptions"),
-                  **common),
+                  max_velocity_rad_s=DLR_MAX_VELOCITY_RAD_S),
     )
     tip = _tip("biotac_sp", (0.0, 0.0, DLR_DISTAL_M), TIP_RPY_RAD,
                "BioTac SP replaces the distal phalanx, sensor frame at the 25 mm tip (FACTS 1)")

@@ -70,6 +70,9 @@ class JointSpec:
     origin_rpy_rad: Vec3 = (0.0, 0.0, 0.0)
     coupled_to: str | None = None  # name of the driving joint in the same finger, ratio 1:1
     source: str = ""
+    # Reflected inertia of the joint's drive (rotor x gear ratio^2), kg m^2. PyBullet has no armature,
+    # so the URDF adds it to every principal moment of the moved link (keeps the triangle inequality).
+    drive_inertia_kg_m2: float = 0.0
 
     @property
     def actuated(self) -> bool:
@@ -188,6 +191,7 @@ class HandSpec:
                 positive(where, "link_mass_kg", joint.link_mass_kg)
                 positive(where, "max_torque_nm", joint.max_torque_nm)
                 positive(where, "max_velocity_rad_s", joint.max_velocity_rad_s)
+                non_negative(where, "drive_inertia_kg_m2", joint.drive_inertia_kg_m2)
                 for k, size in enumerate(joint.link_box_m):
                     positive(where, f"link_box_m[{k}]", size)
                 if not joint.lower_rad <= joint.upper_rad:

@@ -5,9 +5,10 @@ else ``~/.cache/fingers_marl``) under a name holding a hash of the text, so a ch
 file and concurrent processes never see a half-written one (temp file + ``os.replace``).
 
 Model layout: the palm box is the base link ``palm``; each joint ``f"{finger}_{joint}"`` moves the link
-``f"{finger}_{joint}_link"`` (a box, inertia from the box); each finger ends in the fixed link
-``f"{finger}_tip"``, a capsule along the tip x axis with the skin's contact parameters in its URDF
-``<contact>`` block (PyBullet reads lateral_friction, spinning_friction, stiffness, damping there).
+``f"{finger}_{joint}_link"`` (a box; inertia from the box plus the joint's drive inertia); each finger
+ends in the fixed link ``f"{finger}_tip"``, a capsule along the tip x axis with the skin's contact
+parameters in its URDF ``<contact>`` block (PyBullet reads lateral_friction,
+spinning_friction, stiffness, damping there).
 """
 
 from __future__ import annotations
@@ -85,10 +86,12 @@ def _inertial(mass_kg: float, centre_m: Vec3, moments: Vec3) -> str:
             "</inertial>\n")
 
 
-def _box_link(name: str, mass_kg: float, size_m: Vec3, centre_m: Vec3, colour: str) -> str:
+def _box_link(name: str, mass_kg: float, size_m: Vec3, centre_m: Vec3, colour: str,
+              extra_inertia_kg_m2: float = 0.0) -> str:
     geometry = f'<origin xyz="{_v(centre_m)}" rpy="0 0 0"/><geometry><box size="{_v(size_m)}"/></geometry>'
+    moments = tuple(m + extra_inertia_kg_m2 for m in box_inertia(mass_kg, size_m))
     return (f'  <link name="{name}">\n'
-            + _inertial(mass_kg, centre_m, box_inertia(mass_kg, size_m))
+            + _inertial(mass_kg, centre_m, moments)
             + f'    <visual>{geometry}<material name="{name}_m"><color rgba="{colour}"/></material>'
             "</visual>\n"
             f"    <collision>{geometry}</collision>\n"
@@ -142,7 +145,7 @@ def urdf_text(spec: HandSpec) -> str:
         for k, joint in enumerate(finger.joints):
             child = link_name(finger.name, joint.name)
             parts.append(_box_link(child, joint.link_mass_kg, joint.link_box_m, joint.link_box_offset_m,
-                                   COLOURS["link"]))
+                                   COLOURS["link"], joint.drive_inertia_kg_m2))
             parts.append(_joint(finger, k, joint, parent))
             parent = child
         tip = finger.tip
@@ -180,6 +183,22 @@ def hand_urdf_path(spec: HandSpec) -> Path:
         Path(tmp).unlink(missing_ok=True)
         raise
     return path
+
+
+def load_hand(client_id: int, spec: HandSpec, base_xyz_m: Vec3 | None = None,
+              base_rpy_rad: Vec3 | None = None, fixed_base: bool = True) -> int:
+    """Load ``spec`` into a PyBullet client and return its body id (the spec's default pose unless given).
+
+    Uses ``URDF_USE_INERTIA_FROM_FILE``: without it PyBullet replaces the URDF inertias by its own
+    estimate from the collision shapes, dropping the drive inertias. Coupled joints are not yet
+    coupled: call ``add_coupling_constraints`` next.
+    """
+    import pybullet as p
+
+    xyz = spec.default_base_xyz_m if base_xyz_m is None else base_xyz_m
+    rpy = spec.default_base_rpy_rad if base_rpy_rad is None else base_rpy_rad
+    return p.loadURDF(str(hand_urdf_path(spec)), list(xyz), p.getQuaternionFromEuler(list(rpy)),
+                      useFixedBase=fixed_base, flags=p.URDF_USE_INERTIA_FROM_FILE, physicsClientId=client_id)
 
 
 # --- coupling and description --------------------------------------------------------------------

@@ -1,0 +1,336 @@
+"""The hand models: tables become loadable, physically possible PyBullet trees with the right kinematics."""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import json
+import math
+import xml.etree.ElementTree as ET
+from collections.abc import Iterator
+
+import numpy as np
+import pybullet as p
+import pytest
+
+from fingers_marl.errors import FingersMarlError
+from fingers_marl.scenes.hands import HANDS, get_hand_spec
+from fingers_marl.scenes.spec import HandSpec
+from fingers_marl.scenes.urdf import (
+    add_coupling_constraints,
+    coupled_joint_pairs,
+    describe_hand,
+    hand_urdf_path,
+    joint_indices,
+    link_indices,
+    load_hand,
+    urdf_text,
+)
+
+EXPECTED_JOINTS = {"allegro": (16, 16), "wessling": (20, 15), "pa10": (7, 7)}  # (revolute, actuated)
+REACH_TOLERANCE_M = 1e-4
+DT_S = 1e-3
+SOLVER_ITERATIONS = 150
+CREEP_RAD_PER_STEP = 1e-4  # 0.1 rad/s set-point creep: the force builds over ~100 ms, not in one step
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _cache(tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
+    """Generate URDFs into a private cache, not the user's."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("FINGERS_MARL_CACHE", str(tmp_path_factory.mktemp("urdf_cache")))
+        yield
+
+
+@pytest.fixture
+def client() -> Iterator[int]:
+    cid = p.connect(p.DIRECT)
+    yield cid
+    p.disconnect(cid)
+
+
+def load(client: int, spec: HandSpec) -> int:
+    return load_hand(client, spec)
+
+
+def set_finger(client: int, body: int, spec: HandSpec, finger: str, angles: dict[str, float]) -> None:
+    """Put the actuated joints of ``finger`` at ``angles`` (missing: 0) and coupled ones at their driver's."""
+    index = joint_indices(client, body)
+    for joint in spec.finger(finger).joints:
+        angle = angles.get(joint.coupled_to or joint.name, 0.0)
+        p.resetJointState(body, index[f"{finger}_{joint.name}"], angle, physicsClientId=client)
+
+
+def tip_pose(client: int, body: int, finger: str) -> tuple[np.ndarray, np.ndarray]:
+    """World position and rotation matrix of a fingertip (sensor) frame."""
+    state = p.getLinkState(body, link_indices(client, body)[f"{finger}_tip"], computeForwardKinematics=True,
+                           physicsClientId=client)
+    return np.array(state[4]), np.array(p.getMatrixFromQuaternion(state[5])).reshape(3, 3)
+
+
+def pad_samples(client: int, body: int, spec: HandSpec, finger: str, steps: int) -> tuple[np.ndarray, ...]:
+    """Pad centre points and outward pad normals (-z of the tip frame) over a grid of joint angles."""
+    actuated = spec.finger(finger).actuated_joints
+    grids = [np.linspace(j.lower_rad, j.upper_rad, steps) for j in actuated]
+    radius = spec.finger(finger).tip.capsule_radius_m
+    points, normals = [], []
+    for angles in itertools.product(*grids):
+        set_finger(client, body, spec, finger, dict(zip([j.name for j in actuated], angles, strict=True)))
+        position, rotation = tip_pose(client, body, finger)
+        normals.append(-rotation[:, 2])
+        points.append(position + radius * normals[-1])
+    return np.array(points), np.array(normals)
+
+
+def facing_pad_distance(a: tuple[np.ndarray, ...], b: tuple[np.ndarray, ...], max_angle_deg: float) -> float:
+    """Least distance between two fingers' pad centres over poses where the pads face each other."""
+    (pa, na), (pb, nb) = a, b
+    d2 = (pa**2).sum(1)[:, None] + (pb**2).sum(1)[None, :] - 2 * pa @ pb.T
+    facing = na @ nb.T < -math.cos(math.radians(max_angle_deg))
+    return float(np.sqrt(np.maximum(d2[facing], 0.0).min()))
+
+
+# --- names and bad input -------------------------------------------------------------------------
+def test_hands_and_finger_orders() -> None:
+    assert set(HANDS) == {"allegro", "wessling", "pa10"}
+    assert get_hand_spec("allegro").finger_names == ("thumb", "index", "middle", "ring")
+    assert get_hand_spec("wessling").finger_names == ("thumb", "index", "middle", "ring", "little")
+    assert get_hand_spec("pa10").finger_names == ("finger",)
+    assert {f.tip.sensor for f in get_hand_spec("allegro").fingers} == {"biotac"}
+    assert {f.tip.sensor for f in get_hand_spec("wessling").fingers} == {"biotac_sp"}
+
+
+def test_unknown_hand_and_finger_name_the_choices() -> None:
+    with pytest.raises(FingersMarlError, match=r"hand='shadow'.*allegro.*wessling.*pa10"):
+        get_hand_spec("shadow")
+    with pytest.raises(FingersMarlError, match=r"finger='little'.*thumb"):
+        get_hand_spec("allegro").finger("little")
+
+
+def _with_joint(spec: HandSpec, **changes: object) -> HandSpec:
+    finger = spec.fingers[0]
+    joint = dataclasses.replace(finger.joints[1], **changes)
+    joints = (finger.joints[0], joint, *finger.joints[2:])
+    return dataclasses.replace(spec, fingers=(dataclasses.replace(finger, joints=joints), *spec.fingers[1:]))
+
+
+def _with_tip(spec: HandSpec, **changes: object) -> HandSpec:
+    finger = spec.fingers[0]
+    tip = dataclasses.replace(finger.tip, **changes)
+    return dataclasses.replace(spec, fingers=(dataclasses.replace(finger, tip=tip), *spec.fingers[1:]))
+
+
+@pytest.mark.parametrize(
+    ("build", "field", "value"),
+    [
+        (lambda s: _with_joint(s, link_mass_kg=-0.01), "link_mass_kg", "-0.01"),
+        (lambda s: _with_joint(s, link_mass_kg=0.0), "link_mass_kg", "0.0"),
+        (lambda s: _with_joint(s, lower_rad=1.0, upper_rad=0.5), "lower_rad", "1.0"),
+        (lambda s: _with_tip(s, lateral_friction=-0.3), "lateral_friction", "-0.3"),
+        (lambda s: _with_tip(s, spinning_friction_m=-0.001), "spinning_friction_m", "-0.001"),
+        (lambda s: _with_tip(s, mass_kg=-1.0), "mass_kg", "-1.0"),
+        (lambda s: dataclasses.replace(s, palm=dataclasses.replace(s.palm, mass_kg=0.0)), "mass_kg", "0.0"),
+    ],
+)
+def test_bad_tables_are_refused_naming_hand_field_and_value(build, field: str, value: str) -> None:
+    for spec in HANDS.values():
+        with pytest.raises(FingersMarlError) as info:
+            build(spec)
+        message = str(info.value)
+        assert repr(spec.name) in message and f"{field}={value}" in message
+
+
+def test_coupling_to_a_missing_joint_is_refused() -> None:
+    with pytest.raises(FingersMarlError, match=r"coupled_to='nope'"):
+        _with_joint(get_hand_spec("wessling"), coupled_to="nope")
+
+
+# --- URDF generation and the cache ---------------------------------------------------------------
+def test_urdf_is_cached_by_content(tmp_path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("FINGERS_MARL_CACHE", str(tmp_path))
+    spec = get_hand_spec("allegro")
+    first = hand_urdf_path(spec)
+    assert first.parent == tmp_path and first.read_text() == urdf_text(spec)
+    assert hand_urdf_path(spec) == first
+    heavier = dataclasses.replace(spec, palm=dataclasses.replace(spec.palm, mass_kg=1.0))
+    assert hand_urdf_path(heavier) != first
+    assert sorted(f.suffix for f in tmp_path.iterdir()) == [".urdf", ".urdf"]  # no temp files left
+
+
+@pytest.mark.parametrize("name", sorted(HANDS))
+def test_urdf_is_a_tree_rooted_at_the_palm(name: str) -> None:
+    root = ET.fromstring(urdf_text(get_hand_spec(name)))
+    links = [link.get("name") for link in root.iter("link")]
+    children = [joint.find("child").get("link") for joint in root.iter("joint")]
+    parent_of = {joint.find("child").get("link"): joint.find("parent").get("link") for joint in root.iter("joint")}
+    assert len(set(links)) == len(links)
+    assert len(set(children)) == len(children), "a link with two parents"
+    assert set(links) - set(children) == {"palm"}
+    for link in links:  # every link reaches the palm without a cycle
+        seen = set()
+        while link != "palm":
+            assert link not in seen
+            seen.add(link)
+            link = parent_of[link]
+
+
+# --- loaded in PyBullet --------------------------------------------------------------------------
+@pytest.mark.parametrize("name", sorted(HANDS))
+def test_loads_as_a_tree_with_the_expected_joints(client: int, name: str) -> None:
+    spec = get_hand_spec(name)
+    body = load(client, spec)
+    infos = [p.getJointInfo(body, i, physicsClientId=client) for i in range(p.getNumJoints(body, physicsClientId=client))]
+    revolute = [info[1].decode() for info in infos if info[2] == p.JOINT_REVOLUTE]
+    assert (len(revolute), len(spec.actuated_joint_names)) == EXPECTED_JOINTS[name]
+    assert tuple(revolute) == spec.joint_names
+    assert all(info[16] < info[0] for info in infos), "each link's one parent comes before it"
+    tips = {info[12].decode() for info in infos if info[2] == p.JOINT_FIXED}
+    assert tips == {f"{f}_tip" for f in spec.finger_names}
+    for info in infos:
+        if info[2] == p.JOINT_REVOLUTE:
+            finger, joint = info[1].decode().split("_", 1)
+            table = next(j for j in spec.finger(finger).joints if j.name == joint)
+            assert (info[8], info[9], info[10]) == pytest.approx((table.lower_rad, table.upper_rad,
+                                                                   table.max_torque_nm))
+
+
+@pytest.mark.parametrize("name", sorted(HANDS))
+def test_masses_positive_and_inertias_physically_possible(client: int, name: str) -> None:
+    # a fixed base reports mass 0, so load this one free (it is never stepped)
+    body = load_hand(client, get_hand_spec(name), fixed_base=False)
+    for link in range(-1, p.getNumJoints(body, physicsClientId=client)):
+        mass, _, moments = p.getDynamicsInfo(body, link, physicsClientId=client)[:3]
+        assert mass > 0, link
+        a, b, c = moments
+        assert min(moments) > 0, (link, moments)
+        assert a + b >= c and b + c >= a and a + c >= b, (link, moments)
+    total = sum(p.getDynamicsInfo(body, link, physicsClientId=client)[0]
+                for link in range(-1, p.getNumJoints(body, physicsClientId=client)))
+    assert total == pytest.approx(get_hand_spec(name).total_mass_kg)
+
+
+@pytest.mark.parametrize("name", sorted(HANDS))
+def test_fingertip_reach_at_zero_equals_link_sum(client: int, name: str) -> None:
+    spec = get_hand_spec(name)
+    body = load(client, spec)
+    links = link_indices(client, body)
+    for finger in spec.fingers:
+        base_link = links[f"{finger.name}_{finger.joints[0].name}_link"]  # its frame is the finger base frame
+        base = np.array(p.getLinkState(body, base_link, computeForwardKinematics=True, physicsClientId=client)[4])
+        tip, _ = tip_pose(client, body, finger.name)
+        assert np.linalg.norm(tip - base) == pytest.approx(finger.reach_at_zero_m, abs=REACH_TOLERANCE_M)
+
+
+def test_pa10_is_the_dh_chain_standing_on_the_origin(client: int) -> None:
+    spec = get_hand_spec("pa10")
+    body = load(client, spec)
+    tip, _ = tip_pose(client, body, "finger")
+    d_sum = 0.315 + 0.45 + 0.50 + 0.08  # DH table of FACTS.md 1, straight up at zero angles
+    assert tip[2] > d_sum and np.linalg.norm(tip[:2]) < 0.01
+    assert spec.default_base_xyz_m == (0.0, 0.0, 0.0)
+
+
+def test_fingers_flex_toward_the_palm_side(client: int) -> None:
+    for name in ("allegro", "wessling"):
+        spec = get_hand_spec(name)
+        body = load(client, spec)
+        for finger in spec.finger_names[1:]:
+            flexion = [j.name for j in spec.finger(finger).actuated_joints[1:]]
+            set_finger(client, body, spec, finger, {})
+            straight, rotation = tip_pose(client, body, finger)
+            assert -rotation[:, 2] @ np.array([1.0, 0.0, 0.0]) > 0.9, "pad faces the palm side (+x)"
+            set_finger(client, body, spec, finger, dict.fromkeys(flexion, 0.5))
+            flexed, _ = tip_pose(client, body, finger)
+            assert flexed[0] - straight[0] > 0.03, (name, finger)
+
+
+def test_allegro_thumb_opposes_index_and_middle(client: int) -> None:
+    spec = get_hand_spec("allegro")
+    body = load(client, spec)
+    thumb = pad_samples(client, body, spec, "thumb", steps=7)
+    for finger in ("index", "middle"):
+        other = pad_samples(client, body, spec, finger, steps=6)
+        assert facing_pad_distance(thumb, other, max_angle_deg=45) < 0.01, finger
+
+
+def test_wessling_thumb_opposes_little_and_ring_weakly(client: int) -> None:
+    spec = get_hand_spec("wessling")
+    body = load(client, spec)
+    pads = {f: pad_samples(client, body, spec, f, steps=10) for f in spec.finger_names}
+    distance = {f: facing_pad_distance(pads["thumb"], pads[f], max_angle_deg=30) for f in spec.finger_names[1:]}
+    best = min(distance["index"], distance["middle"])
+    assert best < 0.01, distance
+    assert distance["ring"] > 3 * best and distance["little"] > 3 * best, distance
+    assert distance["little"] > 0.02, distance
+
+
+# --- the coupled DIP under load ------------------------------------------------------------------
+def test_coupled_pairs() -> None:
+    assert coupled_joint_pairs(get_hand_spec("allegro")) == ()
+    assert coupled_joint_pairs(get_hand_spec("wessling")) == tuple(
+        (f"{f}_pip", f"{f}_dip") for f in ("thumb", "index", "middle", "ring", "little"))
+
+
+def test_wessling_dip_follows_pip_while_pressing_5n(client: int) -> None:
+    """Press the middle fingertip into a fixed plate, raising the force to ~5 N, and hold it there."""
+    target_force_n, finger = 5.0, "middle"
+    p.setTimeStep(DT_S, physicsClientId=client)
+    p.setPhysicsEngineParameter(numSolverIterations=SOLVER_ITERATIONS, physicsClientId=client)
+    spec = get_hand_spec("wessling")
+    body = load(client, spec)
+    add_coupling_constraints(client, body, spec)
+    index, links = joint_indices(client, body), link_indices(client, body)
+    start = {"mcp": 0.5, "pip": 0.5}
+    set_finger(client, body, spec, finger, start)
+    tip, rotation = tip_pose(client, body, finger)
+    radius = spec.finger(finger).tip.capsule_radius_m
+    gap_m, half_thickness_m = 0.002, 0.005
+    normal = -rotation[:, 2]  # the plate sits in front of the pad, its face across the pad normal
+    plate_centre = tip + normal * (radius + gap_m + half_thickness_m)
+    plate_quat = _matrix_to_quaternion(rotation)
+    shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=[0.015, 0.015, half_thickness_m], physicsClientId=client)
+    plate = p.createMultiBody(0.0, shape, basePosition=plate_centre.tolist(), baseOrientation=plate_quat,
+                              physicsClientId=client)
+    driven = {name: spec.finger(finger).joints[[j.name for j in spec.finger(finger).joints].index(name)]
+              for name in ("mcp", "pip")}
+    targets = dict(start)
+    force, errors, held = 0.0, [], 0
+    for _ in range(3000):
+        if force < target_force_n:  # creep the set-points into the plate until the force is reached
+            targets = {name: angle + CREEP_RAD_PER_STEP for name, angle in targets.items()}
+        for name, joint in driven.items():
+            p.setJointMotorControl2(body, index[f"{finger}_{name}"], p.POSITION_CONTROL, targetPosition=targets[name],
+                                    force=joint.max_torque_nm, physicsClientId=client)
+        p.stepSimulation(physicsClientId=client)
+        contacts = p.getContactPoints(body, plate, links[f"{finger}_tip"], -1, physicsClientId=client)
+        force = sum(c[9] for c in contacts)
+        pip = p.getJointState(body, index[f"{finger}_pip"], physicsClientId=client)[0]
+        dip = p.getJointState(body, index[f"{finger}_dip"], physicsClientId=client)[0]
+        errors.append(abs(pip - dip))
+        held = held + 1 if force >= target_force_n * 0.9 else 0
+        if held >= 200:
+            break
+    assert held >= 200, f"normal force {force:.2f} N never held near {target_force_n} N"
+    assert force == pytest.approx(target_force_n, rel=0.2)
+    assert max(errors) < 0.01
+
+
+def _matrix_to_quaternion(rotation: np.ndarray) -> list[float]:
+    """PyBullet (x, y, z, w) quaternion of a rotation matrix."""
+    from fingers_marl.scenes.spec import matrix_rpy
+
+    return list(p.getQuaternionFromEuler(matrix_rpy(rotation)))
+
+
+# --- describe ------------------------------------------------------------------------------------
+@pytest.mark.parametrize("name", sorted(HANDS))
+def test_describe_hand_is_json_with_counts_and_reach(name: str) -> None:
+    spec = get_hand_spec(name)
+    summary = json.loads(json.dumps(describe_hand(spec)))
+    assert summary["name"] == name
+    assert (summary["n_joints"], summary["n_actuated"]) == EXPECTED_JOINTS[name]
+    assert [f["name"] for f in summary["fingers"]] == list(spec.finger_names)
+    for described, finger in zip(summary["fingers"], spec.fingers, strict=True):
+        assert described["reach_at_zero_m"] == pytest.approx(finger.reach_at_zero_m)
+        assert all(j["lower_rad"] <= j["upper_rad"] for j in described["joints"])
+        assert all(j["actuated"] == (j["coupled_to"] is None) for j in described["joints"])
