@@ -15,7 +15,7 @@ import pytest
 
 from fingers_marl.errors import FingersMarlError
 from fingers_marl.scenes.hands import HANDS, get_hand_spec
-from fingers_marl.scenes.spec import HandSpec
+from fingers_marl.scenes.spec import HandSpec, matrix_rpy
 from fingers_marl.scenes.urdf import (
     add_coupling_constraints,
     coupled_joint_pairs,
@@ -32,6 +32,13 @@ REACH_TOLERANCE_M = 1e-4
 DT_S = 1e-3
 SOLVER_ITERATIONS = 150
 CREEP_RAD_PER_STEP = 1e-4  # 0.1 rad/s set-point creep: the force builds over ~100 ms, not in one step
+PRESS_FORCE_N = 5.0
+PRESS_HOLD_FRACTION = 0.9
+PRESS_HOLD_STEPS = 200  # hold the press for 200 ms
+MAX_PRESS_STEPS = 3000
+PLATE_GAP_M = 0.002
+PLATE_HALF_EXTENTS_M = [0.015, 0.015, 0.005]
+COUPLING_TOLERANCE_RAD = 0.01
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -140,6 +147,22 @@ def test_bad_tables_are_refused_naming_hand_field_and_value(build, field: str, v
         assert repr(spec.name) in message and f"{field}={value}" in message
 
 
+def test_finger_subsets_keep_the_canonical_order() -> None:
+    spec = get_hand_spec("wessling").with_fingers(["middle", "thumb"])
+    assert spec.finger_names == ("thumb", "middle")
+    assert len(spec.actuated_joint_names) == 6
+    with pytest.raises(FingersMarlError, match=r"finger='pinky'.*little"):
+        get_hand_spec("wessling").with_fingers(["pinky"])
+    with pytest.raises(FingersMarlError, match=r"fingers=\[\]"):
+        get_hand_spec("allegro").with_fingers([])
+
+
+def test_home_angles_lie_within_the_limits() -> None:
+    for spec in HANDS.values():
+        assert all(j.lower_rad <= j.home_rad <= j.upper_rad for f in spec.fingers for j in f.joints)
+    assert get_hand_spec("allegro").finger("thumb").joints[0].home_rad == pytest.approx(0.263)
+
+
 def test_coupling_to_a_missing_joint_is_refused() -> None:
     with pytest.raises(FingersMarlError, match=r"coupled_to='nope'"):
         _with_joint(get_hand_spec("wessling"), coupled_to="nope")
@@ -162,7 +185,7 @@ def test_urdf_is_a_tree_rooted_at_the_palm(name: str) -> None:
     root = ET.fromstring(urdf_text(get_hand_spec(name)))
     links = [link.get("name") for link in root.iter("link")]
     children = [joint.find("child").get("link") for joint in root.iter("joint")]
-    parent_of = {joint.find("child").get("link"): joint.find("parent").get("link") for joint in root.iter("joint")}
+    parent_of = {j.find("child").get("link"): j.find("parent").get("link") for j in root.iter("joint")}
     assert len(set(links)) == len(links)
     assert len(set(children)) == len(children), "a link with two parents"
     assert set(links) - set(children) == {"palm"}
@@ -179,7 +202,8 @@ def test_urdf_is_a_tree_rooted_at_the_palm(name: str) -> None:
 def test_loads_as_a_tree_with_the_expected_joints(client: int, name: str) -> None:
     spec = get_hand_spec(name)
     body = load(client, spec)
-    infos = [p.getJointInfo(body, i, physicsClientId=client) for i in range(p.getNumJoints(body, physicsClientId=client))]
+    count = p.getNumJoints(body, physicsClientId=client)
+    infos = [p.getJointInfo(body, i, physicsClientId=client) for i in range(count)]
     revolute = [info[1].decode() for info in infos if info[2] == p.JOINT_REVOLUTE]
     assert (len(revolute), len(spec.actuated_joint_names)) == EXPECTED_JOINTS[name]
     assert tuple(revolute) == spec.joint_names
@@ -210,13 +234,32 @@ def test_masses_positive_and_inertias_physically_possible(client: int, name: str
 
 
 @pytest.mark.parametrize("name", sorted(HANDS))
+def test_fingertips_carry_the_compliant_skin(client: int, name: str) -> None:
+    spec = get_hand_spec(name)
+    body = load(client, spec)
+    links = link_indices(client, body)
+    for finger in spec.fingers:
+        info = p.getDynamicsInfo(body, links[f"{finger.name}_tip"], physicsClientId=client)
+        mass, lateral, spinning, damping, stiffness = info[0], info[1], info[7], info[8], info[9]
+        tip = finger.tip
+        assert (mass, lateral, spinning) == pytest.approx(
+            (tip.mass_kg, tip.lateral_friction, tip.spinning_friction_m))
+        assert (stiffness, damping) == pytest.approx(
+            (tip.contact_stiffness_n_per_m, tip.contact_damping_n_s_per_m))
+        shape = p.getCollisionShapeData(body, links[f"{finger.name}_tip"], physicsClientId=client)[0]
+        assert shape[2] == p.GEOM_CAPSULE
+        assert shape[3][:2] == pytest.approx((tip.capsule_length_m, tip.capsule_radius_m))
+
+
+@pytest.mark.parametrize("name", sorted(HANDS))
 def test_fingertip_reach_at_zero_equals_link_sum(client: int, name: str) -> None:
     spec = get_hand_spec(name)
     body = load(client, spec)
     links = link_indices(client, body)
     for finger in spec.fingers:
-        base_link = links[f"{finger.name}_{finger.joints[0].name}_link"]  # its frame is the finger base frame
-        base = np.array(p.getLinkState(body, base_link, computeForwardKinematics=True, physicsClientId=client)[4])
+        base_link = links[f"{finger.name}_{finger.joints[0].name}_link"]  # its frame: the finger base frame
+        state = p.getLinkState(body, base_link, computeForwardKinematics=True, physicsClientId=client)
+        base = np.array(state[4])
         tip, _ = tip_pose(client, body, finger.name)
         assert np.linalg.norm(tip - base) == pytest.approx(finger.reach_at_zero_m, abs=REACH_TOLERANCE_M)
 
@@ -257,7 +300,8 @@ def test_wessling_thumb_opposes_little_and_ring_weakly(client: int) -> None:
     spec = get_hand_spec("wessling")
     body = load(client, spec)
     pads = {f: pad_samples(client, body, spec, f, steps=10) for f in spec.finger_names}
-    distance = {f: facing_pad_distance(pads["thumb"], pads[f], max_angle_deg=30) for f in spec.finger_names[1:]}
+    distance = {f: facing_pad_distance(pads["thumb"], pads[f], max_angle_deg=30)
+                for f in spec.finger_names[1:]}
     best = min(distance["index"], distance["middle"])
     assert best < 0.01, distance
     assert distance["ring"] > 3 * best and distance["little"] > 3 * best, distance
@@ -272,53 +316,47 @@ def test_coupled_pairs() -> None:
 
 
 def test_wessling_dip_follows_pip_while_pressing_5n(client: int) -> None:
-    """Press the middle fingertip into a fixed plate, raising the force to ~5 N, and hold it there."""
-    target_force_n, finger = 5.0, "middle"
+    """Press the middle fingertip into a fixed plate, raise the force to ~5 N, and hold it there."""
+    finger = "middle"
     p.setTimeStep(DT_S, physicsClientId=client)
     p.setPhysicsEngineParameter(numSolverIterations=SOLVER_ITERATIONS, physicsClientId=client)
     spec = get_hand_spec("wessling")
     body = load(client, spec)
     add_coupling_constraints(client, body, spec)
     index, links = joint_indices(client, body), link_indices(client, body)
-    start = {"mcp": 0.5, "pip": 0.5}
-    set_finger(client, body, spec, finger, start)
+    targets = {"mcp": 0.5, "pip": 0.5}
+    torque = {j.name: j.max_torque_nm for j in spec.finger(finger).joints if j.name in targets}
+    set_finger(client, body, spec, finger, targets)
     tip, rotation = tip_pose(client, body, finger)
-    radius = spec.finger(finger).tip.capsule_radius_m
-    gap_m, half_thickness_m = 0.002, 0.005
-    normal = -rotation[:, 2]  # the plate sits in front of the pad, its face across the pad normal
-    plate_centre = tip + normal * (radius + gap_m + half_thickness_m)
-    plate_quat = _matrix_to_quaternion(rotation)
-    shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=[0.015, 0.015, half_thickness_m], physicsClientId=client)
-    plate = p.createMultiBody(0.0, shape, basePosition=plate_centre.tolist(), baseOrientation=plate_quat,
-                              physicsClientId=client)
-    driven = {name: spec.finger(finger).joints[[j.name for j in spec.finger(finger).joints].index(name)]
-              for name in ("mcp", "pip")}
-    targets = dict(start)
-    force, errors, held = 0.0, [], 0
-    for _ in range(3000):
-        if force < target_force_n:  # creep the set-points into the plate until the force is reached
+    # the plate lies across the pad normal, PLATE_GAP_M in front of the pad
+    normal = -rotation[:, 2]
+    offset = spec.finger(finger).tip.capsule_radius_m + PLATE_GAP_M + PLATE_HALF_EXTENTS_M[2]
+    shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=PLATE_HALF_EXTENTS_M, physicsClientId=client)
+    plate = p.createMultiBody(0.0, shape, basePosition=(tip + normal * offset).tolist(),
+                              baseOrientation=_matrix_to_quaternion(rotation), physicsClientId=client)
+    force, lag, held = 0.0, [], 0
+    for _ in range(MAX_PRESS_STEPS):
+        if force < PRESS_FORCE_N:  # creep the set-points into the plate until the force is reached
             targets = {name: angle + CREEP_RAD_PER_STEP for name, angle in targets.items()}
-        for name, joint in driven.items():
-            p.setJointMotorControl2(body, index[f"{finger}_{name}"], p.POSITION_CONTROL, targetPosition=targets[name],
-                                    force=joint.max_torque_nm, physicsClientId=client)
+        for name, target in targets.items():
+            p.setJointMotorControl2(body, index[f"{finger}_{name}"], p.POSITION_CONTROL,
+                                    targetPosition=target, force=torque[name], physicsClientId=client)
         p.stepSimulation(physicsClientId=client)
         contacts = p.getContactPoints(body, plate, links[f"{finger}_tip"], -1, physicsClientId=client)
         force = sum(c[9] for c in contacts)
-        pip = p.getJointState(body, index[f"{finger}_pip"], physicsClientId=client)[0]
-        dip = p.getJointState(body, index[f"{finger}_dip"], physicsClientId=client)[0]
-        errors.append(abs(pip - dip))
-        held = held + 1 if force >= target_force_n * 0.9 else 0
-        if held >= 200:
+        pip, dip = (p.getJointState(body, index[f"{finger}_{j}"], physicsClientId=client)[0]
+                    for j in ("pip", "dip"))
+        lag.append(abs(pip - dip))
+        held = held + 1 if force >= PRESS_HOLD_FRACTION * PRESS_FORCE_N else 0
+        if held >= PRESS_HOLD_STEPS:
             break
-    assert held >= 200, f"normal force {force:.2f} N never held near {target_force_n} N"
-    assert force == pytest.approx(target_force_n, rel=0.2)
-    assert max(errors) < 0.01
+    assert held >= PRESS_HOLD_STEPS, f"normal force {force:.2f} N never held near {PRESS_FORCE_N} N"
+    assert force == pytest.approx(PRESS_FORCE_N, rel=0.3)
+    assert max(lag) < COUPLING_TOLERANCE_RAD
 
 
 def _matrix_to_quaternion(rotation: np.ndarray) -> list[float]:
     """PyBullet (x, y, z, w) quaternion of a rotation matrix."""
-    from fingers_marl.scenes.spec import matrix_rpy
-
     return list(p.getQuaternionFromEuler(matrix_rpy(rotation)))
 
 

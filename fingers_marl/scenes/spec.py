@@ -13,6 +13,8 @@ Conventions the rest of the code relies on (the world finds everything by name):
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -77,6 +79,11 @@ class JointSpec:
     @property
     def actuated(self) -> bool:
         return self.coupled_to is None
+
+    @property
+    def home_rad(self) -> float:
+        """Zero clipped into the limits: a safe start angle (the Allegro thumb's zero is outside them)."""
+        return min(max(0.0, self.lower_rad), self.upper_rad)
 
 
 @dataclass(frozen=True)
@@ -231,6 +238,22 @@ class HandSpec:
         """Palm, every link and every tip."""
         links = sum(j.link_mass_kg for f in self.fingers for j in f.joints)
         return self.palm.mass_kg + links + sum(f.tip.mass_kg for f in self.fingers)
+
+    def with_fingers(self, names: Iterable[str]) -> HandSpec:
+        """The same hand keeping only the fingers ``names`` (in the hand's canonical order).
+
+        For scenes that use a subset of the fingers; unknown or repeated names raise FingersMarlError.
+        """
+        from fingers_marl.errors import FingersMarlError, check_choice
+
+        names = tuple(names)
+        for name in names:
+            check_choice("finger", name, self.finger_names)
+        if not names or len(set(names)) != len(names):
+            raise FingersMarlError(f"hand {self.name!r}: fingers={list(names)!r} is not allowed; give 1.."
+                                   f"{len(self.fingers)} distinct names from {list(self.finger_names)}")
+        kept = tuple(f for f in self.fingers if f.name in names)
+        return dataclasses.replace(self, fingers=kept)
 
     def finger(self, name: str) -> FingerSpec:
         from fingers_marl.errors import check_choice
