@@ -67,7 +67,7 @@ class JointSpec:
     max_torque_nm: float
     max_velocity_rad_s: float
     link_mass_kg: float
-    link_box_m: Vec3  # collision box of the link this joint moves (also its inertia)
+    link_box_m: Vec3  # collision box (full edge lengths) of the link this joint moves (also its inertia)
     link_box_offset_m: Vec3 = (0.0, 0.0, 0.0)  # box centre in the joint frame
     origin_rpy_rad: Vec3 = (0.0, 0.0, 0.0)
     coupled_to: str | None = None  # name of the driving joint in the same finger, ratio 1:1
