@@ -51,9 +51,10 @@ MATERIALS: dict[str, Material] = {
                      + _HANDBOOK),
 }
 # fixtures are wood (fingers_marl.scenes.objects.FIXTURES)
+_wood = MATERIALS["wood"]
 for _fixture in ("table", "wall", "support_plate"):
-    MATERIALS[_fixture] = Material(_fixture, MATERIALS["wood"].texture_gain, MATERIALS["wood"].stick_slip_gain,
-                                   MATERIALS["wood"].thermal_effusivity, "wood fixture; " + MATERIALS["wood"].source)
+    MATERIALS[_fixture] = Material(_fixture, _wood.texture_gain, _wood.stick_slip_gain,
+                                   _wood.thermal_effusivity, "wood fixture; " + _wood.source)
 
 
 def get_material(name: str) -> Material:

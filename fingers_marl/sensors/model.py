@@ -28,7 +28,7 @@ Pac (the same transducer, AC-coupled and 98.6x amplified: 36.5 Pa vs 0.37 Pa per
     w(u) = 6 [1 - (1-u)^(5/3) - (5u/6)(1 + (1-u)^(2/3))]         Mindlin's partial-slip
            dissipation, normalised to 1 at u = 1 (Johnson, Contact Mechanics 1985, sec. 7.3):
            ~u^3 at small load, steep as u -> 1: the rim of the patch micro-slips first
-    A_pr = precursor_rms w(u) g                                   partial-slip precursor
+    A_pr = precursor_rms w(u) g [not sliding]                     partial-slip precursor
     B   <- B exp(-dt / burst_decay) + stick_slip_burst [event] + slip_onset_burst [onset]
            event: sliding, v < stick_slip_max_speed, with probability
            stick_slip_rate ss dt per step; onset: the contact starts to slide
@@ -40,7 +40,7 @@ Electrodes (impedance to the skin's ground; FACTS.md: Z = (4095/E - 1) 10 kOhm):
     c    = location + Ft/|Ft| min(shear_compliance mu F (1 - (1-u)^(2/3)), shear_shift_max)
            contact centre dragged by shear: Mindlin's tangential displacement grows as the
            stick zone shrinks, so the pattern moves before gross slip
-    k_i  = min(1, exp(-(|e_i - c|^2 - skin_thickness^2) / (2 electrode_spread^2)))
+    k_i  = exp(-(|e_i - c|^2 - skin_thickness^2) / (2 electrode_spread^2))   ~1 over an electrode
     Z_i  = Z0_i exp(F k_i / electrode_force_scale)               fluid gap over e_i closes
     E_i  = 4095 / (1 + Z_i / 10 kOhm) + noise,  Z0_i from the drawn rest count E0_i
 
@@ -68,11 +68,13 @@ Faults (switches): :meth:`~BioTacArray.set_dropped_frames`, :meth:`~BioTacArray.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.signal import lfilter
+from scipy.special import expit
 
 from fingers_marl.contact import ContactState
 from fingers_marl.errors import FingersMarlError, check_choice
@@ -113,14 +115,16 @@ class ModelParameters:
     stick_slip_burst_counts: float = 300.0  # assumption
     slip_onset_burst_counts: float = 400.0  # assumption: a burst when the whole contact lets go
     burst_decay_s: float = 0.005  # assumption: the skin rings for a few ms
+    burst_floor_counts: float = 0.01  # a decayed burst below this is dropped (far below rest noise)
     # --- electrodes ---
     skin_thickness_m: float = 2.5e-3  # assumption: 7.5 mm skin surface over a ~5 mm core (Lin 2013)
     electrode_spread_m: float = 3.0e-3  # assumption: about the electrode spacing (3.5 mm)
     # assumption: a firm 6 N press right over an electrode closes its gap to exp(-1.5): a drop of
     # about 1000..1700 counts from 2500..3300 (FACTS.md: to 500..2000 in recorded presses)
     electrode_force_scale_n: float = 4.0
-    shear_compliance_m_per_n: float = 0.6e-3  # assumption: ~1.7 N/mm tangential skin stiffness
-    shear_shift_max_m: float = 2.0e-3  # assumption: the skin cannot slide further over the core
+    shear_compliance_m_per_n: float = 1.0e-3  # assumption: ~1 N/mm tangential skin stiffness, as a
+    # human fingertip's; Mindlin's (1-(1-u)^(2/3)) makes the initial stiffness 1.5x that
+    shear_shift_max_m: float = 2.5e-3  # assumption: the skin cannot slide further over the core
     # --- temperature ---
     skin_above_ambient_k: float = 10.0  # assumption: the heater keeps the skin ~10 K above room
     contact_area_force_n: float = 1.0  # assumption: the heat-exchanging area saturates above ~1 N
@@ -141,11 +145,18 @@ DEFAULT_PARAMETERS = ModelParameters()
 
 @dataclass
 class _Faults:
+    """Fault switches, one entry per sensor."""
+
     drop_probability: np.ndarray
-    stuck: dict = field(default_factory=dict)  # (sensor, channel) -> held count or None
-    burst_std: np.ndarray = None
-    burst_until_us: np.ndarray = None
-    silent: np.ndarray = None
+    burst_std: np.ndarray
+    burst_until_us: np.ndarray
+    silent: np.ndarray
+    stuck: dict = field(default_factory=dict)  # (sensor, channel) -> held count, None until set
+
+    @property
+    def any(self) -> bool:
+        return bool(self.stuck) or bool(self.silent.any() or self.drop_probability.any()
+                                        or self.burst_std.any())
 
 
 class BioTacArray:
@@ -174,11 +185,12 @@ class BioTacArray:
         self._rng = rng
         self._fault_rng = rng.spawn(1)[0]
         n, sl, p = self.n_sensors, spec.channel_slices, params
-        self._sl = sl
         n_e = spec.n_electrodes
         rest = spec.rest
+        self._i_pdc, self._i_tdc, self._i_tac = sl["pdc"].start, sl["tdc"].start, sl["tac"].start
+        self._sl_pac, self._sl_el = sl["pac"], sl["electrodes"]
 
-        # --- per-instance rest values and noise (drawn from the real ranges) ---
+        # --- per-instance rest values and noise levels, drawn from the real ranges ---
         base = np.empty((n, spec.frame_len))
         base[:, sl["pdc"]] = rest.pdc_counts.draw(rng, (n, 1))
         base[:, sl["pac"]] = rest.pac_counts.draw(rng, (n, 1))
@@ -186,52 +198,58 @@ class BioTacArray:
         base[:, sl["tdc"]] = rest.tdc_counts.draw(rng, (n, 1))
         base[:, sl["tac"]] = rest.tac_counts.draw(rng, (n, 1))
         self._base = base
-        self._pac_std = rest.pac_noise_std.draw(rng, n)
+        pac_std = rest.pac_noise_std.draw(rng, n)
         el_median = rest.electrode_noise_median_std.draw(rng, (n, 1))
-        spread = rest.electrode_noise_median_std.high / rest.electrode_noise_median_std.low
-        el_std = el_median * np.exp(rng.uniform(-0.5, 0.5, (n, n_e)) * np.log(spread) / 2)
-        # noise columns of the Gaussian block: pdc, tdc, tac, electrodes...
-        self._std = np.concatenate([
-            rest.pdc_noise_std.draw(rng, (n, 1), log=True),
-            rest.tdc_noise_std.draw(rng, (n, 1)),
-            rest.tac_noise_std.draw(rng, (n, 1)),
-            np.minimum(el_std, rest.electrode_noise_max_std),
-        ], axis=1)
+        # electrodes of one sensor scatter around its median (the real ones span about x1.7)
+        spread = np.log(rest.electrode_noise_median_std.high / rest.electrode_noise_median_std.low)
+        el_std = np.minimum(el_median * np.exp(rng.uniform(-0.5, 0.5, (n, n_e)) * spread),
+                            rest.electrode_noise_max_std)
+        # columns of the Gaussian noise block: pdc, tdc, tac, electrodes
+        self._std = np.concatenate([rest.pdc_noise_std.draw(rng, (n, 1), log=True),
+                                    rest.tdc_noise_std.draw(rng, (n, 1)),
+                                    rest.tac_noise_std.draw(rng, (n, 1)), el_std], axis=1)
         age_s = rng.uniform(0.0, p.max_time_since_power_on_s, n)
-        self._warm = p.tdc_warmup_counts * -np.expm1(-age_s / p.tdc_warmup_tau_s)
-        self._warm0 = self._warm.copy()
-        e0 = base[:, sl["electrodes"]]
-        self._z0 = (COUNT_MAX / e0) - 1.0  # Z0 / divider resistance
+        warm0 = p.tdc_warmup_counts * -np.expm1(-age_s / p.tdc_warmup_tau_s)
 
-        # --- geometry, precomputed for the electrode kernel ---
-        e_pos = np.ascontiguousarray(spec.electrode_positions_m)
-        self._e_pos_t = np.ascontiguousarray(e_pos.T)
-        self._e_sq_minus_t2 = (e_pos**2).sum(axis=1) - p.skin_thickness_m**2
-        self._inv_2s2 = 1.0 / (2.0 * p.electrode_spread_m**2)
+        # --- precomputed per-sensor offsets of the sampled channels ---
+        self._pdc_offset = base[:, self._i_pdc] - p.pdc_per_tdc_count * warm0
+        self._tdc_base = base[:, self._i_tdc].copy()
+        self._tac_base = base[:, self._i_tac].copy()
+        self._pac_base = base[:, sl["pac"].start].copy()
+        self._pac_rest_std = pac_std
+        self._neg_log_z0 = -np.log(COUNT_MAX / base[:, sl["electrodes"]] - 1.0)  # Z0 / divider
+        # electrode kernel: |e - c|^2 - t^2 = (|e|^2 - t^2) + c.(-2 e) + |c|^2
+        e_pos = np.asarray(spec.electrode_positions_m, dtype=float)
+        self._neg_inv_2s2 = -1.0 / (2.0 * p.electrode_spread_m**2)
+        self._e_kernel = np.ascontiguousarray(-2.0 * self._neg_inv_2s2 * e_pos.T)
+        self._e_kernel_const = ((e_pos**2).sum(axis=1) - p.skin_thickness_m**2) * self._neg_inv_2s2
 
-        # --- materials ---
-        self.set_material(material)
-
-        # --- dynamic state ---
-        self._t_us = 0
-        self._pdc_force = np.zeros(n)
-        self._pac_x_prev = np.zeros(n)
-        self._pac_hp = np.zeros(n)
+        # --- dynamic state: rows of one array so each update is one numpy call ---
+        # lag rows: 0 Pdc rise from force (counts), 1 interface cooling (K), 2 Tdc warm-up (counts)
+        self._lag = np.stack([np.zeros(n), np.zeros(n), warm0])
+        self._lag_target = np.empty((3, n))
+        self._lag_target[2] = p.tdc_warmup_counts
+        self._exp_scale = np.array([[-1.0 / p.pdc_force_scale_n], [-1.0 / p.contact_area_force_n]])
+        # high-pass rows: 0 Pac (Pac counts), 1 Tac (K); inputs = lag[:2] * _hp_in_scale
+        self._hp = np.zeros((2, n))
+        self._hp_prev = np.zeros((2, n))
+        self._hp_in_scale = np.array([[p.pdc_pa_per_count / p.pac_pa_per_count], [1.0]])
         self._burst = np.zeros(n)
+        self._burst_live = False  # any burst above burst_floor_counts (else the burst math is skipped)
+        self._ones3 = np.ones(3)
         self._prev_slip = np.zeros(n, dtype=bool)
-        self._cool = np.zeros(n)
-        self._tac_hp = np.zeros(n)
-        self._cool_prev = np.zeros(n)
-        self._frame_f = base.copy()  # float frame: sampled values, held between samples
+        self._frame_f = base.copy()  # float frame: channels hold their last sample
         self._max_new = self._pac_samples_between(0, spec.frame_period_us) + 1
-        self._pac_hist = np.repeat(base[:, sl["pac"]][:, :1], spec.pac_slots + self._max_new, axis=1)
+        self._pac_hist = np.repeat(self._pac_base[:, None], spec.pac_slots + self._max_new, axis=1)
+        self._pac_w = spec.pac_slots  # write position in _pac_hist
         self._pac_new_count = 0
-        self._qbuf = np.empty((n, spec.frame_len))
-        self._out = np.zeros((n, spec.frame_len), dtype=spec.dtype)
-        self._last = np.zeros((n, spec.frame_len), dtype=spec.dtype)
+        self._pac_new_count_out = 0
+        self._vec = np.empty((3, n, 3))  # tangential force, sliding velocity, location
+        self._latest: np.ndarray | None = None
+        self._last = np.zeros((n, spec.frame_len), dtype=spec.dtype)  # last delivered, per sensor
+        self._all_delivered = np.ones(n, dtype=bool)
         self._delivered = np.zeros(n, dtype=bool)
-        self._have_frame = False
-        # noise blocks
+        # noise, drawn in blocks (fixed order: Gaussian block, uniform block, Pac stream)
         self._rho = rest.pac_lag1_correlation
         self._ar_zi = np.zeros((n, 1))
         self._pac_stream = np.empty((n, 0))
@@ -240,6 +258,7 @@ class BioTacArray:
         self._unif = np.empty((0, n))
         self._block_ptr = 0
         self._coeff_cache: dict[int, tuple] = {}
+        self.set_material(material)
         self.clear_faults()
 
     # ------------------------------------------------------------------ public state
@@ -256,26 +275,30 @@ class BioTacArray:
     @property
     def delivered(self) -> np.ndarray:
         """Which sensors delivered the latest frame (False: dropped or silent), shape (n_sensors,)."""
-        return self._delivered.copy()
+        return self._delivered.copy() if self._latest is not None else np.zeros(self.n_sensors, bool)
 
     @property
     def pac_new_count(self) -> int:
         """How many of the latest frame's Pac slots are new samples (the rest repeat older ones)."""
-        return self._pac_new_count
+        return self._pac_new_count_out
 
     @property
     def latest_frame(self) -> np.ndarray | None:
         """The latest frame returned by :meth:`step` (a copy), or None before the first."""
-        return self._out.copy() if self._have_frame else None
+        return None if self._latest is None else self._latest.copy()
 
     def set_material(self, material: str | Material | Sequence[str | Material]) -> None:
         """What each sensor touches from now on (one name/Material, or one per sensor)."""
         mats = resolve_materials(material, self.n_sensors)
+        p = self.params
         self.materials = tuple(mats)
-        self._tex = np.array([m.texture_gain for m in mats])
-        self._ss = np.array([m.stick_slip_gain for m in mats])
+        self._slide_gain = p.pac_slide_rms_counts * np.array([m.texture_gain for m in mats])
+        self._ss_gain = np.array([m.stick_slip_gain for m in mats])
         e = np.array([m.thermal_effusivity for m in mats])
-        self._phi = e / (e + SKIN_THERMAL_EFFUSIVITY)
+        phi = e / (e + SKIN_THERMAL_EFFUSIVITY)
+        self._target_scale = np.stack([np.full(self.n_sensors, -p.pdc_rise_max_counts),
+                                       -p.skin_above_ambient_k * phi])
+        self._coeff_cache = {}
 
     # ------------------------------------------------------------------ faults
     def clear_faults(self) -> None:
@@ -283,6 +306,7 @@ class BioTacArray:
         n = self.n_sensors
         self._faults = _Faults(drop_probability=np.zeros(n), burst_std=np.zeros(n),
                                burst_until_us=np.zeros(n, dtype=np.int64), silent=np.zeros(n, dtype=bool))
+        self._faulty = False
 
     def set_dropped_frames(self, probability: float, sensors: Sequence[int] | None = None) -> None:
         """Each frame of ``sensors`` (default all) is lost with ``probability``.
@@ -292,6 +316,7 @@ class BioTacArray:
         if not 0.0 <= probability <= 1.0:
             raise FingersMarlError(f"probability={probability!r} is not allowed; it must be in [0, 1]")
         self._faults.drop_probability[self._sensor_index(sensors)] = probability
+        self._faulty = self._faults.any
 
     def stick_channel(self, sensor: int, channel: int | str) -> None:
         """Frame index ``channel`` (an int or a name of ``spec.channel_names``) of ``sensor`` holds
@@ -304,20 +329,23 @@ class BioTacArray:
             raise FingersMarlError(
                 f"channel={channel!r} is not allowed; it must be in 0..{self.spec.frame_len - 1}")
         self._faults.stuck[(s, int(channel))] = None
+        self._faulty = True
 
     def noise_burst(self, sensor: int, std_counts: float, duration_s: float) -> None:
         """Add white noise of ``std_counts`` to every channel of ``sensor`` for ``duration_s``."""
         s = self._sensor_index([sensor])
         if not (std_counts >= 0 and duration_s >= 0):
             raise FingersMarlError(f"std_counts={std_counts!r}, duration_s={duration_s!r} are not allowed; "
-                                   "both must be >= 0")
+                                   "both must be finite and >= 0")
         self._faults.burst_std[s] = std_counts
         self._faults.burst_until_us[s] = self._t_us + round(duration_s * _US_PER_S)
+        self._faulty = self._faults.any
 
     def set_silent(self, sensor: int, silent: bool = True) -> None:
         """A silent sensor reads 0 on every channel (as the unplugged sensors of the real recording
         do on Pac, Tdc and the electrodes) and is not :attr:`delivered`."""
         self._faults.silent[self._sensor_index([sensor])] = bool(silent)
+        self._faulty = self._faults.any
 
     def _sensor_index(self, sensors) -> np.ndarray:
         if sensors is None:
@@ -329,18 +357,21 @@ class BioTacArray:
         return idx
 
     # ------------------------------------------------------------------ stepping
+    _t_us = 0
+
     def _pac_samples_between(self, t0_us: int, t1_us: int) -> int:
         r = self.spec.pac_rate_hz
         return t1_us * r // _US_PER_S - t0_us * r // _US_PER_S
 
     def _coeffs(self, dt_s: float) -> tuple:
         """Filter coefficients for one step of ``dt_s`` (cached per step length)."""
-        dt_us = round(dt_s * _US_PER_S) if dt_s == dt_s else 0
-        cached = self._coeff_cache.get(dt_us)
+        cached = self._coeff_cache.get(dt_s)
         if cached is not None:
             return cached
         period = self.spec.frame_period_us
-        if not (1 <= dt_us <= period and abs(dt_us - dt_s * _US_PER_S) < 1e-6):
+        ok = isinstance(dt_s, float | int) and dt_s == dt_s and 0 < dt_s * _US_PER_S <= period
+        dt_us = round(dt_s * _US_PER_S) if ok else 0
+        if not (ok and dt_us >= 1 and abs(dt_us - dt_s * _US_PER_S) < 1e-6):
             raise FingersMarlError(
                 f"dt_s={dt_s!r} is not allowed; it must be a whole number of microseconds in "
                 f"(0, {period / _US_PER_S}] (one frame period)")
@@ -348,18 +379,17 @@ class BioTacArray:
         tau_pac = 1.0 / (2.0 * np.pi * p.pac_highpass_hz)
         coeffs = (
             dt_us,
-            -np.expm1(-dt / p.pdc_lag_s),
-            tau_pac / (tau_pac + dt),
+            np.array([[-np.expm1(-dt / p.pdc_lag_s)], [-np.expm1(-dt / p.thermal_lag_s)],
+                      [-np.expm1(-dt / p.tdc_warmup_tau_s)]]),
+            np.array([[tau_pac / (tau_pac + dt)], [p.tac_highpass_s / (p.tac_highpass_s + dt)]]),
             np.exp(-dt / p.burst_decay_s),
-            p.stick_slip_rate_hz * dt,
-            -np.expm1(-dt / p.thermal_lag_s),
-            p.tac_highpass_s / (p.tac_highpass_s + dt),
-            -np.expm1(-dt / p.tdc_warmup_tau_s),
+            p.stick_slip_rate_hz * dt * self._ss_gain,
         )
-        self._coeff_cache[dt_us] = coeffs
+        self._coeff_cache[dt_s] = coeffs
         return coeffs
 
-    def _validate(self, contact: ContactState) -> None:
+    def _check_contact(self, contact: ContactState) -> None:
+        """Shapes and signs (cheap); finiteness is checked on derived sums in :meth:`step`."""
         if not isinstance(contact, ContactState):
             raise FingersMarlError(f"contact={type(contact).__name__} is not allowed; pass a ContactState")
         n = self.n_sensors
@@ -368,183 +398,192 @@ class BioTacArray:
             raise FingersMarlError(
                 f"contact has {f.shape[0] if f.ndim else 0} tips (normal_force_n shape {f.shape}); "
                 f"this BioTacArray has n_sensors={n}")
-        if not f.min() >= 0.0:  # also catches NaN
+        fl = f.tolist()  # a Python list of 5 floats is quicker to check than a numpy reduction
+        if not (min(fl) >= 0.0 and math.isfinite(sum(fl))):
             raise FingersMarlError(
                 f"contact.normal_force_n={f.tolist()!r} is not allowed; it must be finite and >= 0")
-        for name in ("tangential_force_tip_n", "location_tip_m", "normal_tip", "sliding_velocity_tip_mps"):
-            a = getattr(contact, name)
-            if a.shape != (n, 3):
-                raise FingersMarlError(f"contact.{name} has shape {a.shape}; expected ({n}, 3)")
-        if contact.friction_coefficient.shape != (n,) or contact.in_contact.shape != (n,) \
-                or contact.slip.shape != (n,):
-            raise FingersMarlError(f"contact.friction_coefficient, in_contact and slip must have shape ({n},)")
-        total = (f.sum() + contact.tangential_force_tip_n.sum() + contact.location_tip_m.sum()
-                 + contact.sliding_velocity_tip_mps.sum() + contact.friction_coefficient.sum())
-        if not np.isfinite(total):
-            bad = [k for k in ("tangential_force_tip_n", "location_tip_m", "sliding_velocity_tip_mps",
-                               "friction_coefficient") if not np.isfinite(getattr(contact, k)).all()]
-            raise FingersMarlError(f"contact.{', '.join(bad) or 'normal_force_n'} holds NaN or inf; "
-                                   "every value must be finite")
+        if (contact.tangential_force_tip_n.shape != (n, 3) or contact.sliding_velocity_tip_mps.shape != (n, 3)
+                or contact.location_tip_m.shape != (n, 3) or contact.friction_coefficient.shape != (n,)
+                or contact.in_contact.shape != (n,) or contact.slip.shape != (n,)):
+            raise FingersMarlError(f"contact arrays must have {n} rows (one per tip): (n,) or (n, 3)")
+
+    def _not_finite(self, contact: ContactState) -> FingersMarlError:
+        bad = [k for k in ("normal_force_n", "tangential_force_tip_n", "location_tip_m",
+                           "sliding_velocity_tip_mps", "friction_coefficient")
+               if not np.isfinite(getattr(contact, k)).all()]
+        return FingersMarlError(f"contact.{', '.join(bad)} holds NaN or inf; every value must be finite")
 
     def _refill(self, m_needed: int) -> None:
         """Draw the next block of noise (all from the generator, in a fixed order)."""
-        p, n = self.params, self.n_sensors
-        b = p.noise_block_steps
+        n, b = self.n_sensors, self.params.noise_block_steps
         if self._block_ptr >= self._gauss.shape[0]:
-            self._gauss = self._rng.standard_normal((b, n, self._gauss.shape[2]))
+            self._gauss = self._rng.standard_normal((b, n, self._std.shape[1])) * self._std
             self._unif = self._rng.random((b, n))
             self._block_ptr = 0
         if self._pac_ptr + m_needed > self._pac_stream.shape[1]:
-            rest = self._pac_stream[:, self._pac_ptr:]
-            count = b * self._max_new
-            w = self._rng.standard_normal((n, count)) * np.sqrt(1.0 - self._rho**2)
+            left = self._pac_stream[:, self._pac_ptr:]
+            w = self._rng.standard_normal((n, b * self._max_new)) * np.sqrt(1.0 - self._rho**2)
             ar, self._ar_zi = lfilter([1.0], [1.0, -self._rho], w, axis=1, zi=self._ar_zi)
-            self._pac_stream = np.concatenate([rest, ar], axis=1)
+            self._pac_stream = np.concatenate([left, ar], axis=1)
             self._pac_ptr = 0
 
     def step(self, contact: ContactState, dt_s: float = 1e-3) -> np.ndarray | None:
-        """Advance by one physics step; return the frame array if a frame is due, else None."""
-        c = self._coeffs(dt_s)
-        self._validate(contact)
-        dt_us, a_pdc, a_hp, burst_decay, ss_prob, a_th, a_tac, a_warm = c
-        p, spec, sl = self.params, self.spec, self._sl
+        """Advance by one physics step; return the frame array if a frame is due, else None.
+
+        The frame array has shape (n_sensors, spec.frame_len) and dtype spec.dtype; it is a new
+        array each time, owned by the caller (:attr:`latest_frame` gives a copy of it).
+        """
+        dt_us, lag_gain, hp_gain, burst_decay, ss_prob = self._coeffs(dt_s)
+        self._check_contact(contact)
+        p, spec, vec = self.params, self.spec, self._vec
+        # derived quantities first: a NaN anywhere shows in their sum before any state changes
+        force = contact.normal_force_n * contact.in_contact
+        vec[0] = contact.tangential_force_tip_n
+        vec[1] = contact.sliding_velocity_tip_mps
+        vec[2] = contact.location_tip_m
+        sq = vec * vec
+        sq_sum = sq @ self._ones3  # |Ft|^2, speed^2, |location|^2
+        limit = contact.friction_coefficient * force
+        if not math.isfinite(sum(sq_sum.ravel().tolist()) + sum(limit.tolist())):
+            raise self._not_finite(contact)
+        norms = np.sqrt(sq_sum[:2])
+        ft_mag, speed = norms[0], norms[1]
+
         t0 = self._t_us
         t1 = t0 + dt_us
         self._t_us = t1
         m = self._pac_samples_between(t0, t1)
-        self._refill(m)
+        if self._block_ptr >= self._gauss.shape[0] or self._pac_ptr + m > self._pac_stream.shape[1]:
+            self._refill(m)
         z = self._gauss[self._block_ptr]
         unif = self._unif[self._block_ptr]
         self._block_ptr += 1
 
-        in_contact = contact.in_contact
-        force = np.where(in_contact, contact.normal_force_n, 0.0)
+        # first-order lags: Pdc rise (saturating in force), interface cooling, Tdc warm-up
+        lag, target = self._lag, self._lag_target
+        np.multiply(np.expm1(force * self._exp_scale), self._target_scale, out=target[:2])
+        lag += lag_gain * (target - lag)
+        # high-passes: Pac (10 Hz, of the pressure in Pac counts) and Tac (of the cooling)
+        x = lag[:2] * self._hp_in_scale
+        self._hp += x
+        self._hp -= self._hp_prev
+        self._hp *= hp_gain
+        self._hp_prev = x
 
-        # Pdc: saturating rise, lagged
-        target = np.expm1(force * (-1.0 / p.pdc_force_scale_n))
-        target *= -p.pdc_rise_max_counts
-        self._pdc_force += a_pdc * (target - self._pdc_force)
-
-        # Pac transient: 10 Hz high-pass of the pressure, in Pac counts
-        x = self._pdc_force * (p.pdc_pa_per_count / p.pac_pa_per_count)
-        self._pac_hp = a_hp * (self._pac_hp + x - self._pac_x_prev)
-        self._pac_x_prev = x
-
-        # friction utilisation and sliding speed
-        ft = contact.tangential_force_tip_n
-        ft_mag = np.sqrt(np.einsum("ij,ij->i", ft, ft))
-        limit = contact.friction_coefficient * force
+        # friction utilisation, Mindlin's (1-u)^(1/3)
         u = np.minimum(ft_mag / np.maximum(limit, p.tiny_force_n), 1.0)
-        sv = contact.sliding_velocity_tip_mps
-        speed = np.sqrt(np.einsum("ij,ij->i", sv, sv))
+        q = np.cbrt(1.0 - u)
+        q2 = q * q
         g = (force * (1.0 / p.force_ref_n)) ** p.force_exponent
-
-        # Pac vibration: texture sliding, partial-slip precursor, stick-slip and onset bursts
+        # Pac vibration amplitudes: sliding texture, partial-slip precursor, bursts
         slide = (speed * (1.0 / p.slide_ref_speed_mps)) ** p.slide_speed_exponent
-        slide *= self._tex * g
-        slide *= p.pac_slide_rms_counts
-        q2 = np.cbrt(1.0 - u) ** 2  # (1-u)^(2/3)
-        w = 6.0 * (1.0 - q2 * q2 * np.cbrt(1.0 - u) - (5.0 / 6.0) * u * (1.0 + q2))
-        pre = np.maximum(w, 0.0) * g
+        slide *= self._slide_gain
+        slide *= g
+        # w(u) = 6 [1 - (1-u)^(5/3) - (5u/6)(1 + (1-u)^(2/3))] = 1 - 5 q^2 + 5 q^3 - q^5, q = (1-u)^(1/3)
+        pre = 5.0 - q2
+        pre *= q
+        pre -= 5.0
+        pre *= q2
+        pre += 1.0
+        slipping = contact.slip & contact.in_contact
+        pre *= g * ~slipping  # partial slip exists only while the contact as a whole sticks
         pre *= p.precursor_rms_counts
-        slipping = contact.slip & in_contact
-        event = slipping & (speed < p.stick_slip_max_speed_mps) & (unif < ss_prob * self._ss)
-        onset = slipping & ~self._prev_slip
+        if self._burst_live or any(slipping.tolist()):
+            event = slipping & (speed < p.stick_slip_max_speed_mps) & (unif < ss_prob)
+            self._burst *= burst_decay
+            self._burst += event * p.stick_slip_burst_counts
+            self._burst += (slipping > self._prev_slip) * p.slip_onset_burst_counts
+            self._burst_live = max(self._burst.tolist()) > p.burst_floor_counts
+            sigma = np.hypot(np.hypot(np.hypot(self._pac_rest_std, slide), pre), self._burst)
+        else:
+            sigma = np.hypot(np.hypot(self._pac_rest_std, slide), pre)
         self._prev_slip = slipping
-        self._burst *= burst_decay
-        self._burst += event * p.stick_slip_burst_counts + onset * p.slip_onset_burst_counts
-        sigma = np.sqrt(self._pac_std**2 + slide**2 + pre**2 + self._burst**2)
 
-        # Pac samples of this step (zero-order hold of the transient within the step)
+        # Pac samples falling in this step (zero-order hold of the transient within the step)
         if m:
-            hist = self._pac_hist
-            hist[:, :-m] = hist[:, m:]
-            new = self._pac_stream[:, self._pac_ptr:self._pac_ptr + m] * sigma[:, None]
-            new += (self._base[:, sl["pac"].start] + self._pac_hp)[:, None]
-            hist[:, -m:] = new
+            w = self._pac_w
+            dst = self._pac_hist[:, w:w + m]
+            np.multiply(self._pac_stream[:, self._pac_ptr:self._pac_ptr + m], sigma[:, None], out=dst)
+            dst += (self._pac_base + self._hp[0])[:, None]
+            self._pac_w = w + m
             self._pac_ptr += m
-            self._pac_new_count = min(self._pac_new_count + m, spec.pac_slots)
+            self._pac_new_count += m
 
-        # temperature states (every step)
-        cool_target = force * (-1.0 / p.contact_area_force_n)
-        cool_target = np.expm1(cool_target, out=cool_target)
-        cool_target *= -p.skin_above_ambient_k * self._phi
-        self._cool += a_th * (cool_target - self._cool)
-        self._tac_hp = a_tac * (self._tac_hp + self._cool - self._cool_prev)
-        self._cool_prev = self._cool.copy()
-        self._warm += a_warm * (p.tdc_warmup_counts - self._warm)
-
-        # sample the channels whose rate ticks in this step
+        # sample the channels whose rate ticks in this step; the others hold
         frame = self._frame_f
-        if self._ticks(spec.pdc_rate_hz, t0, t1):
-            frame[:, 0] = (self._base[:, 0] + self._pdc_force
-                           + p.pdc_per_tdc_count * (self._warm - self._warm0) + self._std[:, 0] * z[:, 0])
-        if self._ticks(spec.electrode_rate_hz, t0, t1):
-            frame[:, sl["electrodes"]] = self._electrodes(contact, force, ft, ft_mag, limit, u, z)
-        if self._ticks(spec.temperature_rate_hz, t0, t1):
-            frame[:, sl["tdc"].start] = (self._base[:, sl["tdc"].start] + self._warm
-                                         - p.tdc_counts_per_k * self._cool + self._std[:, 1] * z[:, 1])
-            frame[:, sl["tac"].start] = (self._base[:, sl["tac"].start] + p.tac_counts_per_k * self._tac_hp
-                                         + self._std[:, 2] * z[:, 2])
-        if not self._ticks(spec.frame_rate_hz, t0, t1):
+        if t1 * spec.pdc_rate_hz // _US_PER_S > t0 * spec.pdc_rate_hz // _US_PER_S:
+            frame[:, self._i_pdc] = self._pdc_offset + lag[0] + p.pdc_per_tdc_count * lag[2] + z[:, 0]
+        if t1 * spec.electrode_rate_hz // _US_PER_S > t0 * spec.electrode_rate_hz // _US_PER_S:
+            self._electrodes(frame, force, vec[0], ft_mag, limit, q2, z)
+        if t1 * spec.temperature_rate_hz // _US_PER_S > t0 * spec.temperature_rate_hz // _US_PER_S:
+            frame[:, self._i_tdc] = self._tdc_base + lag[2] - p.tdc_counts_per_k * lag[1] + z[:, 1]
+            frame[:, self._i_tac] = self._tac_base + p.tac_counts_per_k * self._hp[1] + z[:, 2]
+        if t1 * spec.frame_rate_hz // _US_PER_S <= t0 * spec.frame_rate_hz // _US_PER_S:
             return None
-        frame[:, sl["pac"]] = self._pac_hist[:, -spec.pac_slots:]
-        out = self._quantise(frame, t1)
+        # the frame's Pac slots: the newest pac_slots samples; keep them as history
+        slots, w = spec.pac_slots, self._pac_w
+        frame[:, self._sl_pac] = self._pac_hist[:, w - slots:w]
+        self._pac_hist[:, :slots] = frame[:, self._sl_pac]
+        self._pac_w = slots
+        return self._quantise(frame, t1)
+
+    def _electrodes(self, frame, force, ft, ft_mag, limit, q2, z) -> None:
+        """Write the electrode values (float counts) of the current contact into ``frame``."""
+        p = self.params
+        # Mindlin tangential displacement (1 - (1-u)^(2/3)) drags the contact centre along Ft
+        shift = np.minimum(limit * (1.0 - q2) * p.shear_compliance_m_per_n, p.shear_shift_max_m)
+        shift /= np.maximum(ft_mag, p.tiny_force_n)
+        centre = ft * shift[:, None]
+        centre += self._vec[2]
+        # -(|e - c|^2 - t^2) / (2 s^2), from precomputed -(|e|^2 - t^2)/(2 s^2) and e/s^2
+        arg = centre @ self._e_kernel
+        arg += self._e_kernel_const
+        arg += (((centre * centre) @ self._ones3) * self._neg_inv_2s2)[:, None]
+        k = np.exp(arg, out=arg)  # kernel: about 1 right over the electrode
+        k *= (force * (-1.0 / p.electrode_force_scale_n))[:, None]
+        k += self._neg_log_z0
+        # E = 4095 / (1 + Z0/R exp(F k / F_e)) = 4095 * expit(-(F k / F_e + log Z0/R))
+        e = expit(k, out=k)
+        e *= COUNT_MAX
+        np.add(e, z[:, 3:], out=frame[:, self._sl_el])
+
+    def _quantise(self, frame: np.ndarray, t1_us: int) -> np.ndarray:
+        """Round, saturate, apply faults, remember what was delivered; return a new array."""
+        if self._faulty:
+            frame = self._apply_noise_burst(frame, t1_us)
+        q = np.rint(frame)
+        np.minimum(q, COUNT_MAX, out=q)
+        np.maximum(q, COUNT_MIN, out=q)
+        out = q.astype(self.spec.dtype)
+        if self._faulty:
+            out = self._apply_faults(out)
+        else:
+            self._delivered = self._all_delivered
+        self._latest = out
+        self._pac_new_count_out = self._pac_new_count
         self._pac_new_count = 0
         return out
 
-    @staticmethod
-    def _ticks(rate_hz: int, t0_us: int, t1_us: int) -> bool:
-        return t1_us * rate_hz // _US_PER_S > t0_us * rate_hz // _US_PER_S
-
-    def _electrodes(self, contact, force, ft, ft_mag, limit, u, z) -> np.ndarray:
-        """Electrode values (float counts) for the current contact."""
-        p = self.params
-        # Mindlin tangential displacement (1 - (1-u)^(2/3)) drags the contact centre along Ft
-        shift = np.minimum(p.shear_compliance_m_per_n * limit * (1.0 - np.cbrt(1.0 - u) ** 2),
-                           p.shear_shift_max_m)
-        centre = contact.location_tip_m + ft * (shift / np.maximum(ft_mag, p.tiny_force_n))[:, None]
-        # |e - c|^2 - t^2 = |e|^2 - t^2 - 2 c.e + |c|^2
-        d2 = centre @ self._e_pos_t
-        d2 *= -2.0
-        d2 += self._e_sq_minus_t2
-        d2 += np.einsum("ij,ij->i", centre, centre)[:, None]
-        k = np.exp(np.maximum(d2, 0.0) * -self._inv_2s2)
-        k *= (force * (1.0 / p.electrode_force_scale_n))[:, None]
-        np.exp(k, out=k)
-        k *= self._z0
-        k += 1.0
-        e = COUNT_MAX / k
-        e += self._std[:, 3:] * z[:, 3:]
-        return e
-
-    def _quantise(self, frame: np.ndarray, t1_us: int) -> np.ndarray:
-        """Round, saturate, apply faults, remember what was delivered; return a copy."""
+    def _apply_noise_burst(self, frame: np.ndarray, t1_us: int) -> np.ndarray:
         f = self._faults
-        q = self._qbuf
-        np.copyto(q, frame)
-        if f.burst_std.any():
-            active = (f.burst_until_us >= t1_us) & (f.burst_std > 0)
-            if active.any():
-                noise = self._fault_rng.standard_normal(q.shape) * f.burst_std[:, None]
-                q[active] += noise[active]
-        np.rint(q, out=q)
-        np.clip(q, COUNT_MIN, COUNT_MAX, out=q)
-        out = self._out
-        np.copyto(out, q, casting="unsafe")
-        for key in f.stuck:
-            s, ch = key
-            if f.stuck[key] is None:
-                f.stuck[key] = int(out[s, ch])
-            out[s, ch] = f.stuck[key]
+        active = (f.burst_until_us >= t1_us) & (f.burst_std > 0)
+        if not active.any():
+            return frame
+        noisy = frame + self._fault_rng.standard_normal(frame.shape) * (f.burst_std * active)[:, None]
+        return noisy
+
+    def _apply_faults(self, out: np.ndarray) -> np.ndarray:
+        f = self._faults
+        for key, held in f.stuck.items():
+            if held is None:
+                f.stuck[key] = held = int(out[key])
+            out[key] = held
         delivered = ~f.silent
         out[f.silent] = 0
         if f.drop_probability.any():
-            dropped = self._fault_rng.random(self.n_sensors) < f.drop_probability
-            dropped &= ~f.silent
+            dropped = (self._fault_rng.random(self.n_sensors) < f.drop_probability) & ~f.silent
             out[dropped] = self._last[dropped]
             delivered &= ~dropped
         self._last[delivered] = out[delivered]
         self._delivered = delivered
-        self._have_frame = True
-        return out.copy()
+        return out

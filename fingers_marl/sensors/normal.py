@@ -61,7 +61,7 @@ def _templates(name: str, params: ModelParameters) -> tuple[np.ndarray, np.ndarr
     points, normals = capsule_surface_grid(spec)
     e = spec.electrode_positions_m
     d2 = ((points[:, None, :] - e[None, :, :]) ** 2).sum(-1) - params.skin_thickness_m**2
-    t = np.exp(-np.maximum(d2, 0.0) / (2 * params.electrode_spread_m**2))
+    t = np.exp(-d2 / (2 * params.electrode_spread_m**2))
     t /= np.linalg.norm(t, axis=1, keepdims=True)
     return t, normals
 

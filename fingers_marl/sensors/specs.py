@@ -103,7 +103,8 @@ class CountRange:
         return rng.uniform(self.low, self.high, size)
 
 
-_CSV_SOURCE = "real BioTac SP rest recording (3 live sensors, 977 frames, fingers_marl/data/" + REST_FILE + ")"
+_CSV_SOURCE = ("real BioTac SP rest recording (3 live sensors, 977 frames, fingers_marl/data/"
+               + REST_FILE + ")")
 
 
 @dataclass(frozen=True)
