@@ -316,7 +316,7 @@ class BioTacArray:
         if not 0.0 <= probability <= 1.0:
             raise FingersMarlError(f"probability={probability!r} is not allowed; it must be in [0, 1]")
         self._faults.drop_probability[self._sensor_index(sensors)] = probability
-        self._faulty = self._faults.any
+        self._switch_faults()
 
     def stick_channel(self, sensor: int, channel: int | str) -> None:
         """Frame index ``channel`` (an int or a name of ``spec.channel_names``) of ``sensor`` holds
@@ -329,7 +329,7 @@ class BioTacArray:
             raise FingersMarlError(
                 f"channel={channel!r} is not allowed; it must be in 0..{self.spec.frame_len - 1}")
         self._faults.stuck[(s, int(channel))] = None
-        self._faulty = True
+        self._switch_faults()
 
     def noise_burst(self, sensor: int, std_counts: float, duration_s: float) -> None:
         """Add white noise of ``std_counts`` to every channel of ``sensor`` for ``duration_s``."""
@@ -339,12 +339,18 @@ class BioTacArray:
                                    "both must be finite and >= 0")
         self._faults.burst_std[s] = std_counts
         self._faults.burst_until_us[s] = self._t_us + round(duration_s * _US_PER_S)
-        self._faulty = self._faults.any
+        self._switch_faults()
 
     def set_silent(self, sensor: int, silent: bool = True) -> None:
         """A silent sensor reads 0 on every channel (as the unplugged sensors of the real recording
         do on Pac, Tdc and the electrodes) and is not :attr:`delivered`."""
         self._faults.silent[self._sensor_index([sensor])] = bool(silent)
+        self._switch_faults()
+
+    def _switch_faults(self) -> None:
+        """Faults on: track the last delivered frame per sensor from the latest frame on."""
+        if not self._faulty and self._latest is not None:
+            self._last[self._delivered] = self._latest[self._delivered]
         self._faulty = self._faults.any
 
     def _sensor_index(self, sensors) -> np.ndarray:

@@ -33,12 +33,13 @@ def surface_point(spec: SensorSpec, x_m: float, angle_rad: float) -> tuple[np.nd
 
 def random_press_points(spec: SensorSpec, rng: np.random.Generator, count: int,
                         max_angle_rad: float = np.deg2rad(75.0)) -> tuple[np.ndarray, np.ndarray]:
-    """``count`` random points on the sensing side of the capsule (outward normal within
-    ``max_angle_rad`` of the pad normal -z), area-uniform; returns (points, normals)."""
+    """``count`` random points on the sensing skin of the capsule (outward normal within
+    ``max_angle_rad`` of the pad normal -z; the cylinder and the front cap, not the back cap where
+    the sensor meets the finger), area-uniform; returns (points, normals)."""
     from fingers_marl.sensors.normal import capsule_surface_grid
 
     points, normals = capsule_surface_grid(spec, step_m=0.25e-3)
-    ok = normals[:, 2] <= -np.cos(max_angle_rad)
+    ok = (normals[:, 2] <= -np.cos(max_angle_rad)) & (points[:, 0] >= spec.tip.x_back_m)
     idx = rng.choice(np.flatnonzero(ok), size=count)
     return points[idx], normals[idx]
 
