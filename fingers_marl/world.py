@@ -118,6 +118,8 @@ class World:
         self._static_bodies: set[int] = set()
         self._body_names: dict[int, str] = {}
         self._contact = ContactState.empty(0)
+        self._joint_forces: dict[tuple[int, int], float] = {}
+        self._wrenches: dict[int, tuple[list[float], list[float]]] = {}
         self.time_s = 0.0
 
     def close(self) -> None:
@@ -183,6 +185,10 @@ class World:
                                         physicsClientId=c)
         constraints = add_coupling_constraints(c, body, spec)
         self.hand = HandInWorld(spec=spec, body_id=body, fingers=fingers, coupling_constraints=constraints)
+        self._joint_index = by_name
+        self._joint_axis = {j: p.getJointInfo(body, j, physicsClientId=c)[13]
+                            for j in range(p.getNumJoints(body, physicsClientId=c))}
+        self._finger_names = [f.name for f in fingers]
         self._body_names[body] = spec.name
         self._cache_friction(body)
         for link in [f.tip_link for f in fingers]:
@@ -255,6 +261,11 @@ class World:
     def release(self, constraint: int) -> None:
         p.removeConstraint(constraint, physicsClientId=self._client)
 
+    def register_body(self, body: int, name: str) -> None:
+        """Make a body built elsewhere (a scene's scripted human finger) known to the contact query."""
+        self._body_names[body] = name
+        self._cache_friction(body)
+
     def body_name(self, body: int) -> str:
         return self._body_names.get(body, f"body{body}")
 
@@ -316,14 +327,12 @@ class World:
     def _reset_coupled_followers(self) -> None:
         hand = self._require_hand()
         c = self._client
-        by_name = {p.getJointInfo(hand.body_id, j, physicsClientId=c)[1].decode(): j
-                   for j in range(p.getNumJoints(hand.body_id, physicsClientId=c))}
         for finger in hand.spec.fingers:
             for joint in finger.joints:
                 if joint.coupled_to is not None:
-                    driver = by_name[f"{finger.name}_{joint.coupled_to}"]
+                    driver = self._joint_index[f"{finger.name}_{joint.coupled_to}"]
                     angle = p.getJointState(hand.body_id, driver, physicsClientId=c)[0]
-                    p.resetJointState(hand.body_id, by_name[f"{finger.name}_{joint.name}"], angle,
+                    p.resetJointState(hand.body_id, self._joint_index[f"{finger.name}_{joint.name}"], angle,
                                       physicsClientId=c)
 
     def _send_setpoints(self) -> None:
@@ -351,6 +360,8 @@ class World:
         for _ in range(n_steps):
             if moving:
                 self._advance_setpoints()
+            if self._joint_forces or self._wrenches:
+                self._apply_held_forces()
             p.stepSimulation(physicsClientId=c)
             self.time_s += self.settings.dt_s
             if self.hand is not None:
@@ -390,6 +401,32 @@ class World:
                                  physicsClientId=self._client)
         return np.array([s[4] for s in states]), np.array([s[5] for s in states])
 
+    def tip_jacobian(self, finger: str) -> tuple[np.ndarray, np.ndarray]:
+        """Linear and angular Jacobians (3, finger's actuated joints each) of ``finger``'s tip frame,
+        world frame, from the joints' world axes: column i is a_i x (tip - p_i) and a_i. A coupled
+        joint's column is added to its driver's, since they move together 1:1.
+        """
+        hand = self._require_hand()
+        c = self._client
+        check_choice("finger", finger, self._finger_names)
+        joints = next(f for f in hand.fingers if f.name == finger)
+        spec = hand.spec.finger(finger)
+        names = [j.name for j in spec.actuated_joints]
+        indices = [self._joint_index[f"{finger}_{j.name}"] for j in spec.joints]
+        states = p.getLinkStates(hand.body_id, indices + [joints.tip_link], computeForwardKinematics=1,
+                                 physicsClientId=c)
+        tip = np.asarray(states[-1][4])
+        linear = np.zeros((3, len(names)))
+        angular = np.zeros((3, len(names)))
+        for joint, index, state in zip(spec.joints, indices, states, strict=False):
+            # A child link's frame is its joint's frame: the axis turns with it.
+            rotation = np.reshape(p.getMatrixFromQuaternion(state[5], physicsClientId=c), (3, 3))
+            axis = rotation @ np.asarray(self._joint_axis[index])
+            column = names.index(joint.coupled_to or joint.name)
+            linear[:, column] += np.cross(axis, tip - np.asarray(state[4]))
+            angular[:, column] += axis
+        return linear, angular
+
     def body_pose(self, body: int) -> tuple[np.ndarray, np.ndarray]:
         position, orientation = p.getBasePositionAndOrientation(body, physicsClientId=self._client)
         return np.array(position), np.array(orientation)
@@ -398,13 +435,31 @@ class World:
         linear, angular = p.getBaseVelocity(body, physicsClientId=self._client)
         return np.array(linear), np.array(angular)
 
-    def apply_external_wrench(self, body: int, force_n: np.ndarray, torque_nm: np.ndarray) -> None:
-        """Apply a force at the body's centre of mass and a torque, world frame, for the next step."""
+    def set_external_wrench(self, body: int, force_n: np.ndarray, torque_nm: np.ndarray) -> None:
+        """Push ``body`` with this force at its centre of mass and this torque (world frame), every
+        physics step until changed (PyBullet clears external forces after each step)."""
+        force, torque = [float(v) for v in force_n], [float(v) for v in torque_nm]
+        if not all(np.isfinite(force + torque)):
+            raise FingersMarlError(f"external wrench force={force} torque={torque} contains NaN or infinity")
+        if any(force + torque):
+            self._wrenches[body] = (force, torque)
+        else:
+            self._wrenches.pop(body, None)
+
+    def set_joint_force(self, body: int, joint: int, force: float) -> None:
+        """Drive a force-controlled joint (the scripted human finger's slider), every step until changed."""
+        if not np.isfinite(force):
+            raise FingersMarlError(f"joint force={force!r} is not finite")
+        self._joint_forces[(body, joint)] = float(force)
+
+    def _apply_held_forces(self) -> None:
         c = self._client
-        position, _ = p.getBasePositionAndOrientation(body, physicsClientId=c)
-        p.applyExternalForce(body, -1, [float(v) for v in force_n], position, p.WORLD_FRAME,
-                             physicsClientId=c)
-        p.applyExternalTorque(body, -1, [float(v) for v in torque_nm], p.WORLD_FRAME, physicsClientId=c)
+        for (body, joint), force in self._joint_forces.items():
+            p.setJointMotorControl2(body, joint, p.TORQUE_CONTROL, force=force, physicsClientId=c)
+        for body, (force, torque) in self._wrenches.items():
+            position, _ = p.getBasePositionAndOrientation(body, physicsClientId=c)
+            p.applyExternalForce(body, -1, force, position, p.WORLD_FRAME, physicsClientId=c)
+            p.applyExternalTorque(body, -1, torque, p.WORLD_FRAME, physicsClientId=c)
 
     # -- contact state ------------------------------------------------------------------------
     def _measure_contacts(self) -> ContactState:

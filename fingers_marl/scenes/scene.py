@@ -1,0 +1,38 @@
+"""A built task scene: what the env needs to know about the world it runs.
+
+``build_scene(world, config, rng)`` in ``fingers_marl.scenes.tasks`` fills one of these; the env keeps
+it and reads ground truth (object pose, least holding force) from it for ``infos`` and ``state()``,
+never for an observation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fingers_marl.scenes.objects import ObjectSpec
+from fingers_marl.world import HandInWorld, World
+
+
+@dataclass
+class Scene:
+    """One task's bodies in one world, right after the grasp (or pin) was established."""
+
+    task: str  # "pin", "joint_hold" or "grip"
+    world: World
+    hand: HandInWorld
+    active_fingers: tuple[str, ...]  # the fingers that are agents, in the hand's order
+    object_spec: ObjectSpec
+    object_id: int
+    object_mass_kg: float
+    hold_position_m: np.ndarray  # object position once held: the drop check measures from here
+    least_holding_force_n: float  # normal force per contact that just holds the weight (ground truth)
+    fixtures: dict[str, int] = field(default_factory=dict)  # name -> body id (wall, table, plates)
+    human_finger_id: int | None = None  # joint_hold: the scripted human fingertip's body
+    human_finger_joint: int | None = None  # its prismatic joint, force-driven along the hold axis
+
+    def finger_rows(self) -> list[int]:
+        """Rows of the active fingers in the world's per-fingertip arrays."""
+        names = [f.name for f in self.hand.fingers]
+        return [names.index(f) for f in self.active_fingers]

@@ -1,0 +1,263 @@
+"""Task scenes: place the hand, the object and the fixtures, then establish the pin or the grasp.
+
+Tasks (the paper's experiments):
+
+* ``pin``: one finger pins the object against a wall placed across from its pad (the single-finger
+  stabilisation the paper builds on);
+* ``grip``: the chosen fingers close on the object, flexing until each touches it and presses a
+  set force (the paper: "fingers are flexed until each becomes in contact with the object"); with one
+  finger it is ``pin``, so agent-count sweeps run 1..5 on one hand;
+* ``joint_hold``: the PA-10 finger and a scripted human fingertip hold the object between them.
+
+The hand is oriented so that gravity is tangential to the pads: friction, and so slip, decides
+whether the object stays. Scene building may use ground truth (poses, Jacobians); the agents never do.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet as p
+
+from fingers_marl.errors import FingersMarlError, check_choice
+from fingers_marl.scenes.geometry import quaternion_from_matrix
+from fingers_marl.scenes.grasps import GRASP_BASE_ORIENTATION, GRASP_BASE_POSITION_M, GRASPS, plan_grasp
+from fingers_marl.scenes.hands import get_hand_spec
+from fingers_marl.scenes.objects import FIXTURES, ObjectSpec, get_object_spec
+from fingers_marl.scenes.scene import Scene
+from fingers_marl.scenes.spec import HandSpec
+from fingers_marl.world import World
+
+GRAVITY_MPS2 = 9.81
+TASKS = ("pin", "joint_hold", "grip")
+
+
+@dataclass(frozen=True)
+class GraspSettings:
+    """How a grasp is established (assumptions, chosen so a 1 kHz closing stays quasi-static)."""
+
+    close_speed_mps: float = 0.01  # fingertip speed while flexing toward the object: 10 mm/s
+    initial_force_ratio: float = 1.5  # each finger presses this times the least holding force
+    min_initial_force_n: float = 1.0  # but at least this, a light precision grip
+    close_timeout_s: float = 3.0
+    control_period_steps: int = 5  # the scripted closing re-plans every 5 ms
+    force_tolerance: float = 0.15  # closing is done when every force is within 15 % of the target...
+    settle_time_s: float = 0.05  # ...for 50 ms
+    gap_m: float = 0.002  # clearance between the pinning fingertip and the object at placement
+
+
+#: the finger each hand pins with when a task uses one finger (the index, as the paper's PA-10 did)
+PIN_FINGER = {"allegro": "index", "wessling": "index", "pa10": "finger"}
+def default_fingers(hand: str, count: int) -> tuple[str, ...]:
+    """The fingers that grip with ``count`` fingers on ``hand`` (one finger: the pin finger)."""
+    spec = get_hand_spec(hand)
+    allowed = range(1, len(spec.fingers) + 1) if hand != "pa10" else range(1, 2)
+    if count not in allowed:
+        raise FingersMarlError(f"fingers={count!r} is not allowed for hand {hand!r}; "
+                               f"choose a count in {list(allowed)}")
+    if count == 1:
+        return (PIN_FINGER[hand],)
+    return GRASPS[hand][count].fingers
+
+
+def least_holding_force_n(mass_kg: float, friction_coefficients: np.ndarray) -> float:
+    """Normal force per contact that just holds the weight when every contact presses equally.
+
+    Gravity lies in the contact planes, so the friction limits add: N_min = m g / sum(mu_i)
+    (for the pin: m g / (mu_wall + mu_tip), FACTS.md section 5).
+    """
+    return float(mass_kg * GRAVITY_MPS2 / np.sum(friction_coefficients))
+
+
+def build_scene(
+    world: World,
+    task: str,
+    hand: str,
+    fingers: tuple[str, ...],
+    object_name: str,
+    rng: np.random.Generator,
+    *,
+    object_mass_kg: float | None = None,
+    settings: GraspSettings | None = None,
+) -> Scene:
+    """Build ``task`` in an empty ``world`` and establish the hold; the object is then free."""
+    check_choice("task", task, TASKS)
+    settings = settings or GraspSettings()
+    hand_spec = get_hand_spec(hand)
+    for finger in fingers:
+        check_choice("finger", finger, hand_spec.finger_names)
+    object_spec = get_object_spec(object_name)
+    if task == "joint_hold":
+        check_choice("hand (joint_hold needs the PA-10 arm)", hand, ("pa10",))
+        return _build_pin_like(world, hand_spec, fingers, object_spec, rng, object_mass_kg, settings,
+                               human=True)
+    if task == "pin" or len(fingers) == 1:
+        if len(fingers) != 1:
+            raise FingersMarlError(f"task 'pin' uses one finger; fingers={fingers!r} has {len(fingers)}")
+        return _build_pin_like(world, hand_spec, fingers, object_spec, rng, object_mass_kg, settings,
+                               human=False)
+    return _build_grip(world, hand_spec, fingers, object_spec, rng, object_mass_kg, settings)
+
+
+# -- pin and joint hold -------------------------------------------------------------------------
+def _pad_frame(world: World, row: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """World position, pad normal (outward) and long axis of fingertip ``row``."""
+    positions, orientations = world.tip_poses()
+    rotation = np.reshape(p.getMatrixFromQuaternion(orientations[row]), (3, 3))
+    return positions[row], rotation @ np.array([0.0, 0.0, -1.0]), rotation @ np.array([1.0, 0.0, 0.0])
+
+
+def _extent_along(spec: ObjectSpec, axis_in_object: int) -> float:
+    """Half extent of the object along one of its own axes (0 x, 1 y, 2 z)."""
+    if spec.shape == "sphere":
+        return spec.radius_m
+    if spec.shape == "cylinder":
+        return spec.height_m / 2 if axis_in_object == 2 else spec.radius_m
+    return spec.half_extents_m[axis_in_object]
+
+
+def _build_pin_like(world: World, hand_spec: HandSpec, fingers: tuple[str, ...], object_spec: ObjectSpec,
+                    rng: np.random.Generator, object_mass_kg: float | None, settings: GraspSettings,
+                    *, human: bool) -> Scene:
+    """One finger presses the object against a wall (pin) or against a scripted human fingertip."""
+    (finger,) = fingers
+    hand = world.add_hand(hand_spec)
+    row = hand.spec.finger_names.index(finger)
+    # Fingers that do not pin bend back to their lower limits, away from the pad side.
+    q = np.concatenate([f.lower_rad.clip(max=0.0) for f in hand.fingers])
+    q[hand.finger_slice(finger)] = 0.0
+    world.set_joint_positions(q)
+    tip, normal, long_axis = _pad_frame(world, row)
+    if abs(normal[2]) > 0.5:
+        raise FingersMarlError(f"finger {finger!r} of {hand_spec.name!r} does not face sideways at its pin "
+                               "pose; pin with another finger")
+    # Object axes: x along the pad normal (its thinnest side for a box), z up.
+    up = np.array([0.0, 0.0, 1.0])
+    x_axis = normal - normal @ up * up
+    x_axis /= np.linalg.norm(x_axis)
+    z_axis = up
+    y_axis = np.cross(z_axis, x_axis)
+    rotation = np.column_stack((x_axis, y_axis, z_axis))
+    orientation = quaternion_from_matrix(rotation)
+    thickness = _extent_along(object_spec, 0)
+    tip_radius = hand_spec.finger(finger).tip.capsule_radius_m
+    centre = tip + x_axis * (tip_radius + settings.gap_m + thickness)
+    mass = object_spec.mass_kg if object_mass_kg is None else object_mass_kg
+    object_id = world.add_object(object_spec, tuple(centre), orientation, mass_kg=mass)
+    fixtures: dict[str, int] = {}
+    human_id = human_joint = None
+    if human:
+        human_id, human_joint = _add_human_finger(world, centre + x_axis * thickness, x_axis)
+        counter_mu = HUMAN_FINGER.lateral_friction
+    else:
+        wall = FIXTURES["wall"]
+        wall_centre = centre + x_axis * (thickness + wall.half_extents_m[0])
+        fixtures["wall"] = world.add_fixture(wall, tuple(wall_centre), orientation)
+        counter_mu = wall.lateral_friction
+    tip_mu = hand_spec.finger(finger).tip.lateral_friction
+    mu = np.array([counter_mu, tip_mu]) * object_spec.lateral_friction
+    least = least_holding_force_n(mass, mu)
+    hold = world.fix_body(object_id)
+    target = max(settings.initial_force_ratio * least, settings.min_initial_force_n)
+    if human_id is not None:
+        world.set_joint_force(human_id, human_joint, target)
+    _close_fingers(world, (finger,), target, settings)
+    world.release(hold)
+    position, _ = world.body_pose(object_id)
+    return Scene(task="joint_hold" if human else "pin", world=world, hand=hand, active_fingers=(finger,),
+                 object_spec=object_spec, object_id=object_id, object_mass_kg=mass,
+                 hold_position_m=position, least_holding_force_n=least, fixtures=fixtures,
+                 human_finger_id=human_id, human_finger_joint=human_joint)
+
+
+@dataclass(frozen=True)
+class HumanFingerSpec:
+    """The scripted human fingertip of joint holding: a sphere on a force-driven slider."""
+
+    radius_m: float = 0.008  # assumption: a fingertip pad about 16 mm wide
+    mass_kg: float = 0.01  # assumption: the moving fingertip segment
+    lateral_friction: float = 1.0  # assumption: skin on most objects, mu about 1 (Johansson & Westling)
+    travel_m: float = 0.05
+    max_force_n: float = 20.0  # assumption: a comfortable pinch stays well below 20 N
+    source: str = "assumptions, see each field"
+
+
+HUMAN_FINGER = HumanFingerSpec()
+
+
+def _add_human_finger(world: World, surface_m: np.ndarray, axis: np.ndarray) -> tuple[int, int]:
+    """A fingertip sphere on a prismatic joint along -axis, touching the object's far side."""
+    c = world.client_id
+    spec = HUMAN_FINGER
+    base_position = surface_m + axis * (spec.radius_m + spec.travel_m / 2)
+    # The slider's axis is the base's x axis, pointing at the object.
+    x_axis = -axis
+    z_axis = np.array([0.0, 0.0, 1.0])
+    y_axis = np.cross(z_axis, x_axis)
+    orientation = quaternion_from_matrix(np.column_stack((x_axis, y_axis, z_axis)))
+    sphere = p.createCollisionShape(p.GEOM_SPHERE, radius=spec.radius_m, physicsClientId=c)
+    body = p.createMultiBody(
+        0.0, -1, -1, tuple(base_position), orientation,
+        linkMasses=[spec.mass_kg], linkCollisionShapeIndices=[sphere], linkVisualShapeIndices=[-1],
+        linkPositions=[(0.0, 0.0, 0.0)], linkOrientations=[(0.0, 0.0, 0.0, 1.0)],
+        linkInertialFramePositions=[(0.0, 0.0, 0.0)], linkInertialFrameOrientations=[(0.0, 0.0, 0.0, 1.0)],
+        linkParentIndices=[0], linkJointTypes=[p.JOINT_PRISMATIC], linkJointAxis=[(1.0, 0.0, 0.0)],
+        physicsClientId=c)
+    p.changeDynamics(body, 0, lateralFriction=spec.lateral_friction, jointLowerLimit=-spec.travel_m / 2,
+                     jointUpperLimit=spec.travel_m / 2, physicsClientId=c)
+    p.setJointMotorControl2(body, 0, p.VELOCITY_CONTROL, force=0.0, physicsClientId=c)
+    world.register_body(body, "human_finger")
+    return body, 0
+
+
+# -- grip ---------------------------------------------------------------------------------------
+def _build_grip(world: World, hand_spec: HandSpec, fingers: tuple[str, ...], object_spec: ObjectSpec,
+                rng: np.random.Generator, object_mass_kg: float | None, settings: GraspSettings) -> Scene:
+    plan = plan_grasp(hand_spec.name, fingers, object_spec.name)
+    hand = world.add_hand(hand_spec, GRASP_BASE_POSITION_M, GRASP_BASE_ORIENTATION)
+    world.set_joint_positions(plan.joint_positions_rad)
+    mass = object_spec.mass_kg if object_mass_kg is None else object_mass_kg
+    object_id = world.add_object(object_spec, tuple(plan.object_position_m), plan.object_orientation_xyzw,
+                                 mass_kg=mass)
+    mu = np.array([hand_spec.finger(f).tip.lateral_friction for f in fingers]) * object_spec.lateral_friction
+    least = least_holding_force_n(mass, mu)
+    hold = world.fix_body(object_id)
+    target = max(settings.initial_force_ratio * least, settings.min_initial_force_n)
+    _close_fingers(world, fingers, target, settings, plan.approach_directions)
+    world.release(hold)
+    position, _ = world.body_pose(object_id)
+    return Scene(task="grip", world=world, hand=hand, active_fingers=fingers, object_spec=object_spec,
+                 object_id=object_id, object_mass_kg=mass, hold_position_m=position,
+                 least_holding_force_n=least)
+
+
+def _close_fingers(world: World, fingers: tuple[str, ...], target_force_n: float,
+                   settings: GraspSettings, approach: dict[str, np.ndarray] | None = None) -> None:
+    """Force-servo every fingertip along its approach direction (default: its pad normal) until all
+    press ``target_force_n`` within the tolerance for the settle time, then hold the set-points."""
+    hand = world.hand
+    rows = [hand.spec.finger_names.index(f) for f in fingers]
+    n_joints = len(hand.actuated_joint_indices)
+    period = settings.control_period_steps
+    settle_periods = int(round(settings.settle_time_s / (period * world.settings.dt_s)))
+    settled = 0
+    for _ in range(int(settings.close_timeout_s / (period * world.settings.dt_s))):
+        forces = world.contact_state.normal_force_n[rows]
+        error = (target_force_n - forces) / target_force_n
+        settled = settled + 1 if np.all(np.abs(error) < settings.force_tolerance) else 0
+        if settled >= settle_periods:
+            world.command_joint_velocities(np.zeros(n_joints))
+            return
+        qdot = np.zeros(n_joints)
+        for finger, row, e in zip(fingers, rows, error, strict=True):
+            direction = approach[finger] if approach else _pad_frame(world, row)[1]
+            speed = settings.close_speed_mps * float(np.clip(e, -1.0, 1.0))
+            jacobian, _ = world.tip_jacobian(finger)
+            qdot[hand.finger_slice(finger)] = np.linalg.pinv(jacobian) @ (direction * speed)
+        world.command_joint_velocities(qdot)
+        world.step(period)
+    world.command_joint_velocities(np.zeros(n_joints))
+    forces = world.contact_state.normal_force_n[rows]
+    raise FingersMarlError(f"closing on the object: forces {dict(zip(fingers, forces.round(2).tolist()))} N "
+                           f"did not settle at {target_force_n:.2f} N within {settings.close_timeout_s} s")
