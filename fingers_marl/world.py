@@ -29,7 +29,7 @@ from fingers_marl.scenes.objects import FixtureSpec, ObjectSpec
 from fingers_marl.scenes.spec import HandSpec
 
 #: outward normal of the pad in the tip frame, reported for tips that touch nothing
-_PAD_NORMAL_TIP = np.array([0.0, 0.0, -1.0])
+_PAD_NORMAL_TIP = (0.0, 0.0, -1.0)
 
 
 @dataclass(frozen=True)
@@ -463,8 +463,9 @@ class World:
 
     # -- contact state ------------------------------------------------------------------------
     def _measure_contacts(self) -> ContactState:
-        # Plain Python over the few contact points, numpy once at the end: on a handful of points
-        # numpy's per-call overhead would cost more than the physics step (benchmarks/world_speed.py).
+        # Plain Python over the few contact points and touched tips, numpy once at the end: on a
+        # handful of values numpy's per-call overhead would cost more than the work itself
+        # (benchmarks/world_speed.py measures this function's share of a step).
         hand = self.hand
         c = self._client
         hand_id = hand.body_id
@@ -479,9 +480,9 @@ class World:
         states = dict(zip(links, p.getLinkStates(hand_id, links, computeLinkVelocity=1,
                                                  computeForwardKinematics=1, physicsClientId=c), strict=True))
         motion = {}
-        # Per tip: [N, friction xyz, N*location xyz, N*normal xyz, N*sliding xyz, N*mu]
-        sums = np.zeros((n, 14))
         friction_of = self._friction
+        # Per touched tip, world frame: [N, friction xyz, N*location xyz, N*normal xyz, N*sliding xyz, N*mu]
+        sums = {link: [0.0] * 14 for link in links}
         for pt in points:
             other, link, force = pt[2], pt[3], pt[9]
             if other not in motion:
@@ -501,42 +502,43 @@ class World:
             vn = vx * nx + vy * ny + vz * nz
             # Friction acts on the body with the lower unique id as reported; flip it onto the tip.
             sign = 1.0 if hand_id < other else -1.0
-            f1, d1, f2, d2 = pt[10], pt[11], pt[12], pt[13]
+            f1, d1, f2, d2 = sign * pt[10], pt[11], sign * pt[12], pt[13]
             mu = friction_of[(hand_id, link)] * friction_of.get((other, pt[4]), 0.0)
-            row = sums[tip_row[link]]
-            row += (force,
-                    sign * (f1 * d1[0] + f2 * d2[0]), sign * (f1 * d1[1] + f2 * d2[1]),
-                    sign * (f1 * d1[2] + f2 * d2[2]),
+            for k, value in enumerate((
+                    force, f1 * d1[0] + f2 * d2[0], f1 * d1[1] + f2 * d2[1], f1 * d1[2] + f2 * d2[2],
                     force * px, force * py, force * pz, force * nx, force * ny, force * nz,
-                    force * (vx - vn * nx), force * (vy - vn * ny), force * (vz - vn * nz), force * mu)
-        total = sums[:, 0]
-        in_contact = total > 0
-        safe = np.where(in_contact, total, 1.0)
-        # World vectors of every tip into its own sensor frame: v_tip = R^T v_world, one matmul.
-        rotation = np.zeros((n, 3, 3))
-        origin = np.zeros((n, 3))
+                    force * (vx - vn * nx), force * (vy - vn * ny), force * (vz - vn * nz), force * mu)):
+                sums[link][k] += value
+        # Into each tip's sensor frame (v_tip = R^T v_world), one row per tip:
+        # [N, friction xyz, location xyz, normal xyz, sliding xyz, mu, slip speed]
+        table = [[0.0] * 7 + list(_PAD_NORMAL_TIP) + [0.0] * 5 for _ in range(n)]
         for link in links:
-            r = tip_row[link]
-            origin[r] = states[link][4]
-            rotation[r] = np.reshape(p.getMatrixFromQuaternion(states[link][5], physicsClientId=c), (3, 3))
-        world = np.stack((sums[:, 1:4], sums[:, 4:7] / safe[:, None] - origin, sums[:, 7:10],
-                          sums[:, 10:13] / safe[:, None]), axis=2)
-        tip = np.matmul(rotation.transpose(0, 2, 1), world)
-        normal = tip[:, :, 2]
-        length = np.sqrt(np.sum(normal * normal, axis=1))
-        normal = np.where(in_contact[:, None], normal / np.where(in_contact, length, 1.0)[:, None],
-                          _PAD_NORMAL_TIP)
-        sliding = tip[:, :, 3]
-        speed = np.sqrt(np.sum(sliding * sliding, axis=1))
+            s = sums[link]
+            total = s[0]
+            state = states[link]
+            r = p.getMatrixFromQuaternion(state[5], physicsClientId=c)
+            ox, oy, oz = state[4]
+            vectors = ((s[1], s[2], s[3]), (s[4] / total - ox, s[5] / total - oy, s[6] / total - oz),
+                       (s[7], s[8], s[9]), (s[10] / total, s[11] / total, s[12] / total))
+            row = [total]
+            for x, y, z in vectors:
+                row += (r[0] * x + r[3] * y + r[6] * z, r[1] * x + r[4] * y + r[7] * z,
+                        r[2] * x + r[5] * y + r[8] * z)
+            length = math.sqrt(row[7] ** 2 + row[8] ** 2 + row[9] ** 2) or 1.0
+            row[7:10] = (row[7] / length, row[8] / length, row[9] / length)
+            row += (s[13] / total, math.sqrt(row[10] ** 2 + row[11] ** 2 + row[12] ** 2))
+            table[tip_row[link]] = row
+        values = np.array(table)
+        in_contact = values[:, 0] > 0
         return ContactState(
-            normal_force_n=total,
-            tangential_force_tip_n=tip[:, :, 0],
-            location_tip_m=tip[:, :, 1],
-            normal_tip=normal,
-            sliding_velocity_tip_mps=sliding,
-            friction_coefficient=sums[:, 13] / safe,
+            normal_force_n=values[:, 0],
+            tangential_force_tip_n=values[:, 1:4],
+            location_tip_m=values[:, 4:7],
+            normal_tip=values[:, 7:10],
+            sliding_velocity_tip_mps=values[:, 10:13],
+            friction_coefficient=values[:, 13],
             in_contact=in_contact,
-            slip=in_contact & (speed > SLIP_SPEED_THRESHOLD_MPS),
+            slip=in_contact & (values[:, 14] > SLIP_SPEED_THRESHOLD_MPS),
         )
 
     def _body_motion(self, body: int) -> tuple[float, ...]:
