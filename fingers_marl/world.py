@@ -427,6 +427,15 @@ class World:
             angular[:, column] += axis
         return linear, angular
 
+    def hand_base_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """World position and xyzw orientation of the hand's (fixed) base."""
+        return self.body_pose(self._require_hand().body_id)
+
+    def set_hand_base_pose(self, position_m: np.ndarray, orientation_xyzw: tuple[float, ...]) -> None:
+        """Move the fixed base (scene setup, before anything touches the hand)."""
+        p.resetBasePositionAndOrientation(self._require_hand().body_id, [float(v) for v in position_m],
+                                          orientation_xyzw, physicsClientId=self._client)
+
     def body_pose(self, body: int) -> tuple[np.ndarray, np.ndarray]:
         position, orientation = p.getBasePositionAndOrientation(body, physicsClientId=self._client)
         return np.array(position), np.array(orientation)

@@ -108,6 +108,37 @@ def _pad_frame(world: World, row: int) -> tuple[np.ndarray, np.ndarray, np.ndarr
     return positions[row], rotation @ np.array([0.0, 0.0, -1.0]), rotation @ np.array([1.0, 0.0, 0.0])
 
 
+#: pose of the fingers that do not pin, out of the object's way (assumption, checked by
+#: tests/test_world.py): Allegro fingers bend back to their lower limits; Wessling fingers cannot
+#: bend back (lower limits 0), so they curl into the palm below the object
+PIN_OTHERS_AT_UPPER_LIMIT = {"allegro": False, "wessling": True, "pa10": False}
+#: the pinning tip touches the object this far above its lower edge (assumption: the BioTac capsule's
+#: cylinder reaches 13-16 mm behind its origin, the links beyond that must not touch)
+PIN_CONTACT_ABOVE_EDGE_M = 0.012
+#: the pin wall reaches this far below the object's lower edge (assumption)
+PIN_WALL_MARGIN_M = 0.01
+#: where the pinning fingertip is put, world frame (assumption: clear of the ground, in front of nothing)
+PIN_TIP_POSITION_M = (0.0, 0.0, 0.3)
+
+
+def _turn_pad_sideways(world: World, row: int) -> None:
+    """Turn the hand's base so fingertip ``row`` has its pad facing world +x, its long axis up, and its
+    tip at PIN_TIP_POSITION_M: gravity then pulls the object along the pad (FACTS.md section 5)."""
+    base_position, base_orientation = world.hand_base_pose()
+    base = np.reshape(p.getMatrixFromQuaternion(base_orientation), (3, 3))
+    tip, normal, long_axis = _pad_frame(world, row)
+    # The pad frame in base coordinates, and where it should point in the world.
+    normal_b, long_b = base.T @ normal, base.T @ long_axis
+    up_b = long_b - (long_b @ normal_b) * normal_b
+    up_b /= np.linalg.norm(up_b)
+    in_hand = np.column_stack((normal_b, up_b, np.cross(normal_b, up_b)))
+    in_world = np.column_stack(((1.0, 0.0, 0.0), (0.0, 0.0, 1.0), (0.0, -1.0, 0.0)))
+    rotation = in_world @ in_hand.T
+    tip_b = base.T @ (tip - base_position)
+    position = np.asarray(PIN_TIP_POSITION_M) - rotation @ tip_b
+    world.set_hand_base_pose(position, quaternion_from_matrix(rotation))
+
+
 def _extent_along(spec: ObjectSpec, axis_in_object: int) -> float:
     """Half extent of the object along one of its own axes (0 x, 1 y, 2 z)."""
     if spec.shape == "sphere":
@@ -124,14 +155,13 @@ def _build_pin_like(world: World, hand_spec: HandSpec, fingers: tuple[str, ...],
     (finger,) = fingers
     hand = world.add_hand(hand_spec)
     row = hand.spec.finger_names.index(finger)
-    # Fingers that do not pin bend back to their lower limits, away from the pad side.
-    q = np.concatenate([f.lower_rad.clip(max=0.0) for f in hand.fingers])
+    # The pinning finger stands straight; the others get out of the object's way.
+    upper = PIN_OTHERS_AT_UPPER_LIMIT[hand_spec.name]
+    q = np.concatenate([f.upper_rad if upper else f.lower_rad.clip(max=0.0) for f in hand.fingers])
     q[hand.finger_slice(finger)] = 0.0
     world.set_joint_positions(q)
-    tip, normal, long_axis = _pad_frame(world, row)
-    if abs(normal[2]) > 0.5:
-        raise FingersMarlError(f"finger {finger!r} of {hand_spec.name!r} does not face sideways at its pin "
-                               "pose; pin with another finger")
+    _turn_pad_sideways(world, row)
+    tip, normal, _ = _pad_frame(world, row)
     # Object axes: x along the pad normal (its thinnest side for a box), z up.
     up = np.array([0.0, 0.0, 1.0])
     x_axis = normal - normal @ up * up
@@ -142,7 +172,9 @@ def _build_pin_like(world: World, hand_spec: HandSpec, fingers: tuple[str, ...],
     orientation = quaternion_from_matrix(rotation)
     thickness = _extent_along(object_spec, 0)
     tip_radius = hand_spec.finger(finger).tip.capsule_radius_m
-    centre = tip + x_axis * (tip_radius + settings.gap_m + thickness)
+    # The tip touches the object just above its lower edge, so the finger's links below stay clear.
+    height = object_spec.half_height_m - PIN_CONTACT_ABOVE_EDGE_M
+    centre = tip + x_axis * (tip_radius + settings.gap_m + thickness) + up * max(height, 0.0)
     mass = object_spec.mass_kg if object_mass_kg is None else object_mass_kg
     object_id = world.add_object(object_spec, tuple(centre), orientation, mass_kg=mass)
     fixtures: dict[str, int] = {}
@@ -152,7 +184,9 @@ def _build_pin_like(world: World, hand_spec: HandSpec, fingers: tuple[str, ...],
         counter_mu = HUMAN_FINGER.lateral_friction
     else:
         wall = FIXTURES["wall"]
-        wall_centre = centre + x_axis * (thickness + wall.half_extents_m[0])
+        # The wall's lower edge just below the object, so it stays clear of the hand beneath.
+        lift = wall.half_extents_m[2] - object_spec.half_height_m - PIN_WALL_MARGIN_M
+        wall_centre = centre + x_axis * (thickness + wall.half_extents_m[0]) + up * lift
         fixtures["wall"] = world.add_fixture(wall, tuple(wall_centre), orientation)
         counter_mu = wall.lateral_friction
     tip_mu = hand_spec.finger(finger).tip.lateral_friction

@@ -1,0 +1,198 @@
+"""The world: several clients per process, contact state, friction sign rule, actuation, bad input."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pybullet as p
+import pytest
+
+from fingers_marl.cli import main as cli_main
+from fingers_marl.errors import FingersMarlError
+from fingers_marl.scenes.hands import get_hand_spec
+from fingers_marl.scenes.objects import FIXTURES, FixtureSpec, ObjectSpec, get_object_spec
+from fingers_marl.scenes.tasks import GRAVITY_MPS2, build_scene, default_fingers
+from fingers_marl.world import World
+
+SEED = 7
+
+
+def pin_world(hand: str = "allegro") -> tuple[World, object]:
+    world = World()
+    scene = build_scene(world, "pin", hand, default_fingers(hand, 1), "box", np.random.default_rng(SEED))
+    world.step(200)
+    return world, scene
+
+
+def pad_normal_world(world: World, row: int) -> np.ndarray:
+    _, orientations = world.tip_poses()
+    return np.reshape(p.getMatrixFromQuaternion(orientations[row]), (3, 3)) @ (0.0, 0.0, -1.0)
+
+
+def back_off(world: World, scene, speed_mps: float) -> None:
+    """Command the pinning fingertip away from the box along its pad normal."""
+    finger = scene.active_fingers[0]
+    row = scene.finger_rows()[0]
+    jacobian, _ = world.tip_jacobian(finger)
+    qdot = np.zeros(len(scene.hand.actuated_joint_indices))
+    qdot[scene.hand.finger_slice(finger)] = np.linalg.pinv(jacobian) @ (-pad_normal_world(world, row) * speed_mps)
+    world.command_joint_velocities(qdot)
+
+
+def test_two_worlds_in_one_process_do_not_share_state():
+    first, scene = pin_world()
+    second = World()
+    box = second.add_object(get_object_spec("ball"), (0.0, 0.0, 1.0))
+    before, _ = first.body_pose(scene.object_id)
+    second.step(100)
+    after, _ = first.body_pose(scene.object_id)
+    assert second.body_pose(box)[0][2] < 1.0 - 0.04  # the ball fell in its own world
+    np.testing.assert_array_equal(before, after)  # the pinned box did not see those steps
+    first.close()
+    second.close()
+
+
+def test_pinned_box_holds_and_tip_friction_points_down_on_the_tip():
+    world, scene = pin_world()
+    row = scene.finger_rows()[0]
+    contact = world.step(100)
+    assert contact.in_contact[row] and not contact.slip[row]
+    assert contact.normal_force_n[row] > scene.least_holding_force_n
+    # Sign rule: the box hangs on the tip, so friction on the tip points down (world -z).
+    _, orientations = world.tip_poses()
+    rotation = np.reshape(p.getMatrixFromQuaternion(orientations[row]), (3, 3))
+    friction_world = rotation @ contact.tangential_force_tip_n[row]
+    assert friction_world[2] < 0
+    mu_tip = contact.friction_coefficient[row]
+    assert np.linalg.norm(friction_world) <= mu_tip * contact.normal_force_n[row] * 1.01
+    # Together with the wall the tip carries the weight (vertical balance of the box).
+    wall_points = p.getContactPoints(bodyA=scene.object_id, bodyB=scene.fixtures["wall"],
+                                     physicsClientId=world.client_id)
+    wall_lift = 0.0
+    for pt in wall_points:
+        sign = 1.0 if scene.object_id < scene.fixtures["wall"] else -1.0
+        wall_lift += sign * (pt[10] * pt[11][2] + pt[12] * pt[13][2])
+    weight = scene.object_mass_kg * GRAVITY_MPS2
+    assert wall_lift - friction_world[2] == pytest.approx(weight, rel=0.05)
+    world.close()
+
+
+def test_contact_sits_on_the_pad_with_the_pad_normal():
+    world, scene = pin_world()
+    row = scene.finger_rows()[0]
+    contact = world.contact_state
+    radius = scene.hand.spec.finger(scene.active_fingers[0]).tip.capsule_radius_m
+    assert contact.location_tip_m[row][2] == pytest.approx(-radius, abs=1.5e-3)
+    assert contact.normal_tip[row] @ np.array([0.0, 0.0, -1.0]) > 0.95
+    world.close()
+
+
+def test_backing_off_makes_the_box_slip_and_the_flag_follow_sliding_speed():
+    world, scene = pin_world()
+    row = scene.finger_rows()[0]
+    back_off(world, scene, 2e-3)
+    flags, speeds, touching = [], [], []
+    for _ in range(600):
+        contact = world.step()
+        flags.append(contact.slip[row])
+        speeds.append(contact.slip_speed_mps[row])
+        touching.append(contact.in_contact[row])
+    flags, speeds, touching = map(np.array, (flags, speeds, touching))
+    assert flags.any(), "the box never slid on the tip"
+    np.testing.assert_array_equal(flags, touching & (speeds > 1e-3))
+    world.close()
+
+
+def test_pressing_at_10_mm_per_s_builds_force_gradually():
+    world = World()
+    spec = get_hand_spec("allegro")
+    hand = world.add_hand(spec)
+    row = spec.finger_names.index("index")
+    tip, _ = world.tip_poses()
+    normal = pad_normal_world(world, row)
+    radius = spec.finger("index").tip.capsule_radius_m
+    plate = FixtureSpec("plate", (0.005, 0.03, 0.03), 0.5, "wood")
+    world.add_fixture(plate, tuple(tip[row] + normal * (radius + 0.001 + 0.005)))
+    jacobian, _ = world.tip_jacobian("index")
+    qdot = np.zeros(len(hand.actuated_joint_indices))
+    qdot[hand.finger_slice("index")] = np.linalg.pinv(jacobian) @ (normal * 0.01)
+    world.command_joint_velocities(qdot)
+    forces = np.array([world.step().normal_force_n[row] for _ in range(400)])
+    first = int(np.argmax(forces > 0))
+    assert forces[first] > 0
+    limit = np.median(forces[-100:])  # the press the torque limits allow
+    # A 1e4 N/m tip moving 10 mm/s gains 0.1 N per 1 ms step: tens of steps to the limit, not one.
+    steps_to_limit = int(np.argmax(forces[first:] > 0.9 * limit))
+    assert steps_to_limit >= 20
+    assert forces[first + 1] < 0.2 * limit
+    world.close()
+
+
+def test_same_commands_give_bitwise_identical_contact_states():
+    runs = []
+    for _ in range(2):
+        world, scene = pin_world()
+        back_off(world, scene, 1e-3)
+        states = [world.step() for _ in range(300)]
+        runs.append(np.concatenate([np.concatenate([s.normal_force_n, s.tangential_force_tip_n.ravel(),
+                                                    s.sliding_velocity_tip_mps.ravel()]) for s in states]))
+        world.close()
+    np.testing.assert_array_equal(runs[0], runs[1])
+
+
+@pytest.mark.parametrize("hand", ["allegro", "wessling", "pa10"])
+def test_every_hand_pins_a_box(hand):
+    world, scene = pin_world(hand)
+    start = scene.hold_position_m
+    world.step(300)
+    position, _ = world.body_pose(scene.object_id)
+    assert np.linalg.norm(position - start) < 1e-3
+    world.close()
+
+
+def test_bad_names_and_counts_are_refused_with_what_is_allowed():
+    with pytest.raises(FingersMarlError, match="hand='shadow'.*allegro"):
+        get_hand_spec("shadow")
+    with pytest.raises(FingersMarlError, match="object='mug'.*ball"):
+        get_object_spec("mug")
+    with pytest.raises(FingersMarlError, match="fingers=5 .*allegro"):
+        default_fingers("allegro", 5)
+    with pytest.raises(FingersMarlError, match="finger='pinky'"):
+        build_scene(World(), "grip", "allegro", ("thumb", "pinky"), "ball", np.random.default_rng(0))
+    with pytest.raises(FingersMarlError, match="task='lift'"):
+        build_scene(World(), "lift", "allegro", ("index",), "ball", np.random.default_rng(0))
+
+
+def test_bad_table_values_are_refused():
+    with pytest.raises(FingersMarlError, match="mass_kg=-0.1"):
+        ObjectSpec(name="rock", shape="sphere", radius_m=0.02, mass_kg=-0.1, lateral_friction=0.5)
+    with pytest.raises(FingersMarlError, match="lateral_friction=-1"):
+        ObjectSpec(name="rock", shape="sphere", radius_m=0.02, mass_kg=0.1, lateral_friction=-1)
+    with pytest.raises(FingersMarlError, match="shape"):
+        ObjectSpec(name="rock", shape="cone", radius_m=0.02, mass_kg=0.1, lateral_friction=0.5)
+    assert FIXTURES["wall"].lateral_friction > 0
+
+
+def test_bad_joint_commands_never_reach_the_simulator():
+    world, scene = pin_world()
+    n = len(scene.hand.actuated_joint_indices)
+    with pytest.raises(FingersMarlError, match="shape"):
+        world.command_joint_velocities(np.zeros(n + 1))
+    bad = np.zeros(n)
+    bad[0] = np.nan
+    with pytest.raises(FingersMarlError, match="NaN"):
+        world.command_joint_velocities(bad)
+    assert np.all(np.isfinite(world.joint_setpoints()))
+    world.close()
+
+
+def test_describe_prints_joints_and_reach(capsys):
+    assert cli_main(["describe", "wessling", "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    joints = [j for f in info["fingers"] for j in f["joints"]]
+    assert len(joints) == 20 and sum(j["actuated"] for j in joints) == 15
+    assert all(f["reach_at_zero_m"] > 0 for f in info["fingers"])
+    assert cli_main(["describe", "allegro"]) == 0
+    assert "thumb" in capsys.readouterr().out
+    assert cli_main(["describe", "shadow"]) == 2
