@@ -40,11 +40,31 @@ def _format_description(info: dict) -> str:
     return "\n".join(lines)
 
 
+def _demo_configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--task", default="grip", help="pin, grip or joint_hold (default grip)")
+    parser.add_argument("--hand", default="allegro", help="allegro, wessling or pa10 (default allegro)")
+    parser.add_argument("--fingers", type=int, default=3, help="finger count (default 3)")
+    parser.add_argument("--object", default="ball", help="ball, box, can or cup (default ball)")
+    parser.add_argument("--seconds", type=float, default=1.0, help="simulated time after the grasp")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", default="runs/demo", help="directory for forces.png and summary.json")
+
+
+def _demo_run(args: argparse.Namespace) -> int:
+    from fingers_marl.demo import run_demo
+
+    summary = run_demo(task=args.task, hand=args.hand, n_fingers=args.fingers, object_name=args.object,
+                       seconds=args.seconds, seed=args.seed, out_dir=args.out)
+    print(json.dumps(summary))
+    return 0
+
+
 Configure = Callable[[argparse.ArgumentParser], None]
 Run = Callable[[argparse.Namespace], int]
 
 #: name -> (help, add its arguments, run it and return the exit code)
 COMMANDS: dict[str, tuple[str, Configure, Run]] = {
+    "demo": ("build a scene, hold the grasp and plot each fingertip's forces", _demo_configure, _demo_run),
     "describe": ("print a hand's fingers, joints, limits, masses and reach",
                  _describe_configure, _describe_run),
 }

@@ -1,0 +1,22 @@
+"""The scene demo command writes its plot and a summary a user can read."""
+
+from __future__ import annotations
+
+import json
+
+from fingers_marl.cli import main
+
+
+def test_demo_pins_a_box_and_writes_plot_and_summary(tmp_path, capsys):
+    assert main(["demo", "--task", "pin", "--fingers", "1", "--object", "box", "--seconds", "0.3",
+                 "--out", str(tmp_path)]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert (tmp_path / "forces.png").stat().st_size > 0
+    assert json.loads((tmp_path / "summary.json").read_text()) == summary
+    assert summary["object_moved_mm"] < 1.0
+    assert summary["final_normal_force_n"]["index"] > summary["least_holding_force_n"]
+
+
+def test_demo_names_a_bad_object(capsys):
+    assert main(["demo", "--object", "mug"]) == 2
+    assert "object='mug'" in capsys.readouterr().err
