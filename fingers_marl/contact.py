@@ -63,6 +63,19 @@ class ContactState:
             ratio = np.where(limit > 0, self.tangential_force_magnitude_n / limit, 0.0)
         return ratio
 
+    def select(self, rows: list[int] | np.ndarray) -> ContactState:
+        """The contact state of some fingertips only (e.g. the active fingers, for their sensors)."""
+        return ContactState(
+            normal_force_n=self.normal_force_n[rows],
+            tangential_force_tip_n=self.tangential_force_tip_n[rows],
+            location_tip_m=self.location_tip_m[rows],
+            normal_tip=self.normal_tip[rows],
+            sliding_velocity_tip_mps=self.sliding_velocity_tip_mps[rows],
+            friction_coefficient=self.friction_coefficient[rows],
+            in_contact=self.in_contact[rows],
+            slip=self.slip[rows],
+        )
+
     @staticmethod
     def empty(n_tips: int) -> ContactState:
         """No tip touches anything."""
