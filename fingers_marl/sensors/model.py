@@ -71,10 +71,10 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from types import SimpleNamespace
 
 import numpy as np
 from scipy.signal import lfilter
-from scipy.special import expit
 
 from fingers_marl.contact import ContactState
 from fingers_marl.errors import FingersMarlError, check_choice
@@ -138,6 +138,7 @@ class ModelParameters:
     # --- implementation ---
     noise_block_steps: int = 256  # random draws are made in blocks of this many steps
     tiny_force_n: float = 1e-12  # guards divisions by a zero force
+    electrode_force_ratio_cap: float = 400.0  # guards exp() overflow; the electrode reads 0 long before
 
 
 DEFAULT_PARAMETERS = ModelParameters()
@@ -204,57 +205,89 @@ class BioTacArray:
         spread = np.log(rest.electrode_noise_median_std.high / rest.electrode_noise_median_std.low)
         el_std = np.minimum(el_median * np.exp(rng.uniform(-0.5, 0.5, (n, n_e)) * spread),
                             rest.electrode_noise_max_std)
-        # columns of the Gaussian noise block: pdc, tdc, tac, electrodes
-        self._std = np.concatenate([rest.pdc_noise_std.draw(rng, (n, 1), log=True),
-                                    rest.tdc_noise_std.draw(rng, (n, 1)),
-                                    rest.tac_noise_std.draw(rng, (n, 1)), el_std], axis=1)
+        # noise block columns: the frame's own layout (Pdc, electrodes; 0 on Pac, Tdc, Tac), then
+        # Tdc and Tac, which are sampled more slowly and hold their noisy sample
+        if spec.pdc_rate_hz != spec.frame_rate_hz or spec.electrode_rate_hz != spec.frame_rate_hz:
+            raise FingersMarlError(
+                f"spec {spec.name!r}: Pdc and electrodes must be sampled at the frame rate")
+        std = np.zeros((n, spec.frame_len + 2))
+        std[:, self._i_pdc] = rest.pdc_noise_std.draw(rng, n, log=True)
+        std[:, -2] = rest.tdc_noise_std.draw(rng, n)
+        std[:, -1] = rest.tac_noise_std.draw(rng, n)
+        std[:, sl["electrodes"]] = el_std
+        self._std = std
+        self._noise_offset = np.zeros((n, spec.frame_len + 2))  # added to every noise row
+        self._noise_offset[:, sl["pac"]] = base[:, sl["pac"]]  # Pac is kept zero-mean inside
         age_s = rng.uniform(0.0, p.max_time_since_power_on_s, n)
         warm0 = p.tdc_warmup_counts * -np.expm1(-age_s / p.tdc_warmup_tau_s)
 
         # --- precomputed per-sensor offsets of the sampled channels ---
         self._pdc_offset = base[:, self._i_pdc] - p.pdc_per_tdc_count * warm0
-        self._tdc_base = base[:, self._i_tdc].copy()
+        self._pdc_now = base[:, self._i_pdc].copy()  # offset plus drift, updated at the Tdc rate
+        self._tdc_base = base[:, self._i_tdc] - warm0  # so that Tdc starts at its drawn rest value
         self._tac_base = base[:, self._i_tac].copy()
         self._pac_base = base[:, sl["pac"].start].copy()
         self._pac_rest_std = pac_std
-        self._neg_log_z0 = -np.log(COUNT_MAX / base[:, sl["electrodes"]] - 1.0)  # Z0 / divider
+        self._log_z0 = np.log(COUNT_MAX / base[:, sl["electrodes"]] - 1.0)  # ln(Z0 / divider)
         # electrode kernel: |e - c|^2 - t^2 = (|e|^2 - t^2) + c.(-2 e) + |c|^2
         e_pos = np.asarray(spec.electrode_positions_m, dtype=float)
         self._neg_inv_2s2 = -1.0 / (2.0 * p.electrode_spread_m**2)
-        self._e_kernel = np.ascontiguousarray(-2.0 * self._neg_inv_2s2 * e_pos.T)
-        self._e_kernel_const = ((e_pos**2).sum(axis=1) - p.skin_thickness_m**2) * self._neg_inv_2s2
+        kernel = np.vstack([-2.0 * e_pos.T, np.ones(n_e), (e_pos**2).sum(axis=1) - p.skin_thickness_m**2])
+        self._e_kernel = np.vstack([kernel * self._neg_inv_2s2, np.ones(n_e)])
+        self._centre_aug = np.ones((n, 6))
+        self._centre = np.empty((n, 3))
+        self._contact_shapes = ((n, 3), (n, 3), (n, 3), (n,), (n,), (n,))
+        self._el_one = np.ones((n, n_e))
+        self._el_full_scale = np.full((n, n_e), float(COUNT_MAX))
+        self._ff = np.empty((4, n))
+        full = lambda v: np.full(n, float(v))  # noqa: E731 - same-shape operands for the hot path
+        self._k = SimpleNamespace(
+            one=full(1.0), tiny=full(p.tiny_force_n), force_exponent=full(p.force_exponent),
+            speed_exponent=full(p.slide_speed_exponent), inv_ref_speed=full(1.0 / p.slide_ref_speed_mps),
+            a_pre=full(p.precursor_rms_counts), neg_a_pre=full(-p.precursor_rms_counts),
+            five_a_pre=full(5.0 * p.precursor_rms_counts), stick_slip_speed=full(p.stick_slip_max_speed_mps),
+            stick_slip_burst=full(p.stick_slip_burst_counts), onset_burst=full(p.slip_onset_burst_counts),
+            shear_compliance=full(p.shear_compliance_m_per_n), shear_max=full(p.shear_shift_max_m),
+            force_ratio_cap=full(p.electrode_force_ratio_cap),
+            force_scales=np.repeat([[1.0 / p.force_ref_n], [-1.0 / p.pdc_force_scale_n],
+                                    [-1.0 / p.contact_area_force_n], [1.0 / p.electrode_force_scale_n]],
+                                   n, axis=1),
+            hp_in_scale=np.repeat([[p.pdc_pa_per_count / p.pac_pa_per_count], [1.0]], n, axis=1),
+        )
 
         # --- dynamic state: rows of one array so each update is one numpy call ---
         # lag rows: 0 Pdc rise from force (counts), 1 interface cooling (K), 2 Tdc warm-up (counts)
         self._lag = np.stack([np.zeros(n), np.zeros(n), warm0])
         self._lag_target = np.empty((3, n))
         self._lag_target[2] = p.tdc_warmup_counts
-        self._exp_scale = np.array([[-1.0 / p.pdc_force_scale_n], [-1.0 / p.contact_area_force_n]])
         # high-pass rows: 0 Pac (Pac counts), 1 Tac (K); inputs = lag[:2] * _hp_in_scale
         self._hp = np.zeros((2, n))
         self._hp_prev = np.zeros((2, n))
-        self._hp_in_scale = np.array([[p.pdc_pa_per_count / p.pac_pa_per_count], [1.0]])
         self._burst = np.zeros(n)
         self._burst_live = False  # any burst above burst_floor_counts (else the burst math is skipped)
         self._ones3 = np.ones(3)
         self._prev_slip = np.zeros(n, dtype=bool)
-        self._frame_f = base.copy()  # float frame: channels hold their last sample
+        self._frame_f = base.copy()  # float frame: channels hold their last sample (noise-free
+        self._frame_f[:, sl["pac"]] = 0.0  # except Tdc/Tac; Pac zero-mean): noise rows go on top
         self._max_new = self._pac_samples_between(0, spec.frame_period_us) + 1
-        self._pac_hist = np.repeat(self._pac_base[:, None], spec.pac_slots + self._max_new, axis=1)
+        # zero-mean Pac samples, time-major (sample, sensor): the per-step writes are contiguous
+        self._pac_hist = np.zeros((spec.pac_slots + self._max_new, n))
         self._pac_w = spec.pac_slots  # write position in _pac_hist
         self._pac_new_count = 0
         self._pac_new_count_out = 0
-        self._vec = np.empty((3, n, 3))  # tangential force, sliding velocity, location
+        self._vec = np.empty((3 * n, 3))  # rows: tangential forces, sliding velocities, locations
         self._latest: np.ndarray | None = None
         self._last = np.zeros((n, spec.frame_len), dtype=spec.dtype)  # last delivered, per sensor
         self._all_delivered = np.ones(n, dtype=bool)
         self._delivered = np.zeros(n, dtype=bool)
         # noise, drawn in blocks (fixed order: Gaussian block, uniform block, Pac stream)
         self._rho = rest.pac_lag1_correlation
-        self._ar_zi = np.zeros((n, 1))
-        self._pac_stream = np.empty((n, 0))
+        self._ar_zi = np.zeros((1, n))
+        self._pac_stream = np.empty((0, n))  # unit AR(1) noise, time-major
         self._pac_ptr = 0
-        self._gauss = np.empty((0, n, 3 + n_e))
+        self._gauss = np.empty((0, n, spec.frame_len))
+        self._gauss_temp = np.empty((0, n, 2))
+        self._qbuf = np.empty((n, spec.frame_len))
         self._unif = np.empty((0, n))
         self._block_ptr = 0
         self._coeff_cache: dict[int, tuple] = {}
@@ -383,12 +416,13 @@ class BioTacArray:
                 f"(0, {period / _US_PER_S}] (one frame period)")
         p, dt = self.params, dt_us / _US_PER_S
         tau_pac = 1.0 / (2.0 * np.pi * p.pac_highpass_hz)
+        n = self.n_sensors
         coeffs = (
             dt_us,
-            np.array([[-np.expm1(-dt / p.pdc_lag_s)], [-np.expm1(-dt / p.thermal_lag_s)],
-                      [-np.expm1(-dt / p.tdc_warmup_tau_s)]]),
-            np.array([[tau_pac / (tau_pac + dt)], [p.tac_highpass_s / (p.tac_highpass_s + dt)]]),
-            np.exp(-dt / p.burst_decay_s),
+            np.repeat([[-np.expm1(-dt / p.pdc_lag_s)], [-np.expm1(-dt / p.thermal_lag_s)],
+                       [-np.expm1(-dt / p.tdc_warmup_tau_s)]], n, axis=1),
+            np.repeat([[tau_pac / (tau_pac + dt)], [p.tac_highpass_s / (p.tac_highpass_s + dt)]], n, axis=1),
+            np.full(n, np.exp(-dt / p.burst_decay_s)),
             p.stick_slip_rate_hz * dt * self._ss_gain,
         )
         self._coeff_cache[dt_s] = coeffs
@@ -408,9 +442,9 @@ class BioTacArray:
         if not (min(fl) >= 0.0 and math.isfinite(sum(fl))):
             raise FingersMarlError(
                 f"contact.normal_force_n={f.tolist()!r} is not allowed; it must be finite and >= 0")
-        if (contact.tangential_force_tip_n.shape != (n, 3) or contact.sliding_velocity_tip_mps.shape != (n, 3)
-                or contact.location_tip_m.shape != (n, 3) or contact.friction_coefficient.shape != (n,)
-                or contact.in_contact.shape != (n,) or contact.slip.shape != (n,)):
+        if (contact.tangential_force_tip_n.shape, contact.sliding_velocity_tip_mps.shape,
+                contact.location_tip_m.shape, contact.friction_coefficient.shape, contact.in_contact.shape,
+                contact.slip.shape) != self._contact_shapes:
             raise FingersMarlError(f"contact arrays must have {n} rows (one per tip): (n,) or (n, 3)")
 
     def _not_finite(self, contact: ContactState) -> FingersMarlError:
@@ -423,14 +457,17 @@ class BioTacArray:
         """Draw the next block of noise (all from the generator, in a fixed order)."""
         n, b = self.n_sensors, self.params.noise_block_steps
         if self._block_ptr >= self._gauss.shape[0]:
-            self._gauss = self._rng.standard_normal((b, n, self._std.shape[1])) * self._std
+            gauss = self._rng.standard_normal((b, n, self._std.shape[1])) * self._std
+            gauss += self._noise_offset
+            self._gauss = np.ascontiguousarray(gauss[..., :-2])  # frame-shaped rows
+            self._gauss_temp = np.ascontiguousarray(gauss[..., -2:])  # Tdc, Tac
             self._unif = self._rng.random((b, n))
             self._block_ptr = 0
-        if self._pac_ptr + m_needed > self._pac_stream.shape[1]:
-            left = self._pac_stream[:, self._pac_ptr:]
+        if self._pac_ptr + m_needed > self._pac_stream.shape[0]:
+            left = self._pac_stream[self._pac_ptr:]
             w = self._rng.standard_normal((n, b * self._max_new)) * np.sqrt(1.0 - self._rho**2)
-            ar, self._ar_zi = lfilter([1.0], [1.0, -self._rho], w, axis=1, zi=self._ar_zi)
-            self._pac_stream = np.concatenate([left, ar], axis=1)
+            ar, self._ar_zi = lfilter([1.0], [1.0, -self._rho], w.T, axis=0, zi=self._ar_zi)
+            self._pac_stream = np.concatenate([left, ar], axis=0)
             self._pac_ptr = 0
 
     def step(self, contact: ContactState, dt_s: float = 1e-3) -> np.ndarray | None:
@@ -439,125 +476,144 @@ class BioTacArray:
         The frame array has shape (n_sensors, spec.frame_len) and dtype spec.dtype; it is a new
         array each time, owned by the caller (:attr:`latest_frame` gives a copy of it).
         """
+        # Hot path: every operand is a preallocated array of the same shape (numpy's broadcasting
+        # and Python-float operands each cost more than the arithmetic on 5 sensors).
         dt_us, lag_gain, hp_gain, burst_decay, ss_prob = self._coeffs(dt_s)
         self._check_contact(contact)
-        p, spec, vec = self.params, self.spec, self._vec
+        spec, vec, k = self.spec, self._vec, self._k
         # derived quantities first: a NaN anywhere shows in their sum before any state changes
         force = contact.normal_force_n * contact.in_contact
-        vec[0] = contact.tangential_force_tip_n
-        vec[1] = contact.sliding_velocity_tip_mps
-        vec[2] = contact.location_tip_m
-        sq = vec * vec
-        sq_sum = sq @ self._ones3  # |Ft|^2, speed^2, |location|^2
+        n = self.n_sensors
+        vec[:n] = contact.tangential_force_tip_n
+        vec[n:2 * n] = contact.sliding_velocity_tip_mps
+        vec[2 * n:] = contact.location_tip_m
+        sq_sum = np.dot(vec * vec, self._ones3)  # |Ft|^2, speed^2, |location|^2 (3 n,)
         limit = contact.friction_coefficient * force
-        if not math.isfinite(sum(sq_sum.ravel().tolist()) + sum(limit.tolist())):
+        if not math.isfinite(sum(sq_sum.tolist()) + sum(limit.tolist())):
             raise self._not_finite(contact)
-        norms = np.sqrt(sq_sum[:2])
-        ft_mag, speed = norms[0], norms[1]
+        norms = np.sqrt(sq_sum[:2 * n])
+        ft_mag, speed = norms[:n], norms[n:]
 
         t0 = self._t_us
         t1 = t0 + dt_us
         self._t_us = t1
-        m = self._pac_samples_between(t0, t1)
-        if self._block_ptr >= self._gauss.shape[0] or self._pac_ptr + m > self._pac_stream.shape[1]:
+        m = t1 * spec.pac_rate_hz // _US_PER_S - t0 * spec.pac_rate_hz // _US_PER_S
+        if self._block_ptr >= self._gauss.shape[0] or self._pac_ptr + m > self._pac_stream.shape[0]:
             self._refill(m)
         z = self._gauss[self._block_ptr]
+        zt = self._gauss_temp[self._block_ptr]
         unif = self._unif[self._block_ptr]
         self._block_ptr += 1
 
+        # force terms, one row each: F / force_ref, -F / pdc_force_scale, -F / area, F / F_e
+        ff = np.multiply(force, k.force_scales, out=self._ff)
         # first-order lags: Pdc rise (saturating in force), interface cooling, Tdc warm-up
         lag, target = self._lag, self._lag_target
-        np.multiply(np.expm1(force * self._exp_scale), self._target_scale, out=target[:2])
-        lag += lag_gain * (target - lag)
+        np.multiply(np.expm1(ff[1:3]), self._target_scale, out=target[:2])
+        target -= lag
+        target *= lag_gain
+        lag += target
         # high-passes: Pac (10 Hz, of the pressure in Pac counts) and Tac (of the cooling)
-        x = lag[:2] * self._hp_in_scale
-        self._hp += x
-        self._hp -= self._hp_prev
-        self._hp *= hp_gain
+        x = lag[:2] * k.hp_in_scale
+        hp = self._hp
+        hp += x
+        hp -= self._hp_prev
+        hp *= hp_gain
         self._hp_prev = x
 
-        # friction utilisation, Mindlin's (1-u)^(1/3)
-        u = np.minimum(ft_mag / np.maximum(limit, p.tiny_force_n), 1.0)
-        q = np.cbrt(1.0 - u)
+        # friction utilisation u and Mindlin's q = (1-u)^(1/3)
+        u = np.minimum(ft_mag / np.maximum(limit, k.tiny), k.one)
+        q = np.cbrt(k.one - u)
         q2 = q * q
-        g = (force * (1.0 / p.force_ref_n)) ** p.force_exponent
-        # Pac vibration amplitudes: sliding texture, partial-slip precursor, bursts
-        slide = (speed * (1.0 / p.slide_ref_speed_mps)) ** p.slide_speed_exponent
+        g = ff[0] ** k.force_exponent
+        # Pac vibration amplitudes at the reference force: sliding texture, partial-slip precursor
+        slide = (speed * k.inv_ref_speed) ** k.speed_exponent
         slide *= self._slide_gain
-        slide *= g
-        # w(u) = 6 [1 - (1-u)^(5/3) - (5u/6)(1 + (1-u)^(2/3))] = 1 - 5 q^2 + 5 q^3 - q^5, q = (1-u)^(1/3)
-        pre = 5.0 - q2
+        # A w(u), w = 6 [1 - (1-u)^(5/3) - (5u/6)(1 + (1-u)^(2/3))] = 1 - 5 q^2 + 5 q^3 - q^5
+        pre = q2 * k.neg_a_pre
+        pre += k.five_a_pre
         pre *= q
-        pre -= 5.0
+        pre -= k.five_a_pre
         pre *= q2
-        pre += 1.0
+        pre += k.a_pre
         slipping = contact.slip & contact.in_contact
-        pre *= g * ~slipping  # partial slip exists only while the contact as a whole sticks
-        pre *= p.precursor_rms_counts
         if self._burst_live or any(slipping.tolist()):
-            event = slipping & (speed < p.stick_slip_max_speed_mps) & (unif < ss_prob)
-            self._burst *= burst_decay
-            self._burst += event * p.stick_slip_burst_counts
-            self._burst += (slipping > self._prev_slip) * p.slip_onset_burst_counts
-            self._burst_live = max(self._burst.tolist()) > p.burst_floor_counts
-            sigma = np.hypot(np.hypot(np.hypot(self._pac_rest_std, slide), pre), self._burst)
+            pre *= ~slipping  # partial slip exists only while the contact as a whole sticks
+            event = speed < k.stick_slip_speed
+            event &= unif < ss_prob
+            event &= slipping
+            burst = self._burst
+            burst *= burst_decay
+            burst += event * k.stick_slip_burst
+            burst += (slipping > self._prev_slip) * k.onset_burst
+            self._burst_live = max(burst.tolist()) > self.params.burst_floor_counts
+            sigma = np.hypot(np.hypot(np.hypot(slide, pre) * g, self._pac_rest_std), burst)
         else:
-            sigma = np.hypot(np.hypot(self._pac_rest_std, slide), pre)
+            sigma = np.hypot(np.hypot(slide, pre) * g, self._pac_rest_std)
         self._prev_slip = slipping
 
         # Pac samples falling in this step (zero-order hold of the transient within the step)
         if m:
             w = self._pac_w
-            dst = self._pac_hist[:, w:w + m]
-            np.multiply(self._pac_stream[:, self._pac_ptr:self._pac_ptr + m], sigma[:, None], out=dst)
-            dst += (self._pac_base + self._hp[0])[:, None]
+            dst = self._pac_hist[w:w + m]
+            np.multiply(self._pac_stream[self._pac_ptr:self._pac_ptr + m], sigma, out=dst)
+            dst += hp[0]
             self._pac_w = w + m
             self._pac_ptr += m
             self._pac_new_count += m
 
-        # sample the channels whose rate ticks in this step; the others hold
-        frame = self._frame_f
-        if t1 * spec.pdc_rate_hz // _US_PER_S > t0 * spec.pdc_rate_hz // _US_PER_S:
-            frame[:, self._i_pdc] = self._pdc_offset + lag[0] + p.pdc_per_tdc_count * lag[2] + z[:, 0]
-        if t1 * spec.electrode_rate_hz // _US_PER_S > t0 * spec.electrode_rate_hz // _US_PER_S:
-            self._electrodes(frame, force, vec[0], ft_mag, limit, q2, z)
-        if t1 * spec.temperature_rate_hz // _US_PER_S > t0 * spec.temperature_rate_hz // _US_PER_S:
-            frame[:, self._i_tdc] = self._tdc_base + lag[2] - p.tdc_counts_per_k * lag[1] + z[:, 1]
-            frame[:, self._i_tac] = self._tac_base + p.tac_counts_per_k * self._hp[1] + z[:, 2]
+        # sample the channels whose rate ticks in this step; the others hold (Pdc and electrodes
+        # tick with the frame, their noise is added with the frame's noise row)
         if t1 * spec.frame_rate_hz // _US_PER_S <= t0 * spec.frame_rate_hz // _US_PER_S:
             return None
+        frame = self._frame_f
+        np.add(self._pdc_now, lag[0], out=frame[:, self._i_pdc])
+        self._electrodes(frame, ff[3], vec[:n], ft_mag, limit, q2)
+        if t1 * spec.temperature_rate_hz // _US_PER_S > t0 * spec.temperature_rate_hz // _US_PER_S:
+            p = self.params
+            frame[:, self._i_tdc] = self._tdc_base + lag[2] - p.tdc_counts_per_k * lag[1] + zt[:, 0]
+            frame[:, self._i_tac] = self._tac_base + p.tac_counts_per_k * hp[1] + zt[:, 1]
+            self._pdc_now = self._pdc_offset + p.pdc_per_tdc_count * lag[2]  # drifts with temperature
         # the frame's Pac slots: the newest pac_slots samples; keep them as history
         slots, w = spec.pac_slots, self._pac_w
-        frame[:, self._sl_pac] = self._pac_hist[:, w - slots:w]
-        self._pac_hist[:, :slots] = frame[:, self._sl_pac]
+        frame[:, self._sl_pac] = self._pac_hist[w - slots:w].T
+        self._pac_hist[:slots] = self._pac_hist[w - slots:w]
         self._pac_w = slots
-        return self._quantise(frame, t1)
+        return self._quantise(frame, z, t1)
 
-    def _electrodes(self, frame, force, ft, ft_mag, limit, q2, z) -> None:
-        """Write the electrode values (float counts) of the current contact into ``frame``."""
-        p = self.params
+    def _electrodes(self, frame, force_term, ft, ft_mag, limit, q2) -> None:
+        """Write the electrode values (float counts, noise-free) of the current contact into ``frame``."""
+        k = self._k
         # Mindlin tangential displacement (1 - (1-u)^(2/3)) drags the contact centre along Ft
-        shift = np.minimum(limit * (1.0 - q2) * p.shear_compliance_m_per_n, p.shear_shift_max_m)
-        shift /= np.maximum(ft_mag, p.tiny_force_n)
-        centre = ft * shift[:, None]
-        centre += self._vec[2]
-        # -(|e - c|^2 - t^2) / (2 s^2), from precomputed -(|e|^2 - t^2)/(2 s^2) and e/s^2
-        arg = centre @ self._e_kernel
-        arg += self._e_kernel_const
-        arg += (((centre * centre) @ self._ones3) * self._neg_inv_2s2)[:, None]
-        k = np.exp(arg, out=arg)  # kernel: about 1 right over the electrode
-        k *= (force * (-1.0 / p.electrode_force_scale_n))[:, None]
-        k += self._neg_log_z0
-        # E = 4095 / (1 + Z0/R exp(F k / F_e)) = 4095 * expit(-(F k / F_e + log Z0/R))
-        e = expit(k, out=k)
-        e *= COUNT_MAX
-        np.add(e, z[:, 3:], out=frame[:, self._sl_el])
+        shift = k.one - q2
+        shift *= limit
+        shift *= k.shear_compliance
+        np.minimum(shift, k.shear_max, out=shift)
+        shift /= np.maximum(ft_mag, k.tiny)
+        aug = self._centre_aug  # (centre, |centre|^2, 1, ln(F/F_e))
+        centre = np.multiply(ft, shift[:, None], out=self._centre)
+        centre += self._vec[2 * self.n_sensors:]
+        aug[:, :3] = centre
+        aug[:, 3] = np.dot(centre * centre, self._ones3)
+        force_term += k.tiny
+        np.minimum(force_term, k.force_ratio_cap, out=force_term)
+        np.log(force_term, out=aug[:, 5])
+        # ln(k_i F / F_e) = -(|e_i - c|^2 - t^2) / (2 s^2) + ln(F / F_e): one product with the
+        # precomputed rows (-2 e, 1, |e|^2 - t^2) / (-2 s^2) and 1
+        arg = np.dot(aug, self._e_kernel)
+        np.exp(arg, out=arg)  # k_i F / F_e
+        arg += self._log_z0
+        np.exp(arg, out=arg)  # Z_i / divider = Z0_i / divider exp(k_i F / F_e)
+        arg += self._el_one
+        # E = 4095 / (1 + Z / divider)
+        np.divide(self._el_full_scale, arg, out=frame[:, self._sl_el])
 
-    def _quantise(self, frame: np.ndarray, t1_us: int) -> np.ndarray:
-        """Round, saturate, apply faults, remember what was delivered; return a new array."""
+    def _quantise(self, frame: np.ndarray, z: np.ndarray, t1_us: int) -> np.ndarray:
+        """Add this step's noise row, round, saturate, apply faults; return a new array."""
+        q = np.add(frame, z, out=self._qbuf)
         if self._faulty:
-            frame = self._apply_noise_burst(frame, t1_us)
-        q = np.rint(frame)
+            q = self._apply_noise_burst(q, t1_us)
+        np.rint(q, out=q)
         np.minimum(q, COUNT_MAX, out=q)
         np.maximum(q, COUNT_MIN, out=q)
         out = q.astype(self.spec.dtype)
