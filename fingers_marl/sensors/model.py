@@ -54,10 +54,13 @@ Temperature (heated skin losing heat to a cooler object)::
     Tac  = Tac0 + tac_counts_per_k HP(C; tac_highpass_tau) + noise     (rises on cooling)
 
 Counts are rounded, clipped to 0..4095 (saturation) and stored as ``spec.dtype``. Rest values
-(Pdc0, Pac0, E0_i, Tdc0, Tac0), rest noise levels and the time since power-on are drawn per
-sensor from the real ranges (:data:`fingers_marl.sensors.specs.REST_STATISTICS`). Channels are
-sampled at their own rates (``spec.*_rate_hz``) and hold their last sample in between; the
-internal states update every physics step. Every random draw comes from the generator given at
+(Pdc0, Pac0, E0_i, Tdc0, Tac0), rest noise levels (electrode noise scattered per electrode around
+a per-sensor median) and the time since power-on are drawn per sensor from the real ranges
+(:data:`fingers_marl.sensors.specs.REST_STATISTICS`). Channels are sampled at their own rates
+(``spec.*_rate_hz``; Pdc and the electrodes tick with the frame on both devices, Tdc/Tac at 100
+or 200 Hz) and hold their last sample in between; the internal states update every physics
+step. Rest noise is white except Pac's, whose successive samples are correlated as measured.
+Every random draw comes from the generator given at
 construction (faults from a child spawned from it, so switching a fault on does not change the
 sensor noise). A still press (constant F, no sliding, u small) gives rest noise only on Pac
 once the 10 Hz high-pass transient has decayed (about 50 ms).
@@ -288,6 +291,8 @@ class BioTacArray:
         self._gauss = np.empty((0, n, spec.frame_len))
         self._gauss_temp = np.empty((0, n, 2))
         self._qbuf = np.empty((n, spec.frame_len))
+        self._count_max = np.full((n, spec.frame_len), float(COUNT_MAX))
+        self._count_min = np.full((n, spec.frame_len), float(COUNT_MIN))
         self._unif = np.empty((0, n))
         self._block_ptr = 0
         self._coeff_cache: dict[int, tuple] = {}
@@ -614,8 +619,8 @@ class BioTacArray:
         if self._faulty:
             q = self._apply_noise_burst(q, t1_us)
         np.rint(q, out=q)
-        np.minimum(q, COUNT_MAX, out=q)
-        np.maximum(q, COUNT_MIN, out=q)
+        np.minimum(q, self._count_max, out=q)
+        np.maximum(q, self._count_min, out=q)
         out = q.astype(self.spec.dtype)
         if self._faulty:
             out = self._apply_faults(out)
