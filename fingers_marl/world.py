@@ -48,6 +48,9 @@ class PhysicsSettings:
     #: every torque limit, so it never limits a real press)
     max_setpoint_lead_rad: float = 0.1
     #: position-servo gain of PyBullet's motor (assumption, tuned with the compliant tips)
+    #: damping of the tip-velocity to joint-velocity map (assumption: about a tenth of a finger
+    #: link, so joints stay finite at stretched poses)
+    tip_velocity_damping_m: float = 0.01
     servo_position_gain: float = 0.3
     servo_velocity_gain: float = 1.0
 
@@ -426,6 +429,13 @@ class World:
             linear[:, column] += np.cross(axis, tip - np.asarray(state[4]))
             angular[:, column] += axis
         return linear, angular
+
+    def tip_velocity_to_joints(self, finger: str, tip_velocity_mps: np.ndarray) -> np.ndarray:
+        """Joint velocities of ``finger`` that move its tip at ``tip_velocity_mps`` (world frame),
+        by damped least squares, so that near a singular pose the joints slow down instead of racing."""
+        linear, _ = self.tip_jacobian(finger)
+        damping = self.settings.tip_velocity_damping_m ** 2
+        return linear.T @ np.linalg.solve(linear @ linear.T + damping * np.eye(3), tip_velocity_mps)
 
     def hand_base_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """World position and xyzw orientation of the hand's (fixed) base."""

@@ -109,8 +109,8 @@ FIXTURES: dict[str, FixtureSpec] = {
         source="assumption: a 30 x 30 cm wooden board, 2 cm thick; the single-finger pin task of the paper",
     ),
     "support_plate": FixtureSpec(
-        "support_plate", (0.005, 0.06, 0.06), lateral_friction=0.5, material="wood",
-        source="paper, Fig. data collection: 'an object is fixed by two wooden plates'; 12 x 12 cm, "
-        "1 cm thick is an assumption",
+        "support_plate", (0.005, 0.02, 0.02), lateral_friction=0.5, material="wood",
+        source="paper, Fig. data collection: 'an object is fixed by two wooden plates'; 4 x 4 cm, "
+        "1 cm thick is an assumption, small enough to stay clear of the surveying fingers",
     ),
 }

@@ -1,0 +1,288 @@
+"""The paper's tactile data collection (Tactile Training Data), in simulation.
+
+Protocol, per trial (every number a field of :class:`CollectionProtocol`, the paper's values the
+defaults):
+
+1. the object is fixed between two support plates in the hand's workspace;
+2. the three surveying fingers start just off the object; their sensors rest, and the grounding
+   baselines are taken from those rest frames;
+3. each finger flexes until it touches the object and a PID on its grounded Pdc brings it to the
+   target pressure P* in {20, 50, 80} grounded counts;
+4. the three fingers survey the surface at once: segments of random direction (in the contact's
+   tangent plane) and random speed, including pauses, while the PID keeps the pressure;
+5. the fingers lift off, so the trial also holds frames without contact.
+
+Three trials per P* per training object (ball, box): 18 trials, 54 single-finger trials per hand.
+Each finger of a trial becomes one :class:`~fingers_marl.evaluation.datasets.Trial`: raw counts,
+its grounding baseline, automatic labels, the simulator's true slip and the fingertip position. A trial
+is on disk as soon as it is finished, so an interrupted run keeps every finished trial and
+``resume=True`` goes on from there.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from fingers_marl.errors import FingersMarlError, check_choice
+from fingers_marl.evaluation.datasets import DatasetReader, DatasetWriter, Trial, TrialMeta
+from fingers_marl.evaluation.labels import LabelConfig, automatic_labels
+from fingers_marl.scenes.geometry import quaternion_from_matrix
+from fingers_marl.scenes.grasps import GRASP_BASE_ORIENTATION, GRASP_BASE_POSITION_M, GRASPS, plan_grasp
+from fingers_marl.scenes.hands import get_hand_spec
+from fingers_marl.scenes.objects import FIXTURES, get_object_spec
+from fingers_marl.sensors import BioTacArray, Grounding, get_sensor_spec
+from fingers_marl.world import World
+
+
+@dataclass(frozen=True)
+class CollectionProtocol:
+    """The collection protocol; the defaults are the paper's (Tactile Training Data)."""
+
+    pressures_counts: tuple[float, ...] = (20.0, 50.0, 80.0)  # paper: P* = [20, 50, 80]
+    trials_per_pressure: int = 3  # paper: "three trials are done for each value of P*"
+    objects: tuple[str, ...] = ("ball", "box")  # paper: only ball and box are used for training
+    n_fingers: int = 3  # paper: "three fingers simultaneously"
+    rest_s: float = 0.2  # assumption: frames at rest for the grounding baselines
+    approach_speed_mps: float = 0.005  # assumption: flexion toward the object, 5 mm/s
+    #: assumption, tuned for a loop time constant of about 0.1 s: Pdc rises about 5e5 counts per m of
+    #: press (1e4 N/m tip, some 50 counts per N), so kp = 1 / (5e5 x 0.1 s); (kp, ki, kd) in m/s per count,
+    #: per count s, per count/s
+    pid_gains: tuple[float, float, float] = (2e-5, 5e-5, 0.0)
+    pressure_tolerance_counts: float = 4.0  # assumption: "target pressure reached" within 4 counts...
+    settle_s: float = 0.1  # ...for 100 ms
+    press_timeout_s: float = 3.0
+    survey_s: float = 3.0  # assumption: the paper does not give the survey's duration
+    segment_s: tuple[float, float] = (0.15, 0.6)  # assumption: random duration of one survey motion
+    survey_speed_mps: tuple[float, float] = (0.0, 0.02)  # assumption: random speed, 0..20 mm/s
+    pause_probability: float = 0.25  # assumption: a segment stands still (contact, no slip)
+    lift_s: float = 0.3  # the fingers lift off at the end: frames without contact
+    lift_speed_mps: float = 0.01
+
+    def __post_init__(self) -> None:
+        for name in ("trials_per_pressure", "n_fingers"):
+            if int(getattr(self, name)) < 1:
+                raise FingersMarlError(f"{name}={getattr(self, name)!r} is not allowed; it must be >= 1")
+        for name in ("rest_s", "approach_speed_mps", "settle_s", "press_timeout_s", "survey_s", "lift_s"):
+            if not getattr(self, name) > 0:
+                raise FingersMarlError(f"{name}={getattr(self, name)!r} is not allowed; it must be > 0")
+        if not self.pressures_counts or min(self.pressures_counts) <= 0:
+            raise FingersMarlError(f"pressures_counts={self.pressures_counts!r}: give one or more values > 0")
+        for name in self.objects:
+            get_object_spec(name)
+
+    def quick(self) -> CollectionProtocol:
+        """A run of a few minutes: one trial per pressure, a short survey."""
+        return replace(self, trials_per_pressure=1, survey_s=0.6, rest_s=0.1)
+
+    @property
+    def n_trials(self) -> int:
+        return len(self.objects) * len(self.pressures_counts) * self.trials_per_pressure
+
+
+@dataclass(frozen=True)
+class TrialPlan:
+    """One multi-finger trial of the protocol."""
+
+    hand: str
+    object_name: str
+    pressure_counts: float
+    repeat: int
+    seed: int
+
+    @property
+    def trial_id(self) -> str:
+        return f"{self.hand}-{self.object_name}-p{self.pressure_counts:g}-r{self.repeat}"
+
+
+def trial_plans(hand: str, protocol: CollectionProtocol, seed: int) -> list[TrialPlan]:
+    """Every trial of the protocol for ``hand``, each with its own seed drawn from ``seed``."""
+    seeds = np.random.SeedSequence(seed).generate_state(protocol.n_trials)
+    plans = []
+    k = 0
+    for object_name in protocol.objects:
+        for pressure in protocol.pressures_counts:
+            for repeat in range(protocol.trials_per_pressure):
+                plans.append(TrialPlan(hand, object_name, float(pressure), repeat, int(seeds[k])))
+                k += 1
+    return plans
+
+
+def collect(hand: str, out_path: str | Path, *, protocol: CollectionProtocol | None = None, seed: int = 0,
+            resume: bool = True, progress: bool = True) -> Path:
+    """Run the protocol for ``hand`` into one HDF5 file; finished trials survive an interruption."""
+    from tqdm import tqdm
+
+    protocol = protocol or CollectionProtocol()
+    spec = get_hand_spec(hand)
+    check_choice("hand (data collection uses a hand with a grasp table)", hand, GRASPS)
+    sensor = spec.fingers[0].tip.sensor
+    out_path = Path(out_path)
+    done = set()
+    if resume and out_path.exists():
+        with DatasetReader(out_path) as reader:
+            done = {reader.meta(name).trial_id.rsplit("/", 1)[0] for name in reader.trial_names}
+    plans = [plan for plan in trial_plans(hand, protocol, seed) if plan.trial_id not in done]
+    mode = "a" if resume and out_path.exists() else "w"
+    with DatasetWriter(out_path, hand=hand, sensor=sensor, mode=mode) as writer:
+        for plan in tqdm(plans, desc=f"collect {hand}", unit="trial", disable=not progress):
+            # Simulate first, then write the fingers back to back: a trial is on disk whole or not at all
+            # but for a window of milliseconds.
+            for trial in list(run_trial(plan, protocol)):
+                writer.append(trial)
+    return out_path
+
+
+def run_trial(plan: TrialPlan, protocol: CollectionProtocol) -> Iterator[Trial]:
+    """Simulate one multi-finger trial; yields one Trial per finger."""
+    spec = get_hand_spec(plan.hand)
+    sensor_spec = get_sensor_spec(spec.fingers[0].tip.sensor)
+    fingers = GRASPS[plan.hand][protocol.n_fingers].fingers
+    grasp = plan_grasp(plan.hand, fingers, plan.object_name)
+    rng = np.random.default_rng(plan.seed)
+    with World() as world:
+        hand = world.add_hand(spec, GRASP_BASE_POSITION_M, GRASP_BASE_ORIENTATION)
+        world.set_joint_positions(grasp.joint_positions_rad)
+        object_spec = get_object_spec(plan.object_name)
+        world.add_object(object_spec, tuple(grasp.object_position_m), grasp.object_orientation_xyzw,
+                         mass_kg=0.0)  # fixed in the workspace
+        _add_support_plates(world, object_spec, grasp.object_position_m, grasp.object_orientation_xyzw)
+        rows = [spec.finger_names.index(f) for f in fingers]
+        sensors = BioTacArray(sensor_spec, len(fingers), rng, material=plan.object_name)
+        recorder = _Recorder(world, sensors, rows)
+        steps_per_frame = round(sensor_spec.frame_period_us / (world.settings.dt_s * 1e6))
+        pdc = sensor_spec.channel_slices["pdc"].start
+        frame_s = steps_per_frame * world.settings.dt_s
+
+        # 2. rest: baselines from frames that touch nothing
+        for _ in range(max(1, round(protocol.rest_s / frame_s))):
+            recorder.frame(np.zeros(len(hand.actuated_joint_indices)), steps_per_frame)
+        grounding = Grounding.fit(sensor_spec, np.asarray(recorder.frames))
+        approach = np.array([grasp.approach_directions[f] for f in fingers])
+        pid = _PressurePid(protocol, len(fingers), frame_s)
+
+        touched = np.zeros(len(fingers), dtype=bool)
+
+        def command(tangential_mps: np.ndarray) -> np.ndarray:
+            """Flex at the approach speed until first contact, then hold P* by PID."""
+            grounded = grounding.apply(recorder.frames[-1])[:, pdc]
+            touched[:] |= grounded > LabelConfig().contact_threshold_counts
+            normal_speed = np.where(touched, pid.update(plan.pressure_counts - grounded),
+                                    protocol.approach_speed_mps)
+            return _joint_velocities(world, fingers, approach * normal_speed[:, None] + tangential_mps)
+
+        # 3. flex to contact and to the target pressure
+        still = np.zeros((len(fingers), 3))
+        settled, limit = 0, round(protocol.press_timeout_s / frame_s)
+        for _ in range(limit):
+            recorder.frame(command(still), steps_per_frame)
+            error = plan.pressure_counts - grounding.apply(recorder.frames[-1])[:, pdc]
+            settled = settled + 1 if np.all(np.abs(error) < protocol.pressure_tolerance_counts) else 0
+            if settled * frame_s >= protocol.settle_s:
+                break
+        # 4. survey: random segments in each contact's tangent plane
+        velocity = still.copy()
+        remaining = np.zeros(len(fingers))
+        for _ in range(round(protocol.survey_s / frame_s)):
+            for i in range(len(fingers)):
+                if remaining[i] <= 0:
+                    velocity[i] = _random_tangent_velocity(rng, approach[i], protocol)
+                    remaining[i] = rng.uniform(*protocol.segment_s)
+            remaining -= frame_s
+            recorder.frame(command(velocity), steps_per_frame)
+        # 5. lift off
+        lift = _joint_velocities(world, fingers, -approach * protocol.lift_speed_mps)
+        for _ in range(round(protocol.lift_s / frame_s)):
+            recorder.frame(lift, steps_per_frame)
+
+    counts = np.asarray(recorder.frames)  # (T, n_fingers, frame_len)
+    positions = np.asarray(recorder.positions)
+    true_slip = np.asarray(recorder.slipped, dtype=np.int8)
+    baselines = grounding.baseline_counts
+    grounded_pdc = grounding.apply(counts)[:, :, pdc]
+    for i, finger in enumerate(fingers):
+        labels = automatic_labels(grounded_pdc[:, i], positions[:, i], frame_s, LabelConfig())
+        meta = TrialMeta(hand=plan.hand, sensor=sensor_spec.name, finger=finger, object_name=plan.object_name,
+                         p_target_counts=plan.pressure_counts, seed=plan.seed,
+                         frame_rate_hz=int(sensor_spec.frame_rate_hz), source="sim",
+                         trial_id=f"{plan.trial_id}/{finger}")
+        yield Trial(meta=meta, counts=counts[:, i].astype(np.int16), baseline_counts=baselines[i],
+                    labels=labels, true_slip=true_slip[:, i], fingertip_pos_m=positions[:, i])
+
+
+class _Recorder:
+    """Steps the world one sensor frame at a time and keeps what the trial records."""
+
+    def __init__(self, world: World, sensors: BioTacArray, rows: list[int]) -> None:
+        self.world, self.sensors, self.rows = world, sensors, rows
+        self.frames: list[np.ndarray] = []
+        self.positions: list[np.ndarray] = []
+        self.slipped: list[np.ndarray] = []
+
+    def frame(self, joint_velocities: np.ndarray, steps: int) -> None:
+        self.world.command_joint_velocities(joint_velocities)
+        slipped = np.zeros(len(self.rows), dtype=bool)
+        frame = None
+        for _ in range(steps):
+            contact = self.world.step().select(self.rows)
+            slipped |= contact.slip
+            frame = self.sensors.step(contact, self.world.settings.dt_s)
+        if frame is None:
+            raise FingersMarlError("the sensor delivered no frame in one frame period")
+        self.frames.append(frame)
+        self.positions.append(self.world.tip_poses()[0][self.rows])
+        self.slipped.append(slipped)
+
+
+class _PressurePid:
+    """Per-finger PID from grounded-Pdc error (counts) to a speed along the approach (m/s)."""
+
+    def __init__(self, protocol: CollectionProtocol, n: int, dt_s: float) -> None:
+        self.kp, self.ki, self.kd = protocol.pid_gains
+        self.limit = protocol.approach_speed_mps
+        self.dt = dt_s
+        self.integral = np.zeros(n)
+        self.previous = np.zeros(n)
+
+    def update(self, error_counts: np.ndarray) -> np.ndarray:
+        self.integral = np.clip(self.integral + error_counts * self.dt, -self.limit / max(self.ki, 1e-12),
+                                self.limit / max(self.ki, 1e-12))
+        derivative = (error_counts - self.previous) / self.dt
+        self.previous = error_counts
+        speed = self.kp * error_counts + self.ki * self.integral + self.kd * derivative
+        return np.clip(speed, -self.limit, self.limit)
+
+
+def _random_tangent_velocity(rng: np.random.Generator, approach: np.ndarray,
+                             protocol: CollectionProtocol) -> np.ndarray:
+    if rng.random() < protocol.pause_probability:
+        return np.zeros(3)
+    direction = rng.standard_normal(3)
+    direction -= (direction @ approach) * approach
+    direction /= np.linalg.norm(direction)
+    return direction * rng.uniform(*protocol.survey_speed_mps)
+
+
+def _joint_velocities(world: World, fingers: tuple[str, ...], tip_velocities_mps: np.ndarray) -> np.ndarray:
+    hand = world.hand
+    qdot = np.zeros(len(hand.actuated_joint_indices))
+    for finger, velocity in zip(fingers, tip_velocities_mps, strict=True):
+        qdot[hand.finger_slice(finger)] = world.tip_velocity_to_joints(finger, velocity)
+    return qdot
+
+
+def _add_support_plates(world: World, object_spec, centre_m: np.ndarray, orientation_xyzw) -> None:
+    """Two plates against the object's ends along its own z axis, where the fingers do not touch."""
+    import pybullet as p
+
+    plate = FIXTURES["support_plate"]
+    rotation = np.reshape(p.getMatrixFromQuaternion(orientation_xyzw), (3, 3))
+    z_axis = rotation[:, 2]
+    # The plate's thin side (its x) along the object's z axis.
+    plate_rotation = np.column_stack((z_axis, rotation[:, 0], rotation[:, 1]))
+    for side in (-1.0, 1.0):
+        position = centre_m + side * z_axis * (object_spec.half_height_m + plate.half_extents_m[0])
+        world.add_fixture(plate, tuple(position), quaternion_from_matrix(plate_rotation))
