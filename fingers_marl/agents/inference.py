@@ -1,0 +1,170 @@
+"""The control loop's slip decision: one frame in, one label out, within a 1 kHz budget.
+
+scikit-learn's ``predict`` on one sample costs milliseconds (FACTS.md section 7: 2.4 ms for a
+50-tree forest, the whole 1 kHz budget); the same forest through onnxruntime with one thread takes
+about 11 us median. So the feature window is updated in place (``IncrementalFeatures``) and the
+classifier runs as an ONNX graph (skl2onnx) in a single-threaded, sequential session.
+
+Labels equal scikit-learn's: features are multiples of 1/16 count, exact in float32, so the float32
+tree ensemble takes the same branches; linear models run in double precision.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import inspect
+import warnings
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+
+from fingers_marl.agents.predictors import SklearnSlipClassifier, SlipClassifier, SlipPredictor, SpectralBaseline
+from fingers_marl.errors import FingersMarlError, check_choice
+
+BACKENDS: tuple[str, ...] = ("onnx", "sklearn", "auto")
+#: estimators whose ONNX graph runs in double precision (their arithmetic is not exact in float32)
+_DOUBLE_PRECISION = ("logistic_regression",)
+
+
+@contextlib.contextmanager
+def _hist_gradient_boosting_fix() -> Iterator[None]:
+    """skl2onnx 1.20 passes numpy ints and a Python bool into ONNX int attributes for
+    HistGradientBoosting trees (rejected by recent protobuf); cast them while converting."""
+    try:
+        import skl2onnx.common.tree_ensemble as te
+    except ImportError:
+        yield
+        return
+    original = te.add_node
+    sig = inspect.signature(original)
+    int_args = ("tree_id", "node_id", "feature_id", "true_child_id", "false_child_id",
+                "nodes_missing_value_tracks_true")
+
+    def add_node(*args: Any, **kwargs: Any) -> Any:
+        bound = sig.bind(*args, **kwargs)
+        for key in int_args:
+            if key in bound.arguments:
+                bound.arguments[key] = int(bound.arguments[key])
+        return original(*bound.args, **bound.kwargs)
+
+    te.add_node = add_node
+    try:
+        yield
+    finally:
+        te.add_node = original
+
+
+def classifier_to_onnx(classifier: SlipClassifier, n_features: int) -> bytes:
+    """Convert a fitted scikit-learn classifier to ONNX bytes, or raise a FingersMarlError saying why."""
+    if not isinstance(classifier, SklearnSlipClassifier):
+        raise FingersMarlError(
+            f"classifier {classifier.name!r} ({type(classifier).__name__}) has no ONNX conversion; "
+            "use backend='sklearn' (or the classifier's own predict_one)"
+        )
+    try:
+        from skl2onnx import to_onnx
+        from skl2onnx.common.data_types import DoubleTensorType, FloatTensorType
+    except ImportError as e:
+        raise FingersMarlError(f"skl2onnx is not installed ({e}); use backend='sklearn'") from e
+    est = classifier.estimator
+    tensor = DoubleTensorType if classifier.name in _DOUBLE_PRECISION else FloatTensorType
+    final = est.steps[-1][1] if hasattr(est, "steps") else est
+    try:
+        with _hist_gradient_boosting_fix(), warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            onx = to_onnx(
+                est,
+                initial_types=[("features", tensor([None, int(n_features)]))],
+                options={id(final): {"zipmap": False}},
+                target_opset={"": 17, "ai.onnx.ml": 3},
+            )
+    except Exception as e:  # skl2onnx raises many types for unsupported models
+        raise FingersMarlError(
+            f"classifier {classifier.name!r} ({type(final).__name__}) cannot be converted to ONNX "
+            f"({type(e).__name__}: {str(e)[:300]}); use backend='sklearn'"
+        ) from e
+    return onx.SerializeToString()
+
+
+def session_options() -> Any:
+    """onnxruntime options for single-sample latency: one thread, sequential, fully optimised."""
+    import onnxruntime as ort
+
+    so = ort.SessionOptions()
+    so.intra_op_num_threads = 1
+    so.inter_op_num_threads = 1
+    so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    so.add_session_config_entry("session.intra_op.allow_spinning", "0")
+    so.log_severity_level = 3
+    return so
+
+
+class OnnxClassifier:
+    """An ONNX session that labels one feature vector at a time into preallocated input."""
+
+    def __init__(self, onnx_bytes: bytes, n_features: int) -> None:
+        import onnxruntime as ort
+
+        self.session = ort.InferenceSession(onnx_bytes, session_options(), providers=["CPUExecutionProvider"])
+        inp = self.session.get_inputs()[0]
+        dtype = np.float64 if inp.type == "tensor(double)" else np.float32
+        self._x = np.zeros((1, int(n_features)), dtype=dtype)
+        self._feed = {inp.name: self._x}
+        self._outputs = [self.session.get_outputs()[0].name]  # the label only
+
+    def predict_one(self, feature_vector: np.ndarray) -> int:
+        np.copyto(self._x[0], feature_vector, casting="same_kind")
+        return int(self.session.run(self._outputs, self._feed)[0][0])
+
+    def predict(self, features: np.ndarray) -> np.ndarray:
+        x = np.ascontiguousarray(features, dtype=self._x.dtype)
+        return np.asarray(self.session.run(self._outputs, {next(iter(self._feed)): x})[0], dtype=np.int64)
+
+
+class FastSlipInference:
+    """One finger's slip decision per frame: ``step(frame_counts) -> label`` (0, 1, 2).
+
+    ``baseline_counts`` is this finger's own rest frame (grounding). ``backend``: "onnx" (fast,
+    raises if the classifier cannot be converted), "sklearn" (reference, slow), "auto" (ONNX, else
+    scikit-learn with a warning). The spectral baseline always runs its own allocation-free rule.
+    """
+
+    def __init__(self, predictor: SlipPredictor, baseline_counts: np.ndarray, *, backend: str = "onnx") -> None:
+        check_choice("backend", backend, BACKENDS)
+        self.predictor = predictor
+        self.extractor = predictor.extractor()
+        self.features = self.extractor.incremental(baseline_counts)
+        self._classify: Any
+        clf = predictor.classifier
+        if isinstance(clf, SpectralBaseline):
+            self.backend = "native"
+            self._classify = clf.predict_one
+            return
+        if backend in ("onnx", "auto"):
+            try:
+                self._onnx = OnnxClassifier(predictor.onnx_bytes(), self.extractor.dim)
+                self.backend = "onnx"
+                self._classify = self._onnx.predict_one
+                return
+            except FingersMarlError as e:
+                if backend == "onnx":
+                    raise
+                warnings.warn(f"falling back to scikit-learn predict (slow): {e}", stacklevel=2)
+        self.backend = "sklearn"
+        self._x = np.zeros((1, self.extractor.dim), dtype=np.float32)
+
+        def sk(v: np.ndarray) -> int:
+            np.copyto(self._x[0], v, casting="same_kind")
+            return int(clf.predict(self._x)[0])
+
+        self._classify = sk
+
+    def step(self, frame_counts: np.ndarray) -> int:
+        """Push one raw frame; returns the label predicted for tau_f frames ahead."""
+        return self._classify(self.features.update(frame_counts))
+
+    def reset(self) -> None:
+        """Start a new episode: the feature window forgets its history."""
+        self.features.reset()

@@ -1,0 +1,416 @@
+"""Train and evaluate slip predictors on objects never seen in training, per prediction horizon.
+
+Protocol (paper, Tactile Training Data; FACTS.md section 3): train on the training objects (ball,
+box) and test on held-out objects: leave-one-object-out over the training objects ("loo:<obj>"),
+and all training objects against each test-only object (can, cup: "test:<obj>"). Every
+(classifier, feature set, tau_H) is scored per tau_f in {0, 1, 2, 5, 10} frames by per-class
+precision / recall / F1, macro-F1 and slip average precision, per fold and pooled over all
+held-out folds ("held_out"). Outputs in ``out_dir``: predictor_results.csv, predictor_results.md,
+macro_f1_vs_tau_f_<sensor>.png, summary.json.
+
+Selection is honest: "the best learned predictor" of a sensor is the (classifier, features, tau_H)
+with the highest mean macro-F1 over tau_f on the leave-one-object-out folds (training objects
+only); its held-out figures are the ones reported.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from collections import defaultdict
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from fingers_marl.agents.features import FeatureConfig, FeatureExtractor, resolve_spec, shift_for_horizon
+from fingers_marl.agents.predictors import SlipPredictor, make_classifier, train_slip_predictor
+from fingers_marl.errors import FingersMarlError, check_choice
+from fingers_marl.evaluation.datasets import DatasetReader, Trial, iter_trials
+from fingers_marl.evaluation.labels import LABEL_NAMES, SLIP, label_agreement
+
+#: the paper's horizons (issue 5), frames
+TAU_F_FRAMES: tuple[int, ...] = (0, 1, 2, 5, 10)
+#: paper, Tactile Training Data: ball and box train, tuna can and plastic cup only test
+TRAIN_OBJECTS: tuple[str, ...] = ("ball", "box")
+TEST_OBJECTS: tuple[str, ...] = ("can", "cup")
+LEARNED_CLASSIFIERS: tuple[str, ...] = ("random_forest", "gradient_boosting", "logistic_regression")
+
+
+def default_feature_sets(sensor: str) -> tuple[FeatureConfig, ...]:
+    """Feature sets per sensor: the paper's raw+delta, windows of several tau_H, and the Pac band.
+
+    The Pac band window spans about 50 ms on both sensors (BioTac 5 frames of 10 ms, SP 50 of 1 ms)
+    so 30..200 Hz is resolved (20 Hz bins); windows of raw deltas grow with tau_H * frame length.
+    """
+    name = str(resolve_spec(sensor).name)
+    if name == "biotac":
+        return (FeatureConfig("raw_delta"), FeatureConfig("window", 3), FeatureConfig("window", 5),
+                FeatureConfig("pac_band", 5))
+    return (FeatureConfig("raw_delta"), FeatureConfig("window", 5), FeatureConfig("window", 10),
+            FeatureConfig("pac_band", 50))
+
+
+def _default_params() -> dict[str, dict[str, Any]]:
+    # fewer trees than the lab's 200 (FACTS.md section 3) to keep the grid affordable on 2 cores
+    return {"random_forest": {"n_estimators": 100}, "gradient_boosting": {"max_iter": 100}}
+
+
+@dataclass(frozen=True)
+class EvaluationConfig:
+    """The grid and its budget. ``feature_sets=None`` uses ``default_feature_sets`` per sensor."""
+
+    tau_f_frames: tuple[int, ...] = TAU_F_FRAMES
+    classifiers: tuple[str, ...] = (*LEARNED_CLASSIFIERS, "spectral")
+    feature_sets: tuple[FeatureConfig, ...] | None = None
+    classifier_params: dict[str, dict[str, Any]] = field(default_factory=_default_params)
+    train_objects: tuple[str, ...] = TRAIN_OBJECTS
+    test_objects: tuple[str, ...] = TEST_OBJECTS
+    max_rows_per_trial: int = 4000  # evenly strided frames kept per trial (bounds memory at 1 kHz)
+    max_train_rows: int = 60000  # random rows per fit (seeded)
+    seed: int = 0
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        for c in self.classifiers:
+            check_choice("classifiers", c, (*LEARNED_CLASSIFIERS, "spectral"))
+        for t in self.tau_f_frames:
+            if int(t) != t or t < 0:
+                raise FingersMarlError(f"tau_f_frames contains {t!r}; horizons are integers >= 0")
+        if not self.train_objects:
+            raise FingersMarlError("train_objects is empty; at least one training object is needed")
+
+    @staticmethod
+    def quick() -> EvaluationConfig:
+        """A few minutes instead of an hour: small models, fewer rows, fewer feature sets."""
+        return EvaluationConfig(
+            classifier_params={"random_forest": {"n_estimators": 30}, "gradient_boosting": {"max_iter": 40}},
+            max_rows_per_trial=1500,
+            max_train_rows=15000,
+        )
+
+    def feature_sets_for(self, sensor: str) -> tuple[FeatureConfig, ...]:
+        return self.feature_sets if self.feature_sets is not None else default_feature_sets(sensor)
+
+
+@dataclass(frozen=True)
+class Scores:
+    """Classification scores of one (fold, config, tau_f)."""
+
+    n: int
+    precision: tuple[float, float, float]
+    recall: tuple[float, float, float]
+    f1: tuple[float, float, float]
+    macro_f1: float
+    slip_average_precision: float
+
+
+def score(y_true: np.ndarray, y_pred: np.ndarray, slip_score: np.ndarray | None = None) -> Scores:
+    """Per-class precision / recall / F1 (classes 0, 1, 2), macro-F1 over the classes present, slip AP."""
+    from sklearn.metrics import average_precision_score, precision_recall_fscore_support
+
+    labels = [0, 1, 2]
+    p, r, f, support = precision_recall_fscore_support(y_true, y_pred, labels=labels, zero_division=0)
+    present = (support > 0) | (np.bincount(np.asarray(y_pred, dtype=int), minlength=3)[:3] > 0)
+    macro = float(np.mean(f[present])) if present.any() else float("nan")
+    ap = float("nan")
+    if slip_score is not None and np.any(y_true == SLIP):
+        ap = float(average_precision_score(y_true == SLIP, slip_score))
+    return Scores(int(len(y_true)), tuple(map(float, p)), tuple(map(float, r)), tuple(map(float, f)), macro, ap)
+
+
+@dataclass
+class _SensorData:
+    sensor: str
+    trials: dict[str, list[Trial]]  # object -> trials
+
+
+def _load(paths: Sequence[str | Path]) -> dict[str, _SensorData]:
+    out: dict[str, _SensorData] = {}
+    for path in paths:
+        with DatasetReader(path) as reader:
+            data = out.setdefault(reader.sensor, _SensorData(reader.sensor, defaultdict(list)))
+            for trial in reader.iter_trials():
+                data.trials[trial.meta.object_name].append(trial)
+    if not out:
+        raise FingersMarlError(f"dataset_paths={list(map(str, paths))!r} hold no trials")
+    return out
+
+
+def _folds(objects: Iterable[str], config: EvaluationConfig) -> list[tuple[str, tuple[str, ...], tuple[str, ...]]]:
+    """(fold name, train objects, test objects); test-only objects share one fit on all train objects."""
+    have = set(objects)
+    train = tuple(o for o in config.train_objects if o in have)
+    if not train:
+        raise FingersMarlError(
+            f"none of train_objects={list(config.train_objects)} is in the data (objects: {sorted(have)})"
+        )
+    folds = []
+    if len(train) > 1:
+        for o in train:
+            folds.append((f"loo:{o}", tuple(t for t in train if t != o), (o,)))
+    tests = tuple(o for o in config.test_objects if o in have)
+    if tests:
+        folds.append(("test", train, tests))
+    if not folds:
+        raise FingersMarlError("no held-out object: need two training objects or a test-only object in the data")
+    return folds
+
+
+def _stride(n: int, max_rows: int) -> np.ndarray:
+    if n <= max_rows:
+        return np.arange(n)
+    return np.unique(np.linspace(0, n - 1, max_rows).astype(int))
+
+
+@dataclass
+class EvaluationResult:
+    """Everything evaluated: rows of the results table, the summary, the label agreement."""
+
+    rows: list[dict[str, Any]]
+    summary: dict[str, dict[str, Any]]
+    selected: dict[str, dict[str, Any]]
+    label_agreement: dict[str, dict[str, Any]]
+    out_dir: Path
+
+
+def evaluate_predictors(
+    dataset_paths: Sequence[str | Path],
+    out_dir: str | Path,
+    config: EvaluationConfig = EvaluationConfig(),
+) -> EvaluationResult:
+    """Run the grid on every sensor found in the files; write table, plots and summary to ``out_dir``."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    data = _load(dataset_paths)
+    rows: list[dict[str, Any]] = []
+    agreement: dict[str, dict[str, Any]] = {}
+    for sensor, sd in data.items():
+        agreement[sensor] = _agreement(sd)
+        rows += _evaluate_sensor(sd, config)
+    summary, selected = {}, {}
+    for sensor in data:
+        summary[sensor], selected[sensor] = summarise(rows, sensor)
+    _write_table(rows, out_dir)
+    for sensor in data:
+        plot_macro_f1(rows, sensor, selected[sensor], out_dir / f"macro_f1_vs_tau_f_{sensor}.png")
+    (out_dir / "summary.json").write_text(
+        json.dumps({"summary": summary, "selected": selected, "label_agreement": agreement}, indent=2, default=str)
+    )
+    return EvaluationResult(rows, summary, selected, agreement, out_dir)
+
+
+def _agreement(sd: _SensorData) -> dict[str, Any]:
+    """Automatic SLIP label against true slip, pooled per hand over all trials with a known truth."""
+    by_hand: dict[str, list[Trial]] = defaultdict(list)
+    for trials in sd.trials.values():
+        for t in trials:
+            by_hand[t.meta.hand].append(t)
+    return {
+        hand: label_agreement(np.concatenate([t.labels for t in ts]), np.concatenate([t.true_slip for t in ts])).to_dict()
+        for hand, ts in by_hand.items()
+    }
+
+
+def _evaluate_sensor(sd: _SensorData, config: EvaluationConfig) -> list[dict[str, Any]]:
+    folds = _folds(sd.trials, config)
+    feature_sets = config.feature_sets_for(sd.sensor)
+    jobs = []
+    for fs in feature_sets:
+        for clf in config.classifiers:
+            if clf == "spectral" and fs.kind != "pac_band":
+                continue
+            jobs.append((fs, clf))
+    n_fits = len(jobs) * len(folds) * len(config.tau_f_frames)
+    rows: list[dict[str, Any]] = []
+    bar = tqdm(total=n_fits, desc=f"evaluate {sd.sensor}", disable=not config.progress, unit="fit")
+    for fs in feature_sets:
+        extractor = FeatureExtractor(sd.sensor, fs)
+        feats = {
+            obj: [(extractor.batch(t.counts, t.baseline_counts).astype(np.float32), t.labels) for t in trials]
+            for obj, trials in sd.trials.items()
+        }
+        for tau_f in config.tau_f_frames:
+            xy = {obj: _shifted(items, tau_f, config.max_rows_per_trial) for obj, items in feats.items()}
+            for clf in [c for f, c in jobs if f == fs]:
+                held: list[tuple[str, np.ndarray, np.ndarray, np.ndarray]] = []  # fold, truth, label, score
+                for fold, train_objs, test_objs in folds:
+                    x_tr = np.concatenate([xy[o][0] for o in train_objs])
+                    y_tr = np.concatenate([xy[o][1] for o in train_objs])
+                    if x_tr.shape[0] > config.max_train_rows:
+                        keep = np.random.default_rng(config.seed).choice(
+                            x_tr.shape[0], config.max_train_rows, replace=False
+                        )
+                        x_tr, y_tr = x_tr[keep], y_tr[keep]
+                    params = dict(config.classifier_params.get(clf, {}))
+                    if clf == "spectral":
+                        params |= {"pdc_column": extractor.column("pdc"), "band_column": extractor.band_column}
+                    model = make_classifier(clf, seed=config.seed, **params).fit(x_tr, y_tr)
+                    for obj in test_objs:
+                        x_te, y_te = xy[obj]
+                        pred = model.predict(x_te)
+                        slip_score = model.predict_proba(x_te)[:, SLIP]
+                        name = f"test:{obj}" if fold == "test" else fold
+                        rows.append(_row(sd.sensor, name, obj, clf, fs, tau_f, score(y_te, pred, slip_score),
+                                         x_tr.shape[0]))
+                        held.append((name, y_te, pred, slip_score))
+                    bar.update(1)
+                rows.append(_pooled(sd.sensor, "held_out", held, clf, fs, tau_f))
+                loo = [h for h in held if h[0].startswith("loo:")]
+                if loo:
+                    rows.append(_pooled(sd.sensor, "loo_pooled", loo, clf, fs, tau_f))
+    bar.close()
+    return rows
+
+
+def _pooled(sensor: str, fold: str, held: list[tuple[str, np.ndarray, np.ndarray, np.ndarray]], clf: str,
+            fs: FeatureConfig, tau_f: int) -> dict[str, Any]:
+    """Scores over the concatenation of several held-out folds' frames."""
+    sc = score(np.concatenate([h[1] for h in held]), np.concatenate([h[2] for h in held]),
+               np.concatenate([h[3] for h in held]))
+    objects = "+".join(h[0].split(":", 1)[1] for h in held)
+    return _row(sensor, fold, objects, clf, fs, tau_f, sc, -1)
+
+
+def _shifted(items: list[tuple[np.ndarray, np.ndarray]], tau_f: int, max_rows: int) -> tuple[np.ndarray, np.ndarray]:
+    xs, ys = [], []
+    for x, y in items:
+        xa, ya = shift_for_horizon(x, y, tau_f)
+        keep = _stride(xa.shape[0], max_rows)
+        xs.append(xa[keep])
+        ys.append(ya[keep].astype(np.int64))
+    return np.concatenate(xs), np.concatenate(ys)
+
+
+def _row(sensor: str, fold: str, objects: str, clf: str, fs: FeatureConfig, tau_f: int, s: Scores,
+         n_train: int) -> dict[str, Any]:
+    row: dict[str, Any] = {
+        "sensor": sensor, "fold": fold, "test_objects": objects, "classifier": clf, "features": fs.kind,
+        "tau_h": fs.tau_h, "tau_f": int(tau_f), "n_test": s.n, "n_train": n_train, "macro_f1": s.macro_f1,
+        "slip_ap": s.slip_average_precision,
+    }
+    for i, name in enumerate(LABEL_NAMES):
+        row[f"f1_{name}"] = s.f1[i]
+        row[f"precision_{name}"] = s.precision[i]
+        row[f"recall_{name}"] = s.recall[i]
+    return row
+
+
+def summarise(rows: list[dict[str, Any]], sensor: str) -> tuple[dict[str, Any], dict[str, Any]]:
+    """{"macro_f1_tau0", "slip_f1_tau10", "beats_spectral_all_horizons"} of a sensor, and the selection.
+
+    The best learned predictor is chosen on the leave-one-object-out folds (held-out if there are
+    none); it beats the spectral baseline at a horizon when its held-out macro-F1 is higher than the
+    best spectral configuration's.
+    """
+    mine = [r for r in rows if r["sensor"] == sensor]
+    learned = [r for r in mine if r["classifier"] != "spectral"]
+    if not learned:
+        raise FingersMarlError(f"no learned classifier was evaluated for sensor {sensor!r}")
+    select_fold = "loo_pooled" if any(r["fold"] == "loo_pooled" for r in learned) else "held_out"
+    by_cfg: dict[tuple[str, str, int], list[float]] = defaultdict(list)
+    for r in learned:
+        if r["fold"] == select_fold:
+            by_cfg[(r["classifier"], r["features"], r["tau_h"])].append(r["macro_f1"])
+    best = max(by_cfg, key=lambda k: float(np.nanmean(by_cfg[k])))
+    held = {r["tau_f"]: r for r in learned if r["fold"] == "held_out"
+            and (r["classifier"], r["features"], r["tau_h"]) == best}
+    spectral: dict[int, float] = {}
+    for r in mine:
+        if r["classifier"] == "spectral" and r["fold"] == "held_out":
+            spectral[r["tau_f"]] = max(spectral.get(r["tau_f"], -1.0), r["macro_f1"])
+    beats: bool | None = None
+    if spectral:
+        beats = all(held[t]["macro_f1"] > spectral[t] for t in held if t in spectral)
+    summary = {
+        "macro_f1_tau0": float(held[0]["macro_f1"]) if 0 in held else float("nan"),
+        "slip_f1_tau10": float(held[10]["f1_slip"]) if 10 in held else float("nan"),
+        "beats_spectral_all_horizons": beats,
+    }
+    selected = {"classifier": best[0], "features": best[1], "tau_h": best[2], "selected_on": select_fold,
+                "held_out_macro_f1": {t: held[t]["macro_f1"] for t in sorted(held)},
+                "spectral_macro_f1": {t: spectral[t] for t in sorted(spectral)}}
+    return summary, selected
+
+
+_TABLE_COLUMNS = ("sensor", "fold", "test_objects", "classifier", "features", "tau_h", "tau_f", "n_train", "n_test",
+                  "macro_f1", "f1_no_contact", "f1_contact", "f1_slip", "precision_slip", "recall_slip", "slip_ap",
+                  "precision_no_contact", "recall_no_contact", "precision_contact", "recall_contact")
+
+
+def _write_table(rows: list[dict[str, Any]], out_dir: Path) -> None:
+    with open(out_dir / "predictor_results.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(_TABLE_COLUMNS))
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: r[k] for k in _TABLE_COLUMNS})
+    cols = ("sensor", "classifier", "features", "tau_h", "tau_f", "macro_f1", "f1_slip", "precision_slip",
+            "recall_slip", "slip_ap", "n_test")
+    lines = ["Held-out objects (pooled over folds); full table in predictor_results.csv", "",
+             "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for r in rows:
+        if r["fold"] == "held_out":
+            lines.append("| " + " | ".join(f"{r[c]:.3f}" if isinstance(r[c], float) else str(r[c]) for c in cols) + " |")
+    (out_dir / "predictor_results.md").write_text("\n".join(lines) + "\n")
+
+
+def plot_macro_f1(rows: list[dict[str, Any]], sensor: str, selected: dict[str, Any], path: Path) -> None:
+    """Held-out macro-F1 against tau_f, one line per classifier (its best features by the selection fold)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    mine = [r for r in rows if r["sensor"] == sensor]
+    fold = selected.get("selected_on", "held_out")
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for clf in sorted({r["classifier"] for r in mine}):
+        cfgs: dict[tuple[str, int], list[float]] = defaultdict(list)
+        for r in mine:
+            if r["classifier"] == clf and r["fold"] in (fold, "held_out"):
+                if r["fold"] == fold or clf == "spectral":
+                    cfgs[(r["features"], r["tau_h"])].append(r["macro_f1"])
+        feat, tau_h = max(cfgs, key=lambda k: float(np.nanmean(cfgs[k])))
+        pts = sorted((r["tau_f"], r["macro_f1"]) for r in mine if r["classifier"] == clf
+                     and r["fold"] == "held_out" and (r["features"], r["tau_h"]) == (feat, tau_h))
+        ax.plot([p[0] for p in pts], [p[1] for p in pts], marker="o", label=f"{clf} ({feat}, tau_H={tau_h})")
+    ax.set_xlabel("prediction horizon tau_f (frames)")
+    ax.set_ylabel("macro-F1, held-out objects")
+    ax.set_title(f"slip prediction, {sensor}")
+    ax.set_ylim(0.0, 1.0)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def train_from_datasets(
+    dataset_paths: Sequence[str | Path],
+    sensor: str,
+    out_path: str | Path,
+    *,
+    features: FeatureConfig = FeatureConfig("raw_delta"),
+    tau_f_frames: int = 0,
+    classifier: str = "random_forest",
+    classifier_params: dict[str, Any] | None = None,
+    objects: Sequence[str] = TRAIN_OBJECTS,
+    max_rows: int | None = 200000,
+    seed: int = 0,
+    grounding: Any = None,
+) -> SlipPredictor:
+    """Train the finger agents' predictor for one sensor on the training objects and save it."""
+    name = str(resolve_spec(sensor).name)
+    trials = list(iter_trials(dataset_paths, sensor=name, objects=objects))
+    if not trials:
+        raise FingersMarlError(f"dataset_paths hold no trials of sensor {name!r} on objects {list(objects)}")
+    predictor = train_slip_predictor(
+        trials, name, features=features, tau_f_frames=tau_f_frames, classifier=classifier,
+        classifier_params=classifier_params, seed=seed, grounding=grounding, max_rows=max_rows,
+        extra={"objects": list(objects), "datasets": [str(p) for p in dataset_paths]},
+    )
+    predictor.save(out_path)
+    return predictor
