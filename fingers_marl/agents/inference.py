@@ -126,16 +126,21 @@ class OnnxClassifier:
 class FastSlipInference:
     """One finger's slip decision per frame: ``step(frame_counts) -> label`` (0, 1, 2).
 
-    ``baseline_counts`` is this finger's own rest frame (grounding). ``backend``: "onnx" (fast,
-    raises if the classifier cannot be converted), "sklearn" (reference, slow), "auto" (ONNX, else
-    scikit-learn with a warning). The spectral baseline always runs its own allocation-free rule.
+    ``baseline`` is this finger's own rest frame (frame_len,) counts, or a
+    ``fingers_marl.sensors.Grounding`` whose row ``sensor_index`` is used. ``backend``: "onnx"
+    (fast, raises if the classifier cannot be converted), "sklearn" (reference, slow), "auto" (ONNX,
+    else scikit-learn with a warning). The spectral baseline always runs its own allocation-free rule.
     """
 
-    def __init__(self, predictor: SlipPredictor, baseline_counts: np.ndarray, *, backend: str = "onnx") -> None:
+    def __init__(
+        self, predictor: SlipPredictor, baseline: Any, *, sensor_index: int = 0, backend: str = "onnx"
+    ) -> None:
         check_choice("backend", backend, BACKENDS)
         self.predictor = predictor
         self.extractor = predictor.extractor()
-        self.features = self.extractor.incremental(baseline_counts)
+        if hasattr(baseline, "baseline_counts"):  # a Grounding of one or more sensors
+            baseline = np.atleast_2d(baseline.baseline_counts)[sensor_index]
+        self.features = self.extractor.incremental(np.asarray(baseline, dtype=np.float64))
         self._classify: Any
         clf = predictor.classifier
         if isinstance(clf, SpectralBaseline):

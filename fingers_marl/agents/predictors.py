@@ -456,6 +456,8 @@ def load_predictor(path: str | Path, *, sensor: str | None = None) -> SlipPredic
         meta = header["metadata"]
         entries = header["payloads"]
         version = int(header["format_version"])
+        if header["format"] != "fingers-marl-slip-predictor":
+            raise ValueError(f"format={header['format']!r}")
     except (ValueError, KeyError, TypeError) as e:
         raise FingersMarlError(f"{where} is damaged: its JSON header cannot be read ({e})") from e
     if version > MODEL_FORMAT_VERSION:
