@@ -59,12 +59,42 @@ def _demo_run(args: argparse.Namespace) -> int:
     return 0
 
 
+#: where collect, train and evaluate-predictor read and write unless told otherwise
+DEFAULT_DATA_DIR = "runs"
+COLLECTION_HANDS = ("allegro", "wessling")
+
+
+def _collect_configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--hand", action="append", choices=COLLECTION_HANDS,
+                        help="a hand to collect with (repeatable; default both)")
+    parser.add_argument("--data-dir", default=DEFAULT_DATA_DIR, help="writes DATA_DIR/collect/HAND.h5")
+    parser.add_argument("--quick", action="store_true", help="one trial per pressure, short surveys")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--restart", action="store_true", help="start the files anew instead of resuming")
+
+
+def _collect_run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from fingers_marl.evaluation.collection import CollectionProtocol, collect, summarize_collection
+
+    protocol = CollectionProtocol().quick() if args.quick else CollectionProtocol()
+    summary = {}
+    for hand in args.hand or COLLECTION_HANDS:
+        path = collect(hand, Path(args.data_dir) / "collect" / f"{hand}.h5", protocol=protocol,
+                       seed=args.seed, resume=not args.restart)
+        summary[hand] = summarize_collection(path)
+    print(json.dumps(summary))
+    return 0
+
+
 Configure = Callable[[argparse.ArgumentParser], None]
 Run = Callable[[argparse.Namespace], int]
 
 #: name -> (help, add its arguments, run it and return the exit code)
 COMMANDS: dict[str, tuple[str, Configure, Run]] = {
     "demo": ("build a scene, hold the grasp and plot each fingertip's forces", _demo_configure, _demo_run),
+    "collect": ("collect tactile training data with the paper's protocol", _collect_configure, _collect_run),
     "describe": ("print a hand's fingers, joints, limits, masses and reach",
                  _describe_configure, _describe_run),
 }

@@ -47,17 +47,17 @@ class CollectionProtocol:
     objects: tuple[str, ...] = ("ball", "box")  # paper: only ball and box are used for training
     n_fingers: int = 3  # paper: "three fingers simultaneously"
     rest_s: float = 0.2  # assumption: frames at rest for the grounding baselines
-    approach_speed_mps: float = 0.005  # assumption: flexion toward the object, 5 mm/s
-    #: assumption, tuned for a loop time constant of about 0.1 s: Pdc rises about 5e5 counts per m of
-    #: press (1e4 N/m tip, some 50 counts per N), so kp = 1 / (5e5 x 0.1 s); (kp, ki, kd) in m/s per count,
-    #: per count s, per count/s
-    pid_gains: tuple[float, float, float] = (2e-5, 5e-5, 0.0)
+    approach_speed_mps: float = 0.003  # assumption: flexion toward the object, 3 mm/s
+    #: assumption, tuned for a loop time constant of about 30 ms: Pdc rises about 6.5e5 counts per m of
+    #: press (1e4 N/m tip, some 65 counts per N), so kp = 1 / (6.5e5 x 0.03 s); (kp, ki, kd) in m/s per
+    #: count, per count s, per count/s
+    pid_gains: tuple[float, float, float] = (5e-5, 2e-4, 0.0)
     pressure_tolerance_counts: float = 4.0  # assumption: "target pressure reached" within 4 counts...
     settle_s: float = 0.1  # ...for 100 ms
     press_timeout_s: float = 3.0
     survey_s: float = 3.0  # assumption: the paper does not give the survey's duration
-    segment_s: tuple[float, float] = (0.15, 0.6)  # assumption: random duration of one survey motion
-    survey_speed_mps: tuple[float, float] = (0.0, 0.02)  # assumption: random speed, 0..20 mm/s
+    segment_s: tuple[float, float] = (0.1, 0.4)  # assumption: random duration of one survey motion
+    survey_speed_mps: tuple[float, float] = (0.0, 0.015)  # assumption: random speed, 0..15 mm/s
     pause_probability: float = 0.25  # assumption: a segment stands still (contact, no slip)
     lift_s: float = 0.3  # the fingers lift off at the end: frames without contact
     lift_speed_mps: float = 0.01
@@ -124,7 +124,7 @@ def collect(hand: str, out_path: str | Path, *, protocol: CollectionProtocol | N
     done = set()
     if resume and out_path.exists():
         with DatasetReader(out_path) as reader:
-            done = {reader.meta(name).trial_id.rsplit("/", 1)[0] for name in reader.trial_names}
+            done = {reader.meta(name).trial_id.rsplit("/", 1)[0] for name in reader.trial_names()}
     plans = [plan for plan in trial_plans(hand, protocol, seed) if plan.trial_id not in done]
     mode = "a" if resume and out_path.exists() else "w"
     with DatasetWriter(out_path, hand=hand, sensor=sensor, mode=mode) as writer:
@@ -134,6 +134,22 @@ def collect(hand: str, out_path: str | Path, *, protocol: CollectionProtocol | N
             for trial in list(run_trial(plan, protocol)):
                 writer.append(trial)
     return out_path
+
+
+def summarize_collection(path: str | Path) -> dict:
+    """Trials, frames, label counts and the automatic labels' agreement with the true slip."""
+    from fingers_marl.evaluation.labels import LABEL_NAMES, label_agreement
+
+    with DatasetReader(path) as reader:
+        pairs = [(t.labels, t.true_slip) for t in reader.iter_trials()]
+    labels = np.concatenate([a for a, _ in pairs])
+    truth = np.concatenate([b for _, b in pairs])
+    return {
+        "path": str(path), "single_finger_trials": len(pairs), "frames": int(labels.size),
+        "label_counts": dict(zip(LABEL_NAMES, np.bincount(labels, minlength=len(LABEL_NAMES)).tolist(),
+                                 strict=True)),
+        "label_agreement": label_agreement(labels, truth).to_dict(),
+    }
 
 
 def run_trial(plan: TrialPlan, protocol: CollectionProtocol) -> Iterator[Trial]:

@@ -1,0 +1,94 @@
+"""The paper's data collection protocol: trials on disk, pressure reached, labels, resume after a crash."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import fingers_marl.evaluation.collection as collection
+from fingers_marl.errors import FingersMarlError
+from fingers_marl.evaluation.collection import CollectionProtocol, collect, run_trial, trial_plans
+from fingers_marl.evaluation.datasets import DatasetReader
+from fingers_marl.evaluation.labels import CONTACT, NO_CONTACT, SLIP
+
+TINY = CollectionProtocol(pressures_counts=(50.0,), trials_per_pressure=2, objects=("ball",), survey_s=0.8,
+                          rest_s=0.1)
+
+
+@pytest.fixture(scope="module")
+def allegro_trials():
+    plan = trial_plans("allegro", TINY, seed=3)[0]
+    return plan, list(run_trial(plan, TINY))
+
+
+def test_a_trial_records_three_fingers_with_every_label(allegro_trials):
+    plan, trials = allegro_trials
+    assert [t.meta.finger for t in trials] == ["thumb", "index", "middle"]
+    labels = np.concatenate([t.labels for t in trials])
+    assert {NO_CONTACT, CONTACT, SLIP} <= set(np.unique(labels).tolist())
+    for trial in trials:
+        assert trial.meta.p_target_counts == plan.pressure_counts
+        assert trial.counts.dtype == np.int16 and trial.counts.shape[0] == trial.labels.shape[0]
+
+
+def test_the_pid_brings_every_finger_to_the_target_pressure(allegro_trials):
+    plan, trials = allegro_trials
+    window = round(TINY.settle_s / 0.01)  # BioTac frames are 10 ms
+    for trial in trials:
+        grounded_pdc = trial.counts[:, 0] - trial.baseline_counts[0]
+        near = np.abs(grounded_pdc - plan.pressure_counts) < TINY.pressure_tolerance_counts
+        runs = np.convolve(near.astype(int), np.ones(window, dtype=int), mode="valid")
+        assert runs.max() == window, f"{trial.meta.finger} never held P* for {TINY.settle_s} s"
+
+
+def test_true_slip_is_recorded_beside_the_automatic_labels(allegro_trials):
+    _, trials = allegro_trials
+    truth = np.concatenate([t.true_slip for t in trials])
+    labels = np.concatenate([t.labels for t in trials])
+    assert truth.any()
+    # an automatic SLIP is nearly always a true slip (the fingertip moves over the fixed object)
+    assert np.mean(truth[labels == SLIP]) > 0.9
+
+
+def test_same_seed_same_counts():
+    protocol = CollectionProtocol(pressures_counts=(20.0,), trials_per_pressure=1, objects=("box",),
+                                  survey_s=0.2, rest_s=0.05)
+    plan = trial_plans("allegro", protocol, seed=11)[0]
+    first = [t.counts for t in run_trial(plan, protocol)]
+    second = [t.counts for t in run_trial(plan, protocol)]
+    for a, b in zip(first, second, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_an_interrupted_run_keeps_finished_trials_and_resumes(tmp_path, monkeypatch):
+    path = tmp_path / "allegro.h5"
+    protocol = CollectionProtocol(pressures_counts=(20.0, 50.0), trials_per_pressure=1, objects=("box",),
+                                  survey_s=0.2, rest_s=0.05)
+    real_run_trial = collection.run_trial
+    calls = []
+
+    def crash_on_second(plan, protocol):
+        calls.append(plan.trial_id)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real_run_trial(plan, protocol)
+
+    monkeypatch.setattr(collection, "run_trial", crash_on_second)
+    with pytest.raises(KeyboardInterrupt):
+        collect("allegro", path, protocol=protocol, seed=0, progress=False)
+    with DatasetReader(path) as reader:
+        assert len(reader) == 3  # the first trial's three fingers
+    monkeypatch.setattr(collection, "run_trial", real_run_trial)
+    collect("allegro", path, protocol=protocol, seed=0, progress=False)
+    with DatasetReader(path) as reader:
+        ids = sorted(reader.meta(n).trial_id for n in reader.trial_names())
+    assert len(ids) == 6 and len(set(ids)) == 6
+
+
+def test_bad_protocol_values_are_refused():
+    with pytest.raises(FingersMarlError, match="trials_per_pressure=0"):
+        CollectionProtocol(trials_per_pressure=0)
+    with pytest.raises(FingersMarlError, match="object='mug'"):
+        CollectionProtocol(objects=("mug",))
+    with pytest.raises(FingersMarlError, match="pa10"):
+        collect("pa10", "unused.h5")
