@@ -45,6 +45,9 @@ class GraspSettings:
     force_tolerance: float = 0.15  # closing is done when every force is within 15 % of the target...
     settle_time_s: float = 0.05  # ...for 50 ms
     gap_m: float = 0.002  # clearance between the pinning fingertip and the object at placement
+    release_time_s: float = 0.2  # grip: the holding constraint's force limit ramps to zero over this
+    release_start_force_n: float = 5.0  # ...starting from this (well above any closing force)
+    post_release_settle_s: float = 0.1  # grip: let the contacts take the weight before recording
 
 
 #: the finger each hand pins with when a task uses one finger (the index, as the paper's PA-10 did)
@@ -248,6 +251,8 @@ def _add_human_finger(world: World, surface_m: np.ndarray, axis: np.ndarray) -> 
 # -- grip ---------------------------------------------------------------------------------------
 def _build_grip(world: World, hand_spec: HandSpec, fingers: tuple[str, ...], object_spec: ObjectSpec,
                 rng: np.random.Generator, object_mass_kg: float | None, settings: GraspSettings) -> Scene:
+    """Place the hand and object as planned, hold the object, close every finger to its own force
+    (the plan's force weights balance the object), then hand the weight over gradually."""
     plan = plan_grasp(hand_spec.name, fingers, object_spec.name)
     hand = world.add_hand(hand_spec, GRASP_BASE_POSITION_M, GRASP_BASE_ORIENTATION)
     world.set_joint_positions(plan.joint_positions_rad)
@@ -257,28 +262,76 @@ def _build_grip(world: World, hand_spec: HandSpec, fingers: tuple[str, ...], obj
     mu = np.array([hand_spec.finger(f).tip.lateral_friction for f in fingers]) * object_spec.lateral_friction
     least = least_holding_force_n(mass, mu)
     hold = world.fix_body(object_id)
-    target = max(settings.initial_force_ratio * least, settings.min_initial_force_n)
-    _close_fingers(world, fingers, target, settings, plan.approach_directions)
-    world.release(hold)
+    targets = grip_forces_n(plan, mass, mu, settings)
+    _close_fingers(world, fingers, targets, settings, plan.approach_directions)
+    _release_gradually(world, hold, settings)
+    world.step(max(1, int(round(settings.post_release_settle_s / world.settings.dt_s))))
     position, _ = world.body_pose(object_id)
     return Scene(task="grip", world=world, hand=hand, active_fingers=fingers, object_spec=object_spec,
                  object_id=object_id, object_mass_kg=mass, hold_position_m=position,
                  least_holding_force_n=least)
 
 
-def _close_fingers(world: World, fingers: tuple[str, ...], target_force_n: float,
+def grip_forces_n(plan, mass_kg: float, friction_coefficients: np.ndarray,
+                  settings: GraspSettings) -> np.ndarray:
+    """Closing force per gripping finger: the plan's balancing weights w_i scaled so the friction
+    limits carry ``initial_force_ratio`` times the weight (sum mu_i f_i = ratio m g) and the firmest
+    finger presses at least ``min_initial_force_n``."""
+    weights = np.array([plan.force_weights[f] for f in plan.fingers]) if plan.force_weights else \
+        np.ones(len(plan.fingers))
+    scale = settings.initial_force_ratio * mass_kg * GRAVITY_MPS2 / float(friction_coefficients @ weights)
+    scale = max(scale, settings.min_initial_force_n / float(weights.min()))
+    return weights * scale
+
+
+def _tip_velocity_to_joints(world: World, finger: str, velocity_mps: np.ndarray) -> np.ndarray:
+    """Joint velocities that move ``finger``'s tip at ``velocity_mps``, using only joints that are
+    not pressed against a limit in the direction they would move (a plain pseudo-inverse stalls
+    the finger when one joint sits at its limit)."""
+    row = world.hand.spec.finger_names.index(finger)
+    joints = world.hand.fingers[row]
+    q = world.joint_setpoints()[world.hand.finger_slice(finger)]
+    jacobian, _ = world.tip_jacobian(finger)
+    free = np.ones(len(q), dtype=bool)
+    margin = 1e-3
+    qdot = np.zeros(len(q))
+    for _ in range(len(q)):
+        qdot = np.zeros(len(q))
+        qdot[free] = np.linalg.pinv(jacobian[:, free]) @ velocity_mps
+        blocked = free & (((q >= joints.upper_rad - margin) & (qdot > 0)) |
+                          ((q <= joints.lower_rad + margin) & (qdot < 0)))
+        if not blocked.any():
+            break
+        free &= ~blocked
+    return qdot
+
+
+def _release_gradually(world: World, hold: int, settings: GraspSettings) -> None:
+    """Ramp the holding constraint's force limit to zero, then remove it: the fingers take the
+    weight and any residual imbalance without a jolt."""
+    steps = max(1, int(round(settings.release_time_s / world.settings.dt_s)))
+    for k in range(steps):
+        force = settings.release_start_force_n * (1.0 - (k + 1) / steps)
+        p.changeConstraint(hold, maxForce=force, physicsClientId=world.client_id)
+        world.step()
+    world.release(hold)
+
+
+def _close_fingers(world: World, fingers: tuple[str, ...], target_force_n: float | np.ndarray,
                    settings: GraspSettings, approach: dict[str, np.ndarray] | None = None) -> None:
-    """Force-servo every fingertip along its approach direction (default: its pad normal) until all
-    press ``target_force_n`` within the tolerance for the settle time, then hold the set-points."""
+    """Force-servo every fingertip along its approach direction (default: its pad normal) until each
+    presses its target (one value, or one per finger) within the tolerance for the settle time, then
+    hold the set-points."""
     hand = world.hand
     rows = [hand.spec.finger_names.index(f) for f in fingers]
+    targets = np.broadcast_to(np.asarray(target_force_n, dtype=float), (len(fingers),))
     n_joints = len(hand.actuated_joint_indices)
     period = settings.control_period_steps
     settle_periods = int(round(settings.settle_time_s / (period * world.settings.dt_s)))
     settled = 0
     for _ in range(int(settings.close_timeout_s / (period * world.settings.dt_s))):
         forces = world.contact_state.normal_force_n[rows]
-        error = (target_force_n - forces) / target_force_n
+        error = (targets - forces) / targets
         settled = settled + 1 if np.all(np.abs(error) < settings.force_tolerance) else 0
         if settled >= settle_periods:
             world.command_joint_velocities(np.zeros(n_joints))
@@ -287,11 +340,11 @@ def _close_fingers(world: World, fingers: tuple[str, ...], target_force_n: float
         for finger, row, e in zip(fingers, rows, error, strict=True):
             direction = approach[finger] if approach else _pad_frame(world, row)[1]
             speed = settings.close_speed_mps * float(np.clip(e, -1.0, 1.0))
-            jacobian, _ = world.tip_jacobian(finger)
-            qdot[hand.finger_slice(finger)] = np.linalg.pinv(jacobian) @ (direction * speed)
+            qdot[hand.finger_slice(finger)] = _tip_velocity_to_joints(world, finger, direction * speed)
         world.command_joint_velocities(qdot)
         world.step(period)
     world.command_joint_velocities(np.zeros(n_joints))
     forces = world.contact_state.normal_force_n[rows]
     raise FingersMarlError(f"closing on the object: forces {dict(zip(fingers, forces.round(2).tolist()))} N "
-                           f"did not settle at {target_force_n:.2f} N within {settings.close_timeout_s} s")
+                           f"did not settle at {dict(zip(fingers, targets.round(2).tolist()))} N within "
+                           f"{settings.close_timeout_s} s")
