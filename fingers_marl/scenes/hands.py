@@ -27,6 +27,7 @@ from fingers_marl.scenes.spec import (
     matrix_rpy,
     rpy_matrix,
 )
+from fingers_marl.sensors.specs import get_sensor_spec
 
 X_AXIS: Vec3 = (1.0, 0.0, 0.0)
 Y_AXIS: Vec3 = (0.0, 1.0, 0.0)
@@ -43,7 +44,6 @@ SRC_ALLEGRO_VELOCITY = "Allegro max joint velocity 7 rad/s; FACTS.md 1"
 SRC_DLR = "DLR/HIT hand II description eaa3/dlr_hit_hand_ii hit2_defs.urdf.xacro; FACTS.md 1"
 SRC_DLR_PAPER = "DLR/HIT II paper: 5 identical fingers, ~1.5 kg, ~10 N fingertip force; FACTS.md 1"
 SRC_PA10 = "PA-10 standard DH table, all a = 0 (FACTS.md 1)"
-SRC_BIOTAC = "SynTouch BioTac / Lin et al. 2013 electrode layout; FACTS.md 1-2"
 SRC_PYBULLET = "PyBullet behaviour measured on this machine; FACTS.md 5"
 
 # --- fingertip skins (shared) --------------------------------------------------------------------
@@ -58,39 +58,26 @@ SRC_SKIN = (f"contact stiffness/damping, spinning friction = mu x {TIP_CONTACT_R
             "lateral friction 1.0: assumption (silicone skin mu ~0.8..1.5; PyBullet multiplies both values)")
 
 BIOTAC_MASS_KG = 0.021  # FACTS 1: "A BioTac weighs about 0.021 kg"
-# Core radius ~5 mm (Lin et al. electrodes lie 4.5..5.1 mm from the sensor x axis) plus ~2.5 mm skin;
-# FACTS 2 calls a 7-8 mm capsule a fair shape.
-BIOTAC_CAPSULE_RADIUS_M = 7.5 * MM
-# Assumption: the front hemisphere is centred on the sensor origin and the cylinder runs back 16 mm,
-# covering the electrodes (x = -13.6 .. +4.8 mm in Lin et al.).
-BIOTAC_CYLINDER_LENGTH_M = 16.0 * MM
-# BioTac SP: sensing surface ~20 mm long, 14 mm wide (FACTS 2): radius 7 mm, and cylinder + front
-# hemisphere = 20 mm, front hemisphere centred on the sensor origin (assumption, like the BioTac).
-BIOTAC_SP_CAPSULE_RADIUS_M = 7.0 * MM
-BIOTAC_SP_SENSING_LENGTH_M = 20.0 * MM
-BIOTAC_SP_CYLINDER_LENGTH_M = BIOTAC_SP_SENSING_LENGTH_M - BIOTAC_SP_CAPSULE_RADIUS_M
+# The capsule of each fingertip is the sensor's own surface model (fingers_marl.sensors TipGeometry),
+# so that contact locations the world reports lie on the surface the sensor model assumes.
 BIOTAC_SP_MASS_KG = BIOTAC_MASS_KG  # assumption: no published SP mass; taken equal to the BioTac's
 
 
 def _tip(sensor: str, origin_xyz_m: Vec3, origin_rpy_rad: Vec3, source: str) -> TipSpec:
     """A BioTac ("biotac") or BioTac SP ("biotac_sp") capsule tip with the shared skin numbers."""
-    if sensor == "biotac":
-        mass, radius, length = BIOTAC_MASS_KG, BIOTAC_CAPSULE_RADIUS_M, BIOTAC_CYLINDER_LENGTH_M
-        geometry = (f"capsule r {BIOTAC_CAPSULE_RADIUS_M} m, cylinder {BIOTAC_CYLINDER_LENGTH_M} m behind "
-                    f"the origin: {SRC_BIOTAC} (cylinder length: assumption); mass {BIOTAC_MASS_KG} kg, "
-                    "FACTS 1")
-    else:
-        mass, radius, length = BIOTAC_SP_MASS_KG, BIOTAC_SP_CAPSULE_RADIUS_M, BIOTAC_SP_CYLINDER_LENGTH_M
-        geometry = (f"capsule r {BIOTAC_SP_CAPSULE_RADIUS_M} m spanning the ~20 x 14 mm SP sensing surface "
-                    "(FACTS 2); mass: assumption, equal to the BioTac's")
+    surface = get_sensor_spec(sensor).tip
+    mass = BIOTAC_MASS_KG if sensor == "biotac" else BIOTAC_SP_MASS_KG
+    length = surface.x_front_m - surface.x_back_m
+    geometry = (f"capsule r {surface.radius_m} m, cylinder x {surface.x_back_m}..{surface.x_front_m} m: "
+                f"{surface.source}; mass {mass} kg, FACTS 1 (SP: assumption, equal to the BioTac's)")
     return TipSpec(
         sensor=sensor,
         origin_xyz_m=origin_xyz_m,
         origin_rpy_rad=origin_rpy_rad,
         mass_kg=mass,
-        capsule_radius_m=radius,
+        capsule_radius_m=surface.radius_m,
         capsule_length_m=length,
-        capsule_offset_x_m=-length / 2,  # the cylinder lies behind the origin (toward the finger base)
+        capsule_offset_x_m=(surface.x_front_m + surface.x_back_m) / 2,
         contact_stiffness_n_per_m=TIP_CONTACT_STIFFNESS_N_PER_M,
         contact_damping_n_s_per_m=TIP_CONTACT_DAMPING_N_S_PER_M,
         lateral_friction=SKIN_LATERAL_FRICTION,
