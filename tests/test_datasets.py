@@ -85,7 +85,10 @@ def assert_same_trial(a: Trial, b: Trial) -> None:
 
 @pytest.mark.parametrize("sensor", ["biotac", "biotac_sp"])
 def test_write_read_round_trip(tmp_path: Path, sensor: str) -> None:
-    trials = [trial(sensor, s, object_name=o, finger=f) for s, (o, f) in enumerate([("ball", "index"), ("box", "thumb")])]
+    trials = [
+        trial(sensor, s, object_name=o, finger=f)
+        for s, (o, f) in enumerate([("ball", "index"), ("box", "thumb")])
+    ]
     path = tmp_path / "c.h5"
     with DatasetWriter(path, hand="h", sensor=sensor, code_version="test-1") as w:
         names = [w.append(t) for t in trials]
@@ -98,7 +101,12 @@ def test_write_read_round_trip(tmp_path: Path, sensor: str) -> None:
         for a, b in zip(trials, back, strict=True):
             assert_same_trial(a, b)
         meta = r.meta("trial_00001")
-        assert (meta.hand, meta.sensor, meta.finger, meta.object_name) == ("synthetic", sensor, "thumb", "box")
+        assert (meta.hand, meta.sensor, meta.finger, meta.object_name) == (
+            "synthetic",
+            sensor,
+            "thumb",
+            "box",
+        )
         assert meta.p_target_counts == SHORT.p_target_counts and meta.code_version == "synthetic"
         assert [t.meta.object_name for t in r.iter_trials(objects=["box"])] == ["box"]
         assert r.objects() == ["ball", "box"]
@@ -125,8 +133,9 @@ def test_append_mode_resumes_and_checks_the_file(tmp_path: Path) -> None:
         assert w.append(trial(seed=1)) == "trial_00001"
     with pytest.raises(FingersMarlError, match="holds sensor='biotac'; cannot append sensor='biotac_sp'"):
         DatasetWriter(path, hand="h", sensor="biotac_sp", mode="a")
-    with DatasetWriter(path, hand="h", sensor="biotac", mode="a") as w, pytest.raises(
-        FingersMarlError, match="trial sensor='biotac_sp'"
+    with (
+        DatasetWriter(path, hand="h", sensor="biotac", mode="a") as w,
+        pytest.raises(FingersMarlError, match="trial sensor='biotac_sp'"),
     ):
         w.append(trial("biotac_sp"))
     with DatasetReader(path) as r:
@@ -141,9 +150,12 @@ def test_errors_name_the_file(tmp_path: Path) -> None:
     with pytest.raises(FingersMarlError, match="junk.h5.*cannot be opened as HDF5"):
         DatasetReader(junk)
     bad = trial()
-    bad = Trial(bad.meta, bad.counts, bad.baseline_counts, bad.labels[:-1], bad.true_slip, bad.fingertip_pos_m)
-    with DatasetWriter(tmp_path / "c.h5", hand="h", sensor="biotac") as w, pytest.raises(
-        FingersMarlError, match="trial labels has shape"
+    bad = Trial(
+        bad.meta, bad.counts, bad.baseline_counts, bad.labels[:-1], bad.true_slip, bad.fingertip_pos_m
+    )
+    with (
+        DatasetWriter(tmp_path / "c.h5", hand="h", sensor="biotac") as w,
+        pytest.raises(FingersMarlError, match="trial labels has shape"),
     ):
         w.append(bad)
 
@@ -182,7 +194,9 @@ def test_killed_process_keeps_finished_trials(tmp_path: Path) -> None:
         proc.wait(timeout=30)
     with DatasetReader(path) as r:
         assert r.trial_names() == ["trial_00000", "trial_00001"]
-        assert_same_trial(r.read("trial_00001"), synthetic_trial("biotac", np.random.default_rng(1), config=SHORT))
+        assert_same_trial(
+            r.read("trial_00001"), synthetic_trial("biotac", np.random.default_rng(1), config=SHORT)
+        )
 
 
 # ---------------------------------------------------------------------------------------------- CSV
@@ -199,7 +213,12 @@ def test_csv_round_trip(tmp_path: Path, sensor: str) -> None:
     assert np.array_equal(back.counts, t.counts) and np.array_equal(back.labels, t.labels)
     assert np.array_equal(back.true_slip, t.true_slip)
     assert np.allclose(back.fingertip_pos_m, t.fingertip_pos_m, rtol=0, atol=0)
-    assert (back.meta.source, back.meta.object_name, back.meta.finger, back.meta.hand) == ("csv", "cup", "ring", "real")
+    assert (back.meta.source, back.meta.object_name, back.meta.finger, back.meta.hand) == (
+        "csv",
+        "cup",
+        "ring",
+        "real",
+    )
     rest = t.counts[t.labels == NO_CONTACT][:50]
     assert np.allclose(back.baseline_counts, rest.mean(axis=0))
 

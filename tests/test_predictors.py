@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fingers_marl.agents.features import FeatureConfig, FeatureExtractor
+from fingers_marl.agents.features import FeatureConfig
 from fingers_marl.agents.inference import FastSlipInference, classifier_to_onnx
 from fingers_marl.agents.predictors import (
     CLASSIFIERS,
@@ -29,11 +29,18 @@ SMALL = {"random_forest": {"n_estimators": 10}, "gradient_boosting": {"max_iter"
 PAC_TAU_H = {"biotac": 5, "biotac_sp": 50}
 
 
-def trials(sensor: str, objects: tuple[str, ...] = ("ball", "box"), seed: int = 0, duration_s: float = 1.5,
-           per_object: int = 2) -> list[Trial]:
+def trials(
+    sensor: str,
+    objects: tuple[str, ...] = ("ball", "box"),
+    seed: int = 0,
+    duration_s: float = 1.5,
+    per_object: int = 2,
+) -> list[Trial]:
     rng = np.random.default_rng(seed)
     cfg = SyntheticConfig(duration_s=duration_s, no_contact_s=0.2)
-    return [synthetic_trial(sensor, rng, object_name=o, config=cfg) for o in objects for _ in range(per_object)]
+    return [
+        synthetic_trial(sensor, rng, object_name=o, config=cfg) for o in objects for _ in range(per_object)
+    ]
 
 
 @pytest.fixture(scope="module")
@@ -47,8 +54,14 @@ def features_for(name: str, sensor: str = "biotac") -> FeatureConfig:
 
 @pytest.mark.parametrize("name", CLASSIFIERS)
 def test_common_interface(name: str, biotac_trials: list[Trial]) -> None:
-    p = train_slip_predictor(biotac_trials, "biotac", features=features_for(name), tau_f_frames=1,
-                             classifier=name, classifier_params=SMALL.get(name))
+    p = train_slip_predictor(
+        biotac_trials,
+        "biotac",
+        features=features_for(name),
+        tau_f_frames=1,
+        classifier=name,
+        classifier_params=SMALL.get(name),
+    )
     x, y, _ = build_training_set(biotac_trials[:1], p.extractor(), 1)
     proba = p.classifier.predict_proba(x)
     labels = p.classifier.predict(x)
@@ -71,7 +84,7 @@ def test_spectral_threshold_is_fitted_on_training_data() -> None:
     rng = np.random.default_rng(1)
     n = 400
     pdc = np.where(np.arange(n) < 100, 0.0, 40.0)
-    slip = (np.arange(n) >= 250)
+    slip = np.arange(n) >= 250
     band = np.where(slip, rng.uniform(60, 120, n), rng.uniform(0, 40, n))
     x = np.stack([pdc, band], axis=1)
     y = np.where(pdc > 8, np.where(slip, 2, 1), 0)
@@ -87,18 +100,37 @@ def test_spectral_threshold_is_fitted_on_training_data() -> None:
 
 @pytest.mark.parametrize(
     ("sensor", "name", "feats"),
-    [("biotac", "random_forest", "raw_delta"), ("biotac_sp", "random_forest", "raw_delta"),
-     ("biotac", "gradient_boosting", "window"), ("biotac", "logistic_regression", "raw_delta"),
-     ("biotac_sp", "gradient_boosting", "pac_band"), ("biotac", "spectral", "pac_band")],
+    [
+        ("biotac", "random_forest", "raw_delta"),
+        ("biotac_sp", "random_forest", "raw_delta"),
+        ("biotac", "gradient_boosting", "window"),
+        ("biotac", "logistic_regression", "raw_delta"),
+        ("biotac_sp", "gradient_boosting", "pac_band"),
+        ("biotac", "spectral", "pac_band"),
+    ],
 )
 def test_fast_inference_labels_equal_sklearn_predict(sensor: str, name: str, feats: str) -> None:
     train = trials(sensor, duration_s=1.0 if sensor == "biotac_sp" else 1.5, per_object=1)
-    cfg = {"raw_delta": FeatureConfig("raw_delta"), "window": FeatureConfig("window", 3),
-           "pac_band": FeatureConfig("pac_band", PAC_TAU_H[sensor])}[feats]
-    p = train_slip_predictor(train, sensor, features=cfg, tau_f_frames=2, classifier=name,
-                             classifier_params=SMALL.get(name), max_rows=3000)
-    test = synthetic_trial(sensor, np.random.default_rng(7), object_name="can",
-                           config=SyntheticConfig(duration_s=0.4 if sensor == "biotac_sp" else 3.0, no_contact_s=0.1))
+    cfg = {
+        "raw_delta": FeatureConfig("raw_delta"),
+        "window": FeatureConfig("window", 3),
+        "pac_band": FeatureConfig("pac_band", PAC_TAU_H[sensor]),
+    }[feats]
+    p = train_slip_predictor(
+        train,
+        sensor,
+        features=cfg,
+        tau_f_frames=2,
+        classifier=name,
+        classifier_params=SMALL.get(name),
+        max_rows=3000,
+    )
+    test = synthetic_trial(
+        sensor,
+        np.random.default_rng(7),
+        object_name="can",
+        config=SyntheticConfig(duration_s=0.4 if sensor == "biotac_sp" else 3.0, no_contact_s=0.1),
+    )
     expected = p.classifier.predict(p.extractor().batch(test.counts, test.baseline_counts).astype(np.float32))
     fast = FastSlipInference(p, test.baseline_counts)
     assert fast.backend == ("native" if name == "spectral" else "onnx")
@@ -138,21 +170,35 @@ def test_conversion_failure_is_a_clear_error(biotac_trials: list[Trial]) -> None
 
 
 @pytest.fixture(scope="module")
-def saved_model(tmp_path_factory: pytest.TempPathFactory, biotac_trials: list[Trial]) -> tuple[Path, SlipPredictor]:
-    p = train_slip_predictor(biotac_trials, "biotac", features=FeatureConfig("window", 3), tau_f_frames=5,
-                             classifier_params={"n_estimators": 5})
+def saved_model(
+    tmp_path_factory: pytest.TempPathFactory, biotac_trials: list[Trial]
+) -> tuple[Path, SlipPredictor]:
+    p = train_slip_predictor(
+        biotac_trials,
+        "biotac",
+        features=FeatureConfig("window", 3),
+        tau_f_frames=5,
+        classifier_params={"n_estimators": 5},
+    )
     return p.save(tmp_path_factory.mktemp("models") / "biotac.fmslip"), p
 
 
-def test_model_file_round_trip_carries_metadata(saved_model: tuple[Path, SlipPredictor],
-                                                biotac_trials: list[Trial]) -> None:
+def test_model_file_round_trip_carries_metadata(
+    saved_model: tuple[Path, SlipPredictor], biotac_trials: list[Trial]
+) -> None:
     path, p = saved_model
     q = load_predictor(path, sensor="biotac")
     t = biotac_trials[-1]
-    assert np.array_equal(q.predict_trial(t.counts, t.baseline_counts), p.predict_trial(t.counts, t.baseline_counts))
+    assert np.array_equal(
+        q.predict_trial(t.counts, t.baseline_counts), p.predict_trial(t.counts, t.baseline_counts)
+    )
     meta = q.metadata()
     assert meta["features"]["kind"] == "window" and meta["tau_h_frames"] == 3 and meta["tau_f_frames"] == 5
-    assert meta["sensor"] == "biotac" and meta["grounding"]["grounded_channels"] == ["pdc", "pac", "electrodes"]
+    assert meta["sensor"] == "biotac" and meta["grounding"]["grounded_channels"] == [
+        "pdc",
+        "pac",
+        "electrodes",
+    ]
     assert len(meta["training_digest"]) == 64 and meta["code_version"] == p.code_version
     assert q._onnx is not None  # stored: the control loop needs no skl2onnx conversion at start-up
     # the digest is a function of the training data
@@ -161,7 +207,9 @@ def test_model_file_round_trip_carries_metadata(saved_model: tuple[Path, SlipPre
     assert d1 == meta["training_digest"] != d2
 
 
-def test_model_file_refuses_wrong_sensor_and_damage(saved_model: tuple[Path, SlipPredictor], tmp_path: Path) -> None:
+def test_model_file_refuses_wrong_sensor_and_damage(
+    saved_model: tuple[Path, SlipPredictor], tmp_path: Path
+) -> None:
     path, _ = saved_model
     with pytest.raises(FingersMarlError, match=r"biotac\.fmslip.*trained for sensor 'biotac'.*'biotac_sp'"):
         load_predictor(path, sensor="biotac_sp")
@@ -170,7 +218,10 @@ def test_model_file_refuses_wrong_sensor_and_damage(saved_model: tuple[Path, Sli
         "truncated": (raw[: len(raw) - 100], "truncated"),
         "flipped": (raw[:-50] + bytes([raw[-50] ^ 0xFF]) + raw[-49:], "SHA-256"),
         "header": (raw[:28] + b"[" + raw[29:], "JSON header"),
-        "format": (raw.replace(b"fingers-marl-slip-predictor", b"fingers-marl-slip-predictoX", 1), "JSON header"),
+        "format": (
+            raw.replace(b"fingers-marl-slip-predictor", b"fingers-marl-slip-predictoX", 1),
+            "JSON header",
+        ),
         "foreign": (b"PK\x03\x04 a zip file", "not a fingers-marl slip predictor"),
         "cut_header": (raw[:60], "header has no end"),
     }
@@ -183,8 +234,9 @@ def test_model_file_refuses_wrong_sensor_and_damage(saved_model: tuple[Path, Sli
         load_predictor(tmp_path / "missing.fmslip")
 
 
-def test_inference_accepts_a_sensor_grounding(saved_model: tuple[Path, SlipPredictor],
-                                              biotac_trials: list[Trial]) -> None:
+def test_inference_accepts_a_sensor_grounding(
+    saved_model: tuple[Path, SlipPredictor], biotac_trials: list[Trial]
+) -> None:
     from fingers_marl.sensors import Grounding
 
     _, p = saved_model
@@ -205,8 +257,11 @@ def test_evaluation_writes_table_plot_and_summary(tmp_path: Path) -> None:
             for _ in range(2):
                 w.append(synthetic_trial("biotac", rng, object_name=obj, hand="allegro", config=cfg))
     config = EvaluationConfig(
-        tau_f_frames=(0, 10), classifiers=("random_forest", "spectral"),
-        feature_sets=(FeatureConfig("pac_band", 5),), classifier_params=SMALL, progress=False,
+        tau_f_frames=(0, 10),
+        classifiers=("random_forest", "spectral"),
+        feature_sets=(FeatureConfig("pac_band", 5),),
+        classifier_params=SMALL,
+        progress=False,
     )
     res = evaluate_predictors([path], tmp_path / "out", config)
     assert set(res.summary) == {"biotac"}
@@ -215,9 +270,16 @@ def test_evaluation_writes_table_plot_and_summary(tmp_path: Path) -> None:
     assert 0.0 <= summary["macro_f1_tau0"] <= 1.0 and isinstance(summary["beats_spectral_all_horizons"], bool)
     folds = {r["fold"] for r in res.rows}
     assert folds == {"loo:ball", "loo:box", "test:can", "held_out", "loo_pooled"}
-    for name in ("predictor_results.csv", "predictor_results.md", "macro_f1_vs_tau_f_biotac.png", "summary.json"):
+    for name in (
+        "predictor_results.csv",
+        "predictor_results.md",
+        "macro_f1_vs_tau_f_biotac.png",
+        "summary.json",
+    ):
         assert (tmp_path / "out" / name).stat().st_size > 0
     assert "allegro" in res.label_agreement["biotac"]
-    model = train_from_datasets([path], "biotac", tmp_path / "m.fmslip", classifier_params={"n_estimators": 5})
+    model = train_from_datasets(
+        [path], "biotac", tmp_path / "m.fmslip", classifier_params={"n_estimators": 5}
+    )
     assert load_predictor(tmp_path / "m.fmslip", sensor="biotac").training_digest == model.training_digest
     assert model.extra["objects"] == ["ball", "box"]

@@ -122,6 +122,10 @@ class FeatureConfig:
         )
 
 
+#: the paper's online feature set (raw frame plus its delta), a shared immutable default
+RAW_DELTA = FeatureConfig("raw_delta")
+
+
 @dataclass(frozen=True)
 class _PacBank:
     """Integer DFT coefficients (Hann-windowed, zero-sum) for the band bins of a Pac window."""
@@ -159,7 +163,8 @@ def _pac_bank(spec: Any, config: FeatureConfig) -> _PacBank:
             need = int(np.ceil(rate_hz / (hi - lo) / n_used))
             raise FingersMarlError(
                 f"tau_h_frames={config.tau_h} is too short for the Pac sub-band {lo:g}..{hi:g} Hz on "
-                f"sensor {spec.name!r} (frequency resolution {rate_hz / n:.1f} Hz); use tau_h_frames >= {need}"
+                f"sensor {spec.name!r} (frequency resolution {rate_hz / n:.1f} Hz); "
+                f"use tau_h_frames >= {need}"
             )
         sub_bins.append(idx)
     bins = [int(k) for k in np.nonzero((freqs >= band_lo) & (freqs < band_hi) & (freqs > 0))[0]]
@@ -179,7 +184,11 @@ def _pac_bank(spec: Any, config: FeatureConfig) -> _PacBank:
 
 
 def _band_amplitudes(
-    reim: np.ndarray, bank: _PacBank, out: np.ndarray, sq: np.ndarray | None = None, power: np.ndarray | None = None
+    reim: np.ndarray,
+    bank: _PacBank,
+    out: np.ndarray,
+    sq: np.ndarray | None = None,
+    power: np.ndarray | None = None,
 ) -> None:
     """Band RMS (counts, quantised) from DFT real/imag parts; element-wise ops in a fixed order.
 
@@ -257,7 +266,8 @@ class FeatureExtractor:
         base = np.asarray(baseline_counts, dtype=np.float64)
         if base.shape != (self.frame_len,):
             raise FingersMarlError(
-                f"baseline_counts has shape {base.shape}; expected ({self.frame_len},) for sensor {self.sensor_name!r}"
+                f"baseline_counts has shape {base.shape}; expected ({self.frame_len},) "
+                f"for sensor {self.sensor_name!r}"
             )
         g = np.zeros(self.frame_len)
         for ch in self.config.grounded_channels:
@@ -278,7 +288,8 @@ class FeatureExtractor:
         frames = np.asarray(frames_counts)
         if frames.ndim != 2 or frames.shape[1] != self.frame_len:
             raise FingersMarlError(
-                f"frames_counts has shape {frames.shape}; expected (T, {self.frame_len}) for sensor {self.sensor_name!r}"
+                f"frames_counts has shape {frames.shape}; expected (T, {self.frame_len}) "
+                f"for sensor {self.sensor_name!r}"
             )
         n_t = frames.shape[0]
         out = np.empty((n_t, self.dim))
@@ -401,13 +412,16 @@ class IncrementalFeatures:
         return self.out
 
 
-def shift_for_horizon(features: np.ndarray, labels: np.ndarray, tau_f_frames: int) -> tuple[np.ndarray, np.ndarray]:
+def shift_for_horizon(
+    features: np.ndarray, labels: np.ndarray, tau_f_frames: int
+) -> tuple[np.ndarray, np.ndarray]:
     """Pair X[t] with y[t + tau_f] within one trial (the paper's c_{t+tau_f} = f(phi(x_{t-tau_H:t})))."""
     if int(tau_f_frames) != tau_f_frames or tau_f_frames < 0:
         raise FingersMarlError(f"tau_f_frames={tau_f_frames!r} is not allowed; it must be an integer >= 0")
     if features.shape[0] != labels.shape[0]:
         raise FingersMarlError(
-            f"features has {features.shape[0]} rows and labels {labels.shape[0]}; expected the same trial length"
+            f"features has {features.shape[0]} rows and labels {labels.shape[0]}; "
+            "expected the same trial length"
         )
     n_t = features.shape[0] - int(tau_f_frames)
     if n_t <= 0:

@@ -19,7 +19,12 @@ from typing import Any
 
 import numpy as np
 
-from fingers_marl.agents.predictors import SklearnSlipClassifier, SlipClassifier, SlipPredictor, SpectralBaseline
+from fingers_marl.agents.predictors import (
+    SklearnSlipClassifier,
+    SlipClassifier,
+    SlipPredictor,
+    SpectralBaseline,
+)
 from fingers_marl.errors import FingersMarlError, check_choice
 
 BACKENDS: tuple[str, ...] = ("onnx", "sklearn", "auto")
@@ -38,8 +43,14 @@ def _hist_gradient_boosting_fix() -> Iterator[None]:
         return
     original = te.add_node
     sig = inspect.signature(original)
-    int_args = ("tree_id", "node_id", "feature_id", "true_child_id", "false_child_id",
-                "nodes_missing_value_tracks_true")
+    int_args = (
+        "tree_id",
+        "node_id",
+        "feature_id",
+        "true_child_id",
+        "false_child_id",
+        "nodes_missing_value_tracks_true",
+    )
 
     def add_node(*args: Any, **kwargs: Any) -> Any:
         bound = sig.bind(*args, **kwargs)

@@ -25,6 +25,7 @@ only model files you trust.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import io
@@ -42,6 +43,7 @@ import numpy as np
 
 from fingers_marl.agents.features import (
     FEATURE_QUANTUM_COUNTS,
+    RAW_DELTA,
     FeatureConfig,
     FeatureExtractor,
     resolve_spec,
@@ -131,14 +133,17 @@ class SklearnSlipClassifier(SlipClassifier):
         self.n_threads = int(n_threads)
         self.n_features: int | None = None
 
-    def _limits(self) -> Any:
+    def _limits(self, n_rows: int) -> Any:
+        """Cap native threads for real work; a few rows are not worth the ~ms threadpoolctl costs."""
+        if n_rows < 256:
+            return contextlib.nullcontext()
         from threadpoolctl import threadpool_limits
 
         return threadpool_limits(limits=self.n_threads)
 
     def fit(self, features: np.ndarray, labels: np.ndarray) -> SklearnSlipClassifier:
         _check_xy(features, labels)
-        with self._limits():
+        with self._limits(features.shape[0]):
             self.estimator.fit(features, np.asarray(labels, dtype=np.int64))
         self.n_features = int(features.shape[1])
         return self
@@ -149,12 +154,12 @@ class SklearnSlipClassifier(SlipClassifier):
 
     def predict(self, features: np.ndarray) -> np.ndarray:
         _check_xy(features)
-        with self._limits():
+        with self._limits(features.shape[0]):
             return np.asarray(self.estimator.predict(features), dtype=np.int64)
 
     def predict_proba(self, features: np.ndarray) -> np.ndarray:
         _check_xy(features)
-        with self._limits():
+        with self._limits(features.shape[0]):
             p = self.estimator.predict_proba(features)
         out = np.zeros((features.shape[0], len(CLASSES)))
         out[:, self.classes_.astype(int)] = p
@@ -258,7 +263,8 @@ def make_classifier(name: str, *, seed: int = 0, **params: Any) -> SlipClassifie
             return SpectralBaseline(**params)
         except TypeError as e:
             raise FingersMarlError(
-                f"classifier='spectral' takes pdc_column, band_column, contact_threshold_counts; got {params} ({e})"
+                "classifier='spectral' takes pdc_column, band_column, contact_threshold_counts; "
+                f"got {params} ({e})"
             ) from e
     from sklearn.ensemble import HistGradientBoostingClassifier, RandomForestClassifier
     from sklearn.linear_model import LogisticRegression
@@ -461,14 +467,17 @@ def load_predictor(path: str | Path, *, sensor: str | None = None) -> SlipPredic
     except (ValueError, KeyError, TypeError) as e:
         raise FingersMarlError(f"{where} is damaged: its JSON header cannot be read ({e})") from e
     if version > MODEL_FORMAT_VERSION:
-        raise FingersMarlError(f"{where} has format_version={version}; this code reads up to {MODEL_FORMAT_VERSION}")
+        raise FingersMarlError(
+            f"{where} has format_version={version}; this code reads up to {MODEL_FORMAT_VERSION}"
+        )
     body = memoryview(raw)[end + 1 :]
     blobs: dict[str, bytes] = {}
     for entry in entries:
         start, size = int(entry["offset"]), int(entry["size"])
         if start + size > len(body):
             raise FingersMarlError(
-                f"{where} is truncated: payload {entry['name']!r} needs {start + size} bytes, the file has {len(body)}"
+                f"{where} is truncated: payload {entry['name']!r} needs {start + size} bytes, "
+                f"the file has {len(body)}"
             )
         data = bytes(body[start : start + size])
         if _sha256(data) != entry["sha256"]:
@@ -486,7 +495,8 @@ def load_predictor(path: str | Path, *, sensor: str | None = None) -> SlipPredic
     spec = resolve_spec(model_sensor)
     if int(meta["frame_len"]) != int(spec.frame_len):
         raise FingersMarlError(
-            f"{where} expects frames of {meta['frame_len']} values; sensor {model_sensor!r} now has {spec.frame_len}"
+            f"{where} expects frames of {meta['frame_len']} values; "
+            f"sensor {model_sensor!r} now has {spec.frame_len}"
         )
     if "classifier" not in blobs:
         raise FingersMarlError(f"{where} is damaged: it has no classifier payload")
@@ -512,7 +522,7 @@ def train_slip_predictor(
     trials: Iterable[TrialArrays],
     sensor: str,
     *,
-    features: FeatureConfig = FeatureConfig("raw_delta"),
+    features: FeatureConfig = RAW_DELTA,
     tau_f_frames: int = 0,
     classifier: str = "random_forest",
     classifier_params: dict[str, Any] | None = None,
@@ -536,7 +546,11 @@ def train_slip_predictor(
             )
         params = {"pdc_column": extractor.column("pdc"), "band_column": extractor.band_column} | params
     model = make_classifier(classifier, seed=seed, **params).fit(x, y)
-    info = {"n_rows": n_all, "n_rows_used": int(x.shape[0]), "class_counts": np.bincount(y, minlength=3).tolist()}
+    info = {
+        "n_rows": n_all,
+        "n_rows_used": int(x.shape[0]),
+        "class_counts": np.bincount(y, minlength=3).tolist(),
+    }
     return SlipPredictor(
         features=features,
         sensor=extractor.sensor_name,

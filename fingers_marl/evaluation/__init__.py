@@ -1,1 +1,49 @@
-"""Evaluation: automatic labels, tactile datasets, predictor evaluation."""
+"""Evaluation: automatic labels, tactile datasets (HDF5), predictor training and evaluation.
+
+Public names: label codes and :func:`automatic_labels`, :func:`label_agreement`;
+:class:`DatasetWriter`, :class:`DatasetReader`, :func:`iter_trials`, :func:`import_csv`,
+:class:`Trial`, :class:`TrialMeta`; :func:`evaluate_predictors`, :class:`EvaluationConfig`,
+:func:`train_from_datasets`. Data collection with the simulator lives in ``collection``.
+"""
+
+from fingers_marl.evaluation.datasets import (
+    DatasetReader,
+    DatasetWriter,
+    Trial,
+    TrialMeta,
+    export_csv,
+    import_csv,
+    iter_trials,
+    synthetic_trial,
+)
+from fingers_marl.evaluation.labels import (
+    CONTACT,
+    LABEL_NAMES,
+    NO_CONTACT,
+    SLIP,
+    LabelConfig,
+    automatic_labels,
+    label_agreement,
+)
+from fingers_marl.evaluation.predictor_eval import EvaluationConfig, evaluate_predictors, train_from_datasets
+
+__all__ = [
+    "CONTACT",
+    "LABEL_NAMES",
+    "NO_CONTACT",
+    "SLIP",
+    "DatasetReader",
+    "DatasetWriter",
+    "EvaluationConfig",
+    "LabelConfig",
+    "Trial",
+    "TrialMeta",
+    "automatic_labels",
+    "evaluate_predictors",
+    "export_csv",
+    "import_csv",
+    "iter_trials",
+    "label_agreement",
+    "synthetic_trial",
+    "train_from_datasets",
+]

@@ -125,10 +125,14 @@ class Trial:
         )
         for name, got, want in checks:
             if n_t < 0 or got != want:
-                raise FingersMarlError(f"trial {name} has shape {got}; expected {want} (frame_len={frame_len})")
+                raise FingersMarlError(
+                    f"trial {name} has shape {got}; expected {want} (frame_len={frame_len})"
+                )
         bad = np.setdiff1d(np.unique(self.labels), (NO_CONTACT, CONTACT, SLIP))
         if bad.size:
-            raise FingersMarlError(f"trial labels contain {bad.tolist()}; allowed codes are 0, 1, 2 ({LABEL_NAMES})")
+            raise FingersMarlError(
+                f"trial labels contain {bad.tolist()}; allowed codes are 0, 1, 2 ({LABEL_NAMES})"
+            )
 
 
 def _open_h5(path: Path, mode: str) -> h5py.File:
@@ -155,7 +159,7 @@ class DatasetWriter:
         sensor: str,
         mode: str = "w",
         code_version: str | None = None,
-        label_config: LabelConfig = LabelConfig(),
+        label_config: LabelConfig | None = None,
     ) -> None:
         if mode not in ("w", "a"):
             raise FingersMarlError(f"mode={mode!r} is not allowed; choose 'w' (new file) or 'a' (append)")
@@ -164,6 +168,7 @@ class DatasetWriter:
         self.sensor = str(self.spec.name)
         self.hand = hand
         self.code_version = code_version if code_version is not None else _code_version()
+        label_config = label_config or LabelConfig()
         existed = self.path.exists()
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = _open_h5(self.path, mode)
@@ -206,7 +211,9 @@ class DatasetWriter:
         if self._file is None or not self._file.id.valid:
             raise FingersMarlError(f"dataset file {str(self.path)!r} is closed; open a new DatasetWriter")
         if trial.meta.sensor != self.sensor:
-            raise FingersMarlError(f"trial sensor={trial.meta.sensor!r} does not match the file's {self.sensor!r}")
+            raise FingersMarlError(
+                f"trial sensor={trial.meta.sensor!r} does not match the file's {self.sensor!r}"
+            )
         trial.validate(int(self.spec.frame_len))
         trials = self._file[_TRIALS]
         tmp = f"{_PARTIAL}_{self._next:05d}"
@@ -216,7 +223,9 @@ class DatasetWriter:
         n_t = trial.n_frames
         chunk = (max(1, min(n_t, 4096)),)
         g.create_dataset(
-            "counts", data=np.asarray(trial.counts, dtype=np.int16), chunks=chunk + (int(self.spec.frame_len),)
+            "counts",
+            data=np.asarray(trial.counts, dtype=np.int16),
+            chunks=chunk + (int(self.spec.frame_len),),
         )
         g.create_dataset("baseline_counts", data=np.asarray(trial.baseline_counts, dtype=np.float64))
         g.create_dataset("labels", data=np.asarray(trial.labels, dtype=np.int8))
@@ -289,7 +298,9 @@ class DatasetReader:
 
     def _group(self, name: str) -> h5py.Group:
         if name not in self._file[_TRIALS] or not name.startswith("trial_"):
-            raise FingersMarlError(f"trial {name!r} is not in {str(self.path)!r}; it has {self.trial_names()}")
+            raise FingersMarlError(
+                f"trial {name!r} is not in {str(self.path)!r}; it has {self.trial_names()}"
+            )
         return self._file[_TRIALS][name]
 
     def read(self, name: str) -> Trial:
@@ -406,15 +417,18 @@ def import_csv(
         for i, row in enumerate(reader, start=2):
             key = row.get("trial", "") or ""
             if rows and key != current:
-                _write_csv_trial(writer, spec, rows, names, has_pos, hand, object_name, finger, baseline_frames,
-                                 csv_path)
+                _write_csv_trial(
+                    writer, spec, rows, names, has_pos, hand, object_name, finger, baseline_frames, csv_path
+                )
                 written += 1
                 rows = []
             current = key
             row["_line"] = str(i)
             rows.append(row)
         if rows:
-            _write_csv_trial(writer, spec, rows, names, has_pos, hand, object_name, finger, baseline_frames, csv_path)
+            _write_csv_trial(
+                writer, spec, rows, names, has_pos, hand, object_name, finger, baseline_frames, csv_path
+            )
             written += 1
     return written
 
@@ -434,12 +448,19 @@ def _write_csv_trial(
     try:
         counts = np.array([[int(float(r[c])) for c in names] for r in rows], dtype=np.int64)
     except ValueError as e:
-        raise FingersMarlError(f"{str(path)!r} near row {rows[0]['_line']}: a channel value is not a number ({e})") from e
+        raise FingersMarlError(
+            f"{str(path)!r} near row {rows[0]['_line']}: a channel value is not a number ({e})"
+        ) from e
     if counts.min() < 0 or counts.max() > 4095:
-        raise FingersMarlError(f"{str(path)!r}: channel counts span {counts.min()}..{counts.max()}; allowed 0..4095")
+        raise FingersMarlError(
+            f"{str(path)!r}: channel counts span {counts.min()}..{counts.max()}; allowed 0..4095"
+        )
     labels = np.array([_label_code(r["label"], int(r["_line"]), path) for r in rows], dtype=np.int8)
     true_slip = np.array(
-        [int(r["true_slip"]) if r.get("true_slip", "") not in ("", None) else TRUE_SLIP_UNKNOWN for r in rows],
+        [
+            int(r["true_slip"]) if r.get("true_slip", "") not in ("", None) else TRUE_SLIP_UNKNOWN
+            for r in rows
+        ],
         dtype=np.int8,
     )
     if has_pos:
@@ -458,9 +479,7 @@ def _write_csv_trial(
         source="csv",
         trial_id=rows[0].get("trial", "") or "",
     )
-    writer.append(
-        Trial(meta, counts.astype(np.int16), counts[rest].mean(axis=0), labels, true_slip, pos)
-    )
+    writer.append(Trial(meta, counts.astype(np.int16), counts[rest].mean(axis=0), labels, true_slip, pos))
 
 
 def export_csv(trial: Trial, csv_path: str | Path) -> None:
@@ -473,8 +492,15 @@ def export_csv(trial: Trial, csv_path: str | Path) -> None:
         for t in range(trial.n_frames):
             slip = "" if trial.true_slip[t] == TRUE_SLIP_UNKNOWN else int(trial.true_slip[t])
             w.writerow(
-                [trial.meta.trial_id, trial.meta.object_name, trial.meta.finger, *trial.counts[t].tolist(),
-                 int(trial.labels[t]), slip, *(repr(float(v)) for v in trial.fingertip_pos_m[t])]
+                [
+                    trial.meta.trial_id,
+                    trial.meta.object_name,
+                    trial.meta.finger,
+                    *trial.counts[t].tolist(),
+                    int(trial.labels[t]),
+                    slip,
+                    *(repr(float(v)) for v in trial.fingertip_pos_m[t]),
+                ]
             )
 
 
@@ -511,7 +537,7 @@ def synthetic_trial(
     finger: str = "index",
     hand: str = "synthetic",
     config: SyntheticConfig = SyntheticConfig(),
-    label_config: LabelConfig = LabelConfig(),
+    label_config: LabelConfig | None = None,
 ) -> Trial:
     """A plausible single-finger trial (rest, press to P*, stick/slip surveying) with labels and truth.
 
@@ -576,13 +602,20 @@ def synthetic_trial(
     frame_of = np.minimum((tp * fr).astype(int), n_t - 1)
     env = shear[frame_of] * 0.3 + slip[frame_of] * 1.0
     tex = SYNTHETIC_TEXTURE_HZ.get(object_name, config.texture_hz)
-    vib = np.sqrt(2) * config.pac_slide_rms_counts * env * (
-        0.7 * np.sin(2 * np.pi * tex * tp + rng.uniform(0, 6.3))
-        + 0.5 * np.sin(2 * np.pi * 1.7 * tex * tp + rng.uniform(0, 6.3))
+    vib = (
+        np.sqrt(2)
+        * config.pac_slide_rms_counts
+        * env
+        * (
+            0.7 * np.sin(2 * np.pi * tex * tp + rng.uniform(0, 6.3))
+            + 0.5 * np.sin(2 * np.pi * 1.7 * tex * tp + rng.uniform(0, 6.3))
+        )
     )
     contact_edge = np.zeros(n_pac)
     contact_edge[(frame_of >= n0) & (frame_of < n0 + n_press)] = 300.0
-    pac_stream = vib + contact_edge * np.sin(2 * np.pi * 15 * tp) + rng.normal(0, config.pac_rest_std_counts, n_pac)
+    pac_stream = (
+        vib + contact_edge * np.sin(2 * np.pi * 15 * tp) + rng.normal(0, config.pac_rest_std_counts, n_pac)
+    )
     frame_end = ((np.arange(n_t) + 1) * pac_rate / fr).astype(int)  # samples taken before frame end
     idx = np.clip(frame_end[:, None] - n_slots + np.arange(n_slots)[None, :], 0, n_pac - 1)
 

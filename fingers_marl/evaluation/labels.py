@@ -62,7 +62,7 @@ def automatic_labels(
     pdc_grounded_counts: np.ndarray,
     fingertip_pos_m: np.ndarray,
     frame_period_s: float,
-    config: LabelConfig = LabelConfig(),
+    config: LabelConfig | None = None,
 ) -> np.ndarray:
     """Label every frame NO_CONTACT / CONTACT / SLIP from grounded Pdc and fingertip motion.
 
@@ -70,13 +70,15 @@ def automatic_labels(
     fingertip position per frame, m (any fixed frame: only differences are used). The displacement of
     frame t is |p[t] - p[t-1]| (0 for the first frame, which has no predecessor). Returns (T,) int8.
     """
+    config = config or LabelConfig()
     pdc = np.asarray(pdc_grounded_counts, dtype=np.float64)
     pos = np.asarray(fingertip_pos_m, dtype=np.float64)
     if pdc.ndim != 1:
         raise FingersMarlError(f"pdc_grounded_counts has shape {pdc.shape}; expected (T,)")
     if pos.shape != (pdc.shape[0], 3):
         raise FingersMarlError(
-            f"fingertip_pos_m has shape {pos.shape}; expected ({pdc.shape[0]}, 3) to match pdc_grounded_counts"
+            f"fingertip_pos_m has shape {pos.shape}; expected ({pdc.shape[0]}, 3) "
+            "to match pdc_grounded_counts"
         )
     step_m = np.zeros(pdc.shape[0])
     if pdc.shape[0] > 1:
@@ -121,7 +123,9 @@ def label_agreement(auto: np.ndarray, true_slip: np.ndarray) -> LabelAgreement:
     auto = np.asarray(auto)
     truth = np.asarray(true_slip)
     if auto.shape != truth.shape or auto.ndim != 1:
-        raise FingersMarlError(f"auto has shape {auto.shape} and true_slip {truth.shape}; expected equal (T,)")
+        raise FingersMarlError(
+            f"auto has shape {auto.shape} and true_slip {truth.shape}; expected equal (T,)"
+        )
     known = truth >= 0 if truth.dtype != np.bool_ else np.ones(truth.shape, dtype=bool)
     pred = auto[known] == SLIP
     real = truth[known].astype(bool)

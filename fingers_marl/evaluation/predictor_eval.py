@@ -26,7 +26,13 @@ from typing import Any
 import numpy as np
 from tqdm.auto import tqdm
 
-from fingers_marl.agents.features import FeatureConfig, FeatureExtractor, resolve_spec, shift_for_horizon
+from fingers_marl.agents.features import (
+    RAW_DELTA,
+    FeatureConfig,
+    FeatureExtractor,
+    resolve_spec,
+    shift_for_horizon,
+)
 from fingers_marl.agents.predictors import SlipPredictor, make_classifier, train_slip_predictor
 from fingers_marl.errors import FingersMarlError, check_choice
 from fingers_marl.evaluation.datasets import DatasetReader, Trial, iter_trials
@@ -48,10 +54,18 @@ def default_feature_sets(sensor: str) -> tuple[FeatureConfig, ...]:
     """
     name = str(resolve_spec(sensor).name)
     if name == "biotac":
-        return (FeatureConfig("raw_delta"), FeatureConfig("window", 3), FeatureConfig("window", 5),
-                FeatureConfig("pac_band", 5))
-    return (FeatureConfig("raw_delta"), FeatureConfig("window", 5), FeatureConfig("window", 10),
-            FeatureConfig("pac_band", 50))
+        return (
+            FeatureConfig("raw_delta"),
+            FeatureConfig("window", 3),
+            FeatureConfig("window", 5),
+            FeatureConfig("pac_band", 5),
+        )
+    return (
+        FeatureConfig("raw_delta"),
+        FeatureConfig("window", 5),
+        FeatureConfig("window", 10),
+        FeatureConfig("pac_band", 50),
+    )
 
 
 def _default_params() -> dict[str, dict[str, Any]]:
@@ -119,7 +133,9 @@ def score(y_true: np.ndarray, y_pred: np.ndarray, slip_score: np.ndarray | None 
     ap = float("nan")
     if slip_score is not None and np.any(y_true == SLIP):
         ap = float(average_precision_score(y_true == SLIP, slip_score))
-    return Scores(int(len(y_true)), tuple(map(float, p)), tuple(map(float, r)), tuple(map(float, f)), macro, ap)
+    return Scores(
+        int(len(y_true)), tuple(map(float, p)), tuple(map(float, r)), tuple(map(float, f)), macro, ap
+    )
 
 
 @dataclass
@@ -140,7 +156,9 @@ def _load(paths: Sequence[str | Path]) -> dict[str, _SensorData]:
     return out
 
 
-def _folds(objects: Iterable[str], config: EvaluationConfig) -> list[tuple[str, tuple[str, ...], tuple[str, ...]]]:
+def _folds(
+    objects: Iterable[str], config: EvaluationConfig
+) -> list[tuple[str, tuple[str, ...], tuple[str, ...]]]:
     """(fold name, train objects, test objects); test-only objects share one fit on all train objects."""
     have = set(objects)
     train = tuple(o for o in config.train_objects if o in have)
@@ -156,7 +174,9 @@ def _folds(objects: Iterable[str], config: EvaluationConfig) -> list[tuple[str, 
     if tests:
         folds.append(("test", train, tests))
     if not folds:
-        raise FingersMarlError("no held-out object: need two training objects or a test-only object in the data")
+        raise FingersMarlError(
+            "no held-out object: need two training objects or a test-only object in the data"
+        )
     return folds
 
 
@@ -198,7 +218,9 @@ def evaluate_predictors(
     for sensor in data:
         plot_macro_f1(rows, sensor, selected[sensor], out_dir / f"macro_f1_vs_tau_f_{sensor}.png")
     (out_dir / "summary.json").write_text(
-        json.dumps({"summary": summary, "selected": selected, "label_agreement": agreement}, indent=2, default=str)
+        json.dumps(
+            {"summary": summary, "selected": selected, "label_agreement": agreement}, indent=2, default=str
+        )
     )
     return EvaluationResult(rows, summary, selected, agreement, out_dir)
 
@@ -210,7 +232,9 @@ def _agreement(sd: _SensorData) -> dict[str, Any]:
         for t in trials:
             by_hand[t.meta.hand].append(t)
     return {
-        hand: label_agreement(np.concatenate([t.labels for t in ts]), np.concatenate([t.true_slip for t in ts])).to_dict()
+        hand: label_agreement(
+            np.concatenate([t.labels for t in ts]), np.concatenate([t.true_slip for t in ts])
+        ).to_dict()
         for hand, ts in by_hand.items()
     }
 
@@ -247,15 +271,28 @@ def _evaluate_sensor(sd: _SensorData, config: EvaluationConfig) -> list[dict[str
                         x_tr, y_tr = x_tr[keep], y_tr[keep]
                     params = dict(config.classifier_params.get(clf, {}))
                     if clf == "spectral":
-                        params |= {"pdc_column": extractor.column("pdc"), "band_column": extractor.band_column}
+                        params |= {
+                            "pdc_column": extractor.column("pdc"),
+                            "band_column": extractor.band_column,
+                        }
                     model = make_classifier(clf, seed=config.seed, **params).fit(x_tr, y_tr)
                     for obj in test_objs:
                         x_te, y_te = xy[obj]
                         pred = model.predict(x_te)
                         slip_score = model.predict_proba(x_te)[:, SLIP]
                         name = f"test:{obj}" if fold == "test" else fold
-                        rows.append(_row(sd.sensor, name, obj, clf, fs, tau_f, score(y_te, pred, slip_score),
-                                         x_tr.shape[0]))
+                        rows.append(
+                            _row(
+                                sd.sensor,
+                                name,
+                                obj,
+                                clf,
+                                fs,
+                                tau_f,
+                                score(y_te, pred, slip_score),
+                                x_tr.shape[0],
+                            )
+                        )
                         held.append((name, y_te, pred, slip_score))
                     bar.update(1)
                 rows.append(_pooled(sd.sensor, "held_out", held, clf, fs, tau_f))
@@ -266,16 +303,27 @@ def _evaluate_sensor(sd: _SensorData, config: EvaluationConfig) -> list[dict[str
     return rows
 
 
-def _pooled(sensor: str, fold: str, held: list[tuple[str, np.ndarray, np.ndarray, np.ndarray]], clf: str,
-            fs: FeatureConfig, tau_f: int) -> dict[str, Any]:
+def _pooled(
+    sensor: str,
+    fold: str,
+    held: list[tuple[str, np.ndarray, np.ndarray, np.ndarray]],
+    clf: str,
+    fs: FeatureConfig,
+    tau_f: int,
+) -> dict[str, Any]:
     """Scores over the concatenation of several held-out folds' frames."""
-    sc = score(np.concatenate([h[1] for h in held]), np.concatenate([h[2] for h in held]),
-               np.concatenate([h[3] for h in held]))
+    sc = score(
+        np.concatenate([h[1] for h in held]),
+        np.concatenate([h[2] for h in held]),
+        np.concatenate([h[3] for h in held]),
+    )
     objects = "+".join(h[0].split(":", 1)[1] for h in held)
     return _row(sensor, fold, objects, clf, fs, tau_f, sc, -1)
 
 
-def _shifted(items: list[tuple[np.ndarray, np.ndarray]], tau_f: int, max_rows: int) -> tuple[np.ndarray, np.ndarray]:
+def _shifted(
+    items: list[tuple[np.ndarray, np.ndarray]], tau_f: int, max_rows: int
+) -> tuple[np.ndarray, np.ndarray]:
     xs, ys = [], []
     for x, y in items:
         xa, ya = shift_for_horizon(x, y, tau_f)
@@ -285,11 +333,20 @@ def _shifted(items: list[tuple[np.ndarray, np.ndarray]], tau_f: int, max_rows: i
     return np.concatenate(xs), np.concatenate(ys)
 
 
-def _row(sensor: str, fold: str, objects: str, clf: str, fs: FeatureConfig, tau_f: int, s: Scores,
-         n_train: int) -> dict[str, Any]:
+def _row(
+    sensor: str, fold: str, objects: str, clf: str, fs: FeatureConfig, tau_f: int, s: Scores, n_train: int
+) -> dict[str, Any]:
     row: dict[str, Any] = {
-        "sensor": sensor, "fold": fold, "test_objects": objects, "classifier": clf, "features": fs.kind,
-        "tau_h": fs.tau_h, "tau_f": int(tau_f), "n_test": s.n, "n_train": n_train, "macro_f1": s.macro_f1,
+        "sensor": sensor,
+        "fold": fold,
+        "test_objects": objects,
+        "classifier": clf,
+        "features": fs.kind,
+        "tau_h": fs.tau_h,
+        "tau_f": int(tau_f),
+        "n_test": s.n,
+        "n_train": n_train,
+        "macro_f1": s.macro_f1,
         "slip_ap": s.slip_average_precision,
     }
     for i, name in enumerate(LABEL_NAMES):
@@ -316,8 +373,11 @@ def summarise(rows: list[dict[str, Any]], sensor: str) -> tuple[dict[str, Any], 
         if r["fold"] == select_fold:
             by_cfg[(r["classifier"], r["features"], r["tau_h"])].append(r["macro_f1"])
     best = max(by_cfg, key=lambda k: float(np.nanmean(by_cfg[k])))
-    held = {r["tau_f"]: r for r in learned if r["fold"] == "held_out"
-            and (r["classifier"], r["features"], r["tau_h"]) == best}
+    held = {
+        r["tau_f"]: r
+        for r in learned
+        if r["fold"] == "held_out" and (r["classifier"], r["features"], r["tau_h"]) == best
+    }
     spectral: dict[int, float] = {}
     for r in mine:
         if r["classifier"] == "spectral" and r["fold"] == "held_out":
@@ -330,15 +390,39 @@ def summarise(rows: list[dict[str, Any]], sensor: str) -> tuple[dict[str, Any], 
         "slip_f1_tau10": float(held[10]["f1_slip"]) if 10 in held else float("nan"),
         "beats_spectral_all_horizons": beats,
     }
-    selected = {"classifier": best[0], "features": best[1], "tau_h": best[2], "selected_on": select_fold,
-                "held_out_macro_f1": {t: held[t]["macro_f1"] for t in sorted(held)},
-                "spectral_macro_f1": {t: spectral[t] for t in sorted(spectral)}}
+    selected = {
+        "classifier": best[0],
+        "features": best[1],
+        "tau_h": best[2],
+        "selected_on": select_fold,
+        "held_out_macro_f1": {t: held[t]["macro_f1"] for t in sorted(held)},
+        "spectral_macro_f1": {t: spectral[t] for t in sorted(spectral)},
+    }
     return summary, selected
 
 
-_TABLE_COLUMNS = ("sensor", "fold", "test_objects", "classifier", "features", "tau_h", "tau_f", "n_train", "n_test",
-                  "macro_f1", "f1_no_contact", "f1_contact", "f1_slip", "precision_slip", "recall_slip", "slip_ap",
-                  "precision_no_contact", "recall_no_contact", "precision_contact", "recall_contact")
+_TABLE_COLUMNS = (
+    "sensor",
+    "fold",
+    "test_objects",
+    "classifier",
+    "features",
+    "tau_h",
+    "tau_f",
+    "n_train",
+    "n_test",
+    "macro_f1",
+    "f1_no_contact",
+    "f1_contact",
+    "f1_slip",
+    "precision_slip",
+    "recall_slip",
+    "slip_ap",
+    "precision_no_contact",
+    "recall_no_contact",
+    "precision_contact",
+    "recall_contact",
+)
 
 
 def _write_table(rows: list[dict[str, Any]], out_dir: Path) -> None:
@@ -347,13 +431,32 @@ def _write_table(rows: list[dict[str, Any]], out_dir: Path) -> None:
         w.writeheader()
         for r in rows:
             w.writerow({k: r[k] for k in _TABLE_COLUMNS})
-    cols = ("sensor", "classifier", "features", "tau_h", "tau_f", "macro_f1", "f1_slip", "precision_slip",
-            "recall_slip", "slip_ap", "n_test")
-    lines = ["Held-out objects (pooled over folds); full table in predictor_results.csv", "",
-             "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    cols = (
+        "sensor",
+        "classifier",
+        "features",
+        "tau_h",
+        "tau_f",
+        "macro_f1",
+        "f1_slip",
+        "precision_slip",
+        "recall_slip",
+        "slip_ap",
+        "n_test",
+    )
+    lines = [
+        "Held-out objects (pooled over folds); full table in predictor_results.csv",
+        "",
+        "| " + " | ".join(cols) + " |",
+        "|" + "---|" * len(cols),
+    ]
     for r in rows:
         if r["fold"] == "held_out":
-            lines.append("| " + " | ".join(f"{r[c]:.3f}" if isinstance(r[c], float) else str(r[c]) for c in cols) + " |")
+            lines.append(
+                "| "
+                + " | ".join(f"{r[c]:.3f}" if isinstance(r[c], float) else str(r[c]) for c in cols)
+                + " |"
+            )
     (out_dir / "predictor_results.md").write_text("\n".join(lines) + "\n")
 
 
@@ -374,8 +477,13 @@ def plot_macro_f1(rows: list[dict[str, Any]], sensor: str, selected: dict[str, A
                 if r["fold"] == fold or clf == "spectral":
                     cfgs[(r["features"], r["tau_h"])].append(r["macro_f1"])
         feat, tau_h = max(cfgs, key=lambda k: float(np.nanmean(cfgs[k])))
-        pts = sorted((r["tau_f"], r["macro_f1"]) for r in mine if r["classifier"] == clf
-                     and r["fold"] == "held_out" and (r["features"], r["tau_h"]) == (feat, tau_h))
+        pts = sorted(
+            (r["tau_f"], r["macro_f1"])
+            for r in mine
+            if r["classifier"] == clf
+            and r["fold"] == "held_out"
+            and (r["features"], r["tau_h"]) == (feat, tau_h)
+        )
         ax.plot([p[0] for p in pts], [p[1] for p in pts], marker="o", label=f"{clf} ({feat}, tau_H={tau_h})")
     ax.set_xlabel("prediction horizon tau_f (frames)")
     ax.set_ylabel("macro-F1, held-out objects")
@@ -393,7 +501,7 @@ def train_from_datasets(
     sensor: str,
     out_path: str | Path,
     *,
-    features: FeatureConfig = FeatureConfig("raw_delta"),
+    features: FeatureConfig = RAW_DELTA,
     tau_f_frames: int = 0,
     classifier: str = "random_forest",
     classifier_params: dict[str, Any] | None = None,
@@ -408,8 +516,15 @@ def train_from_datasets(
     if not trials:
         raise FingersMarlError(f"dataset_paths hold no trials of sensor {name!r} on objects {list(objects)}")
     predictor = train_slip_predictor(
-        trials, name, features=features, tau_f_frames=tau_f_frames, classifier=classifier,
-        classifier_params=classifier_params, seed=seed, grounding=grounding, max_rows=max_rows,
+        trials,
+        name,
+        features=features,
+        tau_f_frames=tau_f_frames,
+        classifier=classifier,
+        classifier_params=classifier_params,
+        seed=seed,
+        grounding=grounding,
+        max_rows=max_rows,
         extra={"objects": list(objects), "datasets": [str(p) for p in dataset_paths]},
     )
     predictor.save(out_path)
