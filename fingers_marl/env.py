@@ -1,0 +1,821 @@
+"""DOCSTRING PLACEHOLDER"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+import types
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pybullet as p
+from gymnasium import logger, spaces
+from pettingzoo import ParallelEnv
+
+from fingers_marl.agents.humans import (
+    DISTURBANCE_PROFILES,
+    HUMAN_FINGER_MAX_OBSERVED_FORCE_N,
+    HUMAN_HAND_MAX_FORCE_N,
+    HUMAN_HAND_MAX_TORQUE_NM,
+    DisturbancePolicy,
+    HumanFingerParameters,
+    HumanFingerPolicy,
+)
+from fingers_marl.contact import ContactState
+from fingers_marl.errors import FingersMarlError, check_choice, check_positive
+from fingers_marl.scenes.grasps import GRASPS
+from fingers_marl.scenes.hands import HANDS, get_hand_spec
+from fingers_marl.scenes.objects import FIXTURES, OBJECTS, get_object_spec
+from fingers_marl.scenes.scene import Scene
+from fingers_marl.scenes.tasks import (
+    HUMAN_FINGER,
+    TASKS,
+    GraspSettings,
+    build_scene,
+    default_fingers,
+    least_holding_force_n,
+)
+from fingers_marl.sensors import COUNT_MAX, COUNT_MIN, BioTacArray, Grounding, get_sensor_spec
+from fingers_marl.world import PhysicsSettings, World
+
+ENV_NAME = "fingers_marl_v0"
+RENDER_MODES = ("human", "rgb_array")
+#: the issue's drop rule: the object moved more than 20 mm from where it was held
+DROP_DISTANCE_M = 0.02
+#: default episode length when ``max_cycles`` is None: 5 s of simulated time (assumption: long
+#: enough for a push disturbance and the grip's reaction, short enough for sweeps)
+DEFAULT_EPISODE_S = 5.0
+#: before an episode the sensors are tared on rest frames (no contact) for this long, then they run
+#: on the held contact for SENSOR_SETTLE_S so that their lags and the Pac high-pass (10 Hz,
+#: about 16 ms) have settled (assumptions; the world is not stepped meanwhile)
+SENSOR_REST_S = 0.1
+SENSOR_SETTLE_S = 0.1
+#: the human hand observes the time since reset clipped to this (an hour)
+MAX_OBSERVED_TIME_S = 3600.0
+#: a contact point between hand and object counts above this normal force (as in the world)
+_TOUCH_THRESHOLD_N = PhysicsSettings().contact_force_threshold_n
+
+
+# -- configuration --------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class RewardWeights:
+    """Weights of the local reward terms (every term is <= 0; see the module docstring)."""
+
+    slip: float = 1.0  # times the fraction of the step's physics steps the finger slipped
+    excess_force: float = 0.1  # times the excess normal force in units of the least holding force
+    excess_cap: float = 10.0  # the excess is counted up to this many least holding forces
+    drop: float = 10.0  # once, to every finger, when the object drops
+
+    def __post_init__(self) -> None:
+        for name in ("slip", "excess_force", "drop"):
+            check_positive(f"reward.{name}", getattr(self, name), allow_zero=True)
+        check_positive("reward.excess_cap", self.excess_cap)
+
+
+@dataclass(frozen=True)
+class Camera:
+    """The rgb_array camera: orbiting the object's hold position (assumption: a 3/4 view)."""
+
+    distance_m: float = 0.35
+    yaw_deg: float = 50.0
+    pitch_deg: float = -25.0
+    fov_deg: float = 50.0
+    near_m: float = 0.01
+    far_m: float = 3.0
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Everything that defines a fingers-marl environment (also accepted as keywords).
+
+    ``fingers`` is normalised on construction to the tuple of finger names, in the hand's order.
+    """
+
+    task: str = "pin"
+    hand: str = "allegro"
+    fingers: int | tuple[str, ...] = 1
+    object: str = "box"
+    human: str = "none"  # the human hand's disturbance profile (fingers_marl.agents.humans)
+    max_cycles: int | None = None  # None: DEFAULT_EPISODE_S of env steps
+    render_mode: str | None = None
+    physics_steps_per_step: int | None = None  # None: one sensor frame (BioTac 10, BioTac SP 1)
+    ground_observations: bool = False  # subtract each sensor's rest baseline from its counts
+    object_mass_kg: float | None = None  # None: the object table's mass
+    randomize_object_mass: float = 0.0  # relative half-range: mass x U(1 - r, 1 + r)
+    randomize_friction: float = 0.0  # relative half-range, per active fingertip's skin friction
+    randomize_sensor_baselines: bool = True  # False: the same sensor instances every episode
+    drop_distance_m: float = DROP_DISTANCE_M
+    release_grace_s: float = 0.05  # dropped when no finger touched the object for longer than this
+    reward: RewardWeights = field(default_factory=RewardWeights)
+    render_width: int = 320
+    render_height: int = 240
+    camera: Camera = field(default_factory=Camera)
+    reuse_scenes: bool = True  # restore a saved simulator state instead of re-closing the grasp
+
+    def __post_init__(self) -> None:
+        check_choice("task", self.task, TASKS)
+        check_choice("hand", self.hand, HANDS)
+        check_choice("object", self.object, OBJECTS)
+        check_choice("human", self.human, DISTURBANCE_PROFILES)
+        check_choice("render_mode", self.render_mode, (None, *RENDER_MODES))
+        if self.task == "joint_hold":
+            check_choice("hand (task 'joint_hold' needs the PA-10 arm)", self.hand, ("pa10",))
+        object.__setattr__(self, "fingers", _normalise_fingers(self.task, self.hand, self.fingers))
+        for name in ("max_cycles", "physics_steps_per_step"):
+            value = getattr(self, name)
+            if value is not None and (not isinstance(value, int | np.integer) or isinstance(value, bool)
+                                      or value < 1):
+                raise FingersMarlError(f"{name}={value!r} is not allowed; it must be None or an integer >= 1")
+        if self.object_mass_kg is not None:
+            check_positive("object_mass_kg", self.object_mass_kg)
+        for name in ("randomize_object_mass", "randomize_friction"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and 0.0 <= value < 1.0):
+                raise FingersMarlError(f"{name}={value!r} is not allowed; it must be a number in [0, 1)")
+        check_positive("drop_distance_m", self.drop_distance_m)
+        check_positive("release_grace_s", self.release_grace_s, allow_zero=True)
+        for name in ("render_width", "render_height"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or not 16 <= value <= 4096:
+                raise FingersMarlError(f"{name}={value!r} is not allowed; it must be an integer in 16..4096")
+        for name, kind in (("reward", RewardWeights), ("camera", Camera)):
+            if not isinstance(getattr(self, name), kind):
+                raise FingersMarlError(f"{name}={getattr(self, name)!r} is not allowed; pass a {kind.__name__}")
+        for name in ("ground_observations", "randomize_sensor_baselines", "reuse_scenes"):
+            if not isinstance(getattr(self, name), bool):
+                raise FingersMarlError(f"{name}={getattr(self, name)!r} is not allowed; it must be True or False")
+
+    @property
+    def sensor(self) -> str:
+        """The sensor on this hand's fingertips ("biotac" or "biotac_sp")."""
+        return get_hand_spec(self.hand).finger(self.fingers[0]).tip.sensor
+
+
+def _normalise_fingers(task: str, hand: str, fingers: Any) -> tuple[str, ...]:
+    """A count or finger names -> finger names in the hand's order, checked against the task."""
+    spec = get_hand_spec(hand)
+    if isinstance(fingers, int | np.integer) and not isinstance(fingers, bool):
+        count = int(fingers)
+        if task in ("pin", "joint_hold") and count != 1:
+            raise FingersMarlError(f"fingers={count!r} is not allowed for task {task!r}: it uses one finger")
+        return default_fingers(hand, count)
+    if isinstance(fingers, str) or not isinstance(fingers, Sequence) or not fingers:
+        raise FingersMarlError(f"fingers={fingers!r} is not allowed; give a count 1..{len(spec.fingers)} "
+                               f"or a list of finger names from {list(spec.finger_names)}")
+    names = tuple(fingers)
+    for name in names:
+        check_choice(f"finger of hand {hand!r}", name, spec.finger_names)
+    if len(set(names)) != len(names):
+        raise FingersMarlError(f"fingers={list(names)!r} is not allowed; the names must be distinct")
+    if task in ("pin", "joint_hold") and len(names) != 1:
+        raise FingersMarlError(f"fingers={list(names)!r} is not allowed for task {task!r}: it uses one finger")
+    if len(names) > 1 and len(names) not in GRASPS.get(hand, {}):
+        raise FingersMarlError(f"fingers={list(names)!r} is not allowed for hand {hand!r}: it has grasps for "
+                               f"{sorted(GRASPS.get(hand, {}))} fingers (one finger: the pin)")
+    return tuple(f for f in spec.finger_names if f in names)
+
+
+def agent_name(hand: str, finger: str) -> str:
+    """The agent of ``finger``: its name and its index in the hand, e.g. ``index_1``."""
+    return f"{finger}_{get_hand_spec(hand).finger_names.index(finger)}"
+
+
+# -- small adapters over PyBullet (ask the world's owner to take them over) ------------------------
+def render_rgb(client_id: int, width: int, height: int, camera: Camera,
+               target_m: Sequence[float]) -> np.ndarray:
+    """An (height, width, 3) uint8 image of the scene through TinyRenderer (works headless)."""
+    view = p.computeViewMatrixFromYawPitchRoll(
+        cameraTargetPosition=[float(v) for v in target_m], distance=camera.distance_m, yaw=camera.yaw_deg,
+        pitch=camera.pitch_deg, roll=0.0, upAxisIndex=2, physicsClientId=client_id)
+    projection = p.computeProjectionMatrixFOV(camera.fov_deg, width / height, camera.near_m, camera.far_m,
+                                              physicsClientId=client_id)
+    _, _, rgba, _, _ = p.getCameraImage(width, height, view, projection, renderer=p.ER_TINY_RENDERER,
+                                        physicsClientId=client_id)
+    return np.reshape(np.asarray(rgba, dtype=np.uint8), (height, width, 4))[:, :, :3].copy()
+
+
+def _touching(client_id: int, body_a: int, body_b: int) -> bool:
+    """Whether any contact point between the two bodies carries a normal force."""
+    return any(pt[9] > _TOUCH_THRESHOLD_N for pt in p.getContactPoints(body_a, body_b, physicsClientId=client_id))
+
+
+def _link_contact_forces(client_id: int, body: int, link: int) -> tuple[float, float]:
+    """Total normal force and the magnitude of the total friction force on one link (N)."""
+    normal = fx = fy = fz = 0.0
+    for pt in p.getContactPoints(bodyA=body, linkIndexA=link, physicsClientId=client_id):
+        normal += pt[9]
+        f1, d1, f2, d2 = pt[10], pt[11], pt[12], pt[13]
+        fx += f1 * d1[0] + f2 * d2[0]
+        fy += f1 * d1[1] + f2 * d2[1]
+        fz += f1 * d1[2] + f2 * d2[2]
+    return normal, math.sqrt(fx * fx + fy * fy + fz * fz)
+
+
+def _joint_states(world: World) -> tuple[np.ndarray, np.ndarray]:
+    """Positions and velocities of the hand's actuated joints in one query."""
+    hand = world.hand
+    states = p.getJointStates(hand.body_id, hand.actuated_joint_indices, physicsClientId=world.client_id)
+    return np.array([s[0] for s in states]), np.array([s[1] for s in states])
+
+
+class _SavedScene:
+    """A built scene and a PyBullet saveState of it, plus the world's own bookkeeping at that moment.
+
+    restoreState is bitwise deterministic (FACTS.md section 5); the world keeps servo set-points and
+    held forces in Python, which the snapshot restores. (Adapter over World's private fields: a
+    ``World.snapshot()/restore()`` pair would be the proper home.)
+    """
+
+    _FIELDS = ("_setpoints_rad", "_velocity_command_rad_s", "_joint_forces", "_wrenches", "time_s", "_contact")
+
+    def __init__(self, key: tuple, world: World, scene: Scene) -> None:
+        self.key, self.world, self.scene = key, world, scene
+        self.state_id = p.saveState(physicsClientId=world.client_id)
+        self._python = {name: _copy(getattr(world, name)) for name in self._FIELDS}
+
+    def restore(self) -> None:
+        p.restoreState(self.state_id, physicsClientId=self.world.client_id)
+        for name, value in self._python.items():
+            setattr(self.world, name, _copy(value))
+        self.world._send_setpoints()
+
+
+def _copy(value: Any) -> Any:
+    if isinstance(value, np.ndarray | dict):
+        return value.copy()
+    return value
+
+
+#: idle worlds of closed envs, by scene key, so that a new env with the same scene restores instead of
+#: building (process-wide; each world is used by one env at a time)
+_IDLE_SCENES: dict[tuple, list[_SavedScene]] = {}
+_MAX_IDLE_WORLDS = 8
+
+
+def _park(saved: _SavedScene) -> None:
+    queue = _IDLE_SCENES.setdefault(saved.key, [])
+    queue.append(saved)
+    total = sum(len(q) for q in _IDLE_SCENES.values())
+    if total > _MAX_IDLE_WORLDS:  # drop the oldest idle world of the longest queue
+        longest = max(_IDLE_SCENES.values(), key=len)
+        longest.pop(0).world.close()
+
+
+def _unpark(key: tuple) -> _SavedScene | None:
+    queue = _IDLE_SCENES.get(key)
+    return queue.pop() if queue else None
+
+
+def clear_scene_cache() -> None:
+    """Close every idle world kept for reuse (they hold PyBullet clients)."""
+    for queue in _IDLE_SCENES.values():
+        for saved in queue:
+            saved.world.close()
+    _IDLE_SCENES.clear()
+
+
+def _contact_rows(contact: ContactState, rows: np.ndarray) -> ContactState:
+    return ContactState(
+        normal_force_n=contact.normal_force_n[rows], tangential_force_tip_n=contact.tangential_force_tip_n[rows],
+        location_tip_m=contact.location_tip_m[rows], normal_tip=contact.normal_tip[rows],
+        sliding_velocity_tip_mps=contact.sliding_velocity_tip_mps[rows],
+        friction_coefficient=contact.friction_coefficient[rows], in_contact=contact.in_contact[rows],
+        slip=contact.slip[rows])
+
+
+# -- the environment ----------------------------------------------------------------------------
+class FingersEnv(ParallelEnv):
+    """One agent per active finger (its own sensor and joints), plus scripted human agents.
+
+    Build it with ``FingersEnv(config)``, ``FingersEnv(**keywords)`` or both (keywords override
+    the config's fields). See the module docstring for spaces, rewards and termination.
+    """
+
+    metadata = {"name": ENV_NAME, "render_modes": list(RENDER_MODES), "is_parallelizable": True,
+                "render_fps": 30}
+
+    def __init__(self, config: EnvConfig | None = None, **overrides: Any) -> None:
+        names = {f.name for f in dataclasses.fields(EnvConfig)}
+        unknown = sorted(set(overrides) - names)
+        if unknown:
+            raise FingersMarlError(f"unknown configuration {unknown}; the fields are {sorted(names)}")
+        if config is not None and not isinstance(config, EnvConfig):
+            raise FingersMarlError(f"config={config!r} is not allowed; pass an EnvConfig or keywords")
+        cfg = dataclasses.replace(config, **overrides) if config is not None else EnvConfig(**overrides)
+        self.config = cfg
+        self.render_mode = cfg.render_mode
+        self.hand_spec = get_hand_spec(cfg.hand)
+        self.object_spec = get_object_spec(cfg.object)
+        self.sensor_spec = get_sensor_spec(cfg.sensor)
+        dt = PhysicsSettings().dt_s
+        self.physics_dt_s = dt
+        period_steps = max(1, int(round(self.sensor_spec.frame_period_us * 1e-6 / dt)))
+        self.physics_steps_per_step = cfg.physics_steps_per_step or period_steps
+        self.dt_s = self.physics_steps_per_step * dt
+        self.max_cycles = cfg.max_cycles or int(round(DEFAULT_EPISODE_S / self.dt_s))
+        self.metadata = {**type(self).metadata, "render_fps": max(1, int(round(1.0 / self.dt_s)))}
+
+        self.fingers: tuple[str, ...] = cfg.fingers
+        self.finger_agents = [agent_name(cfg.hand, f) for f in self.fingers]
+        self.agent_finger = dict(zip(self.finger_agents, self.fingers, strict=True))
+        humans = []
+        if cfg.task == "joint_hold":
+            humans.append("finger")
+        if cfg.human != "none":
+            humans.append("hand")
+        self.human_agents = [f"human_{i}" for i in range(len(humans))]
+        self.human_role = dict(zip(self.human_agents, humans, strict=True))
+        self._human_finger_agent = next((a for a, r in self.human_role.items() if r == "finger"), None)
+        self._human_hand_agent = next((a for a, r in self.human_role.items() if r == "hand"), None)
+        self.possible_agents = self.finger_agents + self.human_agents
+        self.agents: list[str] = []
+        self._build_spaces()
+
+        self._world: World | None = None
+        self._saved: _SavedScene | None = None
+        self._scene: Scene | None = None
+        self._np_random: np.random.Generator | None = None
+        self._obs = None
+
+    # -- spaces -------------------------------------------------------------------------------
+    def _build_spaces(self) -> None:
+        spec, frame_len = self.sensor_spec, self.sensor_spec.frame_len
+        self.frame_len = frame_len
+        first = self.hand_spec.finger(self.fingers[0])
+        self.n_joints = len(first.actuated_joints)
+        self.obs_len = frame_len + 2 * self.n_joints
+        count_low = -COUNT_MAX if self.config.ground_observations else COUNT_MIN
+        self._obs_spaces: dict[str, spaces.Box] = {}
+        self._act_spaces: dict[str, spaces.Box] = {}
+        lows, highs = [], []
+        for agent, finger in self.agent_finger.items():
+            joints = self.hand_spec.finger(finger).actuated_joints
+            lower = np.array([j.lower_rad for j in joints])
+            upper = np.array([j.upper_rad for j in joints])
+            vmax = np.array([j.max_velocity_rad_s for j in joints])
+            low = np.concatenate((np.full(frame_len, count_low), lower, -vmax)).astype(np.float32)
+            high = np.concatenate((np.full(frame_len, COUNT_MAX), upper, vmax)).astype(np.float32)
+            self._obs_spaces[agent] = spaces.Box(low, high, dtype=np.float32)
+            self._act_spaces[agent] = spaces.Box(-vmax.astype(np.float32), vmax.astype(np.float32),
+                                                 dtype=np.float32)
+            lows.append(low)
+            highs.append(high)
+        # bounds as the float32 of the observation (so a clipped value is always inside)
+        self._obs_low = np.stack(lows)[:, frame_len:].astype(np.float64)
+        self._obs_high = np.stack(highs)[:, frame_len:].astype(np.float64)
+        self._act_low = np.stack([s.low for s in self._act_spaces.values()]).astype(np.float64)
+        self._act_high = np.stack([s.high for s in self._act_spaces.values()]).astype(np.float64)
+        for agent, role in self.human_role.items():
+            if role == "finger":
+                self._obs_spaces[agent] = spaces.Box(0.0, HUMAN_FINGER_MAX_OBSERVED_FORCE_N, (2,), np.float32)
+                self._act_spaces[agent] = spaces.Box(0.0, HUMAN_FINGER.max_force_n, (1,), np.float32)
+            else:
+                wrench = np.array([HUMAN_HAND_MAX_FORCE_N] * 3 + [HUMAN_HAND_MAX_TORQUE_NM] * 3, np.float32)
+                self._obs_spaces[agent] = spaces.Box(np.concatenate(([0.0], -wrench)).astype(np.float32),
+                                                     np.concatenate(([MAX_OBSERVED_TIME_S], wrench)).astype(
+                                                         np.float32), dtype=np.float32)
+                self._act_spaces[agent] = spaces.Box(-wrench, wrench, dtype=np.float32)
+        n = len(self.fingers)
+        self._state_layout = self._make_state_layout(n)
+        size = self._state_layout["_size"]
+        low = np.full(size, -np.inf, np.float32)
+        high = np.full(size, np.inf, np.float32)
+        sl = self._state_layout["observations"]
+        low[sl] = np.concatenate([self._obs_spaces[a].low for a in self.finger_agents])
+        high[sl] = np.concatenate([self._obs_spaces[a].high for a in self.finger_agents])
+        self.state_space = spaces.Box(low, high, dtype=np.float32)
+
+    def _make_state_layout(self, n: int) -> dict[str, Any]:
+        widths = [("observations", n * self.obs_len), ("object_displacement_m", 3),
+                  ("object_orientation_xyzw", 4), ("object_linear_velocity_mps", 3),
+                  ("object_angular_velocity_rad_s", 3), ("normal_force_n", n), ("tangential_force_n", n),
+                  ("slip_speed_mps", n), ("slip_fraction", n), ("least_holding_force_n", 1)]
+        if self._human_finger_agent:
+            widths.append(("human_finger_force_n", 1))
+        if self._human_hand_agent:
+            widths.append(("human_wrench", 6))
+        layout: dict[str, Any] = {}
+        start = 0
+        for name, width in widths:
+            layout[name] = slice(start, start + width)
+            start += width
+        layout["_size"] = start
+        return layout
+
+    @property
+    def state_layout(self) -> dict[str, slice]:
+        """Where each quantity sits in ``state()``."""
+        return {k: v for k, v in self._state_layout.items() if not k.startswith("_")}
+
+    def observation_space(self, agent: str) -> spaces.Box:
+        try:
+            return self._obs_spaces[agent]
+        except KeyError:
+            raise FingersMarlError(f"agent={agent!r} is not allowed; the agents are {self.possible_agents}") from None
+
+    def action_space(self, agent: str) -> spaces.Box:
+        try:
+            return self._act_spaces[agent]
+        except KeyError:
+            raise FingersMarlError(f"agent={agent!r} is not allowed; the agents are {self.possible_agents}") from None
+
+    # -- reset ------------------------------------------------------------------------------
+    def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
+        if seed is not None:
+            if not isinstance(seed, int | np.integer) or isinstance(seed, bool) or seed < 0:
+                raise FingersMarlError(f"seed={seed!r} is not allowed; it must be None or an integer >= 0")
+            self._np_random = np.random.default_rng(np.random.SeedSequence(int(seed)))
+        elif self._np_random is None:
+            self._np_random = np.random.default_rng()
+        cfg = self.config
+        build_rng, domain_rng, sensor_rng, human_rng = self._np_random.spawn(4)
+        mass = cfg.object_mass_kg if cfg.object_mass_kg is not None else self.object_spec.mass_kg
+        if cfg.randomize_object_mass:
+            mass *= float(domain_rng.uniform(1.0 - cfg.randomize_object_mass, 1.0 + cfg.randomize_object_mass))
+        skin_mu = np.array([self.hand_spec.finger(f).tip.lateral_friction for f in self.fingers])
+        if cfg.randomize_friction:
+            skin_mu = skin_mu * domain_rng.uniform(1.0 - cfg.randomize_friction, 1.0 + cfg.randomize_friction,
+                                                   len(self.fingers))
+        scene = self._acquire_scene(mass, build_rng)
+        world = self._world
+        self._scene = scene
+        for finger, mu in zip(self.fingers, skin_mu, strict=True):
+            world.set_lateral_friction(scene.hand.body_id, self._tip_link(finger), float(mu))
+        self._least_n = self._least_holding_force(scene, skin_mu)
+        self._setup_episode(scene, sensor_rng, human_rng)
+        observations = self._observe()
+        infos = self._infos(reset=True)
+        return observations, infos
+
+    def _tip_link(self, finger: str) -> int:
+        return next(f.tip_link for f in self._scene.hand.fingers if f.name == finger)
+
+    def _least_holding_force(self, scene: Scene, skin_mu: np.ndarray) -> float:
+        mu_obj = self.object_spec.lateral_friction
+        if scene.task == "pin":
+            mus = np.concatenate(([FIXTURES["wall"].lateral_friction], skin_mu)) * mu_obj
+        elif scene.task == "joint_hold":
+            mus = np.concatenate(([HUMAN_FINGER.lateral_friction], skin_mu)) * mu_obj
+        else:
+            mus = skin_mu * mu_obj
+        return least_holding_force_n(scene.object_mass_kg, mus)
+
+    def _scene_key(self, mass_kg: float) -> tuple:
+        cfg = self.config
+        task = "pin" if cfg.task == "grip" and len(self.fingers) == 1 else cfg.task  # the same scene
+        return (task, cfg.hand, self.fingers, cfg.object, float(mass_kg), PhysicsSettings(), GraspSettings())
+
+    def _acquire_scene(self, mass_kg: float, build_rng: np.random.Generator) -> Scene:
+        """The scene, freshly built or restored from a saved state of the same build."""
+        cfg = self.config
+        key = self._scene_key(mass_kg)
+        gui = self.render_mode == "human"
+        if cfg.reuse_scenes and not gui:
+            if self._saved is not None and self._saved.key == key:
+                self._saved.restore()
+                return self._saved.scene
+            parked = _unpark(key)
+            if parked is not None:
+                self._release_world()
+                self._saved, self._world = parked, parked.world
+                parked.restore()
+                return parked.scene
+        if self._saved is not None:  # keep the saved scene for another env; build in a new world
+            self._release_world()
+        if self._world is None:
+            self._world = World(gui=gui)
+        world = self._world
+        world.reset()
+        before = build_rng.bit_generator.state
+        scene = build_scene(world, cfg.task, cfg.hand, self.fingers, cfg.object, build_rng, object_mass_kg=mass_kg)
+        # Only a build that drew nothing from its generator is the same for every seed: save it.
+        if cfg.reuse_scenes and not gui and build_rng.bit_generator.state == before:
+            self._saved = _SavedScene(key, world, scene)
+        return scene
+
+    def _release_world(self) -> None:
+        if self._saved is not None:
+            _park(self._saved)
+        elif self._world is not None:
+            self._world.close()
+        self._saved = None
+        self._world = None
+
+    def _setup_episode(self, scene: Scene, sensor_rng: np.random.Generator, human_rng: np.random.Generator) -> None:
+        cfg, world = self.config, self._world
+        n = len(self.fingers)
+        names = [f.name for f in scene.hand.fingers]
+        rows = np.array([names.index(f) for f in self.fingers])
+        self._rows = None if len(rows) == len(names) and np.array_equal(rows, np.arange(len(names))) else rows
+        self._joint_index = np.stack([np.arange(len(scene.hand.actuated_joint_indices))[scene.hand.finger_slice(f)]
+                                      for f in self.fingers])
+        self._qdot = np.zeros(len(scene.hand.actuated_joint_indices))
+        if not cfg.randomize_sensor_baselines:
+            sensor_rng = np.random.default_rng(np.random.SeedSequence(0))
+        self._sensor = BioTacArray(self.sensor_spec, n, sensor_rng, material=cfg.object)
+        # tare on rest frames (the sensors before they touched the object), then settle on the hold
+        dt = self.physics_dt_s
+        empty = ContactState.empty(n)
+        rest = [f for f in (self._sensor.step(empty, dt) for _ in range(int(round(SENSOR_REST_S / dt))))
+                if f is not None]
+        self.sensor_grounding = Grounding.fit(self.sensor_spec, np.stack(rest))
+        self._baseline = self.sensor_grounding.baseline_counts.astype(np.float32)
+        held = self._tips(world.contact_state)
+        frame = rest[-1]
+        for _ in range(int(round(SENSOR_SETTLE_S / dt))):
+            new = self._sensor.step(held, dt)
+            if new is not None:
+                frame = new
+        self._frame = frame
+        # episode bookkeeping
+        self.agents = self.possible_agents[:]
+        self._cycle = 0
+        self._untouched_s = 0.0
+        self._dropped = False
+        self._slip_count = np.zeros(n)
+        self._force_sum = np.zeros(n)
+        self._contact_last = held
+        self._n_physics = 0
+        self._reward_terms = np.zeros((3, n))
+        self._human_force_n = 0.0
+        self._human_contact = (0.0, 0.0)
+        self._wrench = np.zeros(6)
+        if self._human_finger_agent is not None:
+            # the force the scene's builder pressed the human fingertip with (scenes.tasks)
+            grasp = GraspSettings()
+            self._human_force_n = max(grasp.initial_force_ratio * scene.least_holding_force_n,
+                                      grasp.min_initial_force_n)
+            self._human_contact = _link_contact_forces(world.client_id, scene.human_finger_id,
+                                                       scene.human_finger_joint)
+        rngs = human_rng.spawn(2)
+        self._policies: dict[str, Any] = {}
+        if self._human_finger_agent is not None:
+            base = self._human_force_n
+            mu = HUMAN_FINGER.lateral_friction * self.object_spec.lateral_friction
+            self._policies[self._human_finger_agent] = HumanFingerPolicy(
+                base, mu, self.dt_s, rngs[0], HumanFingerParameters(max_force_n=HUMAN_FINGER.max_force_n))
+        if self._human_hand_agent is not None:
+            weight = scene.object_mass_kg * 9.81
+            self._policies[self._human_hand_agent] = DisturbancePolicy(cfg.human, weight, self.dt_s, rngs[1])
+        self._pose = world.body_pose(scene.object_id)
+        self._velocity = world.body_velocity(scene.object_id)
+
+    def _tips(self, contact: ContactState) -> ContactState:
+        return contact if self._rows is None else _contact_rows(contact, self._rows)
+
+    # -- step ---------------------------------------------------------------------------------
+    def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
+        if self._scene is None:
+            raise FingersMarlError("step() before reset(); call reset() first")
+        if not self.agents:
+            raise FingersMarlError("step() after the episode ended (no agents are alive); call reset()")
+        self._apply_actions(actions)
+        world, sensor, dt = self._world, self._sensor, self.physics_dt_s
+        slip, force = self._slip_count, self._force_sum
+        slip[:] = 0.0
+        force[:] = 0.0
+        frame = None
+        contact = self._contact_last
+        for _ in range(self.physics_steps_per_step):
+            contact = self._tips(world.step(1))
+            new = sensor.step(contact, dt)
+            if new is not None:
+                frame = new
+            slip += contact.slip
+            force += contact.normal_force_n
+        if frame is not None:
+            self._frame = frame
+        self._contact_last = contact
+        self._cycle += 1
+        scene = self._scene
+        self._pose = world.body_pose(scene.object_id)
+        self._velocity = world.body_velocity(scene.object_id)
+        if self._human_finger_agent is not None:
+            self._human_contact = _link_contact_forces(world.client_id, scene.human_finger_id,
+                                                       scene.human_finger_joint)
+        # termination: displaced beyond the drop distance, or untouched by the hand too long
+        displacement = float(np.linalg.norm(self._pose[0] - scene.hold_position_m))
+        if _touching(world.client_id, scene.object_id, scene.hand.body_id):
+            self._untouched_s = 0.0
+        else:
+            self._untouched_s += self.dt_s
+        cfg = self.config
+        dropped = displacement > cfg.drop_distance_m or self._untouched_s > cfg.release_grace_s + 1e-12
+        self._dropped = dropped
+        self._displacement = displacement
+        # rewards, local to each finger
+        w = cfg.reward
+        steps = self.physics_steps_per_step
+        terms = self._reward_terms
+        np.multiply(slip, -w.slip / steps, out=terms[0])
+        excess = np.clip((force / steps - self._least_n) / self._least_n, 0.0, w.excess_cap)
+        np.multiply(excess, -w.excess_force, out=terms[1])
+        terms[2] = -w.drop if dropped else 0.0
+        totals = terms.sum(axis=0).tolist()
+        rewards = dict(zip(self.finger_agents, totals, strict=True))
+        for agent in self.human_agents:
+            rewards[agent] = 0.0
+        truncated = self._cycle >= self.max_cycles
+        terminations = dict.fromkeys(self.agents, dropped)
+        truncations = dict.fromkeys(self.agents, truncated and not dropped)
+        observations = self._observe()
+        infos = self._infos(reset=False)
+        if dropped or truncated:
+            self.agents = []
+        if self.render_mode == "human":
+            self.render()
+        return observations, rewards, terminations, truncations, infos
+
+    def _apply_actions(self, actions: dict[str, Any]) -> None:
+        """Check every action (shape, finiteness, a live agent) before anything reaches the world."""
+        if not isinstance(actions, dict):
+            raise FingersMarlError(f"actions={actions!r} is not allowed; pass a dict agent -> action")
+        alive = self.agents
+        for agent in actions:
+            if agent not in alive:
+                if agent in self._act_spaces:
+                    raise FingersMarlError(f"action for agent {agent!r}, which is not alive; the live agents are "
+                                           f"{alive}")
+                raise FingersMarlError(f"action for unknown agent {agent!r}; the agents are {self.possible_agents}")
+        qdot = self._qdot
+        for i, agent in enumerate(self.finger_agents):
+            if agent not in actions:
+                raise FingersMarlError(f"actions has no entry for finger agent {agent!r}; every live finger agent "
+                                       "needs one (human agents may be left out: their scripted policy acts)")
+            a = self._check_action(agent, actions[agent], self.n_joints)
+            qdot[self._joint_index[i]] = np.minimum(np.maximum(a, self._act_low[i]), self._act_high[i])
+        human = {}
+        for agent in self.human_agents:
+            if agent in actions and actions[agent] is not None:
+                a = self._check_action(agent, actions[agent], self._act_spaces[agent].shape[0])
+            else:
+                a = np.asarray(self._policies[agent](self._human_observation(agent)), dtype=float)
+            space = self._act_spaces[agent]
+            human[agent] = np.minimum(np.maximum(a, space.low), space.high)
+        world, scene = self._world, self._scene
+        world.command_joint_velocities(qdot)
+        if self._human_finger_agent is not None:
+            self._human_force_n = float(human[self._human_finger_agent][0])
+            world.set_joint_force(scene.human_finger_id, scene.human_finger_joint, self._human_force_n)
+        if self._human_hand_agent is not None:
+            self._wrench = human[self._human_hand_agent].astype(float)
+            world.set_external_wrench(scene.object_id, self._wrench[:3], self._wrench[3:])
+
+    @staticmethod
+    def _check_action(agent: str, action: Any, size: int) -> np.ndarray:
+        try:
+            a = np.asarray(action, dtype=float)
+        except (TypeError, ValueError):
+            raise FingersMarlError(f"action for agent {agent!r} is {action!r}: not numbers") from None
+        if a.shape != (size,):
+            raise FingersMarlError(f"action for agent {agent!r} has shape {a.shape} ({action!r}); it needs "
+                                   f"({size},)")
+        if not math.isfinite(sum(a.tolist())):
+            raise FingersMarlError(f"action for agent {agent!r} is {a.tolist()!r}: it holds NaN or infinity")
+        return a
+
+    # -- observations, infos, state -------------------------------------------------------------
+    def _observe(self) -> dict[str, np.ndarray]:
+        q, qd = _joint_states(self._world)
+        obs = np.empty((len(self.fingers), self.obs_len), dtype=np.float32)
+        L, nj = self.frame_len, self.n_joints
+        if self.config.ground_observations:
+            np.subtract(self._frame, self._baseline, out=obs[:, :L])
+        else:
+            obs[:, :L] = self._frame
+        joints = np.concatenate((q[self._joint_index], qd[self._joint_index]), axis=1)
+        obs[:, L:] = np.minimum(np.maximum(joints, self._obs_low), self._obs_high)
+        self._obs = obs
+        out = {agent: obs[i] for i, agent in enumerate(self.finger_agents)}
+        for agent in self.human_agents:
+            out[agent] = self._human_observation(agent)
+        return out
+
+    def _human_observation(self, agent: str) -> np.ndarray:
+        if agent == self._human_finger_agent:
+            normal, tangential = self._human_contact
+            return np.array([min(normal, HUMAN_FINGER_MAX_OBSERVED_FORCE_N),
+                             min(tangential, HUMAN_FINGER_MAX_OBSERVED_FORCE_N)], dtype=np.float32)
+        t = min(self._cycle * self.dt_s, MAX_OBSERVED_TIME_S)
+        return np.concatenate(([t], self._wrench)).astype(np.float32)
+
+    def _infos(self, *, reset: bool) -> dict[str, dict[str, Any]]:
+        contact = self._contact_last
+        steps = self.physics_steps_per_step
+        normal = contact.normal_force_n.tolist()
+        tangential = contact.tangential_force_magnitude_n.tolist()
+        speed = contact.slip_speed_mps.tolist()
+        touching = contact.in_contact.tolist()
+        if reset:
+            fraction = contact.slip.astype(float).tolist()
+            mean_force = normal
+            terms = [[0.0] * len(normal)] * 3
+        else:
+            fraction = (self._slip_count / steps).tolist()
+            mean_force = (self._force_sum / steps).tolist()
+            terms = self._reward_terms.tolist()
+        position = tuple(self._pose[0].tolist())
+        orientation = tuple(self._pose[1].tolist())
+        displacement = 0.0 if reset else self._displacement
+        t = self._cycle * self.dt_s
+        common = {"time_s": t, "object_position_m": position, "object_orientation_xyzw": orientation,
+                  "object_displacement_m": displacement, "least_holding_force_n": self._least_n,
+                  "dropped": self._dropped}
+        infos = {}
+        for i, agent in enumerate(self.finger_agents):
+            infos[agent] = {**common, "finger": self.fingers[i], "in_contact": touching[i],
+                            "slip": fraction[i] > 0.0, "slip_fraction": fraction[i], "slip_speed_mps": speed[i],
+                            "normal_force_n": normal[i], "mean_normal_force_n": mean_force[i],
+                            "tangential_force_n": tangential[i], "reward_slip": terms[0][i],
+                            "reward_excess_force": terms[1][i], "reward_drop": terms[2][i]}
+        if self._human_finger_agent is not None:
+            infos[self._human_finger_agent] = {**common, "role": "finger", "applied_force_n": self._human_force_n,
+                                               "normal_force_n": self._human_contact[0],
+                                               "tangential_force_n": self._human_contact[1]}
+        if self._human_hand_agent is not None:
+            infos[self._human_hand_agent] = {**common, "role": "hand", "profile": self.config.human,
+                                             "applied_wrench": tuple(self._wrench.tolist())}
+        return infos
+
+    def state(self) -> np.ndarray:
+        """The global state for centralised critics (layout: :attr:`state_layout`); ground truth."""
+        if self._scene is None:
+            raise FingersMarlError("state() before reset(); call reset() first")
+        lay = self._state_layout
+        s = np.zeros(lay["_size"], dtype=np.float32)
+        s[lay["observations"]] = self._obs.ravel()
+        s[lay["object_displacement_m"]] = self._pose[0] - self._scene.hold_position_m
+        s[lay["object_orientation_xyzw"]] = self._pose[1]
+        s[lay["object_linear_velocity_mps"]] = self._velocity[0]
+        s[lay["object_angular_velocity_rad_s"]] = self._velocity[1]
+        c = self._contact_last
+        s[lay["normal_force_n"]] = c.normal_force_n
+        s[lay["tangential_force_n"]] = c.tangential_force_magnitude_n
+        s[lay["slip_speed_mps"]] = c.slip_speed_mps
+        s[lay["slip_fraction"]] = self._slip_count / self.physics_steps_per_step if self._cycle else c.slip
+        s[lay["least_holding_force_n"]] = self._least_n
+        if "human_finger_force_n" in lay:
+            s[lay["human_finger_force_n"]] = self._human_force_n
+        if "human_wrench" in lay:
+            s[lay["human_wrench"]] = self._wrench
+        return s
+
+    # -- rendering and life cycle ---------------------------------------------------------------
+    def render(self, mode: str | None = None) -> np.ndarray | None:
+        """rgb_array: an (H, W, 3) uint8 frame (TinyRenderer); human: the GUI shows it, returns None.
+
+        ``mode`` (optional, for callers such as RLlib that pass one) overrides ``render_mode``.
+        """
+        mode = self.render_mode if mode is None else check_choice("mode", mode, RENDER_MODES)
+        if mode is None:
+            logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
+            return None
+        if self._world is None or self._scene is None:
+            raise FingersMarlError("render() before reset(); call reset() first")
+        if mode == "human":
+            return None
+        cfg = self.config
+        return render_rgb(self._world.client_id, cfg.render_width, cfg.render_height, cfg.camera,
+                          self._scene.hold_position_m)
+
+    def close(self) -> None:
+        """Give the world back (its saved scene may serve another env) or disconnect it."""
+        self._release_world()
+        self._scene = None
+        self.agents = []
+
+    def __str__(self) -> str:
+        return ENV_NAME
+
+
+def parallel_env(config: EnvConfig | None = None, **overrides: Any) -> FingersEnv:
+    """The ParallelEnv (see the module docstring)."""
+    return FingersEnv(config, **overrides)
+
+
+def raw_env(config: EnvConfig | None = None, **overrides: Any):
+    """The AEC form without wrappers: ``parallel_to_aec(parallel_env(...))``."""
+    from pettingzoo.utils.conversions import parallel_to_aec
+
+    return parallel_to_aec(FingersEnv(config, **overrides))
+
+
+def env(config: EnvConfig | None = None, **overrides: Any):
+    """The AEC form, order-enforced (PettingZoo's usual ``env()``)."""
+    from pettingzoo.utils.wrappers import OrderEnforcingWrapper
+
+    return OrderEnforcingWrapper(raw_env(config, **overrides))
+
+
+class _EnvModule(types.ModuleType):
+    """Importing ``fingers_marl.env`` binds this module to the package attribute ``env``, where the
+    package's ``env()`` function lives: calling the module calls :func:`env`, so both stay usable."""
+
+    def __call__(self, config: EnvConfig | None = None, **overrides: Any):
+        return env(config, **overrides)
+
+
+sys.modules[__name__].__class__ = _EnvModule
