@@ -1,0 +1,120 @@
+"""The paper's slip-predictive control law, one instance per finger (Force adjustment, Veiga & Peters).
+
+Each finger keeps one number, a sufficient statistic of its past (predicted) slip:
+
+    l_{t+1} = l_t + s_slip      if the predictor says slip at t + tau_f,
+              l_t - s_noslip    if it says contact (no slip),
+              l_t               if it says no contact,
+
+and moves its tip along the contact normal it estimates from its own tactile frame:
+
+    qdot_t = beta N(x_t) exp(alpha l_t)     (here: a tip speed beta exp(alpha l_t) along N(x_t),
+                                             mapped to its own joints with its own kinematics)
+
+exp() is never negative, so the law only presses: the force ratchets up while slip is predicted and
+the motion fades to a jitter about zero once it is not. The finger uses nothing but its own sensor
+frame, its own joint angles and its own kinematic model; the fingers interact only through the object.
+The paper gives no values for s_slip, s_noslip, alpha, beta: the defaults below are assumptions,
+chosen so that a predicted slip raises the press speed from about 0.01 mm/s to millimetres per second
+within a few frames.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from fingers_marl.agents.inference import FastSlipInference
+from fingers_marl.agents.kinematics import FingerKinematics
+from fingers_marl.agents.predictors import SlipPredictor
+from fingers_marl.errors import FingersMarlError
+from fingers_marl.evaluation.labels import CONTACT, NO_CONTACT, SLIP
+from fingers_marl.scenes.spec import FingerSpec
+from fingers_marl.sensors import estimate_contact_normal, get_sensor_spec
+
+#: the pad's outward normal in the tip frame: where a finger presses when it touches nothing
+PAD_NORMAL_TIP = np.array([0.0, 0.0, -1.0])
+
+
+@dataclass(frozen=True)
+class ControlLaw:
+    """Parameters of the law (assumptions: the paper states the law but not its constants)."""
+
+    s_slip: float = 1.0  # added to l per frame with predicted slip
+    s_noslip: float = 0.2  # taken from l per frame with predicted contact
+    alpha: float = 1.0  # 1 / units of l
+    beta_mps: float = 0.002  # tip speed along N at l = 0: 2 mm/s
+    l_min: float = -6.0  # exp(-6) beta = 5 um/s: the "jitter around zero" of the paper
+    l_max: float = 2.0  # exp(2) beta = 15 mm/s at most
+    damping_m: float = 0.01  # damped least squares from tip to joint velocities
+    #: a grounded frame is a contact, for the normal estimate, above this Pdc (FACTS.md 3: 8 counts)
+    contact_pdc_counts: float = 8.0
+
+    def __post_init__(self) -> None:
+        for name in ("s_slip", "s_noslip", "alpha", "beta_mps", "damping_m"):
+            if not getattr(self, name) > 0:
+                raise FingersMarlError(f"{name}={getattr(self, name)!r} is not allowed; it must be > 0")
+        if not self.l_min < self.l_max:
+            raise FingersMarlError(f"l_min={self.l_min!r} must be below l_max={self.l_max!r}")
+
+    def update(self, l_value: float, label: int) -> float:
+        """The statistic after one prediction."""
+        if label == SLIP:
+            l_value += self.s_slip
+        elif label == CONTACT:
+            l_value -= self.s_noslip
+        elif label != NO_CONTACT:
+            raise FingersMarlError(f"label={label!r} is not allowed; codes are 0, 1, 2")
+        return min(max(l_value, self.l_min), self.l_max)
+
+    def speed_mps(self, l_value: float) -> float:
+        return self.beta_mps * float(np.exp(self.alpha * l_value))
+
+
+class SlipPredictiveFinger:
+    """One finger's controller: raw frame and own joint angles in, own joint velocities out."""
+
+    def __init__(self, finger: FingerSpec, predictor: SlipPredictor, law: ControlLaw | None = None,
+                 *, backend: str = "onnx") -> None:
+        sensor = predictor.sensor
+        if sensor != finger.tip.sensor:
+            raise FingersMarlError(f"predictor for sensor {sensor!r} cannot drive finger {finger.name!r}, "
+                                   f"which carries a {finger.tip.sensor!r}")
+        self.finger = finger
+        self.predictor = predictor
+        self.law = law or ControlLaw()
+        self.spec = get_sensor_spec(sensor)
+        self.kinematics = FingerKinematics(finger)
+        self.backend = backend
+        self._limits = np.array([j.max_velocity_rad_s for j in finger.actuated_joints])
+        self._pdc = self.spec.channel_slices["pdc"].start
+        self._inference: FastSlipInference | None = None
+        self._baseline: np.ndarray | None = None
+        self.l_value = 0.0
+        self.last_label = NO_CONTACT
+
+    def reset(self, baseline_counts: np.ndarray) -> None:
+        """A new episode: this finger's own rest baseline (grounding), l back to 0."""
+        baseline = np.asarray(baseline_counts, dtype=float)
+        if baseline.shape != (self.spec.frame_len,):
+            raise FingersMarlError(f"baseline_counts has shape {baseline.shape}; {self.spec.name} frames "
+                                   f"have {self.spec.frame_len} values")
+        self._baseline = baseline
+        self._inference = FastSlipInference(self.predictor, baseline, backend=self.backend)
+        self.l_value = 0.0
+        self.last_label = NO_CONTACT
+
+    def act(self, frame_counts: np.ndarray, joint_positions_rad: np.ndarray) -> np.ndarray:
+        """Joint velocities (rad/s) for this frame, within the joints' limits."""
+        if self._inference is None:
+            raise FingersMarlError("call reset(baseline_counts) before act(): the law grounds its frames")
+        label = self._inference.step(frame_counts)
+        self.last_label = label
+        self.l_value = self.law.update(self.l_value, label)
+        grounded = np.asarray(frame_counts, dtype=float) - self._baseline
+        normal = (estimate_contact_normal(grounded, self.spec)
+                  if grounded[self._pdc] > self.law.contact_pdc_counts else PAD_NORMAL_TIP)
+        speed = self.law.speed_mps(self.l_value)
+        qdot = self.kinematics.joint_velocities_for(joint_positions_rad, normal, speed, self.law.damping_m)
+        return np.clip(qdot, -self._limits, self._limits)

@@ -1,0 +1,66 @@
+"""The paper's control law: the statistic l, the press along the estimated normal, sensor checks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fingers_marl.agents.predictors import train_slip_predictor
+from fingers_marl.agents.slip_control import ControlLaw, SlipPredictiveFinger
+from fingers_marl.errors import FingersMarlError
+from fingers_marl.evaluation.datasets import synthetic_trial
+from fingers_marl.evaluation.labels import CONTACT, NO_CONTACT, SLIP
+from fingers_marl.scenes.hands import get_hand_spec
+
+
+@pytest.fixture(scope="module")
+def biotac_predictor():
+    rng = np.random.default_rng(2)
+    trials = [synthetic_trial("biotac", rng, object_name=o) for o in ("ball", "box")]
+    return train_slip_predictor(trials, "biotac", classifier="random_forest",
+                                classifier_params={"n_estimators": 10}, seed=0), trials
+
+
+def test_l_rises_on_slip_falls_on_contact_and_holds_without_contact():
+    law = ControlLaw(s_slip=1.0, s_noslip=0.25, l_min=-3.0, l_max=2.0)
+    assert law.update(0.0, SLIP) == 1.0
+    assert law.update(0.0, CONTACT) == -0.25
+    assert law.update(0.5, NO_CONTACT) == 0.5
+    assert law.update(1.5, SLIP) == 2.0 and law.update(-2.9, CONTACT) == -3.0  # clipped
+    assert law.speed_mps(1.0) == pytest.approx(law.beta_mps * np.e)
+    assert law.speed_mps(-3.0) < law.speed_mps(0.0) < law.speed_mps(1.0)  # never negative
+
+
+def test_the_finger_presses_along_its_pad_and_harder_after_predicted_slip(biotac_predictor):
+    predictor, trials = biotac_predictor
+    finger = get_hand_spec("allegro").finger("index")
+    controller = SlipPredictiveFinger(finger, predictor, backend="sklearn")
+    trial = trials[0]
+    controller.reset(trial.baseline_counts)
+    q = np.array([0.0, 0.5, 0.5, 0.5])
+    speeds, labels = [], []
+    for frame in trial.counts:
+        qdot = controller.act(frame, q)
+        linear, rotation = controller.kinematics.jacobian(q)
+        tip_velocity = rotation.T @ (linear @ qdot)
+        speeds.append(np.linalg.norm(tip_velocity))
+        labels.append(controller.last_label)
+        assert tip_velocity[2] <= 1e-9  # toward the pad side: the law only presses
+    speeds, labels = np.array(speeds), np.array(labels)
+    assert (labels == SLIP).any() and (labels == CONTACT).any()
+    after_slip = speeds[1:][labels[:-1] == SLIP]
+    after_contact = speeds[1:][labels[:-1] == CONTACT]
+    assert np.median(after_slip) > np.median(after_contact)
+
+
+def test_a_predictor_for_another_sensor_is_refused(biotac_predictor):
+    predictor, _ = biotac_predictor
+    with pytest.raises(FingersMarlError, match="biotac_sp"):
+        SlipPredictiveFinger(get_hand_spec("wessling").finger("index"), predictor)
+
+
+def test_acting_before_reset_is_refused(biotac_predictor):
+    predictor, trials = biotac_predictor
+    controller = SlipPredictiveFinger(get_hand_spec("allegro").finger("index"), predictor, backend="sklearn")
+    with pytest.raises(FingersMarlError, match="reset"):
+        controller.act(trials[0].counts[0], np.zeros(4))
