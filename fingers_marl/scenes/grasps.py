@@ -77,7 +77,6 @@ GRASP_BASE_ORIENTATION = (float(np.sin(np.pi / 4)), 0.0, 0.0, float(np.cos(np.pi
 GRASP_BASE_POSITION_M = (0.0, 0.0, 0.3)
 
 #: object -> contact models the planner tries ("sphere", "faces", "side")
-_DEBUG = False
 CONTACT_MODELS = {"sphere": ("sphere",), "box": ("faces",), "cylinder": ("faces", "side")}
 
 
@@ -272,6 +271,14 @@ class _Problem:
         moment = sum(_cross(contacts[k] - centre, pushes[k]) for k in range(1, len(self.fingers)))
         out += list(s.balance_weight_m * (pushes[0] + others / size))
         out += list(_cross(contacts[0] - centre, pushes[0]) + moment / size)
+        # Weight: the centre of mass on the contacts' line of action, so gravity turns nothing
+        # (point contacts resist turning only through their small spinning friction).
+        offset = self.contacts.mean(axis=0) - centre
+        if self.model == "faces":
+            across = rotation[:, self.face_axis()[0]]
+            out += list(offset - (offset @ across) * across)
+        elif self.model == "side":
+            out.append(float(offset @ rotation[:, 2]))
         # Gravity in the pads' planes; on a sphere only on balance (a tripod's pads tilt up and down).
         vertical = normals[:, 2] if self.model != "sphere" else normals[:, 2].sum(keepdims=True)
         out += list(s.gravity_weight_m * vertical)
@@ -435,8 +442,6 @@ def _plan(hand_name: str, fingers: tuple[str, ...], object_name: str) -> GraspPl
                         rotation0 = rotation0 @ np.diag(flip)
                 cost, x = problem.solve(model, (thumb + others) / 2, rotation0, q0)
                 hard = problem.hard_residual(x)
-                if _DEBUG:
-                    print(model, np.round(q0, 2), f"cost {cost * 1e3:.1f} hard {hard * 1e3:.1f}")
                 # feasible plans first (pads on the surface, links clear), then the lowest total cost
                 key = (hard > settings.accept_residual_m, cost)
                 if best is None or key < best[0]:

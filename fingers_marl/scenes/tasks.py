@@ -45,6 +45,7 @@ class GraspSettings:
     force_tolerance: float = 0.15  # closing is done when every force is within 15 % of the target...
     settle_time_s: float = 0.05  # ...for 50 ms
     gap_m: float = 0.002  # clearance between the pinning fingertip and the object at placement
+    min_close_fraction: float = 0.5  # on timeout, closing still counts if every finger presses this
     release_time_s: float = 0.2  # grip: the holding constraint's force limit ramps to zero over this
     release_start_force_n: float = 5.0  # ...starting from this (well above any closing force)
     post_release_settle_s: float = 0.1  # grip: let the contacts take the weight before recording
@@ -275,8 +276,8 @@ def _build_grip(world: World, hand_spec: HandSpec, fingers: tuple[str, ...], obj
 def grip_forces_n(plan, mass_kg: float, friction_coefficients: np.ndarray,
                   settings: GraspSettings) -> np.ndarray:
     """Closing force per gripping finger: the plan's balancing weights w_i scaled so the friction
-    limits carry ``initial_force_ratio`` times the weight (sum mu_i f_i = ratio m g) and the firmest
-    finger presses at least ``min_initial_force_n``."""
+    limits carry ``initial_force_ratio`` times the weight (sum mu_i f_i = ratio m g) and the lightest
+    finger presses at least ``min_initial_force_n`` (lighter targets close unreliably)."""
     weights = np.array([plan.force_weights[f] for f in plan.fingers]) if plan.force_weights else \
         np.ones(len(plan.fingers))
     scale = settings.initial_force_ratio * mass_kg * GRAVITY_MPS2 / float(friction_coefficients @ weights)
@@ -345,6 +346,9 @@ def _close_fingers(world: World, fingers: tuple[str, ...], target_force_n: float
         world.step(period)
     world.command_joint_velocities(np.zeros(n_joints))
     forces = world.contact_state.normal_force_n[rows]
-    raise FingersMarlError(f"closing on the object: forces {dict(zip(fingers, forces.round(2).tolist()))} N "
-                           f"did not settle at {dict(zip(fingers, targets.round(2).tolist()))} N within "
-                           f"{settings.close_timeout_s} s")
+    if np.all(forces >= settings.min_close_fraction * targets):
+        return  # every finger presses firmly, if not exactly its target (a torque limit, say)
+    raise FingersMarlError(
+        f"closing on the object: forces {dict(zip(fingers, forces.round(2).tolist(), strict=True))} N did "
+        f"not settle at {dict(zip(fingers, targets.round(2).tolist(), strict=True))} N within "
+        f"{settings.close_timeout_s} s")

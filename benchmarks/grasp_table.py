@@ -1,0 +1,70 @@
+"""Grasp table: every hand, finger count and object -- plan residual, settled displacement, forces.
+
+For each (hand, count, object) the grip is built with ``build_scene(World(), "grip", ...)`` (seed 0),
+then simulated for 1 s with the fingers holding their set-points. Prints one row per grip and a
+final JSON line {"grips": [...], "held": n, "total": n}. A grip holds when the object moved less
+than 5 mm and every gripping tip still presses on it (tests/test_grasps.py checks the same).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+
+from fingers_marl.errors import FingersMarlError
+from fingers_marl.scenes.grasps import plan_grasp
+from fingers_marl.scenes.tasks import build_scene, default_fingers
+from fingers_marl.world import World
+
+HANDS = (("allegro", (2, 3, 4)), ("wessling", (2, 3, 4, 5)))
+OBJECTS = ("ball", "box", "can", "cup")
+HOLD_STEPS = 1000
+MAX_DISPLACEMENT_MM = 5.0
+
+
+def measure(hand: str, count: int, obj: str) -> dict:
+    row: dict = {"hand": hand, "count": count, "object": obj}
+    start = time.perf_counter()
+    fingers = default_fingers(hand, count)
+    try:
+        plan = plan_grasp(hand, fingers, obj)
+        row.update(model=plan.model, residual_mm=round(plan.residual_m * 1e3, 2))
+        with World() as world:
+            scene = build_scene(world, "grip", hand, fingers, obj, np.random.default_rng(0))
+            row["closing_s"] = round(world.time_s, 2)
+            world.step(HOLD_STEPS)
+            position, _ = world.body_pose(scene.object_id)
+            state = world.contact_state
+            rows = scene.finger_rows()
+            forces = state.normal_force_n[rows]
+            displacement = float(np.linalg.norm(position - scene.hold_position_m))
+            row.update(displacement_mm=round(displacement * 1e3, 2),
+                       min_normal_force_n=round(float(forces.min()), 3),
+                       all_touching=bool(state.in_contact[rows].all()))
+            row["held"] = bool(row["displacement_mm"] < MAX_DISPLACEMENT_MM and row["all_touching"]
+                               and forces.min() > 0)
+    except FingersMarlError as error:
+        row.update(held=False, error=str(error))
+    row["wall_s"] = round(time.perf_counter() - start, 2)
+    return row
+
+
+def main() -> None:
+    rows = []
+    print(f"{'hand':9} {'n':>2} {'object':6} {'model':6} {'resid mm':>8} {'disp mm':>8} {'min N':>6}  held")
+    for hand, counts in HANDS:
+        for count in counts:
+            for obj in OBJECTS:
+                row = measure(hand, count, obj)
+                rows.append(row)
+                model, residual = row.get("model", "-"), row.get("residual_mm", "-")
+                print(f"{hand:9} {count:>2} {obj:6} {model:6} {residual:>8} "
+                      f"{row.get('displacement_mm', '-'):>8} {row.get('min_normal_force_n', '-'):>6}  "
+                      f"{row['held']}  {row.get('error', '')[:90]}", flush=True)
+    print(json.dumps({"grips": rows, "held": sum(r["held"] for r in rows), "total": len(rows)}))
+
+
+if __name__ == "__main__":
+    main()
