@@ -101,7 +101,8 @@ def measure(config: dict, steps: int, rounds: int, seed: int = 0) -> dict:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--wessling-steps", type=int, default=3000)
     parser.add_argument("--allegro-steps", type=int, default=400)
     parser.add_argument("--rounds", type=int, default=3)
@@ -130,7 +131,8 @@ def main() -> None:
         allegro = {"task": "grip", "hand": "allegro", "fingers": 4, "object": "ball"}
 
     results = {}
-    for key, config, steps in (("wessling5", wessling, args.wessling_steps), ("allegro4", allegro, args.allegro_steps)):
+    runs = (("wessling5", wessling, args.wessling_steps), ("allegro4", allegro, args.allegro_steps))
+    for key, config, steps in runs:
         r = measure(config, steps, args.rounds)
         results[key] = r
         print(f"{key}: {config}: env {r['env_steps_per_s']:.0f} steps/s ({r['env_physics_steps_per_s']:.0f} "

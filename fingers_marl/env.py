@@ -1,4 +1,224 @@
-"""DOCSTRING PLACEHOLDER"""
+r"""# The fingers-marl environment
+
+Every finger of a robot hand is a PettingZoo agent that sees only its own BioTac sensor and its own
+joints; the fingers "talk" only through the object they hold (Veiga, Edin & Peters 2020).
+
+| Creation           | `fingers_marl.parallel_env(task="grip", hand="allegro", fingers=3)`  |
+|--------------------|----------------------------------------------------------------------|
+| Registry           | `pettingzoo.make("parallel", "fingers_marl/grip-v0", ...)`           |
+| AEC form           | `fingers_marl.env(...)`, `fingers_marl.raw_env(...)`                 |
+| Actions            | Continuous: velocities (rad/s) of the agent's own actuated joints    |
+| Parallel API       | Yes (native)                                                         |
+| Agents             | `thumb_0`, `index_1`, ... (PA-10: `finger_0`), then `human_0`, ...   |
+| Agents (count)     | 1..5 fingers, plus 0..2 humans                                       |
+| Action shape       | (4,) Allegro, (3,) Wessling, (7,) PA-10; humans (1,) or (6,)         |
+| Observation shape  | (52,) Allegro, (38,) Wessling, (58,) PA-10; humans (2,) or (7,)      |
+| Observation values | counts [0, 4095], joint limits, joint speed limits                   |
+| State shape        | `env.state_space` (layout: `env.state_layout`)                       |
+
+Registry ids (registered by `import fingers_marl`): `fingers_marl/pin-v0`, `fingers_marl/grip-v0`,
+`fingers_marl/joint_hold-v0` and `fingers_marl/fingers-v0` (every keyword), for `"parallel"` and
+`"aec"`. The AEC form is `parallel_to_aec` plus PettingZoo's order enforcing (`raw_env`: without
+it). A finger agent is named `f"{finger}_{its index in the hand}"`.
+
+## Tasks
+
+* `pin`: one finger pins the object against a wooden wall placed across from its pad: the
+  single-finger stabilisation the paper builds on.
+* `grip`: the chosen fingers hold the object in a grasp planned for that finger count and object
+  (fingers flex until each touches it and presses its share); the object is then free, gravity in
+  the pads' planes, so friction, and slip, decide whether it stays. With one finger it is `pin`, so
+  an agent-count sweep runs 1..5 on one hand.
+* `joint_hold`: the PA-10 arm's BioTac finger and a scripted human fingertip (agent `human_0`)
+  hold the object between them (the paper's human-robot joint stabilisation).
+
+Scenes come from `fingers_marl.scenes.tasks.build_scene`; a configuration whose grasp cannot be
+established raises `FingersMarlError` at `reset()` with the builder's reason.
+
+## Agents and observations
+
+A finger agent observes its own sensor frame (raw 12-bit counts, as the real sensor reports them)
+and its own joint positions and velocities; nothing of the object, of the other fingers or of
+ground truth. Joint values are clipped into the space (PyBullet's joint limits are soft by a few
+mrad; velocities are clipped to the joint's speed limit). Observations are float32 (counts are
+exact). With `ground_observations=True` the frame part is `counts - baseline`, the baseline being
+each sensor's mean over rest frames taken before it touched the object
+(`env.sensor_grounding`, a `fingers_marl.sensors.Grounding`).
+
+Allegro hand, BioTac (100 Hz frames), 4 actuated joints per finger, length 52:
+
+| Index [start, end) | Description                                         | Values          |
+|:------------------:|-----------------------------------------------------|:---------------:|
+| [0, 1)             | Pdc, fluid pressure                                 | [0, 4095] counts |
+| [1, 23)            | Pac, 22 samples at 2.2 kHz, oldest first            | [0, 4095] counts |
+| [23, 42)           | electrodes E1..E19 (Lin et al. 2013 layout)         | [0, 4095] counts |
+| [42, 43)           | Tdc, temperature                                    | [0, 4095] counts |
+| [43, 44)           | Tac, temperature flow                               | [0, 4095] counts |
+| [44, 48)           | joint positions j0..j3                              | joint limits, rad |
+| [48, 52)           | joint velocities j0..j3                             | [-7, 7] rad/s    |
+
+Wessling hand, BioTac SP (1 kHz frames), 3 actuated joints per finger (abd, mcp, pip; the dip
+joint is coupled 1:1 to pip and not an action), length 38:
+
+| Index [start, end) | Description                                         | Values          |
+|:------------------:|-----------------------------------------------------|:---------------:|
+| [0, 1)             | Pdc                                                 | [0, 4095] counts |
+| [1, 6)             | Pac, the 5 newest samples at 4.545 kHz, oldest first | [0, 4095] counts |
+| [6, 30)            | electrodes E1..E24                                  | [0, 4095] counts |
+| [30, 31)           | Tdc                                                 | [0, 4095] counts |
+| [31, 32)           | Tac                                                 | [0, 4095] counts |
+| [32, 35)           | joint positions abd, mcp, pip                       | joint limits, rad |
+| [35, 38)           | joint velocities abd, mcp, pip                      | [-5, 5] rad/s    |
+
+PA-10 arm, BioTac (100 Hz), 7 joints s1, s2, s3, e1, e2, w1, w2, length 58: the BioTac frame as
+for the Allegro hand at [0, 44), joint positions at [44, 51), joint velocities at [51, 58)
+(limits 1, 1, 2, 2, 2 pi, 2 pi, 2 pi rad/s).
+
+Sensor channels are sampled at their own rates and hold their last sample in between
+(`fingers_marl.sensors.specs`). Before an episode each sensor is tared on 0.1 s of rest frames,
+then runs 0.1 s on the held contact so its lags and Pac high-pass have settled (the world is not
+stepped meanwhile).
+
+## Actions
+
+A finger agent's action is the velocity (rad/s) of each of its own actuated joints, within the
+hand's speed limits (out-of-range values are clipped to them); the world integrates it into a
+torque-limited servo set-point. Every live finger agent needs an action each step. Fingers that are
+not agents hold still.
+
+## Human agents
+
+Present when the task has them, after the finger agents (policies: `fingers_marl.agents.humans`):
+
+* the human finger of `joint_hold`: observation `[normal_force_n, tangential_force_n]` of its own
+  contact (each in [0, 80] N); action `[fingertip_force_n]` in [0, 20] N along its slider toward
+  the object;
+* the human hand (`human` set to a disturbance profile): observation `[time_s, force xyz, torque
+  xyz]` (time since reset in [0, 3600] s, the wrench it applied last); action `[force xyz (N),
+  torque xyz (N m)]` in [-10, 10] N and [-0.3, 0.3] N m, world frame, at the object's centre of mass.
+  Profiles: `none` (no hand agent), `push`, `pulse`, `random`.
+
+A human agent left out of the action dict is driven by its scripted policy, seeded from the env's
+generator; pass its action to drive it yourself. Human agents' rewards are always 0.
+
+## Rewards
+
+Local to each finger: `r = r_slip + r_excess + r_drop` (every term <= 0; weights in
+`RewardWeights`, defaults in brackets):
+
+* `r_slip = -slip [1.0] * s`, `s` the fraction of the step's physics steps in which the finger's
+  contact slid faster than 1 mm/s (ground truth): range [-1, 0];
+* `r_excess = -excess_force [0.1] * min(max(F - F_min, 0) / F_min, excess_cap [10])`, `F` the
+  finger's mean normal force over the step, `F_min` the least normal force per contact that holds
+  the object: range [-1, 0];
+* `r_drop = -drop [10.0]` on the step the object drops, to every finger: range [-10, 0];
+
+so a step's reward lies in [-12, 0] with the defaults. `F_min = m g / sum(mu_i)` over the
+contacts (fingers, and the wall or the human finger), with the episode's mass and frictions.
+Every term is also in the finger's `infos` (`reward_slip`, `reward_excess_force`, `reward_drop`).
+
+## Termination and truncation
+
+The object drops, ending every agent (`terminations` all True), when it moved more than
+`drop_distance_m` (20 mm) from where it was held, or when no link of the hand touched it for longer
+than `release_grace_s` (50 ms, checked at the end of each step: shorter than the 64 ms a free object
+takes to fall 20 mm, so a bounce or a regrasp does not end the episode). After `max_cycles` steps
+every agent is truncated. Ended agents appear in that step's dicts and then leave `agents`, which
+is empty at the end of an episode; `step()` after that raises.
+
+## Infos and state (ground truth)
+
+`infos[finger agent]`: `time_s`, `finger`, `in_contact`, `slip` (any slip in the step),
+`slip_fraction`, `slip_speed_mps`, `normal_force_n`, `tangential_force_n` (last physics step),
+`mean_normal_force_n`, `least_holding_force_n`, `object_position_m`, `object_orientation_xyzw`,
+`object_displacement_m`, `dropped`, and the reward terms. Human agents' infos carry the same object
+fields plus `applied_force_n` (finger) or `applied_wrench` (hand). `state()` (float32) concatenates
+every finger agent's observation, the object's displacement from its hold position, orientation,
+linear and angular velocity, each finger's normal and tangential force, slip speed and slip
+fraction, the least holding force and the humans' applied forces; `env.state_layout` names the
+slices. None of this reaches an observation.
+
+## Rates
+
+Physics runs at 1 kHz (150 solver iterations). An env step is one sensor frame by default: 10
+physics steps with the BioTac (Allegro, PA-10), 1 with the BioTac SP (Wessling);
+`physics_steps_per_step` overrides it (frames then hold or are skipped as the sensor delivers
+them). `env.dt_s` is the step's simulated duration.
+
+## Reset and determinism
+
+`reset(seed=...)` seeds the env's own `numpy.random.Generator`; `reset()` without a seed carries it
+on. Every random draw (sensor baselines and noise, domain randomisation, scripted humans) comes
+from children spawned from it per episode; global generators play no part. Same seed and actions
+give bitwise identical observations, rewards and infos.
+
+A reset builds the scene in a fresh world state (`World.reset()` then `build_scene`). Closing a
+grasp takes simulated seconds, so a build that draws nothing from its generator is saved
+(PyBullet `saveState`, plus the world's servo set-points) and later resets of the same scene
+restore it, bitwise identical to a fresh build; closed envs leave their world for the next env of
+the same scene (`clear_scene_cache()` frees them; `reuse_scenes=False` always rebuilds). Reset
+time on the 2-core test machine: RESET_TIMES
+
+## Rendering
+
+`render_mode="rgb_array"`: `render()` returns an (H, W, 3) uint8 frame through PyBullet's
+TinyRenderer (headless), `render_width` x `render_height` pixels, from `camera` orbiting the hold
+position. `render_mode="human"` opens the PyBullet GUI (needs a display). `render(mode)` also
+accepts a mode argument (RLlib passes one).
+
+## Arguments
+
+```python
+fingers_marl.parallel_env(task="pin", hand="allegro", fingers=1, object="box", human="none",
+    max_cycles=None, render_mode=None, physics_steps_per_step=None, ground_observations=False,
+    object_mass_kg=None, randomize_object_mass=0.0, randomize_friction=0.0,
+    randomize_sensor_baselines=True, drop_distance_m=0.02, release_grace_s=0.05,
+    reward=RewardWeights(), render_width=320, render_height=240, camera=Camera(), reuse_scenes=True)
+```
+
+or `parallel_env(EnvConfig(...), **overrides)`.
+
+`task`: `pin`, `grip` or `joint_hold`.
+
+`hand`: `allegro` (4 fingers, BioTac), `wessling` (5 fingers, BioTac SP) or `pa10` (one BioTac
+finger; the only hand for `joint_hold`).
+
+`fingers`: a count (1..5, up to what the hand has and its grasp table covers; `pin` and
+`joint_hold` take 1) or a list of finger names; stored as names in the hand's order.
+
+`object`: `ball`, `box`, `can` or `cup` (`fingers_marl.scenes.objects`).
+
+`human`: the human hand's disturbance profile, `none`, `push`, `pulse` or `random`.
+
+`max_cycles`: env steps per episode; None: 5 s of simulated time. The env's `max_cycles` attribute
+may be changed between episodes.
+
+`render_mode`: None, `rgb_array` or `human`.
+
+`physics_steps_per_step`: physics steps per env step; None: one sensor frame.
+
+`ground_observations`: subtract each sensor's rest baseline from its counts.
+
+`object_mass_kg`: the object's mass; None: the object table's.
+
+`randomize_object_mass`, `randomize_friction`: relative half-ranges r of domain randomisation,
+mass x U(1 - r, 1 + r) and each active fingertip's skin friction x U(1 - r, 1 + r), per episode.
+
+`randomize_sensor_baselines`: True draws each sensor's rest values per episode; False uses the
+same sensor instances every episode (their noise sequence then repeats too).
+
+`drop_distance_m`, `release_grace_s`: the drop rule above.
+
+`reward`: `RewardWeights(slip, excess_force, excess_cap, drop)`.
+
+`render_width`, `render_height`, `camera`: the rgb_array image.
+
+`reuse_scenes`: restore saved scenes instead of rebuilding them.
+
+## Version history
+
+* v0: initial release (fingers-marl 0.1.0).
+"""
 
 from __future__ import annotations
 
@@ -143,10 +363,12 @@ class EnvConfig:
                 raise FingersMarlError(f"{name}={value!r} is not allowed; it must be an integer in 16..4096")
         for name, kind in (("reward", RewardWeights), ("camera", Camera)):
             if not isinstance(getattr(self, name), kind):
-                raise FingersMarlError(f"{name}={getattr(self, name)!r} is not allowed; pass a {kind.__name__}")
+                raise FingersMarlError(f"{name}={getattr(self, name)!r} is not allowed; "
+                                       f"pass a {kind.__name__}")
         for name in ("ground_observations", "randomize_sensor_baselines", "reuse_scenes"):
             if not isinstance(getattr(self, name), bool):
-                raise FingersMarlError(f"{name}={getattr(self, name)!r} is not allowed; it must be True or False")
+                raise FingersMarlError(f"{name}={getattr(self, name)!r} is not allowed; "
+                                       "it must be True or False")
 
     @property
     def sensor(self) -> str:
@@ -171,7 +393,8 @@ def _normalise_fingers(task: str, hand: str, fingers: Any) -> tuple[str, ...]:
     if len(set(names)) != len(names):
         raise FingersMarlError(f"fingers={list(names)!r} is not allowed; the names must be distinct")
     if task in ("pin", "joint_hold") and len(names) != 1:
-        raise FingersMarlError(f"fingers={list(names)!r} is not allowed for task {task!r}: it uses one finger")
+        raise FingersMarlError(f"fingers={list(names)!r} is not allowed for task {task!r}: "
+                               "it uses one finger")
     if len(names) > 1 and len(names) not in GRASPS.get(hand, {}):
         raise FingersMarlError(f"fingers={list(names)!r} is not allowed for hand {hand!r}: it has grasps for "
                                f"{sorted(GRASPS.get(hand, {}))} fingers (one finger: the pin)")
@@ -199,7 +422,8 @@ def render_rgb(client_id: int, width: int, height: int, camera: Camera,
 
 def _touching(client_id: int, body_a: int, body_b: int) -> bool:
     """Whether any contact point between the two bodies carries a normal force."""
-    return any(pt[9] > _TOUCH_THRESHOLD_N for pt in p.getContactPoints(body_a, body_b, physicsClientId=client_id))
+    points = p.getContactPoints(body_a, body_b, physicsClientId=client_id)
+    return any(pt[9] > _TOUCH_THRESHOLD_N for pt in points)
 
 
 def _link_contact_forces(client_id: int, body: int, link: int) -> tuple[float, float]:
@@ -229,7 +453,8 @@ class _SavedScene:
     ``World.snapshot()/restore()`` pair would be the proper home.)
     """
 
-    _FIELDS = ("_setpoints_rad", "_velocity_command_rad_s", "_joint_forces", "_wrenches", "time_s", "_contact")
+    _FIELDS = ("_setpoints_rad", "_velocity_command_rad_s", "_joint_forces", "_wrenches", "time_s",
+               "_contact")
 
     def __init__(self, key: tuple, world: World, scene: Scene) -> None:
         self.key, self.world, self.scene = key, world, scene
@@ -279,7 +504,8 @@ def clear_scene_cache() -> None:
 
 def _contact_rows(contact: ContactState, rows: np.ndarray) -> ContactState:
     return ContactState(
-        normal_force_n=contact.normal_force_n[rows], tangential_force_tip_n=contact.tangential_force_tip_n[rows],
+        normal_force_n=contact.normal_force_n[rows],
+        tangential_force_tip_n=contact.tangential_force_tip_n[rows],
         location_tip_m=contact.location_tip_m[rows], normal_tip=contact.normal_tip[rows],
         sliding_velocity_tip_mps=contact.sliding_velocity_tip_mps[rows],
         friction_coefficient=contact.friction_coefficient[rows], in_contact=contact.in_contact[rows],
@@ -342,7 +568,7 @@ class FingersEnv(ParallelEnv):
 
     # -- spaces -------------------------------------------------------------------------------
     def _build_spaces(self) -> None:
-        spec, frame_len = self.sensor_spec, self.sensor_spec.frame_len
+        frame_len = self.sensor_spec.frame_len
         self.frame_len = frame_len
         first = self.hand_spec.finger(self.fingers[0])
         self.n_joints = len(first.actuated_joints)
@@ -414,13 +640,15 @@ class FingersEnv(ParallelEnv):
         try:
             return self._obs_spaces[agent]
         except KeyError:
-            raise FingersMarlError(f"agent={agent!r} is not allowed; the agents are {self.possible_agents}") from None
+            raise FingersMarlError(f"agent={agent!r} is not allowed; "
+                                   f"the agents are {self.possible_agents}") from None
 
     def action_space(self, agent: str) -> spaces.Box:
         try:
             return self._act_spaces[agent]
         except KeyError:
-            raise FingersMarlError(f"agent={agent!r} is not allowed; the agents are {self.possible_agents}") from None
+            raise FingersMarlError(f"agent={agent!r} is not allowed; "
+                                   f"the agents are {self.possible_agents}") from None
 
     # -- reset ------------------------------------------------------------------------------
     def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
@@ -434,7 +662,8 @@ class FingersEnv(ParallelEnv):
         build_rng, domain_rng, sensor_rng, human_rng = self._np_random.spawn(4)
         mass = cfg.object_mass_kg if cfg.object_mass_kg is not None else self.object_spec.mass_kg
         if cfg.randomize_object_mass:
-            mass *= float(domain_rng.uniform(1.0 - cfg.randomize_object_mass, 1.0 + cfg.randomize_object_mass))
+            r = cfg.randomize_object_mass
+            mass *= float(domain_rng.uniform(1.0 - r, 1.0 + r))
         skin_mu = np.array([self.hand_spec.finger(f).tip.lateral_friction for f in self.fingers])
         if cfg.randomize_friction:
             skin_mu = skin_mu * domain_rng.uniform(1.0 - cfg.randomize_friction, 1.0 + cfg.randomize_friction,
@@ -466,7 +695,8 @@ class FingersEnv(ParallelEnv):
     def _scene_key(self, mass_kg: float) -> tuple:
         cfg = self.config
         task = "pin" if cfg.task == "grip" and len(self.fingers) == 1 else cfg.task  # the same scene
-        return (task, cfg.hand, self.fingers, cfg.object, float(mass_kg), PhysicsSettings(), GraspSettings())
+        return (task, cfg.hand, self.fingers, cfg.object, float(mass_kg), PhysicsSettings(),
+                GraspSettings())
 
     def _acquire_scene(self, mass_kg: float, build_rng: np.random.Generator) -> Scene:
         """The scene, freshly built or restored from a saved state of the same build."""
@@ -490,7 +720,8 @@ class FingersEnv(ParallelEnv):
         world = self._world
         world.reset()
         before = build_rng.bit_generator.state
-        scene = build_scene(world, cfg.task, cfg.hand, self.fingers, cfg.object, build_rng, object_mass_kg=mass_kg)
+        scene = build_scene(world, cfg.task, cfg.hand, self.fingers, cfg.object, build_rng,
+                            object_mass_kg=mass_kg)
         # Only a build that drew nothing from its generator is the same for every seed: save it.
         if cfg.reuse_scenes and not gui and build_rng.bit_generator.state == before:
             self._saved = _SavedScene(key, world, scene)
@@ -504,14 +735,15 @@ class FingersEnv(ParallelEnv):
         self._saved = None
         self._world = None
 
-    def _setup_episode(self, scene: Scene, sensor_rng: np.random.Generator, human_rng: np.random.Generator) -> None:
+    def _setup_episode(self, scene: Scene, sensor_rng: np.random.Generator,
+                       human_rng: np.random.Generator) -> None:
         cfg, world = self.config, self._world
         n = len(self.fingers)
         names = [f.name for f in scene.hand.fingers]
         rows = np.array([names.index(f) for f in self.fingers])
         self._rows = None if len(rows) == len(names) and np.array_equal(rows, np.arange(len(names))) else rows
-        self._joint_index = np.stack([np.arange(len(scene.hand.actuated_joint_indices))[scene.hand.finger_slice(f)]
-                                      for f in self.fingers])
+        joints = np.arange(len(scene.hand.actuated_joint_indices))
+        self._joint_index = np.stack([joints[scene.hand.finger_slice(f)] for f in self.fingers])
         self._qdot = np.zeros(len(scene.hand.actuated_joint_indices))
         if not cfg.randomize_sensor_baselines:
             sensor_rng = np.random.default_rng(np.random.SeedSequence(0))
@@ -571,7 +803,9 @@ class FingersEnv(ParallelEnv):
         if self._scene is None:
             raise FingersMarlError("step() before reset(); call reset() first")
         if not self.agents:
-            raise FingersMarlError("step() after the episode ended (no agents are alive); call reset()")
+            named = ", ".join(repr(a) for a in actions) if isinstance(actions, dict) else repr(actions)
+            raise FingersMarlError(f"action for {named}: no agent is alive, the episode ended after step "
+                                   f"{self._cycle}; call reset()")
         self._apply_actions(actions)
         world, sensor, dt = self._world, self._sensor, self.physics_dt_s
         slip, force = self._slip_count, self._force_sum
@@ -637,14 +871,16 @@ class FingersEnv(ParallelEnv):
         for agent in actions:
             if agent not in alive:
                 if agent in self._act_spaces:
-                    raise FingersMarlError(f"action for agent {agent!r}, which is not alive; the live agents are "
-                                           f"{alive}")
-                raise FingersMarlError(f"action for unknown agent {agent!r}; the agents are {self.possible_agents}")
+                    raise FingersMarlError(f"action for agent {agent!r}, which is not alive; "
+                                           f"the live agents are {alive}")
+                raise FingersMarlError(f"action for unknown agent {agent!r}; "
+                                       f"the agents are {self.possible_agents}")
         qdot = self._qdot
         for i, agent in enumerate(self.finger_agents):
             if agent not in actions:
-                raise FingersMarlError(f"actions has no entry for finger agent {agent!r}; every live finger agent "
-                                       "needs one (human agents may be left out: their scripted policy acts)")
+                raise FingersMarlError(f"actions has no entry for finger agent {agent!r}; every live "
+                                       "finger agent needs one (human agents may be left out: their "
+                                       "scripted policy acts)")
             a = self._check_action(agent, actions[agent], self.n_joints)
             qdot[self._joint_index[i]] = np.minimum(np.maximum(a, self._act_low[i]), self._act_high[i])
         human = {}
@@ -681,7 +917,7 @@ class FingersEnv(ParallelEnv):
     def _observe(self) -> dict[str, np.ndarray]:
         q, qd = _joint_states(self._world)
         obs = np.empty((len(self.fingers), self.obs_len), dtype=np.float32)
-        L, nj = self.frame_len, self.n_joints
+        L = self.frame_len
         if self.config.ground_observations:
             np.subtract(self._frame, self._baseline, out=obs[:, :L])
         else:
@@ -727,12 +963,14 @@ class FingersEnv(ParallelEnv):
         infos = {}
         for i, agent in enumerate(self.finger_agents):
             infos[agent] = {**common, "finger": self.fingers[i], "in_contact": touching[i],
-                            "slip": fraction[i] > 0.0, "slip_fraction": fraction[i], "slip_speed_mps": speed[i],
+                            "slip": fraction[i] > 0.0, "slip_fraction": fraction[i],
+                            "slip_speed_mps": speed[i],
                             "normal_force_n": normal[i], "mean_normal_force_n": mean_force[i],
                             "tangential_force_n": tangential[i], "reward_slip": terms[0][i],
                             "reward_excess_force": terms[1][i], "reward_drop": terms[2][i]}
         if self._human_finger_agent is not None:
-            infos[self._human_finger_agent] = {**common, "role": "finger", "applied_force_n": self._human_force_n,
+            infos[self._human_finger_agent] = {**common, "role": "finger",
+                                               "applied_force_n": self._human_force_n,
                                                "normal_force_n": self._human_contact[0],
                                                "tangential_force_n": self._human_contact[1]}
         if self._human_hand_agent is not None:
