@@ -11,8 +11,8 @@ from fingers_marl.evaluation.collection import CollectionProtocol, collect, run_
 from fingers_marl.evaluation.datasets import DatasetReader
 from fingers_marl.evaluation.labels import CONTACT, NO_CONTACT, SLIP
 
-TINY = CollectionProtocol(pressures_counts=(50.0,), trials_per_pressure=2, objects=("ball",), survey_s=0.8,
-                          rest_s=0.1)
+TINY = CollectionProtocol(pressures_counts=(50.0,), trials_per_pressure=2, objects=("ball",), test_objects=(),
+                          survey_s=0.8, rest_s=0.1)
 
 
 @pytest.fixture(scope="module")
@@ -52,7 +52,7 @@ def test_true_slip_is_recorded_beside_the_automatic_labels(allegro_trials):
 
 def test_same_seed_same_counts():
     protocol = CollectionProtocol(pressures_counts=(20.0,), trials_per_pressure=1, objects=("box",),
-                                  survey_s=0.2, rest_s=0.05)
+                                  test_objects=(), survey_s=0.2, rest_s=0.05)
     plan = trial_plans("allegro", protocol, seed=11)[0]
     first = [t.counts for t in run_trial(plan, protocol)]
     second = [t.counts for t in run_trial(plan, protocol)]
@@ -63,7 +63,7 @@ def test_same_seed_same_counts():
 def test_an_interrupted_run_keeps_finished_trials_and_resumes(tmp_path, monkeypatch):
     path = tmp_path / "allegro.h5"
     protocol = CollectionProtocol(pressures_counts=(20.0, 50.0), trials_per_pressure=1, objects=("box",),
-                                  survey_s=0.2, rest_s=0.05)
+                                  test_objects=(), survey_s=0.2, rest_s=0.05)
     real_run_trial = collection.run_trial
     calls = []
 
@@ -83,6 +83,15 @@ def test_an_interrupted_run_keeps_finished_trials_and_resumes(tmp_path, monkeypa
     with DatasetReader(path) as reader:
         ids = sorted(reader.meta(n).trial_id for n in reader.trial_names())
     assert len(ids) == 6 and len(set(ids)) == 6
+
+
+def test_the_paper_protocol_has_18_training_trials_and_test_objects_apart():
+    protocol = CollectionProtocol()
+    plans = trial_plans("wessling", protocol, seed=0)
+    training = [plan for plan in plans if plan.object_name in ("ball", "box")]
+    assert len(training) == 18 and 3 * len(training) == 54  # three fingers per trial
+    assert {plan.object_name for plan in plans} == {"ball", "box", "can", "cup"}
+    assert len({plan.seed for plan in plans}) == len(plans)
 
 
 def test_bad_protocol_values_are_refused():

@@ -12,7 +12,8 @@ defaults):
    tangent plane) and random speed, including pauses, while the PID keeps the pressure;
 5. the fingers lift off, so the trial also holds frames without contact.
 
-Three trials per P* per training object (ball, box): 18 trials, 54 single-finger trials per hand.
+Three trials per P* per training object (ball, box): 18 trials, 54 single-finger trials per hand;
+the test-only objects (can, cup) get the same trials, for evaluation only.
 Each finger of a trial becomes one :class:`~fingers_marl.evaluation.datasets.Trial`: raw counts,
 its grounding baseline, automatic labels, the simulator's true slip and the fingertip position. A trial
 is on disk as soon as it is finished, so an interrupted run keeps every finished trial and
@@ -45,6 +46,8 @@ class CollectionProtocol:
     pressures_counts: tuple[float, ...] = (20.0, 50.0, 80.0)  # paper: P* = [20, 50, 80]
     trials_per_pressure: int = 3  # paper: "three trials are done for each value of P*"
     objects: tuple[str, ...] = ("ball", "box")  # paper: only ball and box are used for training
+    #: collected the same way for testing only (paper: the can and the cup are never trained on)
+    test_objects: tuple[str, ...] = ("can", "cup")
     n_fingers: int = 3  # paper: "three fingers simultaneously"
     rest_s: float = 0.2  # assumption: frames at rest for the grounding baselines
     approach_speed_mps: float = 0.003  # assumption: flexion toward the object, 3 mm/s
@@ -71,7 +74,7 @@ class CollectionProtocol:
                 raise FingersMarlError(f"{name}={getattr(self, name)!r} is not allowed; it must be > 0")
         if not self.pressures_counts or min(self.pressures_counts) <= 0:
             raise FingersMarlError(f"pressures_counts={self.pressures_counts!r}: give one or more values > 0")
-        for name in self.objects:
+        for name in self.objects + self.test_objects:
             get_object_spec(name)
 
     def quick(self) -> CollectionProtocol:
@@ -80,7 +83,7 @@ class CollectionProtocol:
 
     @property
     def n_trials(self) -> int:
-        return len(self.objects) * len(self.pressures_counts) * self.trials_per_pressure
+        return len(self.objects + self.test_objects) * len(self.pressures_counts) * self.trials_per_pressure
 
 
 @dataclass(frozen=True)
@@ -103,7 +106,7 @@ def trial_plans(hand: str, protocol: CollectionProtocol, seed: int) -> list[Tria
     seeds = np.random.SeedSequence(seed).generate_state(protocol.n_trials)
     plans = []
     k = 0
-    for object_name in protocol.objects:
+    for object_name in protocol.objects + protocol.test_objects:
         for pressure in protocol.pressures_counts:
             for repeat in range(protocol.trials_per_pressure):
                 plans.append(TrialPlan(hand, object_name, float(pressure), repeat, int(seeds[k])))
