@@ -88,6 +88,82 @@ def _collect_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _collection_files(data_dir: str) -> list:
+    from pathlib import Path
+
+    from fingers_marl.errors import FingersMarlError
+
+    files = sorted((Path(data_dir) / "collect").glob("*.h5"))
+    if not files:
+        raise FingersMarlError(f"no collections in {Path(data_dir) / 'collect'}; "
+                               "run `fingers-marl collect` first")
+    return files
+
+
+#: the control loop's default predictor: the paper's online features (raw plus deltas) and the lab's
+#: best classifier (random forest), predicting two frames ahead
+DEFAULT_TAU_F_FRAMES = 2
+
+
+def _train_configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--data-dir", default=DEFAULT_DATA_DIR,
+                        help="reads DATA_DIR/collect/*.h5, writes DATA_DIR/models/SENSOR.model")
+    parser.add_argument("--features", default="raw_delta", help="raw, raw_delta, window or pac_band")
+    parser.add_argument("--tau-h", type=int, default=None,
+                        help="feature window in frames (default: the kind's)")
+    parser.add_argument("--tau-f", type=int, default=DEFAULT_TAU_F_FRAMES, help="prediction horizon, frames")
+    parser.add_argument("--classifier", default="random_forest",
+                        help="random_forest, gradient_boosting, logistic_regression or spectral")
+    parser.add_argument("--quick", action="store_true", help="a small forest")
+    parser.add_argument("--seed", type=int, default=0)
+
+
+def _train_run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from fingers_marl.agents.features import FeatureConfig
+    from fingers_marl.evaluation.datasets import DatasetReader
+    from fingers_marl.evaluation.predictor_eval import train_from_datasets
+
+    features = FeatureConfig(args.features) if args.tau_h is None else FeatureConfig(args.features,
+                                                                                      args.tau_h)
+    params = {"n_estimators": 30} if args.quick and args.classifier == "random_forest" else None
+    trained = {}
+    for path in _collection_files(args.data_dir):
+        with DatasetReader(path) as reader:
+            sensor = str(reader.sensor)
+        out = Path(args.data_dir) / "models" / f"{sensor}.model"
+        out.parent.mkdir(parents=True, exist_ok=True)
+        predictor = train_from_datasets([path], sensor, out, features=features, tau_f_frames=args.tau_f,
+                                        classifier=args.classifier, classifier_params=params, seed=args.seed)
+        trained[sensor] = {"model": str(out), "dataset": str(path), **predictor.extra}
+    print(json.dumps(trained))
+    return 0
+
+
+def _evaluate_configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--data-dir", default=DEFAULT_DATA_DIR,
+                        help="reads DATA_DIR/collect/*.h5, writes DATA_DIR/predictor_eval/")
+    parser.add_argument("--quick", action="store_true", help="small models, fewer rows")
+    parser.add_argument("--json", action="store_true", help="print only the summary JSON")
+
+
+def _evaluate_run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from fingers_marl.evaluation.predictor_eval import EvaluationConfig, evaluate_predictors
+
+    config = EvaluationConfig.quick() if args.quick else EvaluationConfig()
+    result = evaluate_predictors(_collection_files(args.data_dir), Path(args.data_dir) / "predictor_eval",
+                                 config)
+    if not args.json:
+        print((result.out_dir / "predictor_results.md").read_text())
+        print(f"label agreement (automatic slip vs true slip): {json.dumps(result.label_agreement)}")
+        print(f"table, plots and summary in {result.out_dir}")
+    print(json.dumps(result.summary))
+    return 0
+
+
 Configure = Callable[[argparse.ArgumentParser], None]
 Run = Callable[[argparse.Namespace], int]
 
@@ -95,6 +171,9 @@ Run = Callable[[argparse.Namespace], int]
 COMMANDS: dict[str, tuple[str, Configure, Run]] = {
     "demo": ("build a scene, hold the grasp and plot each fingertip's forces", _demo_configure, _demo_run),
     "collect": ("collect tactile training data with the paper's protocol", _collect_configure, _collect_run),
+    "train": ("train each sensor's slip predictor on the training objects", _train_configure, _train_run),
+    "evaluate-predictor": ("evaluate slip predictors per horizon on held-out objects", _evaluate_configure,
+                           _evaluate_run),
     "describe": ("print a hand's fingers, joints, limits, masses and reach",
                  _describe_configure, _describe_run),
 }
