@@ -117,6 +117,7 @@ class GraspPlan:
     force_weights: dict[str, float] | None = None  # relative normal forces that balance the object
     model: str = ""  # the contact model used ("sphere", "faces", "side")
     imbalance: float = 0.0  # |net force| / sum of forces with the force weights (0 = balanced)
+    pad_normals: dict[str, np.ndarray] | None = None  # outward pad normals at the plan (world)
 
 
 def plan_grasp(hand: str, fingers: tuple[str, ...], object_name: str) -> GraspPlan:
@@ -470,7 +471,8 @@ def _plan(hand_name: str, fingers: tuple[str, ...], object_name: str) -> GraspPl
                      residual_m=cost,
                      contact_points_m={f: points[k] for k, f in enumerate(fingers)},
                      force_weights={f: float(weights[k]) for k, f in enumerate(fingers)},
-                     model=model, imbalance=imbalance)
+                     model=model, imbalance=imbalance,
+                     pad_normals={f: normals[k] for k, f in enumerate(fingers)})
 
 
 def _force_weights(points: np.ndarray, normals: np.ndarray, centre: np.ndarray,
