@@ -18,7 +18,7 @@ lateral friction acts on the body with the lower unique id, whatever the query o
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pybullet as p
@@ -141,6 +141,13 @@ class World:
             self.close()
         except Exception:  # interpreter shutdown: pybullet may already be gone
             pass
+
+    def set_solver_iterations(self, iterations: int) -> None:
+        """Change the solver's iteration count from the next step on (keeps everything else)."""
+        if int(iterations) != iterations or iterations < 1:
+            raise FingersMarlError(f"iterations={iterations!r} is not allowed; it must be an integer >= 1")
+        p.setPhysicsEngineParameter(numSolverIterations=int(iterations), physicsClientId=self._client)
+        self.settings = replace(self.settings, solver_iterations=int(iterations))
 
     @property
     def client_id(self) -> int:
