@@ -6,8 +6,8 @@ random actions (``action_space.sample()``, seeded) and resets when an episode en
 calls are timed. The bare run then replays the same episodes on the same world: the same joint
 velocity commands through ``World.command_joint_velocities`` and ``World.step(1)`` per physics
 step (physics, servo set-points and the world's contact query), so the difference is what the env
-adds (sensors, observations, rewards, infos, checks). Rounds alternate env and bare; the best
-round of each counts (the machine is shared).
+adds (sensors, observations, rewards, infos, checks). Env and bare alternate episode by episode
+(the machine is shared, so both see the same load); the median of ``--rounds`` rounds counts.
 
 ``ratio`` = env physics steps per second / bare physics steps per second (target >= 0.65);
 ``realtime_factor`` = simulated seconds per wall-clock second of the env (Wessling target >= 1).
@@ -48,55 +48,56 @@ def _episodes(env: FingersEnv, steps: int, seed: int) -> list[tuple[int, list[di
     return episodes
 
 
-def _time_env(env: FingersEnv, episodes) -> float:
+def _time_env(env: FingersEnv, seed: int, actions: list[dict]) -> float:
+    env.reset(seed=seed)
     elapsed = 0.0
-    for seed, actions in episodes:
-        env.reset(seed=seed)
-        for a in actions:
-            t = time.perf_counter()
-            env.step(a)
-            elapsed += time.perf_counter() - t
+    for a in actions:
+        t = time.perf_counter()
+        env.step(a)
+        elapsed += time.perf_counter() - t
     return elapsed
 
 
-def _time_bare(env: FingersEnv, episodes) -> float:
+def _time_bare(env: FingersEnv, seed: int, actions: list[dict]) -> float:
+    env.reset(seed=seed)
+    world, n = env._world, env.physics_steps_per_step
+    qdots = []
+    for a in actions:
+        qdot = np.zeros_like(env._qdot)
+        for i, agent in enumerate(env.finger_agents):
+            qdot[env._joint_index[i]] = a[agent]
+        qdots.append(qdot)
     elapsed = 0.0
-    n = env.physics_steps_per_step
-    for seed, actions in episodes:
-        env.reset(seed=seed)
-        world = env._world
-        qdots = []
-        for a in actions:
-            qdot = np.zeros_like(env._qdot)
-            for i, agent in enumerate(env.finger_agents):
-                qdot[env._joint_index[i]] = a[agent]
-            qdots.append(qdot)
-        for qdot in qdots:
-            t = time.perf_counter()
-            world.command_joint_velocities(qdot)
-            for _ in range(n):
-                world.step(1)
-            elapsed += time.perf_counter() - t
+    for qdot in qdots:
+        t = time.perf_counter()
+        world.command_joint_velocities(qdot)
+        for _ in range(n):
+            world.step(1)
+        elapsed += time.perf_counter() - t
     return elapsed
 
 
 def measure(config: dict, steps: int, rounds: int, seed: int = 0) -> dict:
+    """Env and bare timings, interleaved episode by episode so both see the same machine load."""
     env = FingersEnv(**config)
     episodes = _episodes(env, steps, seed)
-    env_times, bare_times = [], []
-    for _ in range(rounds):
-        env_times.append(_time_env(env, episodes))
-        bare_times.append(_time_bare(env, episodes))
-    env.close()
     n_env = sum(len(a) for _, a in episodes)
     physics = n_env * env.physics_steps_per_step
-    env_rate, bare_rate = n_env / min(env_times), physics / min(bare_times)
+    per_round = []
+    for _ in range(rounds):
+        t_env = t_bare = 0.0
+        for episode_seed, actions in episodes:
+            t_env += _time_env(env, episode_seed, actions)
+            t_bare += _time_bare(env, episode_seed, actions)
+        per_round.append((physics / t_env / (physics / t_bare), t_env, t_bare))
+    env.close()
+    ratio, t_env, t_bare = sorted(per_round)[len(per_round) // 2]  # the median round
+    env_rate = n_env / t_env
     return {
         "config": config, "env_steps": n_env, "episodes": len(episodes),
-        "env_steps_per_s": env_rate, "env_physics_steps_per_s": env_rate * env.physics_steps_per_step,
-        "bare_physics_steps_per_s": bare_rate,
-        "ratio": env_rate * env.physics_steps_per_step / bare_rate,
-        "realtime_factor": env_rate * env.dt_s,
+        "env_steps_per_s": env_rate, "env_physics_steps_per_s": physics / t_env,
+        "bare_physics_steps_per_s": physics / t_bare, "ratio": ratio,
+        "realtime_factor": env_rate * env.dt_s, "round_ratios": [round(r[0], 3) for r in per_round],
     }
 
 
@@ -105,7 +106,7 @@ def main() -> None:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--wessling-steps", type=int, default=3000)
     parser.add_argument("--allegro-steps", type=int, default=400)
-    parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--rounds", type=int, default=5)
     args = parser.parse_args()
 
     wessling = None
@@ -137,7 +138,8 @@ def main() -> None:
         results[key] = r
         print(f"{key}: {config}: env {r['env_steps_per_s']:.0f} steps/s ({r['env_physics_steps_per_s']:.0f} "
               f"physics steps/s) vs bare {r['bare_physics_steps_per_s']:.0f} physics steps/s: ratio "
-              f"{r['ratio']:.2f}, realtime factor {r['realtime_factor']:.2f} ({r['episodes']} episodes)")
+              f"{r['ratio']:.2f} (rounds {r['round_ratios']}), realtime factor {r['realtime_factor']:.2f} "
+              f"({r['episodes']} episodes)")
     out = {
         "wessling5_ratio": round(results["wessling5"]["ratio"], 3),
         "wessling5_realtime_factor": round(results["wessling5"]["realtime_factor"], 3),

@@ -157,7 +157,9 @@ grasp takes simulated seconds, so a build that draws nothing from its generator 
 (PyBullet `saveState`, plus the world's servo set-points) and later resets of the same scene
 restore it, bitwise identical to a fresh build; closed envs leave their world for the next env of
 the same scene (`clear_scene_cache()` frees them; `reuse_scenes=False` always rebuilds). Reset
-time on the 2-core test machine: RESET_TIMES
+times measured on the shared 2-core machine: a build takes 0.1-0.7 s for `pin` and `joint_hold`,
+0.6-2 s for Allegro grips and about 6-8 s for the Wessling five-finger cup (the first one per process
+also plans the grasp); a restored reset takes 10-25 ms, most of it the sensors' tare and settling.
 
 ## Rendering
 
@@ -502,6 +504,12 @@ def clear_scene_cache() -> None:
     _IDLE_SCENES.clear()
 
 
+def _norms(contact: ContactState) -> tuple[list[float], list[float]]:
+    """|tangential force| (N) and slip speed (m/s) per tip, as lists (cheaper than np.linalg.norm)."""
+    ft, v = contact.tangential_force_tip_n, contact.sliding_velocity_tip_mps
+    return np.sqrt((ft * ft).sum(axis=1)).tolist(), np.sqrt((v * v).sum(axis=1)).tolist()
+
+
 def _contact_rows(contact: ContactState, rows: np.ndarray) -> ContactState:
     return ContactState(
         normal_force_n=contact.normal_force_n[rows],
@@ -765,7 +773,11 @@ class FingersEnv(ParallelEnv):
         # episode bookkeeping
         self.agents = self.possible_agents[:]
         self._cycle = 0
-        self._untouched_s = 0.0
+        self._untouched_steps = 0
+        self._hold = tuple(scene.hold_position_m.tolist())
+        steps = self.physics_steps_per_step
+        self._slip_scale = -cfg.reward.slip / steps
+        self._force_scale = 1.0 / (steps * self._least_n)  # mean force over the least holding force
         self._dropped = False
         self._slip_count = np.zeros(n)
         self._force_sum = np.zeros(n)
@@ -831,25 +843,27 @@ class FingersEnv(ParallelEnv):
             self._human_contact = _link_contact_forces(world.client_id, scene.human_finger_id,
                                                        scene.human_finger_joint)
         # termination: displaced beyond the drop distance, or untouched by the hand too long
-        displacement = float(np.linalg.norm(self._pose[0] - scene.hold_position_m))
+        displacement = math.dist(self._pose[0].tolist(), self._hold)
         if _touching(world.client_id, scene.object_id, scene.hand.body_id):
-            self._untouched_s = 0.0
+            self._untouched_steps = 0
         else:
-            self._untouched_s += self.dt_s
+            self._untouched_steps += 1
         cfg = self.config
-        dropped = displacement > cfg.drop_distance_m or self._untouched_s > cfg.release_grace_s + 1e-12
+        dropped = (displacement > cfg.drop_distance_m
+                   or self._untouched_steps * self.dt_s > cfg.release_grace_s + 1e-12)
         self._dropped = dropped
         self._displacement = displacement
         # rewards, local to each finger
         w = cfg.reward
-        steps = self.physics_steps_per_step
         terms = self._reward_terms
-        np.multiply(slip, -w.slip / steps, out=terms[0])
-        excess = np.clip((force / steps - self._least_n) / self._least_n, 0.0, w.excess_cap)
-        np.multiply(excess, -w.excess_force, out=terms[1])
+        np.multiply(slip, self._slip_scale, out=terms[0])
+        excess = terms[1]
+        np.multiply(force, self._force_scale, out=excess)
+        excess -= 1.0
+        np.minimum(np.maximum(excess, 0.0, out=excess), w.excess_cap, out=excess)
+        excess *= -w.excess_force
         terms[2] = -w.drop if dropped else 0.0
-        totals = terms.sum(axis=0).tolist()
-        rewards = dict(zip(self.finger_agents, totals, strict=True))
+        rewards = dict(zip(self.finger_agents, terms.sum(axis=0).tolist(), strict=True))
         for agent in self.human_agents:
             rewards[agent] = 0.0
         truncated = self._cycle >= self.max_cycles
@@ -875,14 +889,21 @@ class FingersEnv(ParallelEnv):
                                            f"the live agents are {alive}")
                 raise FingersMarlError(f"action for unknown agent {agent!r}; "
                                        f"the agents are {self.possible_agents}")
-        qdot = self._qdot
-        for i, agent in enumerate(self.finger_agents):
+        for agent in self.finger_agents:
             if agent not in actions:
                 raise FingersMarlError(f"actions has no entry for finger agent {agent!r}; every live "
                                        "finger agent needs one (human agents may be left out: their "
                                        "scripted policy acts)")
-            a = self._check_action(agent, actions[agent], self.n_joints)
-            qdot[self._joint_index[i]] = np.minimum(np.maximum(a, self._act_low[i]), self._act_high[i])
+        try:  # all fingers at once; on any doubt, check agent by agent for the message
+            a = np.array([actions[agent] for agent in self.finger_agents], dtype=float)
+            ok = a.shape == self._act_low.shape and math.isfinite(a.sum())
+        except (TypeError, ValueError):
+            ok = False
+        if not ok:
+            for agent in self.finger_agents:
+                self._check_action(agent, actions[agent], self.n_joints)
+        qdot = self._qdot
+        qdot[self._joint_index] = np.minimum(np.maximum(a, self._act_low), self._act_high)
         human = {}
         for agent in self.human_agents:
             if agent in actions and actions[agent] is not None:
@@ -942,8 +963,7 @@ class FingersEnv(ParallelEnv):
         contact = self._contact_last
         steps = self.physics_steps_per_step
         normal = contact.normal_force_n.tolist()
-        tangential = contact.tangential_force_magnitude_n.tolist()
-        speed = contact.slip_speed_mps.tolist()
+        tangential, speed = _norms(contact)
         touching = contact.in_contact.tolist()
         if reset:
             fraction = contact.slip.astype(float).tolist()
@@ -991,8 +1011,7 @@ class FingersEnv(ParallelEnv):
         s[lay["object_angular_velocity_rad_s"]] = self._velocity[1]
         c = self._contact_last
         s[lay["normal_force_n"]] = c.normal_force_n
-        s[lay["tangential_force_n"]] = c.tangential_force_magnitude_n
-        s[lay["slip_speed_mps"]] = c.slip_speed_mps
+        s[lay["tangential_force_n"]], s[lay["slip_speed_mps"]] = _norms(c)
         s[lay["slip_fraction"]] = self._slip_count / self.physics_steps_per_step if self._cycle else c.slip
         s[lay["least_holding_force_n"]] = self._least_n
         if "human_finger_force_n" in lay:

@@ -484,10 +484,10 @@ def test_scripted_humans_act_when_their_actions_are_left_out():
     obs, infos = env.reset(seed=0)
     assert env.observation_space("human_0").shape == (2,) and env.action_space("human_0").shape == (1,)
     assert env.observation_space("human_1").shape == (7,) and env.action_space("human_1").shape == (6,)
-    assert obs["human_0"][0] > 0.5  # the human fingertip feels the object it holds
     pushed = False
     while env.agents:
         obs, rewards, terminations, _, infos = env.step(_still(env))
+        assert obs["human_0"][0] > 0.5  # the human fingertip feels the object it holds
         assert infos["human_0"]["applied_force_n"] > 0.5
         pushed |= any(infos["human_1"]["applied_wrench"])
     assert pushed and not any(terminations.values())
