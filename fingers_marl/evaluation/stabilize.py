@@ -1,0 +1,271 @@
+"""Grip stabilisation trials and sweeps (the paper's Grip Stabilization Evaluation).
+
+Every finger runs its own controller on its own observation; nothing is shared between fingers. A
+trial is one episode of the env: it succeeds when the object is still held at the end. Success alone
+says little (FACTS.md section 4), so each trial also reports the settled safety margin of every finger
+(its mean normal force over the last ``settle_window_s`` over the least force that holds the object),
+the fraction of time it slipped, and the object's largest displacement.
+
+Controllers: ``slip`` (the paper's law, ``fingers_marl.agents.slip_control``) and ``hold`` (every
+finger keeps its initial grasp: the baseline the law has to beat when disturbances come).
+
+A sweep appends one JSON line per finished trial, so an interrupted sweep keeps its results and a
+rerun skips the trials it has.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fingers_marl.agents.predictors import SlipPredictor, load_predictor
+from fingers_marl.agents.slip_control import ControlLaw, SlipPredictiveFinger
+from fingers_marl.env import EnvConfig, FingersEnv
+from fingers_marl.errors import FingersMarlError, check_choice
+from fingers_marl.scenes.hands import get_hand_spec
+
+CONTROLLERS = ("slip", "hold")
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    """One stabilisation episode."""
+
+    task: str
+    hand: str
+    n_fingers: int
+    object_name: str
+    human: str
+    seed: int
+    controller: str = "slip"
+    seconds: float = 3.0
+    settle_window_s: float = 0.5  # the safety margin is the mean force over this last stretch
+
+    def __post_init__(self) -> None:
+        check_choice("controller", self.controller, CONTROLLERS)
+        if not self.seconds > self.settle_window_s > 0:
+            raise FingersMarlError(f"seconds={self.seconds!r} must exceed settle_window_s="
+                                   f"{self.settle_window_s!r} > 0")
+
+    @property
+    def key(self) -> str:
+        return (f"{self.task}/{self.hand}/{self.n_fingers}/{self.object_name}/{self.human}/"
+                f"{self.controller}/{self.seed}")
+
+
+@dataclass
+class TrialTrace:
+    """Per-step records of one trial, for plots (time, one column per finger)."""
+
+    time_s: list[float] = field(default_factory=list)
+    grounded_pdc: list[list[float]] = field(default_factory=list)
+    normal_force_n: list[list[float]] = field(default_factory=list)
+    slip: list[list[bool]] = field(default_factory=list)
+    displacement_mm: list[float] = field(default_factory=list)
+
+
+def run_trial(spec: TrialSpec, predictors: dict[str, SlipPredictor] | None = None,
+              law: ControlLaw | None = None, *, trace: TrialTrace | None = None) -> dict[str, Any]:
+    """Run one episode; returns the trial's figures (a JSON-able dict)."""
+    fingers_spec = get_hand_spec(spec.hand)
+    env = FingersEnv(EnvConfig(task=spec.task, hand=spec.hand, fingers=spec.n_fingers,
+                               object=spec.object_name, human=spec.human))
+    try:
+        observations, infos = env.reset(seed=spec.seed)
+        agents = env.finger_agents
+        frame_len = env.sensor_spec.frame_len
+        pdc = env.sensor_spec.channel_slices["pdc"].start
+        baselines = env.sensor_grounding.baseline_counts
+        controllers = {}
+        if spec.controller == "slip":
+            if predictors is None or env.sensor_spec.name not in predictors:
+                raise FingersMarlError(f"controller 'slip' needs a predictor for sensor "
+                                       f"{env.sensor_spec.name!r}; run `fingers-marl train`")
+            for i, agent in enumerate(agents):
+                finger = fingers_spec.finger(env.agent_finger[agent])
+                controllers[agent] = SlipPredictiveFinger(finger, predictors[env.sensor_spec.name], law)
+                controllers[agent].reset(baselines[i])
+        n_joints = {a: env.action_space(a).shape[0] for a in agents}
+        steps = int(round(spec.seconds / env.dt_s))
+        window = max(1, int(round(spec.settle_window_s / env.dt_s)))
+        forces = np.zeros((steps, len(agents)))
+        slips = np.zeros((steps, len(agents)), dtype=bool)
+        displacement = np.zeros(steps)
+        least = infos[agents[0]]["least_holding_force_n"]
+        dropped_at = None
+        done = 0
+        for k in range(steps):
+            actions = {}
+            for agent in agents:
+                obs = observations[agent]
+                q = obs[frame_len:frame_len + n_joints[agent]]
+                actions[agent] = (controllers[agent].act(obs[:frame_len], q) if agent in controllers
+                                  else np.zeros(n_joints[agent], dtype=np.float32))
+            observations, _, terminations, truncations, infos = env.step(actions)
+            forces[k] = [infos[a]["mean_normal_force_n"] for a in agents]
+            slips[k] = [infos[a]["slip"] for a in agents]
+            first = infos[agents[0]]
+            displacement[k] = first["object_displacement_m"] * 1e3
+            if trace is not None:
+                trace.time_s.append(first["time_s"])
+                trace.grounded_pdc.append([float(observations[a][pdc] - baselines[j][pdc])
+                                           for j, a in enumerate(agents)])
+                trace.normal_force_n.append(forces[k].tolist())
+                trace.slip.append(slips[k].tolist())
+                trace.displacement_mm.append(float(displacement[k]))
+            done = k + 1
+            if first["dropped"]:
+                dropped_at = first["time_s"]
+            if any(terminations.values()) or any(truncations.values()):
+                break
+    finally:
+        env.close()
+    settled = forces[max(0, done - window):done].mean(axis=0) if done else np.zeros(forces.shape[1])
+    return {
+        "key": spec.key, **asdict(spec),
+        "success": dropped_at is None,
+        "dropped_at_s": dropped_at,
+        "steps": done,
+        "least_holding_force_n": float(least),
+        "safety_margin": (settled / least).round(4).tolist(),
+        "settled_normal_force_n": settled.round(4).tolist(),
+        "slip_fraction": slips[:done].mean(axis=0).round(4).tolist() if done else [],
+        "max_displacement_mm": float(displacement[:done].max()) if done else 0.0,
+        "fingers": list(agents),
+    }
+
+
+def load_predictors(models_dir: str | Path) -> dict[str, SlipPredictor]:
+    """Every ``SENSOR.model`` in ``models_dir``, keyed by sensor."""
+    found = {}
+    for path in sorted(Path(models_dir).glob("*.model")):
+        found[path.stem] = load_predictor(path, sensor=path.stem)
+    return found
+
+
+def sweep(specs: Iterable[TrialSpec], results_path: str | Path, predictors: dict[str, SlipPredictor] | None,
+          law: ControlLaw | None = None, *, progress: bool = True) -> list[dict[str, Any]]:
+    """Run every trial not yet in ``results_path`` (JSON lines, appended as each trial ends)."""
+    from tqdm import tqdm
+
+    results_path = Path(results_path)
+    results_path.parent.mkdir(parents=True, exist_ok=True)
+    done = {}
+    if results_path.exists():
+        for line in results_path.read_text().splitlines():
+            if line.strip():
+                row = json.loads(line)
+                done[row["key"]] = row
+    todo = [s for s in specs if s.key not in done]
+    rows = list(done.values())
+    with results_path.open("a") as out:
+        for spec in tqdm(todo, desc="stabilize", unit="trial", disable=not progress):
+            try:
+                row = run_trial(spec, predictors, law)
+            except FingersMarlError as error:  # a grasp that cannot be built is a result too
+                row = {"key": spec.key, **asdict(spec), "success": None, "error": str(error)}
+            out.write(json.dumps(row) + "\n")
+            out.flush()
+            rows.append(row)
+    return rows
+
+
+def sweep_specs(*, hands: Iterable[str], finger_counts: Iterable[int], objects: Iterable[str],
+                humans: Iterable[str], seeds: Iterable[int], controllers: Iterable[str],
+                seconds: float) -> list[TrialSpec]:
+    """Every combination the hands allow: one finger pins (the PA-10 holds jointly with a human);
+    counts a hand cannot grip with are left out."""
+    from fingers_marl.scenes.grasps import GRASPS
+
+    specs = []
+    for hand in hands:
+        for n in finger_counts:
+            if hand == "pa10":
+                task = "joint_hold"
+                if n != 1:
+                    continue
+            elif n == 1:
+                task = "pin"
+            elif n in GRASPS.get(hand, {}):
+                task = "grip"
+            else:
+                continue
+            for object_name in objects:
+                for human in humans:
+                    for controller in controllers:
+                        for seed in seeds:
+                            specs.append(TrialSpec(task, hand, n, object_name, human, seed, controller,
+                                                   seconds))
+    return specs
+
+
+def summarize(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per (hand, finger count, object, human, controller): success rate, median safety margin."""
+    groups: dict[tuple, list[dict[str, Any]]] = {}
+    for row in rows:
+        key = (row["hand"], row["n_fingers"], row["object_name"], row["human"], row["controller"])
+        groups.setdefault(key, []).append(row)
+    table = []
+    for (hand, n, object_name, human, controller), members in sorted(groups.items()):
+        ran = [m for m in members if m.get("success") is not None]
+        margins = [min(m["safety_margin"]) for m in ran if m["success"] and m["safety_margin"]]
+        table.append({
+            "hand": hand, "fingers": n, "object": object_name, "human": human, "controller": controller,
+            "trials": len(members), "not_built": len(members) - len(ran),
+            "success_rate": float(np.mean([m["success"] for m in ran])) if ran else float("nan"),
+            "median_min_safety_margin": float(np.median(margins)) if margins else float("nan"),
+            "median_slip_fraction": float(np.median([np.mean(m["slip_fraction"]) for m in ran]))
+            if ran else float("nan"),
+        })
+    return table
+
+
+def write_report(rows: list[dict[str, Any]], out_dir: str | Path) -> Path:
+    """A markdown table and a success matrix per hand (finger count x object) into ``out_dir``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out_dir = Path(out_dir)
+    table = summarize(rows)
+    lines = ["| hand | fingers | object | human | controller | trials | success | median min margin | "
+             "median slip fraction |", "|---|---|---|---|---|---|---|---|---|"]
+    for t in table:
+        lines.append(f"| {t['hand']} | {t['fingers']} | {t['object']} | {t['human']} | {t['controller']} | "
+                     f"{t['trials']} ({t['not_built']} not built) | {t['success_rate']:.2f} | "
+                     f"{t['median_min_safety_margin']:.2f} | {t['median_slip_fraction']:.3f} |")
+    (out_dir / "summary.md").write_text("\n".join(lines) + "\n")
+    hands = sorted({t["hand"] for t in table})
+    controllers = sorted({t["controller"] for t in table})
+    size = (4.5 * len(hands), 3.5 * len(controllers))
+    figure, axes = plt.subplots(len(controllers), len(hands), figsize=size, squeeze=False)
+    for row, controller in enumerate(controllers):
+        for ax, hand in zip(axes[row], hands, strict=True):
+            # success over every trial of the cell (all disturbance profiles and seeds pooled)
+            mine = [r for r in rows if r["hand"] == hand and r["controller"] == controller
+                    and r.get("success") is not None]
+            counts = sorted({r["n_fingers"] for r in mine}) or [0]
+            objects = sorted({r["object_name"] for r in mine}) or ["-"]
+            grid = np.full((len(counts), len(objects)), np.nan)
+            for i, n in enumerate(counts):
+                for j, name in enumerate(objects):
+                    cell = [r["success"] for r in mine if r["n_fingers"] == n and r["object_name"] == name]
+                    if cell:
+                        grid[i, j] = np.mean(cell)
+            image = ax.imshow(grid, vmin=0, vmax=1, cmap="RdYlGn")
+            ax.set_xticks(range(len(objects)), objects)
+            ax.set_yticks(range(len(counts)), counts)
+            ax.set_xlabel("object")
+            ax.set_ylabel("fingers")
+            ax.set_title(f"{hand}, {controller}: success")
+            figure.colorbar(image, ax=ax, shrink=0.8)
+    figure.tight_layout()
+    figure.savefig(out_dir / "success_matrix.png", dpi=120)
+    plt.close(figure)
+    return out_dir / "summary.md"
