@@ -1,6 +1,6 @@
 """Physics steps per second with the full per-fingertip contact state, beside bare stepSimulation.
 
-Scenes (issue 2): the 5-finger Wessling hand holding the ball, and the 2-finger Allegro grip (the can,
+Scenes (issue 2): the 5-finger Wessling hand holding the can (it has no 5-finger ball grasp), and the 2-finger Allegro grip (the can,
 the paper's two-finger object). Both rates are measured in the same run on the same held scene, in
 alternating blocks so that machine noise hits both alike; the ratio is the median over blocks.
 Targets: Wessling ratio >= 0.75, Allegro 2-finger ratio >= 0.6.
@@ -20,7 +20,9 @@ import pybullet as p
 from fingers_marl.scenes.tasks import build_scene, default_fingers
 from fingers_marl.world import World
 
-SCENES = {"wessling5": ("wessling", 5, "ball"), "allegro2": ("allegro", 2, "can")}
+#: the Wessling hand has no five-finger ball grasp (the ball is narrower than its finger span,
+#: tests/test_grasps.py): its five fingers hold the can, the heaviest object
+SCENES = {"wessling5": ("wessling", 5, "can"), "allegro2": ("allegro", 2, "can")}
 
 
 def rates(hand: str, n_fingers: int, object_name: str, blocks: int, steps: int) -> dict:
