@@ -253,6 +253,7 @@ from fingers_marl.scenes.hands import HANDS, get_hand_spec
 from fingers_marl.scenes.objects import FIXTURES, OBJECTS, get_object_spec
 from fingers_marl.scenes.scene import Scene
 from fingers_marl.scenes.tasks import (
+    GRAVITY_MPS2,
     HUMAN_FINGER,
     TASKS,
     GraspSettings,
@@ -707,11 +708,16 @@ class FingersEnv(ParallelEnv):
                 GraspSettings())
 
     def _acquire_scene(self, mass_kg: float, build_rng: np.random.Generator) -> Scene:
-        """The scene, freshly built or restored from a saved state of the same build."""
+        """The scene, freshly built or restored from a saved state of the same build.
+
+        Saved states serve only configurations whose scene repeats (no mass randomisation, no GUI);
+        for those the key is the same at every reset of this env.
+        """
         cfg = self.config
         key = self._scene_key(mass_kg)
         gui = self.render_mode == "human"
-        if cfg.reuse_scenes and not gui:
+        reuse = cfg.reuse_scenes and not gui and not cfg.randomize_object_mass
+        if reuse:
             if self._saved is not None and self._saved.key == key:
                 self._saved.restore()
                 return self._saved.scene
@@ -721,7 +727,7 @@ class FingersEnv(ParallelEnv):
                 self._saved, self._world = parked, parked.world
                 parked.restore()
                 return parked.scene
-        if self._saved is not None:  # keep the saved scene for another env; build in a new world
+        if self._saved is not None:  # a saved scene of another key (cannot happen today): keep it
             self._release_world()
         if self._world is None:
             self._world = World(gui=gui)
@@ -731,7 +737,7 @@ class FingersEnv(ParallelEnv):
         scene = build_scene(world, cfg.task, cfg.hand, self.fingers, cfg.object, build_rng,
                             object_mass_kg=mass_kg)
         # Only a build that drew nothing from its generator is the same for every seed: save it.
-        if cfg.reuse_scenes and not gui and build_rng.bit_generator.state == before:
+        if reuse and build_rng.bit_generator.state == before:
             self._saved = _SavedScene(key, world, scene)
         return scene
 
@@ -749,7 +755,8 @@ class FingersEnv(ParallelEnv):
         n = len(self.fingers)
         names = [f.name for f in scene.hand.fingers]
         rows = np.array([names.index(f) for f in self.fingers])
-        self._rows = None if len(rows) == len(names) and np.array_equal(rows, np.arange(len(names))) else rows
+        every_tip = len(rows) == len(names) and np.array_equal(rows, np.arange(len(names)))
+        self._rows = None if every_tip else rows  # the sensors get the active fingers' rows only
         joints = np.arange(len(scene.hand.actuated_joint_indices))
         self._joint_index = np.stack([joints[scene.hand.finger_slice(f)] for f in self.fingers])
         self._qdot = np.zeros(len(scene.hand.actuated_joint_indices))
@@ -782,7 +789,6 @@ class FingersEnv(ParallelEnv):
         self._slip_count = np.zeros(n)
         self._force_sum = np.zeros(n)
         self._contact_last = held
-        self._n_physics = 0
         self._reward_terms = np.zeros((3, n))
         self._human_force_n = 0.0
         self._human_contact = (0.0, 0.0)
@@ -802,7 +808,7 @@ class FingersEnv(ParallelEnv):
             self._policies[self._human_finger_agent] = HumanFingerPolicy(
                 base, mu, self.dt_s, rngs[0], HumanFingerParameters(max_force_n=HUMAN_FINGER.max_force_n))
         if self._human_hand_agent is not None:
-            weight = scene.object_mass_kg * 9.81
+            weight = scene.object_mass_kg * GRAVITY_MPS2
             self._policies[self._human_hand_agent] = DisturbancePolicy(cfg.human, weight, self.dt_s, rngs[1])
         self._pose = world.body_pose(scene.object_id)
         self._velocity = world.body_velocity(scene.object_id)

@@ -21,6 +21,22 @@ GRIPS = [{"task": "grip", "hand": "allegro", "fingers": n, "object": obj}
          for n, obj in ((2, "box"), (2, "can"), (2, "cup"), (3, "ball"), (3, "can"))]
 
 
+@pytest.fixture(autouse=True)
+def _close_every_env(monkeypatch):
+    """Close the envs a test made: their worlds then serve later tests of the same scene."""
+    made = []
+    original = FingersEnv.__init__
+
+    def init(self, *args, **kwargs):
+        original(self, *args, **kwargs)
+        made.append(self)
+
+    monkeypatch.setattr(FingersEnv, "__init__", init)
+    yield
+    for env in made:
+        env.close()
+
+
 def _still(env: FingersEnv) -> dict:
     return {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.finger_agents}
 
@@ -254,8 +270,8 @@ def test_grounded_observations_subtract_the_rest_baseline():
 
 
 # -- determinism -----------------------------------------------------------------------------------
-def _trajectory(config: dict, steps: int, *, disturb: bool, seed: int = 7) -> list:
-    env = FingersEnv(**config)
+def _trajectory(config: dict | EnvConfig, steps: int, *, disturb: bool, seed: int = 7) -> list:
+    env = FingersEnv(config) if isinstance(config, EnvConfig) else FingersEnv(**config)
     rng = np.random.default_rng(123)
     obs, infos = env.reset(seed=seed)
     record = [_bits((obs, infos))]
@@ -294,9 +310,9 @@ def test_bitwise_identical_trajectories_on_biotac_scenes(config):
 
 @pytest.mark.slow
 def test_bitwise_identical_trajectories_on_a_grip():
-    config = _grip_env().config
-    assert _trajectory(dataclasses.asdict(config), 300, disturb=False) == _trajectory(
-        dataclasses.asdict(config), 300, disturb=True)
+    env = _grip_env()
+    env.close()
+    assert _trajectory(env.config, 300, disturb=False) == _trajectory(env.config, 300, disturb=True)
 
 
 def test_a_restored_scene_runs_exactly_as_a_freshly_built_one():
@@ -537,3 +553,28 @@ def test_package_level_env_functions():
     aec = fingers_marl.env(**PIN_SP)
     assert aec.unwrapped.config.hand == "wessling"
     assert isinstance(fingers_marl.raw_env(**PIN_SP).unwrapped, FingersEnv)
+
+
+def test_returned_dicts_are_fresh_so_callers_may_write_into_them():
+    """RLlib writes an "__all__" key into the dicts it gets back (FACTS.md section 6)."""
+    env = FingersEnv(**PIN_SP, max_cycles=5)
+    obs, infos = env.reset(seed=0)
+    for _ in range(5):
+        result = env.step(_still(env))
+        for d in result[1:4]:
+            d["__all__"] = False
+        assert "__all__" not in env.agents
+    assert env.agents == []
+
+
+def test_mass_randomisation_rebuilds_in_the_same_world():
+    env = FingersEnv(**PIN_SP, randomize_object_mass=0.3)
+    env.reset(seed=1)
+    world = env._world
+    masses = set()
+    for seed in (2, 3):
+        env.reset(seed=seed)
+        masses.add(env._scene.object_mass_kg)
+        assert env._world is world and env._saved is None
+    assert len(masses) == 2
+    env.close()
