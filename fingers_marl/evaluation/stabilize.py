@@ -200,7 +200,7 @@ def sweep_specs(*, hands: Iterable[str], finger_counts: Iterable[int], objects: 
                     for controller in controllers:
                         for seed in seeds:
                             specs.append(TrialSpec(task, hand, n, object_name, human, seed, controller,
-                                                   seconds))
+                                                   seconds, settle_window_s=min(0.5, seconds / 2)))
     return specs
 
 

@@ -1,0 +1,56 @@
+"""Stabilisation trials: figures per trial, the slip controller on every finger, sweeps that resume."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from fingers_marl.agents.predictors import train_slip_predictor
+from fingers_marl.errors import FingersMarlError
+from fingers_marl.evaluation.datasets import synthetic_trial
+from fingers_marl.evaluation.stabilize import TrialSpec, TrialTrace, run_trial, summarize, sweep, sweep_specs
+
+
+@pytest.fixture(scope="module")
+def predictors():
+    rng = np.random.default_rng(9)
+    trials = [synthetic_trial("biotac", rng, object_name=o) for o in ("ball", "box")]
+    return {"biotac": train_slip_predictor(trials, "biotac", classifier_params={"n_estimators": 10})}
+
+
+def test_a_held_pin_succeeds_with_a_margin_above_one():
+    row = run_trial(TrialSpec("pin", "allegro", 1, "box", "none", seed=0, controller="hold", seconds=0.6,
+                              settle_window_s=0.2))
+    assert row["success"] and row["steps"] == 60
+    assert row["safety_margin"][0] > 1.0
+    json.dumps(row)  # a results line
+
+
+def test_the_slip_controller_drives_every_finger_and_only_presses(predictors):
+    trace = TrialTrace()
+    row = run_trial(TrialSpec("grip", "allegro", 3, "ball", "none", seed=1, seconds=0.6, settle_window_s=0.2),
+                    predictors, trace=trace)
+    assert row["fingers"] == ["thumb_0", "index_1", "middle_2"]
+    forces = np.array(trace.normal_force_n)
+    assert forces.shape == (row["steps"], 3)
+    # the law never pulls back: forces move between fingers as the object shifts, their sum does not fall
+    assert forces[-1].sum() >= 0.95 * forces[0].sum()
+
+
+def test_slip_control_without_a_predictor_says_what_to_run():
+    with pytest.raises(FingersMarlError, match="fingers-marl train"):
+        run_trial(TrialSpec("pin", "allegro", 1, "box", "none", seed=0, seconds=0.3, settle_window_s=0.1))
+
+
+def test_a_sweep_appends_and_skips_what_it_has(tmp_path):
+    specs = sweep_specs(hands=["allegro"], finger_counts=[1, 5], objects=["box"], humans=["none"],
+                        seeds=[0, 1], controllers=["hold"], seconds=0.3)
+    assert [s.n_fingers for s in specs] == [1, 1]  # the Allegro hand has no five-finger grip
+    results = tmp_path / "results.jsonl"
+    sweep(specs[:1], results, None, progress=False)
+    rows = sweep(specs, results, None, progress=False)
+    assert len(results.read_text().splitlines()) == 2 and len(rows) == 2
+    (summary,) = summarize(rows)
+    assert summary["trials"] == 2 and summary["success_rate"] == 1.0
