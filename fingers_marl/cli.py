@@ -164,6 +164,46 @@ def _evaluate_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _stabilize_configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--hand", action="append", choices=("allegro", "wessling", "pa10"),
+                        help="repeatable; default all three")
+    parser.add_argument("--fingers", type=int, action="append",
+                        help="finger counts (repeatable; default 1..5)")
+    parser.add_argument("--object", action="append", choices=("ball", "box", "can", "cup"),
+                        help="repeatable; default all four")
+    parser.add_argument("--human", action="append",
+                        help="disturbance profiles (repeatable; default none, push)")
+    parser.add_argument("--controller", action="append", choices=("slip", "hold"),
+                        help="repeatable; default slip and hold")
+    parser.add_argument("--seeds", type=int, default=3, help="episodes per configuration")
+    parser.add_argument("--seconds", type=float, default=3.0, help="episode length")
+    parser.add_argument("--data-dir", default=DEFAULT_DATA_DIR,
+                        help="reads DATA_DIR/models, writes DATA_DIR/stabilize/")
+    parser.add_argument("--quick", action="store_true", help="one seed, 1.5 s episodes")
+
+
+def _stabilize_run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from fingers_marl.evaluation.stabilize import load_predictors, summarize, sweep, sweep_specs, write_report
+
+    controllers = args.controller or ["slip", "hold"]
+    predictors = load_predictors(Path(args.data_dir) / "models") if "slip" in controllers else None
+    specs = sweep_specs(hands=args.hand or ["allegro", "wessling", "pa10"],
+                        finger_counts=args.fingers or [1, 2, 3, 4, 5],
+                        objects=args.object or ["ball", "box", "can", "cup"],
+                        humans=args.human or ["none", "push"],
+                        seeds=range(1 if args.quick else args.seeds), controllers=controllers,
+                        seconds=1.5 if args.quick else args.seconds)
+    out = Path(args.data_dir) / "stabilize"
+    rows = sweep(specs, out / "results.jsonl", predictors)
+    report = write_report(rows, out)
+    print(report.read_text())
+    print(json.dumps({"results": str(out / "results.jsonl"), "report": str(report),
+                      "success_matrix": str(out / "success_matrix.png"), "summary": summarize(rows)}))
+    return 0
+
+
 Configure = Callable[[argparse.ArgumentParser], None]
 Run = Callable[[argparse.Namespace], int]
 
@@ -174,6 +214,8 @@ COMMANDS: dict[str, tuple[str, Configure, Run]] = {
     "train": ("train each sensor's slip predictor on the training objects", _train_configure, _train_run),
     "evaluate-predictor": ("evaluate slip predictors per horizon on held-out objects", _evaluate_configure,
                            _evaluate_run),
+    "stabilize": ("run every finger's slip-predictive controller: grips of 1..5 fingers, human pushes",
+                  _stabilize_configure, _stabilize_run),
     "describe": ("print a hand's fingers, joints, limits, masses and reach",
                  _describe_configure, _describe_run),
 }
