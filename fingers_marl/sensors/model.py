@@ -28,7 +28,10 @@ Pac (the same transducer, AC-coupled and 98.6x amplified: 36.5 Pa vs 0.37 Pa per
     w(u) = 6 [1 - (1-u)^(5/3) - (5u/6)(1 + (1-u)^(2/3))]         Mindlin's partial-slip
            dissipation, normalised to 1 at u = 1 (Johnson, Contact Mechanics 1985, sec. 7.3):
            ~u^3 at small load, steep as u -> 1: the rim of the patch micro-slips first
-    A_pr = precursor_rms w(u) g [not sliding]                     partial-slip precursor
+    A_pr = precursor_rms w(u) r g [not sliding]                   partial-slip precursor,
+    r    = min(|du/dt| / precursor_ref_rate, 1)                   ...only while the load changes:
+           the slip annulus grows (or recedes) only as the tangential load changes, a constant
+           load dissipates nothing (Johnson 1985, sec. 7.3), so a still press stays quiet
     B   <- B exp(-dt / burst_decay) + stick_slip_burst [event] + slip_onset_burst [onset]
            event: sliding, v < stick_slip_max_speed, with probability
            stick_slip_rate ss dt per step; onset: the contact starts to slide
@@ -113,6 +116,9 @@ class ModelParameters:
     force_ref_n: float = 1.0
     force_exponent: float = 0.5  # assumption: vibration amplitude ~ sqrt(normal force)
     precursor_rms_counts: float = 60.0  # assumption: partial-slip micro-vibration at u -> 1
+    #: assumption: a load that takes the contact from rest to its friction limit within 2 s or
+    #: faster makes the full precursor; slower loading proportionally less, a constant load none
+    precursor_ref_rate_per_s: float = 0.5
     stick_slip_max_speed_mps: float = 0.005  # assumption: stick-slip only at slow sliding
     stick_slip_rate_hz: float = 30.0  # assumption: tens of Hz for silicone on smooth surfaces
     stick_slip_burst_counts: float = 300.0  # assumption
@@ -270,6 +276,7 @@ class BioTacArray:
         self._burst_live = False  # any burst above burst_floor_counts (else the burst math is skipped)
         self._ones3 = np.ones(3)
         self._prev_slip = np.zeros(n, dtype=bool)
+        self._prev_u = np.zeros(n)
         self._frame_f = base.copy()  # float frame: channels hold their last sample (noise-free
         self._frame_f[:, sl["pac"]] = 0.0  # except Tdc/Tac; Pac zero-mean): noise rows go on top
         self._max_new = self._pac_samples_between(0, spec.frame_period_us) + 1
@@ -541,6 +548,12 @@ class BioTacArray:
         pre -= k.five_a_pre
         pre *= q2
         pre += k.a_pre
+        # ... scaled by how fast the load changes: r = min(|du/dt| / ref_rate, 1)
+        rate = np.abs(u - self._prev_u)
+        rate *= 1.0 / (dt_s * self.params.precursor_ref_rate_per_s)
+        np.minimum(rate, k.one, out=rate)
+        pre *= rate
+        self._prev_u = u
         slipping = contact.slip & contact.in_contact
         if self._burst_live or any(slipping.tolist()):
             pre *= ~slipping  # partial slip exists only while the contact as a whole sticks
