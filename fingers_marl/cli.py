@@ -204,6 +204,33 @@ def _stabilize_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _reproduce_configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--data-dir", default=DEFAULT_DATA_DIR, help="everything goes below DATA_DIR")
+    parser.add_argument("--quick", action="store_true", help="every step in its quick form")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--skip-evaluation", action="store_true",
+                        help="leave out the predictor evaluation (the longest step)")
+
+
+def _reproduce_run(args: argparse.Namespace) -> int:
+    """collect -> train -> evaluate-predictor -> stabilize, each resuming what it finds done."""
+    common = {"data_dir": args.data_dir, "quick": args.quick}
+    steps = [
+        ("collect", _collect_run, argparse.Namespace(hand=None, seed=args.seed, restart=False, **common)),
+        ("train", _train_run, argparse.Namespace(features="raw_delta", tau_h=None, tau_f=DEFAULT_TAU_F_FRAMES,
+                                                 classifier="random_forest", seed=args.seed, **common)),
+        ("evaluate-predictor", _evaluate_run, argparse.Namespace(json=True, **common)),
+        ("stabilize", _stabilize_run, argparse.Namespace(hand=None, fingers=None, object=None, human=None,
+                                                         controller=None, seeds=3, seconds=3.0, **common)),
+    ]
+    for name, run, step_args in steps:
+        if name == "evaluate-predictor" and args.skip_evaluation:
+            continue
+        print(f"== fingers-marl {name}", flush=True)
+        run(step_args)
+    return 0
+
+
 Configure = Callable[[argparse.ArgumentParser], None]
 Run = Callable[[argparse.Namespace], int]
 
@@ -216,6 +243,8 @@ COMMANDS: dict[str, tuple[str, Configure, Run]] = {
                            _evaluate_run),
     "stabilize": ("run every finger's slip-predictive controller: grips of 1..5 fingers, human pushes",
                   _stabilize_configure, _stabilize_run),
+    "reproduce": ("the paper end to end: collect, train, evaluate-predictor, stabilize",
+                  _reproduce_configure, _reproduce_run),
     "describe": ("print a hand's fingers, joints, limits, masses and reach",
                  _describe_configure, _describe_run),
 }
