@@ -225,6 +225,7 @@ same sensor instances every episode (their noise sequence then repeats too).
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 import sys
 import types
@@ -300,11 +301,12 @@ class RewardWeights:
 
 @dataclass(frozen=True)
 class Camera:
-    """The rgb_array camera: orbiting the object's hold position (assumption: a 3/4 view)."""
+    """The rgb_array camera, orbiting the object's hold position (assumption: a side view, along the
+    wall in ``pin``, so neither the wall nor the palm hides the contact)."""
 
     distance_m: float = 0.35
-    yaw_deg: float = 50.0
-    pitch_deg: float = -25.0
+    yaw_deg: float = 0.0
+    pitch_deg: float = -20.0
     fov_deg: float = 50.0
     near_m: float = 0.01
     far_m: float = 3.0
@@ -461,6 +463,7 @@ class _SavedScene:
 
     def __init__(self, key: tuple, world: World, scene: Scene) -> None:
         self.key, self.world, self.scene = key, world, scene
+        self.parked_at = 0
         self.state_id = p.saveState(physicsClientId=world.client_id)
         self._python = {name: _copy(getattr(world, name)) for name in self._FIELDS}
 
@@ -481,15 +484,16 @@ def _copy(value: Any) -> Any:
 #: building (process-wide; each world is used by one env at a time)
 _IDLE_SCENES: dict[tuple, list[_SavedScene]] = {}
 _MAX_IDLE_WORLDS = 8
+_PARK_COUNTER = itertools.count()
 
 
 def _park(saved: _SavedScene) -> None:
+    saved.parked_at = next(_PARK_COUNTER)
     queue = _IDLE_SCENES.setdefault(saved.key, [])
     queue.append(saved)
-    total = sum(len(q) for q in _IDLE_SCENES.values())
-    if total > _MAX_IDLE_WORLDS:  # drop the oldest idle world of the longest queue
-        longest = max(_IDLE_SCENES.values(), key=len)
-        longest.pop(0).world.close()
+    if sum(len(q) for q in _IDLE_SCENES.values()) > _MAX_IDLE_WORLDS:  # close the longest idle
+        oldest = min((q for q in _IDLE_SCENES.values() if q), key=lambda q: q[0].parked_at)
+        oldest.pop(0).world.close()
 
 
 def _unpark(key: tuple) -> _SavedScene | None:
