@@ -530,7 +530,8 @@ def test_render_rgb_array_returns_an_image_of_the_scene():
     image = env.render()
     assert image.shape == (64, 96, 3) and image.dtype == np.uint8
     assert image.std() > 5  # not a blank frame
-    assert FingersEnv(**PIN_BT).render() is None  # no render_mode: a warning, no image
+    with pytest.warns(UserWarning, match="render_mode"):
+        assert FingersEnv(**PIN_BT).render() is None  # no render_mode: a warning, no image
     env.close()
 
 
