@@ -216,6 +216,9 @@ same sensor instances every episode (their noise sequence then repeats too).
 `render_width`, `render_height`, `camera`: the rgb_array image.
 
 `reuse_scenes`: restore saved scenes instead of rebuilding them.
+`grasp`: a `fingers_marl.scenes.tasks.GraspSettings`: how hard each finger presses when the
+episode starts (`initial_force_ratio` times the least holding force, at least `min_initial_force_n`;
+defaults 1.5 and 1 N). A light start (ratio below 1) makes the object slip until the fingers react.
 
 ## Version history
 
@@ -339,6 +342,9 @@ class EnvConfig:
     render_height: int = 240
     camera: Camera = field(default_factory=Camera)
     reuse_scenes: bool = True  # restore a saved simulator state instead of re-closing the grasp
+    #: how the grasp is established: how hard each finger presses when the episode starts
+    #: (``initial_force_ratio`` x the least holding force, at least ``min_initial_force_n``)
+    grasp: GraspSettings = field(default_factory=GraspSettings)
 
     def __post_init__(self) -> None:
         check_choice("task", self.task, TASKS)
@@ -708,8 +714,7 @@ class FingersEnv(ParallelEnv):
     def _scene_key(self, mass_kg: float) -> tuple:
         cfg = self.config
         task = "pin" if cfg.task == "grip" and len(self.fingers) == 1 else cfg.task  # the same scene
-        return (task, cfg.hand, self.fingers, cfg.object, float(mass_kg), PhysicsSettings(),
-                GraspSettings())
+        return (task, cfg.hand, self.fingers, cfg.object, float(mass_kg), PhysicsSettings(), cfg.grasp)
 
     def _acquire_scene(self, mass_kg: float, build_rng: np.random.Generator) -> Scene:
         """The scene, freshly built or restored from a saved state of the same build.
@@ -739,7 +744,7 @@ class FingersEnv(ParallelEnv):
         world.reset()
         before = build_rng.bit_generator.state
         scene = build_scene(world, cfg.task, cfg.hand, self.fingers, cfg.object, build_rng,
-                            object_mass_kg=mass_kg)
+                            object_mass_kg=mass_kg, settings=cfg.grasp)
         # Only a build that drew nothing from its generator is the same for every seed: save it.
         if reuse and build_rng.bit_generator.state == before:
             self._saved = _SavedScene(key, world, scene)
@@ -799,7 +804,7 @@ class FingersEnv(ParallelEnv):
         self._wrench = np.zeros(6)
         if self._human_finger_agent is not None:
             # the force the scene's builder pressed the human fingertip with (scenes.tasks)
-            grasp = GraspSettings()
+            grasp = self.config.grasp
             self._human_force_n = max(grasp.initial_force_ratio * scene.least_holding_force_n,
                                       grasp.min_initial_force_n)
             self._human_contact = _link_contact_forces(world.client_id, scene.human_finger_id,

@@ -28,6 +28,7 @@ from fingers_marl.agents.slip_control import ControlLaw, SlipPredictiveFinger
 from fingers_marl.env import EnvConfig, FingersEnv
 from fingers_marl.errors import FingersMarlError, check_choice
 from fingers_marl.scenes.hands import get_hand_spec
+from fingers_marl.scenes.tasks import GraspSettings
 
 CONTROLLERS = ("slip", "hold")
 
@@ -45,6 +46,11 @@ class TrialSpec:
     controller: str = "slip"
     seconds: float = 3.0
     settle_window_s: float = 0.5  # the safety margin is the mean force over this last stretch
+    #: the episode starts from a grasp at the edge of slipping, each finger pressing the least
+    #: holding force (at least ``min_initial_force_n``): any push then makes the object slip unless
+    #: the fingers react (assumption; the paper hands the object over, stabilisable but unsecured)
+    initial_force_ratio: float = 1.0
+    min_initial_force_n: float = 0.3
 
     def __post_init__(self) -> None:
         check_choice("controller", self.controller, CONTROLLERS)
@@ -73,8 +79,10 @@ def run_trial(spec: TrialSpec, predictors: dict[str, SlipPredictor] | None = Non
               law: ControlLaw | None = None, *, trace: TrialTrace | None = None) -> dict[str, Any]:
     """Run one episode; returns the trial's figures (a JSON-able dict)."""
     fingers_spec = get_hand_spec(spec.hand)
+    grasp = GraspSettings(initial_force_ratio=spec.initial_force_ratio,
+                          min_initial_force_n=spec.min_initial_force_n)
     env = FingersEnv(EnvConfig(task=spec.task, hand=spec.hand, fingers=spec.n_fingers,
-                               object=spec.object_name, human=spec.human))
+                               object=spec.object_name, human=spec.human, grasp=grasp))
     try:
         observations, infos = env.reset(seed=spec.seed)
         agents = env.finger_agents
