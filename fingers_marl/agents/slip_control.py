@@ -15,8 +15,9 @@ exp() is never negative, so the law only presses: the force ratchets up while sl
 the motion fades to a jitter about zero once it is not. The finger uses nothing but its own sensor
 frame, its own joint angles and its own kinematic model; the fingers interact only through the object.
 The paper gives no values for s_slip, s_noslip, alpha, beta: the defaults below are assumptions,
-chosen so that a predicted slip raises the press speed from about 0.01 mm/s to millimetres per second
-within a few frames.
+chosen so that a finger that predicts no slip creeps at 0.1 mm/s or less (1 N/s on a 1e4 N/m
+fingertip, falling toward zero), and three predicted slips in a row raise that to 2 mm/s, five to
+the 15 mm/s cap.
 """
 
 from __future__ import annotations
@@ -42,11 +43,11 @@ class ControlLaw:
     """Parameters of the law (assumptions: the paper states the law but not its constants)."""
 
     s_slip: float = 1.0  # added to l per frame with predicted slip
-    s_noslip: float = 0.2  # taken from l per frame with predicted contact
+    s_noslip: float = 0.1  # taken from l per frame with predicted contact
     alpha: float = 1.0  # 1 / units of l
-    beta_mps: float = 0.002  # tip speed along N at l = 0: 2 mm/s
-    l_min: float = -6.0  # exp(-6) beta = 5 um/s: the "jitter around zero" of the paper
-    l_max: float = 2.0  # exp(2) beta = 15 mm/s at most
+    beta_mps: float = 1e-4  # tip speed along N at l = 0: 0.1 mm/s
+    l_min: float = -5.0  # exp(-5) beta = 0.7 um/s: the "jitter around zero" of the paper
+    l_max: float = 5.0  # exp(5) beta = 15 mm/s at most
     damping_m: float = 0.01  # damped least squares from tip to joint velocities
     #: a grounded frame is a contact, for the normal estimate, above this Pdc (FACTS.md 3: 8 counts)
     contact_pdc_counts: float = 8.0

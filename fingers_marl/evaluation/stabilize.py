@@ -46,10 +46,10 @@ class TrialSpec:
     controller: str = "slip"
     seconds: float = 3.0
     settle_window_s: float = 0.5  # the safety margin is the mean force over this last stretch
-    #: the episode starts from a grasp at the edge of slipping, each finger pressing the least
-    #: holding force (at least ``min_initial_force_n``): any push then makes the object slip unless
-    #: the fingers react (assumption; the paper hands the object over, stabilisable but unsecured)
-    initial_force_ratio: float = 1.0
+    #: the episode starts from a light grasp, each finger pressing 1.3 times the least holding force
+    #: (at least ``min_initial_force_n``), a human-like 30 % margin (FACTS.md section 4): a push
+    #: beyond it makes the object slip unless the fingers react (assumption)
+    initial_force_ratio: float = 1.3
     min_initial_force_n: float = 0.3
 
     def __post_init__(self) -> None:
