@@ -206,6 +206,11 @@ class World:
         self._tip_row = {f.tip_link: i for i, f in enumerate(fingers)}
         self._tip_links = [f.tip_link for f in fingers]
         n = len(self.hand.actuated_joint_indices)
+        # limits of the actuated-joint vector, fixed once: the per-step set-point update reads them
+        self._lower = np.concatenate([f.lower_rad for f in fingers])
+        self._upper = np.concatenate([f.upper_rad for f in fingers])
+        self._max_torques = np.concatenate([f.max_torque_nm for f in fingers])
+        self._speed_limits = np.concatenate([f.max_velocity_rad_s for f in fingers])
         self._setpoints_rad = np.zeros(n)
         self._velocity_command_rad_s = np.zeros(n)
         self._contact = ContactState.empty(len(fingers))
@@ -312,10 +317,8 @@ class World:
 
     def command_joint_velocities(self, velocities_rad_s: np.ndarray) -> None:
         """Hold these actuated-joint velocities (clipped to each joint's limit) until the next command."""
-        hand = self._require_hand()
         qdot = self._check_joint_vector("velocities_rad_s", velocities_rad_s)
-        limit = np.concatenate([f.max_velocity_rad_s for f in hand.fingers])
-        self._velocity_command_rad_s = np.clip(qdot, -limit, limit)
+        self._velocity_command_rad_s = np.clip(qdot, -self._speed_limits, self._speed_limits)
 
     def _check_joint_vector(self, argument: str, values: np.ndarray) -> np.ndarray:
         values = np.asarray(values, dtype=float)
@@ -326,13 +329,6 @@ class World:
             raise FingersMarlError(f"{argument}={values.tolist()} contains NaN or infinity")
         return values
 
-    @property
-    def _lower(self) -> np.ndarray:
-        return np.concatenate([f.lower_rad for f in self._require_hand().fingers])
-
-    @property
-    def _upper(self) -> np.ndarray:
-        return np.concatenate([f.upper_rad for f in self._require_hand().fingers])
 
     def _reset_coupled_followers(self) -> None:
         hand = self._require_hand()
@@ -358,9 +354,6 @@ class World:
             physicsClientId=self._client,
         )
 
-    @property
-    def _max_torques(self) -> np.ndarray:
-        return np.concatenate([f.max_torque_nm for f in self._require_hand().fingers])
 
     # -- stepping -----------------------------------------------------------------------------
     def step(self, n_steps: int = 1) -> ContactState:
