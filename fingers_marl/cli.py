@@ -231,6 +231,54 @@ def _reproduce_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _env_configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--task", default="grip", help="pin, grip or joint_hold (default grip)")
+    parser.add_argument("--hand", default="allegro")
+    parser.add_argument("--fingers", type=int, default=3)
+    parser.add_argument("--object", default="ball")
+    parser.add_argument("--human", default="none", help="none, push, pulse or random")
+    parser.add_argument("--steps", type=int, default=100, help="env steps to run")
+    parser.add_argument("--policy", choices=("still", "random"), default="still",
+                        help="what the finger agents do: hold still or act at random")
+    parser.add_argument("--seed", type=int, default=0)
+
+
+def _env_run(args: argparse.Namespace) -> int:
+    """Make the env, print its agents and spaces, run some steps, summarise what happened."""
+    import numpy as np
+
+    from fingers_marl.env import FingersEnv
+
+    env = FingersEnv(task=args.task, hand=args.hand, fingers=args.fingers, object=args.object,
+                     human=args.human)
+    try:
+        observations, infos = env.reset(seed=args.seed)
+        summary = {"agents": {a: {"observation": list(env.observation_space(a).shape),
+                                  "action": list(env.action_space(a).shape)} for a in env.possible_agents},
+                   "dt_s": env.dt_s, "physics_steps_per_step": env.physics_steps_per_step}
+        for agent in env.possible_agents:
+            env.action_space(agent).seed(args.seed)
+        returns = dict.fromkeys(env.finger_agents, 0.0)
+        steps = 0
+        while env.agents and steps < args.steps:
+            actions = {a: (env.action_space(a).sample() if args.policy == "random"
+                           else np.zeros(env.action_space(a).shape, dtype=np.float32))
+                       for a in env.finger_agents if a in env.agents}
+            observations, rewards, terminations, truncations, infos = env.step(actions)
+            for agent in env.finger_agents:
+                returns[agent] += float(rewards.get(agent, 0.0))
+            steps += 1
+        last = infos[env.finger_agents[0]] if infos else {}
+        summary.update(steps=steps, dropped=bool(last.get("dropped", False)), returns=returns,
+                       least_holding_force_n=last.get("least_holding_force_n"),
+                       normal_force_n={a: infos[a]["normal_force_n"] for a in env.finger_agents
+                                       if a in infos})
+    finally:
+        env.close()
+    print(json.dumps(summary, indent=2, default=float))
+    return 0
+
+
 Configure = Callable[[argparse.ArgumentParser], None]
 Run = Callable[[argparse.Namespace], int]
 
@@ -245,6 +293,7 @@ COMMANDS: dict[str, tuple[str, Configure, Run]] = {
                   _stabilize_configure, _stabilize_run),
     "reproduce": ("the paper end to end: collect, train, evaluate-predictor, stabilize",
                   _reproduce_configure, _reproduce_run),
+    "env": ("make a PettingZoo env, print its agents and spaces, run a few steps", _env_configure, _env_run),
     "describe": ("print a hand's fingers, joints, limits, masses and reach",
                  _describe_configure, _describe_run),
 }

@@ -20,3 +20,10 @@ def test_demo_pins_a_box_and_writes_plot_and_summary(tmp_path, capsys):
 def test_demo_names_a_bad_object(capsys):
     assert main(["demo", "--object", "mug"]) == 2
     assert "object='mug'" in capsys.readouterr().err
+
+
+def test_env_command_prints_agents_and_runs_steps(capsys):
+    assert main(["env", "--task", "pin", "--fingers", "1", "--object", "box", "--steps", "5"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["agents"]["index_1"]["observation"] == [52] and summary["steps"] == 5
+    assert not summary["dropped"]  # held still, the pinned box stays
