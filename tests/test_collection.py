@@ -101,3 +101,15 @@ def test_bad_protocol_values_are_refused():
         CollectionProtocol(objects=("mug",))
     with pytest.raises(FingersMarlError, match="pa10"):
         collect("pa10", "unused.h5")
+
+
+def test_survey_speeds_and_pid_motion_lie_clear_of_the_slip_label_threshold():
+    """A moving survey segment is a slip segment by label, a PID correction is not: the default
+    speeds sit on either side of the automatic label's 0.05 mm per 10 ms (5 mm/s)."""
+    from fingers_marl.evaluation.labels import REFERENCE_FRAME_PERIOD_S, LabelConfig
+
+    threshold_mps = LabelConfig().slip_displacement_m / REFERENCE_FRAME_PERIOD_S
+    protocol = CollectionProtocol()
+    assert protocol.survey_speed_mps[0] > 1.5 * threshold_mps
+    assert protocol.pid_max_speed_mps < threshold_mps
+    assert protocol.approach_speed_mps < threshold_mps

@@ -7,6 +7,7 @@ import pytest
 
 from fingers_marl.agents.features import (
     FEATURE_KINDS,
+    PAC_SUB_BANDS_HZ,
     FeatureConfig,
     FeatureExtractor,
     resolve_spec,
@@ -153,3 +154,20 @@ def test_shift_for_horizon_pairs_x_t_with_y_t_plus_tau() -> None:
     assert shift_for_horizon(x, y, 12)[0].shape == (0, 1)
     with pytest.raises(FingersMarlError, match="tau_f_frames=-1"):
         shift_for_horizon(x, y, -1)
+
+
+def test_pac_sub_bands_may_lie_outside_the_whole_band() -> None:
+    """A 200..1000 Hz sub-band beside the default ones: the whole-band column is still 30..200 Hz."""
+    sensor = "biotac"
+    frames, base = frames_for(sensor, 40, seed=9)
+    default = FeatureExtractor(sensor, FeatureConfig("pac_band", 5))
+    bands = (*PAC_SUB_BANDS_HZ, (200.0, 1000.0))
+    wide = FeatureExtractor(sensor, FeatureConfig("pac_band", 5, sub_bands_hz=bands))
+    assert wide.dim == default.dim + 1
+    a, b = default.batch(frames, base), wide.batch(frames, base)
+    assert np.array_equal(a[:, default.band_column], b[:, wide.band_column])
+    assert np.array_equal(a[:, -4:-1], b[:, -5:-2])
+    # the incremental path agrees with the batch one on the new band too
+    inc = wide.incremental(base)
+    rows = np.array([inc.update(f).copy() for f in frames])
+    assert np.array_equal(rows, b)

@@ -411,3 +411,32 @@ def test_bad_contact_states_are_clear_errors_and_never_reach_counts():
             BioTacArray("biotac", bad_n, np.random.default_rng(0))
     with pytest.raises(FingersMarlError, match="rng"):
         BioTacArray("biotac", 1, 42)
+
+
+@pytest.mark.parametrize("name", SENSORS)
+def test_solver_chatter_while_sliding_is_not_a_train_of_slip_onsets(name):
+    """A contact that re-sticks for one step in three while sliding (PyBullet's chatter) sounds like
+    a steady slide, not like a new let-go every 3 ms; a slide after a real stick still starts loud."""
+    spec = get_sensor_spec(name)
+    n = 4
+    loc, nrm = S.surface_point(spec, -3e-3, 0.0)
+    tangent = np.cross(nrm, [0.0, 1.0, 0.0])
+    tangent /= np.linalg.norm(tangent)
+    hold = [S.make_contact(np.full(n, 1.0), loc, nrm)] * 200
+
+    def slide(chatter: bool):
+        return [S.make_contact(np.full(n, 1.0), loc, nrm, tangential_force_tip_n=0.5 * tangent,
+                               sliding_velocity_tip_mps=(0.0 if chatter and k % 3 == 2 else 0.02) * tangent)
+                for k in range(600)]
+
+    rms = {}
+    for chatter in (False, True):
+        spec, g = grounded_run(name, hold + slide(chatter), n, seed=3)
+        rms[chatter] = np.median(pac_rms(g[-(400 * spec.frame_rate_hz) // 1000:], spec))
+    assert rms[True] < 1.3 * rms[False]
+    # the let-go after the 200 ms hold bursts: the first 10 ms of the slide are louder than its rest
+    spec, g = grounded_run(name, hold + slide(False), n, seed=4)
+    per = 1000 // spec.frame_rate_hz
+    start = 200 // per  # the first frame of the slide (the 200 ms hold comes first)
+    first = pac_rms(g[start:start + max(1, 10 // per)], spec).max()
+    assert first > 1.5 * rms[False]

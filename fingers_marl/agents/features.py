@@ -167,7 +167,9 @@ def _pac_bank(spec: Any, config: FeatureConfig) -> _PacBank:
                 f"use tau_h_frames >= {need}"
             )
         sub_bins.append(idx)
-    bins = [int(k) for k in np.nonzero((freqs >= band_lo) & (freqs < band_hi) & (freqs > 0))[0]]
+    band_bins = [int(k) for k in np.nonzero((freqs >= band_lo) & (freqs < band_hi) & (freqs > 0))[0]]
+    # the DFT covers the whole band and every sub-band (sub-bands may lie outside the whole band)
+    bins = sorted(set(band_bins).union(*sub_bins))
     window = np.hanning(n + 2)[1:-1]  # no zero end-points: every sample counts
     t = np.arange(n)
     cols = []
@@ -178,7 +180,7 @@ def _pac_bank(spec: Any, config: FeatureConfig) -> _PacBank:
             cols.append(c)
     coefs = np.ascontiguousarray(np.stack(cols, axis=1))
     pos = {k: i for i, k in enumerate(bins)}
-    bands = tuple(tuple(pos[k] for k in idx if k in pos) for idx in sub_bins) + (tuple(range(len(bins))),)
+    bands = tuple(tuple(pos[k] for k in idx) for idx in sub_bins) + (tuple(pos[k] for k in band_bins),)
     scale = float(np.sqrt(2.0 / (n * np.sum(window**2))) / _DFT_SCALE)
     return _PacBank(slots, n_used, coefs, bands, scale, rate_hz)
 

@@ -57,6 +57,13 @@ CLASSES: tuple[int, ...] = (NO_CONTACT, CONTACT, SLIP)
 CLASSIFIERS: tuple[str, ...] = ("random_forest", "gradient_boosting", "logistic_regression", "spectral")
 #: FACTS.md section 3: the lab's random forest had 200 trees
 RANDOM_FOREST_TREES = 200
+#: forest settings for objects never seen in training (assumption, measured on the Allegro collection:
+#: held-out macro-F1 +0.01..0.03 at tau_f 0 and 10 against min_samples_leaf=2, all features per
+#: split): leaves of 20 frames and 30 % of the features per split keep the trees off trial-specific
+#: detail, and per-tree balanced class weights keep the rarer slip class from being outvoted
+RANDOM_FOREST_DEFAULTS: dict = {
+    "min_samples_leaf": 20, "max_features": 0.3, "class_weight": "balanced_subsample",
+}
 #: FACTS.md section 3: contact if grounded Pdc > 8 counts
 CONTACT_THRESHOLD_COUNTS = 8.0
 
@@ -275,7 +282,7 @@ def make_classifier(name: str, *, seed: int = 0, **params: Any) -> SlipClassifie
     n_threads = int(params.pop("n_threads", 1))
     try:
         if name == "random_forest":
-            p = {"n_estimators": RANDOM_FOREST_TREES, "min_samples_leaf": 2, "n_jobs": 1} | params
+            p = {"n_estimators": RANDOM_FOREST_TREES, "n_jobs": 1, **RANDOM_FOREST_DEFAULTS} | params
             est = RandomForestClassifier(random_state=seed, **p)
         elif name == "gradient_boosting":
             p = {"max_iter": 200, "learning_rate": 0.1} | params

@@ -55,13 +55,31 @@ class CollectionProtocol:
     #: press (1e4 N/m tip, some 65 counts per N), so kp = 1 / (6.5e5 x 0.03 s); (kp, ki, kd) in m/s per
     #: count, per count s, per count/s
     pid_gains: tuple[float, float, float] = (5e-5, 2e-4, 0.0)
+    #: assumption: the PID's speed along the approach is capped at 3 mm/s, the approach speed. It must
+    #: stay below the label's 5 mm/s (0.05 mm per 10 ms, labels.py), which counts any fingertip motion:
+    #: a 10 mm/s cap let the PID's normal motion label 6 % of the automatic slips on stuck tips, and
+    #: steadied the pressure little
+    pid_max_speed_mps: float = 0.003
     pressure_tolerance_counts: float = 4.0  # assumption: "target pressure reached" within 4 counts...
     settle_s: float = 0.1  # ...for 100 ms
     press_timeout_s: float = 3.0
     survey_s: float = 3.0  # assumption: the paper does not give the survey's duration
-    segment_s: tuple[float, float] = (0.1, 0.4)  # assumption: random duration of one survey motion
-    survey_speed_mps: tuple[float, float] = (0.0, 0.015)  # assumption: random speed, 0..15 mm/s
-    pause_probability: float = 0.25  # assumption: a segment stands still (contact, no slip)
+    #: assumption: random duration of one survey motion; the paper gives none. Segments of 0.2..0.6 s
+    #: let each motion reach its speed (the servo takes some 50 ms) and hold it for tens of frames
+    segment_s: tuple[float, float] = (0.2, 0.6)
+    #: assumption: random speed, 8..20 mm/s (the paper says only "random direction and velocity";
+    #: FACTS.md's Pac calibration puts typical exploration at 20 mm/s). The range lies clear of the
+    #: automatic label's 5 mm/s threshold (0.05 mm per 10 ms, labels.py) so that a moving segment is
+    #: a slip segment and not half of one: a range straddling the threshold (the first cut's 0..15
+    #: mm/s) made a third of the sliding frames "contact" by label while they slid
+    survey_speed_mps: tuple[float, float] = (0.008, 0.020)
+    pause_probability: float = 0.3  # assumption: a segment stands still (contact, no slip)
+    #: assumption: the survey tracks a tip path (position feedback, 1/s) instead of commanding a bare
+    #: velocity: the joint servo alone lets the tip stick and creep at 1..3 mm/s against friction,
+    #: below the label threshold while truly sliding; the feedback holds a pause still as well
+    survey_tracking_gain_per_s: float = 20.0
+    #: the tracking command is capped at this multiple of the segment's top speed
+    survey_tracking_max_factor: float = 2.0
     lift_s: float = 0.3  # the fingers lift off at the end: frames without contact
     lift_speed_mps: float = 0.01
 
@@ -69,7 +87,8 @@ class CollectionProtocol:
         for name in ("trials_per_pressure", "n_fingers"):
             if int(getattr(self, name)) < 1:
                 raise FingersMarlError(f"{name}={getattr(self, name)!r} is not allowed; it must be >= 1")
-        for name in ("rest_s", "approach_speed_mps", "settle_s", "press_timeout_s", "survey_s", "lift_s"):
+        for name in ("rest_s", "approach_speed_mps", "pid_max_speed_mps", "settle_s", "press_timeout_s",
+                     "survey_s", "lift_s"):
             if not getattr(self, name) > 0:
                 raise FingersMarlError(f"{name}={getattr(self, name)!r} is not allowed; it must be > 0")
         if not self.pressures_counts or min(self.pressures_counts) <= 0:
@@ -202,16 +221,26 @@ def run_trial(plan: TrialPlan, protocol: CollectionProtocol) -> Iterator[Trial]:
             settled = settled + 1 if np.all(np.abs(error) < protocol.pressure_tolerance_counts) else 0
             if settled * frame_s >= protocol.settle_s:
                 break
-        # 4. survey: random segments in each contact's tangent plane
+        # 4. survey: random segments in each contact's tangent plane, the tip tracking its path
         velocity = still.copy()
         remaining = np.zeros(len(fingers))
+        path = np.array(recorder.positions[-1], dtype=float)
+        cap = protocol.survey_tracking_max_factor * max(protocol.survey_speed_mps[1], 1e-6)
         for _ in range(round(protocol.survey_s / frame_s)):
+            tip = recorder.positions[-1]
             for i in range(len(fingers)):
                 if remaining[i] <= 0:
                     velocity[i] = _random_tangent_velocity(rng, approach[i], protocol)
                     remaining[i] = rng.uniform(*protocol.segment_s)
+                    path[i] = tip[i]
             remaining -= frame_s
-            recorder.frame(command(velocity), steps_per_frame)
+            path += velocity * frame_s
+            error = path - tip
+            error -= np.sum(error * approach, axis=1, keepdims=True) * approach  # tangential part only
+            tangential = velocity + protocol.survey_tracking_gain_per_s * error
+            speed = np.linalg.norm(tangential, axis=1, keepdims=True)
+            tangential *= np.minimum(1.0, cap / np.maximum(speed, 1e-12))
+            recorder.frame(command(tangential), steps_per_frame)
         # 5. lift off
         lift = _joint_velocities(world, fingers, -approach * protocol.lift_speed_mps)
         for _ in range(round(protocol.lift_s / frame_s)):
@@ -261,7 +290,7 @@ class _PressurePid:
 
     def __init__(self, protocol: CollectionProtocol, n: int, dt_s: float) -> None:
         self.kp, self.ki, self.kd = protocol.pid_gains
-        self.limit = protocol.approach_speed_mps
+        self.limit = protocol.pid_max_speed_mps
         self.dt = dt_s
         self.integral = np.zeros(n)
         self.previous = np.zeros(n)

@@ -34,7 +34,9 @@ Pac (the same transducer, AC-coupled and 98.6x amplified: 36.5 Pa vs 0.37 Pa per
            load dissipates nothing (Johnson 1985, sec. 7.3), so a still press stays quiet
     B   <- B exp(-dt / burst_decay) + stick_slip_burst [event] + slip_onset_burst [onset]
            event: sliding, v < stick_slip_max_speed, with probability
-           stick_slip_rate ss dt per step; onset: the contact starts to slide
+           stick_slip_rate ss dt per step; onset: the contact starts to slide after it
+           stuck for at least onset_min_stick (a let-go needs a re-formed stick zone; the
+           solver's 1..3 ms re-sticks while sliding are chatter, not new onsets)
     Pac  = Pac0 + h + sqrt(s_rest^2 + A_sl^2 + A_pr^2 + B^2) z,   z unit AR(1) noise at the Pac
            rate with lag-1 correlation pac_lag1_correlation (measured on the real recording)
 
@@ -115,7 +117,11 @@ class ModelParameters:
     slide_speed_exponent: float = 0.5  # assumption: vibration grows sub-linearly with speed
     force_ref_n: float = 1.0
     force_exponent: float = 0.5  # assumption: vibration amplitude ~ sqrt(normal force)
-    precursor_rms_counts: float = 60.0  # assumption: partial-slip micro-vibration at u -> 1
+    #: assumption: partial-slip micro-vibration at u -> 1, about a quarter of the sliding texture
+    #: vibration at the reference (110): the slip annulus is a thin rim of the patch, whose micro-slips
+    #: are small against gross sliding of the whole patch (the first cut's 60 made a loaded stick
+    #: almost as loud as a slow slide on a smooth object)
+    precursor_rms_counts: float = 30.0
     #: assumption: a load that takes the contact from rest to its friction limit within 2 s or
     #: faster makes the full precursor; slower loading proportionally less, a constant load none
     precursor_ref_rate_per_s: float = 0.5
@@ -123,6 +129,11 @@ class ModelParameters:
     stick_slip_rate_hz: float = 30.0  # assumption: tens of Hz for silicone on smooth surfaces
     stick_slip_burst_counts: float = 300.0  # assumption
     slip_onset_burst_counts: float = 400.0  # assumption: a burst when the whole contact lets go
+    #: assumption: ...after it held for at least 20 ms. A fingertip's stick zone re-forms over the
+    #: patch only as the skin relaxes tangentially (tens of ms); PyBullet's contacts re-stick for
+    #: 1..3 ms at a time while sliding (solver chatter, measured in the collection survey: 66..93 %
+    #: of slip starts came after under 5 ms of stick), and each made a full 400-count burst
+    onset_min_stick_s: float = 0.020
     burst_decay_s: float = 0.005  # assumption: the skin rings for a few ms
     burst_floor_counts: float = 0.01  # a decayed burst below this is dropped (far below rest noise)
     # --- electrodes ---
@@ -273,9 +284,10 @@ class BioTacArray:
         self._hp = np.zeros((2, n))
         self._hp_prev = np.zeros((2, n))
         self._burst = np.zeros(n)
+        self._onset_min_stick_us = round(p.onset_min_stick_s * _US_PER_S)
         self._burst_live = False  # any burst above burst_floor_counts (else the burst math is skipped)
         self._ones3 = np.ones(3)
-        self._prev_slip = np.zeros(n, dtype=bool)
+        self._last_slip_us = np.full(n, -(2**62), dtype=np.int64)  # time of the last sliding step
         self._prev_u = np.zeros(n)
         self._frame_f = base.copy()  # float frame: channels hold their last sample (noise-free
         self._frame_f[:, sl["pac"]] = 0.0  # except Tdc/Tac; Pac zero-mean): noise rows go on top
@@ -563,12 +575,14 @@ class BioTacArray:
             burst = self._burst
             burst *= burst_decay
             burst += event * k.stick_slip_burst
-            burst += (slipping > self._prev_slip) * k.onset_burst
+            onset = self._last_slip_us < t0 - self._onset_min_stick_us  # stuck long enough before
+            onset &= slipping
+            burst += onset * k.onset_burst
+            self._last_slip_us[slipping] = t1
             self._burst_live = max(burst.tolist()) > self.params.burst_floor_counts
             sigma = np.hypot(np.hypot(np.hypot(slide, pre) * g, self._pac_rest_std), burst)
         else:
             sigma = np.hypot(np.hypot(slide, pre) * g, self._pac_rest_std)
-        self._prev_slip = slipping
 
         # Pac samples falling in this step (zero-order hold of the transient within the step)
         if m:
