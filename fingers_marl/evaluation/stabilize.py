@@ -48,9 +48,10 @@ class TrialSpec:
     settle_window_s: float = 0.5  # the safety margin is the mean force over this last stretch
     #: the episode starts from a light grasp, each finger pressing 1.3 times the least holding force
     #: (at least ``min_initial_force_n``), a human-like 30 % margin (FACTS.md section 4): a push
-    #: beyond it makes the object slip unless the fingers react (assumption)
+    #: beyond it makes the object slip unless the fingers react (assumption). The key below does not
+    #: name these two: a results file holds one setting of them
     initial_force_ratio: float = 1.3
-    min_initial_force_n: float = 0.3
+    min_initial_force_n: float = 1.0  # the grasp builder closes reliably from 1 N (scenes.tasks)
 
     def __post_init__(self) -> None:
         check_choice("controller", self.controller, CONTROLLERS)
