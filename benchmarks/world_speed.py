@@ -1,8 +1,9 @@
 """Physics steps per second with the full per-fingertip contact state, beside bare stepSimulation.
 
-Scenes (issue 2): the 5-finger Wessling hand holding the can (it has no 5-finger ball grasp), and the 2-finger Allegro grip (the can,
-the paper's two-finger object). Both rates are measured in the same run on the same held scene, in
-alternating blocks so that machine noise hits both alike; the ratio is the median over blocks.
+Scenes (issue 2): the 5-finger Wessling hand holding the can (it has no 5-finger ball grasp), and
+the 2-finger Allegro grip (the can, the paper's two-finger object). Both rates are measured in the
+same run on the same held scene, in alternating blocks so that machine noise hits both alike; the
+ratio is the median over blocks.
 Targets: Wessling ratio >= 0.75, Allegro 2-finger ratio >= 0.6.
 
     python benchmarks/world_speed.py [--blocks 10] [--steps 500]

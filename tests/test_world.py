@@ -34,9 +34,9 @@ def back_off(world: World, scene, speed_mps: float) -> None:
     """Command the pinning fingertip away from the box along its pad normal."""
     finger = scene.active_fingers[0]
     row = scene.finger_rows()[0]
-    jacobian, _ = world.tip_jacobian(finger)
     qdot = np.zeros(len(scene.hand.actuated_joint_indices))
-    qdot[scene.hand.finger_slice(finger)] = np.linalg.pinv(jacobian) @ (-pad_normal_world(world, row) * speed_mps)
+    away = -pad_normal_world(world, row) * speed_mps
+    qdot[scene.hand.finger_slice(finger)] = world.tip_velocity_to_joints(finger, away)
     world.command_joint_velocities(qdot)
 
 
