@@ -289,6 +289,9 @@ class BioTacArray:
         self._ones3 = np.ones(3)
         self._last_slip_us = np.full(n, -(2**62), dtype=np.int64)  # time of the last sliding step
         self._prev_u = np.zeros(n)
+        self._rate = np.zeros(n)
+        self._rate_dt_s = None
+        self._rate_gain = np.zeros(n)
         self._frame_f = base.copy()  # float frame: channels hold their last sample (noise-free
         self._frame_f[:, sl["pac"]] = 0.0  # except Tdc/Tac; Pac zero-mean): noise rows go on top
         self._max_new = self._pac_samples_between(0, spec.frame_period_us) + 1
@@ -561,8 +564,9 @@ class BioTacArray:
         pre *= q2
         pre += k.a_pre
         # ... scaled by how fast the load changes: r = min(|du/dt| / ref_rate, 1)
-        rate = np.abs(u - self._prev_u)
-        rate *= 1.0 / (dt_s * self.params.precursor_ref_rate_per_s)
+        rate = np.subtract(u, self._prev_u, out=self._rate)
+        np.abs(rate, out=rate)
+        rate *= self._rate_scale(dt_s)
         np.minimum(rate, k.one, out=rate)
         pre *= rate
         self._prev_u = u
@@ -640,13 +644,20 @@ class BioTacArray:
         # E = 4095 / (1 + Z / divider)
         np.divide(self._el_full_scale, arg, out=frame[:, self._sl_el])
 
+    def _rate_scale(self, dt_s: float) -> np.ndarray:
+        """1 / (dt ref_rate) as an array of the sensors' shape, recomputed only when dt changes."""
+        if dt_s != self._rate_dt_s:
+            self._rate_gain[:] = 1.0 / (dt_s * self.params.precursor_ref_rate_per_s)
+            self._rate_dt_s = dt_s
+        return self._rate_gain
+
     def _quantise(self, frame: np.ndarray, z: np.ndarray, t1_us: int) -> np.ndarray:
         """Add this step's noise row, round, saturate, apply faults; return a new array."""
         q = np.add(frame, z, out=self._qbuf)
         if self._faulty:
             q = self._apply_noise_burst(q, t1_us)
         np.rint(q, out=q)
-        np.minimum(q, self._count_max, out=q)
+        np.minimum(q, self._count_max, out=q)  # np.clip costs 2.5x the pair on (5, 32)
         np.maximum(q, self._count_min, out=q)
         out = q.astype(self.spec.dtype)
         if self._faulty:
