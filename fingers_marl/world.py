@@ -211,6 +211,11 @@ class World:
         self._upper = np.concatenate([f.upper_rad for f in fingers])
         self._max_torques = np.concatenate([f.max_torque_nm for f in fingers])
         self._speed_limits = np.concatenate([f.max_velocity_rad_s for f in fingers])
+        # the servo call's fixed arguments, as the lists PyBullet takes
+        self._actuated = self.hand.actuated_joint_indices
+        self._torque_list = self._max_torques.tolist()
+        self._position_gains = [self.settings.servo_position_gain] * n
+        self._velocity_gains = [self.settings.servo_velocity_gain] * n
         self._setpoints_rad = np.zeros(n)
         self._velocity_command_rad_s = np.zeros(n)
         self._contact = ContactState.empty(len(fingers))
@@ -343,15 +348,12 @@ class World:
 
     def _send_setpoints(self) -> None:
         hand = self._require_hand()
-        s = self.settings
-        n = len(self._setpoints_rad)
         p.setJointMotorControlArray(
-            hand.body_id, hand.actuated_joint_indices, p.POSITION_CONTROL,
+            hand.body_id, self._actuated, p.POSITION_CONTROL,
             targetPositions=self._setpoints_rad.tolist(),
             targetVelocities=self._velocity_command_rad_s.tolist(),
-            forces=self._max_torques.tolist(),
-            positionGains=[s.servo_position_gain] * n, velocityGains=[s.servo_velocity_gain] * n,
-            physicsClientId=self._client,
+            forces=self._torque_list, positionGains=self._position_gains,
+            velocityGains=self._velocity_gains, physicsClientId=self._client,
         )
 
 
@@ -372,11 +374,15 @@ class World:
         return self._contact
 
     def _advance_setpoints(self) -> None:
+        # The per-step path: minimum/maximum pairs (np.clip costs several times more on a few values).
         q = self.joint_positions()
         lead = self.settings.max_setpoint_lead_rad
         target = self._setpoints_rad + self._velocity_command_rad_s * self.settings.dt_s
-        target = np.clip(target, q - lead, q + lead)
-        self._setpoints_rad = np.clip(target, self._lower, self._upper)
+        np.minimum(target, q + lead, out=target)
+        np.maximum(target, q - lead, out=target)
+        np.minimum(target, self._upper, out=target)
+        np.maximum(target, self._lower, out=target)
+        self._setpoints_rad = target
         self._send_setpoints()
 
     @property
@@ -386,7 +392,7 @@ class World:
 
     def joint_positions(self) -> np.ndarray:
         hand = self._require_hand()
-        states = p.getJointStates(hand.body_id, hand.actuated_joint_indices, physicsClientId=self._client)
+        states = p.getJointStates(hand.body_id, self._actuated, physicsClientId=self._client)
         return np.array([s[0] for s in states])
 
     def joint_velocities(self) -> np.ndarray:
