@@ -119,7 +119,6 @@ class World:
         self._velocity_command_rad_s = np.zeros(0)
         self._friction: dict[tuple[int, int], float] = {}
         self._static_bodies: set[int] = set()
-        self._body_names: dict[int, str] = {}
         self._contact = ContactState.empty(0)
         self._joint_forces: dict[tuple[int, int], float] = {}
         self._wrenches: dict[int, tuple[list[float], list[float]]] = {}
@@ -199,7 +198,6 @@ class World:
         self._joint_axis = {j: p.getJointInfo(body, j, physicsClientId=c)[13]
                             for j in range(p.getNumJoints(body, physicsClientId=c))}
         self._finger_names = [f.name for f in fingers]
-        self._body_names[body] = spec.name
         self._cache_friction(body)
         for link in [f.tip_link for f in fingers]:
             p.changeDynamics(body, link, frictionAnchor=int(self.settings.friction_anchor), physicsClientId=c)
@@ -251,7 +249,6 @@ class World:
             lateral = mass * (r * r / 2 + h * h / 12)
             dynamics["localInertiaDiagonal"] = (lateral, lateral, mass * r * r)
         p.changeDynamics(body, -1, physicsClientId=c, **dynamics)
-        self._body_names[body] = spec.name
         self._cache_friction(body)
         return body
 
@@ -268,7 +265,6 @@ class World:
         p.changeDynamics(body, -1, lateralFriction=spec.lateral_friction,
                          frictionAnchor=int(self.settings.friction_anchor), physicsClientId=c)
         self._static_bodies.add(body)
-        self._body_names[body] = spec.name
         self._cache_friction(body)
         return body
 
@@ -281,13 +277,9 @@ class World:
     def release(self, constraint: int) -> None:
         p.removeConstraint(constraint, physicsClientId=self._client)
 
-    def register_body(self, body: int, name: str) -> None:
+    def register_body(self, body: int) -> None:
         """Make a body built elsewhere (a scene's scripted human finger) known to the contact query."""
-        self._body_names[body] = name
         self._cache_friction(body)
-
-    def body_name(self, body: int) -> str:
-        return self._body_names.get(body, f"body{body}")
 
     def _cache_friction(self, body: int) -> None:
         c = self._client
@@ -574,11 +566,3 @@ class World:
         position, _ = p.getBasePositionAndOrientation(body, physicsClientId=c)
         linear, angular = p.getBaseVelocity(body, physicsClientId=c)
         return (*position, *linear, *angular)
-
-
-def quaternion_from_euler(rpy_rad: tuple[float, float, float]) -> tuple[float, float, float, float]:
-    """xyzw quaternion of roll-pitch-yaw angles (PyBullet's convention), without a client."""
-    r, pch, y = (a / 2 for a in rpy_rad)
-    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(pch), math.sin(pch), math.cos(y), math.sin(y)
-    return (sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy,
-            cr * cp * cy + sr * sp * sy)

@@ -245,7 +245,7 @@ def _add_human_finger(world: World, surface_m: np.ndarray, axis: np.ndarray) -> 
     p.changeDynamics(body, 0, lateralFriction=spec.lateral_friction, jointLowerLimit=-spec.travel_m / 2,
                      jointUpperLimit=spec.travel_m / 2, physicsClientId=c)
     p.setJointMotorControl2(body, 0, p.VELOCITY_CONTROL, force=0.0, physicsClientId=c)
-    world.register_body(body, "human_finger")
+    world.register_body(body)
     return body, 0
 
 
