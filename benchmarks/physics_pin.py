@@ -44,9 +44,9 @@ def slip_onset_ratio(hand: str, ramp_speed_mps: float, seed: int = 0) -> dict:
             # Back the tip off along its pad normal at the ramp speed.
             _, orientations = world.tip_poses()
             normal = np.reshape(p.getMatrixFromQuaternion(orientations[row]), (3, 3)) @ (0.0, 0.0, -1.0)
-            jacobian, _ = world.tip_jacobian(finger)
             qdot = np.zeros(n_joints)
-            qdot[scene.hand.finger_slice(finger)] = np.linalg.pinv(jacobian) @ (-normal * ramp_speed_mps)
+            away = -normal * ramp_speed_mps
+            qdot[scene.hand.finger_slice(finger)] = world.tip_velocity_to_joints(finger, away)
             world.command_joint_velocities(qdot)
             force = world.step().normal_force_n[row]
             position, _ = world.body_pose(scene.object_id)
