@@ -246,24 +246,22 @@ class BioTacArray:
         self._pdc_now = base[:, self._i_pdc].copy()  # offset plus drift, updated at the Tdc rate
         self._tdc_base = base[:, self._i_tdc] - warm0  # so that Tdc starts at its drawn rest value
         self._tac_base = base[:, self._i_tac].copy()
-        self._pac_base = base[:, sl["pac"].start].copy()
         self._pac_rest_std = pac_std
         self._log_z0 = np.log(COUNT_MAX / base[:, sl["electrodes"]] - 1.0)  # ln(Z0 / divider)
         # electrode kernel: |e - c|^2 - t^2 = (|e|^2 - t^2) + c.(-2 e) + |c|^2
         e_pos = np.asarray(spec.electrode_positions_m, dtype=float)
-        self._neg_inv_2s2 = -1.0 / (2.0 * p.electrode_spread_m**2)
+        neg_inv_2s2 = -1.0 / (2.0 * p.electrode_spread_m**2)
         kernel = np.vstack([-2.0 * e_pos.T, np.ones(n_e), (e_pos**2).sum(axis=1) - p.skin_thickness_m**2])
-        self._e_kernel = np.vstack([kernel * self._neg_inv_2s2, np.ones(n_e)])
+        self._e_kernel = np.vstack([kernel * neg_inv_2s2, np.ones(n_e)])
         self._centre_aug = np.ones((n, 6))
-        self._centre = np.empty((n, 3))
         self._contact_shapes = ((n, 3), (n, 3), (n, 3), (n,), (n,), (n,))
         self._el_one = np.ones((n, n_e))
         self._el_full_scale = np.full((n, n_e), float(COUNT_MAX))
-        self._ff = np.empty((4, n))
         full = lambda v: np.full(n, float(v))  # noqa: E731 - same-shape operands for the hot path
         self._k = SimpleNamespace(
-            one=full(1.0), tiny=full(p.tiny_force_n), force_exponent=full(p.force_exponent),
-            speed_exponent=full(p.slide_speed_exponent), inv_ref_speed=full(1.0 / p.slide_ref_speed_mps),
+            one=full(1.0), tiny=full(p.tiny_force_n), tiny2=np.full((2, n), p.tiny_force_n), ones3=np.ones(3),
+            vibration_exponents=np.repeat([[p.slide_speed_exponent], [p.force_exponent]], n, axis=1),
+            inv_ref_speed=full(1.0 / p.slide_ref_speed_mps),
             a_pre=full(p.precursor_rms_counts), neg_a_pre=full(-p.precursor_rms_counts),
             five_a_pre=full(5.0 * p.precursor_rms_counts), stick_slip_speed=full(p.stick_slip_max_speed_mps),
             stick_slip_burst=full(p.stick_slip_burst_counts), onset_burst=full(p.slip_onset_burst_counts),
@@ -286,12 +284,8 @@ class BioTacArray:
         self._burst = np.zeros(n)
         self._onset_min_stick_us = round(p.onset_min_stick_s * _US_PER_S)
         self._burst_live = False  # any burst above burst_floor_counts (else the burst math is skipped)
-        self._ones3 = np.ones(3)
         self._last_slip_us = np.full(n, -(2**62), dtype=np.int64)  # time of the last sliding step
         self._prev_u = np.zeros(n)
-        self._rate = np.zeros(n)
-        self._rate_dt_s = None
-        self._rate_gain = np.zeros(n)
         self._frame_f = base.copy()  # float frame: channels hold their last sample (noise-free
         self._frame_f[:, sl["pac"]] = 0.0  # except Tdc/Tac; Pac zero-mean): noise rows go on top
         self._max_new = self._pac_samples_between(0, spec.frame_period_us) + 1
@@ -300,7 +294,6 @@ class BioTacArray:
         self._pac_w = spec.pac_slots  # write position in _pac_hist
         self._pac_new_count = 0
         self._pac_new_count_out = 0
-        self._vec = np.empty((3 * n, 3))  # rows: tangential forces, sliding velocities, locations
         self._latest: np.ndarray | None = None
         self._last = np.zeros((n, spec.frame_len), dtype=spec.dtype)  # last delivered, per sensor
         self._all_delivered = np.ones(n, dtype=bool)
@@ -313,13 +306,46 @@ class BioTacArray:
         self._gauss = np.empty((0, n, spec.frame_len))
         self._gauss_temp = np.empty((0, n, 2))
         self._qbuf = np.empty((n, spec.frame_len))
+        self._dtype = spec.dtype
         self._count_max = np.full((n, spec.frame_len), float(COUNT_MAX))
         self._count_min = np.full((n, spec.frame_len), float(COUNT_MIN))
         self._unif = np.empty((0, n))
         self._block_ptr = 0
         self._coeff_cache: dict[int, tuple] = {}
+        self._v = self._views()
         self.set_material(material)
         self.clear_faults()
+
+    def _views(self) -> SimpleNamespace:
+        """Scratch buffers of the hot path and fixed views into them and into the state arrays.
+
+        On 5 sensors making a view costs about half of the arithmetic on it, so :meth:`step`
+        slices nothing; rows that take the same operation are adjacent, so that one call does them.
+        """
+        n, sl = self.n_sensors, self.spec.channel_slices
+        vec = np.empty((3 * n, 3))  # rows: tangential forces, sliding velocities, locations
+        # rows: |Ft|^2, speed^2, |location|^2 (one matrix product), mu F, |Ft|, speed
+        rows = np.empty((6, n))
+        # rows: speed / slide_ref_speed, F / force_ref, -F / pdc_force_scale, -F / contact_area_force,
+        # F / electrode_force_scale
+        ff = np.empty((5, n))
+        frame, lag, aug = self._frame_f, self._lag, self._centre_aug
+        shift, vibration = np.empty(n), np.empty((2, n))  # vibration rows: slide, g (see step)
+        return SimpleNamespace(
+            vec=vec, ft=vec[:n], velocity=vec[n:2 * n], location=vec[2 * n:],
+            squares=rows[:3].reshape(-1), squares_ft_speed=rows[:2].reshape(-1), checked=rows[:4].reshape(-1),
+            limit=rows[3], limit_ft=rows[3:5], ft_speed=rows[4:6].reshape(-1), ft_mag=rows[4], speed=rows[5],
+            ff=ff, ff_force=ff[1:], ff_slide=ff[0], ff_vibration=ff[:2], ff_exp=ff[2:4], ff_electrode=ff[4],
+            lag_pdc=lag[0], lag_cooling=lag[1], lag_warm=lag[2], lag_hp_in=lag[:2],
+            target_force=self._lag_target[:2], hp_pac=self._hp[0], hp_tac=self._hp[1],
+            frame_pdc=frame[:, self._i_pdc], frame_tdc=frame[:, self._i_tdc], frame_tac=frame[:, self._i_tac],
+            frame_pac=frame[:, sl["pac"]], frame_electrodes=frame[:, sl["electrodes"]],
+            pac_kept=self._pac_hist[:self.spec.pac_slots],
+            vibration=vibration, slide=vibration[0], g=vibration[1],
+            shift=shift, shift_col=shift[:, None], shift3=np.empty((n, 3)), centre=np.empty((n, 3)),
+            aug_centre=aug[:, :3], aug_centre_sq=aug[:, 3], aug_log_force=aug[:, 5],
+            el_arg=np.empty((n, self.spec.n_electrodes)),
+        )
 
     # ------------------------------------------------------------------ public state
     @property
@@ -451,6 +477,7 @@ class BioTacArray:
             np.repeat([[tau_pac / (tau_pac + dt)], [p.tac_highpass_s / (p.tac_highpass_s + dt)]], n, axis=1),
             np.full(n, np.exp(-dt / p.burst_decay_s)),
             p.stick_slip_rate_hz * dt * self._ss_gain,
+            np.full(n, 1.0 / (dt_s * p.precursor_ref_rate_per_s)),  # |du/dt| / precursor_ref_rate per |du|
         )
         self._coeff_cache[dt_s] = coeffs
         return coeffs
@@ -505,21 +532,21 @@ class BioTacArray:
         """
         # Hot path: every operand is a preallocated array of the same shape (numpy's broadcasting
         # and Python-float operands each cost more than the arithmetic on 5 sensors).
-        dt_us, lag_gain, hp_gain, burst_decay, ss_prob = self._coeffs(dt_s)
+        dt_us, lag_gain, hp_gain, burst_decay, ss_prob, rate_gain = self._coeffs(dt_s)
         self._check_contact(contact)
-        spec, vec, k = self.spec, self._vec, self._k
+        spec, k, v = self.spec, self._k, self._v
         # derived quantities first: a NaN anywhere shows in their sum before any state changes
         force = contact.normal_force_n * contact.in_contact
-        n = self.n_sensors
-        vec[:n] = contact.tangential_force_tip_n
-        vec[n:2 * n] = contact.sliding_velocity_tip_mps
-        vec[2 * n:] = contact.location_tip_m
-        sq_sum = np.dot(vec * vec, self._ones3)  # |Ft|^2, speed^2, |location|^2 (3 n,)
-        limit = contact.friction_coefficient * force
-        if not math.isfinite(sum(sq_sum.tolist()) + sum(limit.tolist())):
+        vec = v.vec
+        v.ft[...] = contact.tangential_force_tip_n
+        v.velocity[...] = contact.sliding_velocity_tip_mps
+        v.location[...] = contact.location_tip_m
+        np.dot(vec * vec, k.ones3, v.squares)
+        np.multiply(contact.friction_coefficient, force, v.limit)
+        if not math.isfinite(sum(v.checked.tolist())):
             raise self._not_finite(contact)
-        norms = np.sqrt(sq_sum[:2 * n])
-        ft_mag, speed = norms[:n], norms[n:]
+        np.sqrt(v.squares_ft_speed, v.ft_speed)
+        ft_mag, speed = v.ft_mag, v.speed
 
         t0 = self._t_us
         t1 = t0 + dt_us
@@ -532,16 +559,17 @@ class BioTacArray:
         unif = self._unif[self._block_ptr]
         self._block_ptr += 1
 
-        # force terms, one row each: F / force_ref, -F / pdc_force_scale, -F / area, F / F_e
-        ff = np.multiply(force, k.force_scales, out=self._ff)
+        # force terms (see _views), and the sliding speed over its reference
+        np.multiply(force, k.force_scales, v.ff_force)
+        np.multiply(speed, k.inv_ref_speed, v.ff_slide)
         # first-order lags: Pdc rise (saturating in force), interface cooling, Tdc warm-up
         lag, target = self._lag, self._lag_target
-        np.multiply(np.expm1(ff[1:3]), self._target_scale, out=target[:2])
+        np.multiply(np.expm1(v.ff_exp), self._target_scale, v.target_force)
         target -= lag
         target *= lag_gain
         lag += target
         # high-passes: Pac (10 Hz, of the pressure in Pac counts) and Tac (of the cooling)
-        x = lag[:2] * k.hp_in_scale
+        x = v.lag_hp_in * k.hp_in_scale
         hp = self._hp
         hp += x
         hp -= self._hp_prev
@@ -549,12 +577,14 @@ class BioTacArray:
         self._hp_prev = x
 
         # friction utilisation u and Mindlin's q = (1-u)^(1/3)
-        u = np.minimum(ft_mag / np.maximum(limit, k.tiny), k.one)
+        floors = np.maximum(v.limit_ft, k.tiny2)  # max(mu F, tiny), max(|Ft|, tiny)
+        u = np.minimum(ft_mag / floors[0], k.one)
         q = np.cbrt(k.one - u)
         q2 = q * q
-        g = ff[0] ** k.force_exponent
-        # Pac vibration amplitudes at the reference force: sliding texture, partial-slip precursor
-        slide = (speed * k.inv_ref_speed) ** k.speed_exponent
+        # Pac vibration amplitudes at the reference force: sliding texture, partial-slip precursor;
+        # both grow as powers: rows (v / slide_ref_speed)^slide_speed_exponent, g
+        np.power(v.ff_vibration, k.vibration_exponents, v.vibration)
+        slide, g = v.slide, v.g
         slide *= self._slide_gain
         # A w(u), w = 6 [1 - (1-u)^(5/3) - (5u/6)(1 + (1-u)^(2/3))] = 1 - 5 q^2 + 5 q^3 - q^5
         pre = q2 * k.neg_a_pre
@@ -564,24 +594,22 @@ class BioTacArray:
         pre *= q2
         pre += k.a_pre
         # ... scaled by how fast the load changes: r = min(|du/dt| / ref_rate, 1)
-        rate = np.subtract(u, self._prev_u, out=self._rate)
-        np.abs(rate, out=rate)
-        rate *= self._rate_scale(dt_s)
-        np.minimum(rate, k.one, out=rate)
-        pre *= rate
+        rate = np.abs(u - self._prev_u)
+        rate *= rate_gain
+        pre *= np.minimum(rate, k.one)
         self._prev_u = u
         slipping = contact.slip & contact.in_contact
         if self._burst_live or any(slipping.tolist()):
-            pre *= ~slipping  # partial slip exists only while the contact as a whole sticks
-            event = speed < k.stick_slip_speed
-            event &= unif < ss_prob
-            event &= slipping
+            pre[slipping] = 0.0  # partial slip exists only while the contact as a whole sticks
             burst = self._burst
             burst *= burst_decay
-            burst += event * k.stick_slip_burst
-            onset = self._last_slip_us < t0 - self._onset_min_stick_us  # stuck long enough before
-            onset &= slipping
-            burst += onset * k.onset_burst
+            # stick-slip events and slip onsets are rare: their bursts are added only when one occurs
+            lucky = unif < ss_prob
+            if any(lucky.tolist()):
+                burst += (lucky & (speed < k.stick_slip_speed) & slipping) * k.stick_slip_burst
+            onset = (self._last_slip_us < t0 - self._onset_min_stick_us) & slipping  # stuck long enough
+            if any(onset.tolist()):
+                burst += onset * k.onset_burst
             self._last_slip_us[slipping] = t1
             self._burst_live = max(burst.tolist()) > self.params.burst_floor_counts
             sigma = np.hypot(np.hypot(np.hypot(slide, pre) * g, self._pac_rest_std), burst)
@@ -592,8 +620,8 @@ class BioTacArray:
         if m:
             w = self._pac_w
             dst = self._pac_hist[w:w + m]
-            np.multiply(self._pac_stream[self._pac_ptr:self._pac_ptr + m], sigma, out=dst)
-            dst += hp[0]
+            np.multiply(self._pac_stream[self._pac_ptr:self._pac_ptr + m], sigma, dst)
+            dst += v.hp_pac
             self._pac_w = w + m
             self._pac_ptr += m
             self._pac_new_count += m
@@ -602,54 +630,50 @@ class BioTacArray:
         # tick with the frame, their noise is added with the frame's noise row)
         if t1 * spec.frame_rate_hz // _US_PER_S <= t0 * spec.frame_rate_hz // _US_PER_S:
             return None
-        frame = self._frame_f
-        np.add(self._pdc_now, lag[0], out=frame[:, self._i_pdc])
-        self._electrodes(frame, ff[3], vec[:n], ft_mag, limit, q2)
+        np.add(self._pdc_now, v.lag_pdc, v.frame_pdc)
+        self._electrodes(q2, floors[1])
         if t1 * spec.temperature_rate_hz // _US_PER_S > t0 * spec.temperature_rate_hz // _US_PER_S:
             p = self.params
-            frame[:, self._i_tdc] = self._tdc_base + lag[2] - p.tdc_counts_per_k * lag[1] + zt[:, 0]
-            frame[:, self._i_tac] = self._tac_base + p.tac_counts_per_k * hp[1] + zt[:, 1]
-            self._pdc_now = self._pdc_offset + p.pdc_per_tdc_count * lag[2]  # drifts with temperature
+            v.frame_tdc[...] = self._tdc_base + v.lag_warm - p.tdc_counts_per_k * v.lag_cooling + zt[:, 0]
+            v.frame_tac[...] = self._tac_base + p.tac_counts_per_k * v.hp_tac + zt[:, 1]
+            self._pdc_now = self._pdc_offset + p.pdc_per_tdc_count * v.lag_warm  # drifts with temperature
         # the frame's Pac slots: the newest pac_slots samples; keep them as history
-        slots, w = spec.pac_slots, self._pac_w
-        frame[:, self._sl_pac] = self._pac_hist[w - slots:w].T
-        self._pac_hist[:slots] = self._pac_hist[w - slots:w]
-        self._pac_w = slots
-        return self._quantise(frame, z, t1)
+        w = self._pac_w
+        newest = self._pac_hist[w - spec.pac_slots:w]
+        v.frame_pac[...] = newest.T
+        v.pac_kept[...] = newest
+        self._pac_w = spec.pac_slots
+        return self._quantise(self._frame_f, z, t1)
 
-    def _electrodes(self, frame, force_term, ft, ft_mag, limit, q2) -> None:
-        """Write the electrode values (float counts, noise-free) of the current contact into ``frame``."""
-        k = self._k
+    def _electrodes(self, q2: np.ndarray, ft_floor: np.ndarray) -> None:
+        """Write the electrode values (float counts, noise-free) of the current contact into the frame."""
+        k, v = self._k, self._v
         # Mindlin tangential displacement (1 - (1-u)^(2/3)) drags the contact centre along Ft
-        shift = k.one - q2
-        shift *= limit
+        shift = np.subtract(k.one, q2, v.shift)
+        shift *= v.limit
         shift *= k.shear_compliance
         np.minimum(shift, k.shear_max, out=shift)
-        shift /= np.maximum(ft_mag, k.tiny)
-        aug = self._centre_aug  # (centre, |centre|^2, 1, ln(F/F_e))
-        centre = np.multiply(ft, shift[:, None], out=self._centre)
-        centre += self._vec[2 * self.n_sensors:]
-        aug[:, :3] = centre
-        aug[:, 3] = np.dot(centre * centre, self._ones3)
+        shift /= ft_floor
+        # arithmetic on contiguous buffers only (on strided or broadcast operands it costs twice);
+        # the results are copied into place, aug = (centre, |centre|^2, 1, ln(F/F_e))
+        v.shift3[...] = v.shift_col
+        centre = np.multiply(v.ft, v.shift3, v.centre)
+        centre += v.location
+        v.aug_centre[...] = centre
+        v.aug_centre_sq[...] = np.dot(centre * centre, k.ones3)
+        force_term = v.ff_electrode
         force_term += k.tiny
         np.minimum(force_term, k.force_ratio_cap, out=force_term)
-        np.log(force_term, out=aug[:, 5])
+        np.log(force_term, v.aug_log_force)
         # ln(k_i F / F_e) = -(|e_i - c|^2 - t^2) / (2 s^2) + ln(F / F_e): one product with the
         # precomputed rows (-2 e, 1, |e|^2 - t^2) / (-2 s^2) and 1
-        arg = np.dot(aug, self._e_kernel)
-        np.exp(arg, out=arg)  # k_i F / F_e
+        arg = np.dot(self._centre_aug, self._e_kernel, v.el_arg)
+        np.exp(arg, arg)  # k_i F / F_e
         arg += self._log_z0
-        np.exp(arg, out=arg)  # Z_i / divider = Z0_i / divider exp(k_i F / F_e)
+        np.exp(arg, arg)  # Z_i / divider = Z0_i / divider exp(k_i F / F_e)
         arg += self._el_one
         # E = 4095 / (1 + Z / divider)
-        np.divide(self._el_full_scale, arg, out=frame[:, self._sl_el])
-
-    def _rate_scale(self, dt_s: float) -> np.ndarray:
-        """1 / (dt ref_rate) as an array of the sensors' shape, recomputed only when dt changes."""
-        if dt_s != self._rate_dt_s:
-            self._rate_gain[:] = 1.0 / (dt_s * self.params.precursor_ref_rate_per_s)
-            self._rate_dt_s = dt_s
-        return self._rate_gain
+        v.frame_electrodes[...] = np.divide(self._el_full_scale, arg, arg)
 
     def _quantise(self, frame: np.ndarray, z: np.ndarray, t1_us: int) -> np.ndarray:
         """Add this step's noise row, round, saturate, apply faults; return a new array."""
@@ -659,7 +683,7 @@ class BioTacArray:
         np.rint(q, out=q)
         np.minimum(q, self._count_max, out=q)  # np.clip costs 2.5x the pair on (5, 32)
         np.maximum(q, self._count_min, out=q)
-        out = q.astype(self.spec.dtype)
+        out = q.astype(self._dtype)
         if self._faulty:
             out = self._apply_faults(out)
         else:
