@@ -113,3 +113,27 @@ def test_survey_speeds_and_pid_motion_lie_clear_of_the_slip_label_threshold():
     assert protocol.survey_speed_mps[0] > 1.5 * threshold_mps
     assert protocol.pid_max_speed_mps < threshold_mps
     assert protocol.approach_speed_mps < threshold_mps
+
+
+def test_the_pressure_pid_does_not_wind_up_while_saturated():
+    """After a long saturated push the PID retracts as soon as the pressure overshoots."""
+    pid = collection._PressurePid(CollectionProtocol(), 1, 0.01)
+    for _ in range(200):
+        assert pid.update(np.array([1000.0]))[0] == pytest.approx(CollectionProtocol().pid_max_speed_mps)
+    assert pid.update(np.array([-10.0]))[0] < 0.0
+
+
+def test_surveying_fingers_stay_on_the_surface(allegro_trials):
+    """Moving survey frames are frames in contact: the motion follows the surface near the pressed
+    point instead of leaving it (the lift-off at the end excluded)."""
+    _, trials = allegro_trials
+    moving_in_contact, moving = 0, 0
+    lift_frames = round(TINY.lift_s / 0.01)
+    for trial in trials:
+        step_m = np.linalg.norm(np.diff(trial.fingertip_pos_m, axis=0), axis=1)
+        fast = step_m > 0.05e-3  # the slip label's 0.05 mm per 10 ms frame
+        fast[-lift_frames:] = False
+        moving += int(fast.sum())
+        moving_in_contact += int(np.sum(fast & (trial.labels[1:] != NO_CONTACT)))
+    assert moving > 0
+    assert moving_in_contact / moving >= 0.8, f"{moving_in_contact} of {moving} moving frames in contact"

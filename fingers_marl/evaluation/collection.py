@@ -8,8 +8,9 @@ defaults):
    baselines are taken from those rest frames;
 3. each finger flexes until it touches the object and a PID on its grounded Pdc brings it to the
    target pressure P* in {20, 50, 80} grounded counts;
-4. the three fingers survey the surface at once: segments of random direction (in the contact's
-   tangent plane) and random speed, including pauses, while the PID keeps the pressure;
+4. the three fingers survey the surface at once: segments of random direction (in the tangent plane
+   of the contact normal where each pressed) and random speed, including pauses, within a small
+   radius of the pressed point, while the PID keeps the pressure along the contact normal;
 5. the fingers lift off, so the trial also holds frames without contact.
 
 Three trials per P* per training object (ball, box): 18 trials, 54 single-finger trials per hand;
@@ -80,6 +81,18 @@ class CollectionProtocol:
     survey_tracking_gain_per_s: float = 20.0
     #: the tracking command is capped at this multiple of the segment's top speed
     survey_tracking_max_factor: float = 2.0
+    #: assumption, for the paper's "small surveying motions on the object surface": the tip's path
+    #: stays within this distance of where it pressed, in the tangent plane of the contact normal
+    #: there. Unbounded motion along the approach's tangent plane left the surface of the ball and
+    #: the box (30-50 % of the moving frames lost contact); 4 mm off a 33.5 mm ball drops the
+    #: surface by 0.24 mm, which the pressure PID follows.
+    survey_radius_m: float = 0.004
+    #: assumption: how much more the finger's motion along its contact normal counts than along the
+    #: surface when joint velocities are solved for (weighted least squares, joints on a limit left
+    #: out): plain damped least squares turned survey commands of fingers with a joint on its limit
+    #: into lift-offs. Over 30 single-finger ball and box trials of 2 s (Allegro, seeds 3..7), 8 % of
+    #: the moving frames were off the surface with this solver, 19 % with plain least squares.
+    survey_normal_weight: float = 10.0
     lift_s: float = 0.3  # the fingers lift off at the end: frames without contact
     lift_speed_mps: float = 0.01
 
@@ -88,7 +101,7 @@ class CollectionProtocol:
             if int(getattr(self, name)) < 1:
                 raise FingersMarlError(f"{name}={getattr(self, name)!r} is not allowed; it must be >= 1")
         for name in ("rest_s", "approach_speed_mps", "pid_max_speed_mps", "settle_s", "press_timeout_s",
-                     "survey_s", "lift_s"):
+                     "survey_s", "survey_radius_m", "survey_normal_weight", "lift_s"):
             if not getattr(self, name) > 0:
                 raise FingersMarlError(f"{name}={getattr(self, name)!r} is not allowed; it must be > 0")
         if not self.pressures_counts or min(self.pressures_counts) <= 0:
@@ -204,13 +217,16 @@ def run_trial(plan: TrialPlan, protocol: CollectionProtocol) -> Iterator[Trial]:
 
         touched = np.zeros(len(fingers), dtype=bool)
 
+        press = approach.copy()  # the direction the PID presses along: the contact normal once surveyed
+
         def command(tangential_mps: np.ndarray) -> np.ndarray:
             """Flex at the approach speed until first contact, then hold P* by PID."""
             grounded = grounding.apply(recorder.frames[-1])[:, pdc]
             touched[:] |= grounded > LabelConfig().contact_threshold_counts
             normal_speed = np.where(touched, pid.update(plan.pressure_counts - grounded),
                                     protocol.approach_speed_mps)
-            return _joint_velocities(world, fingers, approach * normal_speed[:, None] + tangential_mps)
+            return _joint_velocities(world, fingers, press * normal_speed[:, None] + tangential_mps, press,
+                                     protocol.survey_normal_weight)
 
         # 3. flex to contact and to the target pressure
         still = np.zeros((len(fingers), 3))
@@ -221,28 +237,38 @@ def run_trial(plan: TrialPlan, protocol: CollectionProtocol) -> Iterator[Trial]:
             settled = settled + 1 if np.all(np.abs(error) < protocol.pressure_tolerance_counts) else 0
             if settled * frame_s >= protocol.settle_s:
                 break
-        # 4. survey: random segments in each contact's tangent plane, the tip tracking its path
+        # 4. survey: random segments in each contact's tangent plane near the pressed point, the tip
+        #    tracking its path
+        press[:] = _press_directions(world, rows, approach)
         velocity = still.copy()
         remaining = np.zeros(len(fingers))
-        path = np.array(recorder.positions[-1], dtype=float)
+        centre = np.array(recorder.positions[-1], dtype=float)
+        path = centre.copy()
         cap = protocol.survey_tracking_max_factor * max(protocol.survey_speed_mps[1], 1e-6)
         for _ in range(round(protocol.survey_s / frame_s)):
             tip = recorder.positions[-1]
+            press[:] = _press_directions(world, rows, press)  # the tangent plane follows the surface
             for i in range(len(fingers)):
-                if remaining[i] <= 0:
-                    velocity[i] = _random_tangent_velocity(rng, approach[i], protocol)
+                offset = path[i] - centre[i]
+                offset -= (offset @ press[i]) * press[i]
+                outside = np.linalg.norm(offset) >= protocol.survey_radius_m
+                if remaining[i] <= 0 or (outside and velocity[i] @ offset > 0):
+                    velocity[i] = _random_tangent_velocity(rng, press[i], protocol)
+                    if outside and velocity[i] @ offset > 0:  # mirrored to head back inside
+                        velocity[i] -= 2.0 * (velocity[i] @ offset) / (offset @ offset) * offset
                     remaining[i] = rng.uniform(*protocol.segment_s)
                     path[i] = tip[i]
             remaining -= frame_s
             path += velocity * frame_s
             error = path - tip
-            error -= np.sum(error * approach, axis=1, keepdims=True) * approach  # tangential part only
+            error -= np.sum(error * press, axis=1, keepdims=True) * press  # tangential part only
             tangential = velocity + protocol.survey_tracking_gain_per_s * error
             speed = np.linalg.norm(tangential, axis=1, keepdims=True)
             tangential *= np.minimum(1.0, cap / np.maximum(speed, 1e-12))
             recorder.frame(command(tangential), steps_per_frame)
         # 5. lift off
-        lift = _joint_velocities(world, fingers, -approach * protocol.lift_speed_mps)
+        lift = _joint_velocities(world, fingers, -press * protocol.lift_speed_mps, press,
+                                 protocol.survey_normal_weight)
         for _ in range(round(protocol.lift_s / frame_s)):
             recorder.frame(lift, steps_per_frame)
 
@@ -296,12 +322,30 @@ class _PressurePid:
         self.previous = np.zeros(n)
 
     def update(self, error_counts: np.ndarray) -> np.ndarray:
-        self.integral = np.clip(self.integral + error_counts * self.dt, -self.limit / max(self.ki, 1e-12),
-                                self.limit / max(self.ki, 1e-12))
         derivative = (error_counts - self.previous) / self.dt
         self.previous = error_counts
-        speed = self.kp * error_counts + self.ki * self.integral + self.kd * derivative
+        integral = self.integral + error_counts * self.dt
+        speed = self.kp * error_counts + self.ki * integral + self.kd * derivative
+        # Anti-windup by clamping: the integral stands still while the output is saturated in the
+        # direction the error pushes. A wound-up integral kept a finger retracting for most of a
+        # second after a hard press and lost the contact.
+        saturated = (np.abs(speed) > self.limit) & (np.sign(speed) == np.sign(error_counts))
+        self.integral = np.where(saturated, self.integral, integral)
         return np.clip(speed, -self.limit, self.limit)
+
+
+def _press_directions(world: World, rows: list[int], approach: np.ndarray) -> np.ndarray:
+    """Each finger's contact normal (world frame, into the object); its approach where it touches nothing."""
+    import pybullet as p
+
+    contact = world.contact_state.select(rows)
+    _, orientations = world.tip_poses()
+    directions = approach.copy()
+    for i, row in enumerate(rows):
+        if contact.in_contact[i]:
+            rotation = np.reshape(p.getMatrixFromQuaternion(orientations[row]), (3, 3))
+            directions[i] = rotation @ contact.normal_tip[i]
+    return directions / np.linalg.norm(directions, axis=1, keepdims=True)
 
 
 def _random_tangent_velocity(rng: np.random.Generator, approach: np.ndarray,
@@ -314,11 +358,37 @@ def _random_tangent_velocity(rng: np.random.Generator, approach: np.ndarray,
     return direction * rng.uniform(*protocol.survey_speed_mps)
 
 
-def _joint_velocities(world: World, fingers: tuple[str, ...], tip_velocities_mps: np.ndarray) -> np.ndarray:
+def _joint_velocities(world: World, fingers: tuple[str, ...], tip_velocities_mps: np.ndarray,
+                      normals: np.ndarray, normal_weight: float) -> np.ndarray:
+    """Joint velocities that move each tip as asked, the motion along its normal first.
+
+    Damped least squares weighted ``normal_weight`` along each finger's normal, over the joints that
+    can move: a joint whose set-point sits on a limit and would be driven past it is left out and
+    the rest solved again. Where a tangential command cannot be followed (the grasp tables put
+    some joints on their limits) the finger then falls short along the surface instead of lifting
+    off it.
+    """
     hand = world.hand
+    setpoints = world.joint_setpoints()
+    damping = world.settings.tip_velocity_damping_m ** 2
     qdot = np.zeros(len(hand.actuated_joint_indices))
-    for finger, velocity in zip(fingers, tip_velocities_mps, strict=True):
-        qdot[hand.finger_slice(finger)] = world.tip_velocity_to_joints(finger, velocity)
+    for finger, velocity, normal in zip(fingers, tip_velocities_mps, normals, strict=True):
+        joints = hand.spec.finger(finger).actuated_joints
+        lower = np.array([j.lower_rad for j in joints])
+        upper = np.array([j.upper_rad for j in joints])
+        q = setpoints[hand.finger_slice(finger)]
+        linear, _ = world.tip_jacobian(finger)
+        weight = np.eye(3) + (normal_weight**2 - 1.0) * np.outer(normal, normal)
+        free = np.ones(len(joints), dtype=bool)
+        while True:
+            jac = linear * free
+            solution = np.linalg.solve(jac.T @ weight @ jac + damping * np.eye(len(joints)),
+                                       jac.T @ weight @ velocity)
+            blocked = free & (((q <= lower) & (solution < 0)) | ((q >= upper) & (solution > 0)))
+            if not blocked.any():
+                break
+            free &= ~blocked
+        qdot[hand.finger_slice(finger)] = solution
     return qdot
 
 
