@@ -262,11 +262,14 @@ class BioTacArray:
             one=full(1.0), tiny=full(p.tiny_force_n), tiny2=np.full((2, n), p.tiny_force_n), ones3=np.ones(3),
             vibration_exponents=np.repeat([[p.slide_speed_exponent], [p.force_exponent]], n, axis=1),
             inv_ref_speed=full(1.0 / p.slide_ref_speed_mps),
-            a_pre=full(p.precursor_rms_counts), neg_a_pre=full(-p.precursor_rms_counts),
-            five_a_pre=full(5.0 * p.precursor_rms_counts), stick_slip_speed=full(p.stick_slip_max_speed_mps),
+            a_pre=full(p.precursor_rms_counts), stick_slip_speed=full(p.stick_slip_max_speed_mps),
             stick_slip_burst=full(p.stick_slip_burst_counts), onset_burst=full(p.slip_onset_burst_counts),
-            shear_compliance=full(p.shear_compliance_m_per_n), shear_max=full(p.shear_shift_max_m),
-            force_ratio_cap=full(p.electrode_force_ratio_cap),
+            # lockstep operands, rows (precursor, shift): * (-A, -1), + (5A, 1), + (-5A, -0.0); then caps
+            # (shear_shift_max, 1, electrode_force_ratio_cap) on (shift, r, F / electrode_force_scale)
+            lock_mul=np.repeat([[-p.precursor_rms_counts], [-1.0]], n, axis=1),
+            lock_add=np.repeat([[5.0 * p.precursor_rms_counts], [1.0]], n, axis=1),
+            lock_sub=np.repeat([[-5.0 * p.precursor_rms_counts], [-0.0]], n, axis=1),
+            caps=np.repeat([[p.shear_shift_max_m], [1.0], [p.electrode_force_ratio_cap]], n, axis=1),
             force_scales=np.repeat([[1.0 / p.force_ref_n], [-1.0 / p.pdc_force_scale_n],
                                     [-1.0 / p.contact_area_force_n], [1.0 / p.electrode_force_scale_n]],
                                    n, axis=1),
@@ -324,25 +327,33 @@ class BioTacArray:
         """
         n, sl = self.n_sensors, self.spec.channel_slices
         vec = np.empty((3 * n, 3))  # rows: tangential forces, sliding velocities, locations
-        # rows: |Ft|^2, speed^2, |location|^2 (one matrix product), mu F, |Ft|, speed
-        rows = np.empty((6, n))
+        squares = np.empty((3, n))  # |Ft|^2, speed^2, |location|^2: one matrix product
+        rows = np.empty((4, n))  # q = (1-u)^(1/3), mu F, |Ft|, speed
+        # lockstep rows (see step): precursor A w(u), shear shift, load rate r, F / electrode_force_scale
+        lock = np.empty((4, n))
+        q2_shear = np.empty((2, n))  # q^2, shear_compliance
+        q2_shear[1] = self.params.shear_compliance_m_per_n
         # rows: speed / slide_ref_speed, F / force_ref, -F / pdc_force_scale, -F / contact_area_force,
         # F / electrode_force_scale
         ff = np.empty((5, n))
         frame, lag, aug = self._frame_f, self._lag, self._centre_aug
-        shift, vibration = np.empty(n), np.empty((2, n))  # vibration rows: slide, g (see step)
+        vibration = np.empty((2, n))  # rows: slide, g (see step)
+        pac_tile = np.empty((self._max_new, n))
         return SimpleNamespace(
             vec=vec, ft=vec[:n], velocity=vec[n:2 * n], location=vec[2 * n:],
-            squares=rows[:3].reshape(-1), squares_ft_speed=rows[:2].reshape(-1), checked=rows[:4].reshape(-1),
-            limit=rows[3], limit_ft=rows[3:5], ft_speed=rows[4:6].reshape(-1), ft_mag=rows[4], speed=rows[5],
+            squares=squares.reshape(-1), squares_ft_speed=squares[:2].reshape(-1),
+            q=rows[0], q_limit=rows[:2], limit=rows[1], limit_ft=rows[1:3], ft_speed=rows[2:4].reshape(-1),
+            ft_mag=rows[2], speed=rows[3], q2=q2_shear[0], q2_shear=q2_shear,
+            lock=lock[:2], pre=lock[0], shift=lock[1], rate=lock[2], force_term=lock[3], capped=lock[1:],
             ff=ff, ff_force=ff[1:], ff_slide=ff[0], ff_vibration=ff[:2], ff_exp=ff[2:4], ff_electrode=ff[4],
             lag_pdc=lag[0], lag_cooling=lag[1], lag_warm=lag[2], lag_hp_in=lag[:2],
             target_force=self._lag_target[:2], hp_pac=self._hp[0], hp_tac=self._hp[1],
             frame_pdc=frame[:, self._i_pdc], frame_tdc=frame[:, self._i_tdc], frame_tac=frame[:, self._i_tac],
             frame_pac=frame[:, sl["pac"]], frame_electrodes=frame[:, sl["electrodes"]],
             pac_kept=self._pac_hist[:self.spec.pac_slots],
+            pac_tiles=[pac_tile[:m] for m in range(len(pac_tile) + 1)],  # m rows for m new samples
             vibration=vibration, slide=vibration[0], g=vibration[1],
-            shift=shift, shift_col=shift[:, None], shift3=np.empty((n, 3)), centre=np.empty((n, 3)),
+            shift_col=lock[1][:, None], shift3=np.empty((n, 3)), centre=np.empty((n, 3)),
             aug_centre=aug[:, :3], aug_centre_sq=aug[:, 3], aug_log_force=aug[:, 5],
             el_arg=np.empty((n, self.spec.n_electrodes)),
         )
@@ -456,10 +467,7 @@ class BioTacArray:
         return t1_us * r // _US_PER_S - t0_us * r // _US_PER_S
 
     def _coeffs(self, dt_s: float) -> tuple:
-        """Filter coefficients for one step of ``dt_s`` (cached per step length)."""
-        cached = self._coeff_cache.get(dt_s)
-        if cached is not None:
-            return cached
+        """Filter coefficients for one step of ``dt_s``, cached per step length (the step looks them up)."""
         period = self.spec.frame_period_us
         ok = isinstance(dt_s, float | int) and dt_s == dt_s and 0 < dt_s * _US_PER_S <= period
         dt_us = round(dt_s * _US_PER_S) if ok else 0
@@ -532,7 +540,8 @@ class BioTacArray:
         """
         # Hot path: every operand is a preallocated array of the same shape (numpy's broadcasting
         # and Python-float operands each cost more than the arithmetic on 5 sensors).
-        dt_us, lag_gain, hp_gain, burst_decay, ss_prob, rate_gain = self._coeffs(dt_s)
+        dt_us, lag_gain, hp_gain, burst_decay, ss_prob, rate_gain = (self._coeff_cache.get(dt_s)
+                                                                     or self._coeffs(dt_s))
         self._check_contact(contact)
         spec, k, v = self.spec, self._k, self._v
         # derived quantities first: a NaN anywhere shows in their sum before any state changes
@@ -543,7 +552,7 @@ class BioTacArray:
         v.location[...] = contact.location_tip_m
         np.dot(vec * vec, k.ones3, v.squares)
         np.multiply(contact.friction_coefficient, force, v.limit)
-        if not math.isfinite(sum(v.checked.tolist())):
+        if not math.isfinite(sum(v.squares.tolist()) + sum(v.limit.tolist())):
             raise self._not_finite(contact)
         np.sqrt(v.squares_ft_speed, v.ft_speed)
         ft_mag, speed = v.ft_mag, v.speed
@@ -579,25 +588,34 @@ class BioTacArray:
         # friction utilisation u and Mindlin's q = (1-u)^(1/3)
         floors = np.maximum(v.limit_ft, k.tiny2)  # max(mu F, tiny), max(|Ft|, tiny)
         u = np.minimum(ft_mag / floors[0], k.one)
-        q = np.cbrt(k.one - u)
-        q2 = q * q
+        q = np.cbrt(k.one - u, v.q)
+        q2 = np.multiply(q, q, v.q2)
         # Pac vibration amplitudes at the reference force: sliding texture, partial-slip precursor;
         # both grow as powers: rows (v / slide_ref_speed)^slide_speed_exponent, g
         np.power(v.ff_vibration, k.vibration_exponents, v.vibration)
         slide, g = v.slide, v.g
         slide *= self._slide_gain
-        # A w(u), w = 6 [1 - (1-u)^(5/3) - (5u/6)(1 + (1-u)^(2/3))] = 1 - 5 q^2 + 5 q^3 - q^5
-        pre = q2 * k.neg_a_pre
-        pre += k.five_a_pre
-        pre *= q
-        pre -= k.five_a_pre
-        pre *= q2
+        # Lockstep: two polynomials in q take the same sequence of operations, one call per step does
+        # both rows (x - y is x + (-y) and x + (-0.0) is x, exactly):
+        #   precursor A w(u) = ((-A q^2 + 5A) q - 5A) q^2 + A,   w = 1 - 5 q^2 + 5 q^3 - q^5
+        #                     = 6 [1 - (1-u)^(5/3) - (5u/6)(1 + (1-u)^(2/3))]
+        #   Mindlin's tangential displacement, which drags the contact centre along Ft (electrodes):
+        #   shift = min((1 - q^2) mu F shear_compliance, shear_shift_max) / |Ft|
+        lock = np.multiply(q2, k.lock_mul, v.lock)
+        lock += k.lock_add
+        lock *= v.q_limit
+        lock += k.lock_sub
+        lock *= v.q2_shear
+        pre = v.pre
         pre += k.a_pre
         # ... scaled by how fast the load changes: r = min(|du/dt| / ref_rate, 1)
-        rate = np.abs(u - self._prev_u)
+        rate = np.subtract(u, self._prev_u, v.rate)
+        np.abs(rate, rate)
         rate *= rate_gain
-        pre *= np.minimum(rate, k.one)
         self._prev_u = u
+        np.add(v.ff_electrode, k.tiny, v.force_term)
+        np.minimum(v.capped, k.caps, out=v.capped)  # shift, r and the electrodes' force term
+        pre *= rate
         slipping = contact.slip & contact.in_contact
         if self._burst_live or any(slipping.tolist()):
             pre[slipping] = 0.0  # partial slip exists only while the contact as a whole sticks
@@ -620,8 +638,11 @@ class BioTacArray:
         if m:
             w = self._pac_w
             dst = self._pac_hist[w:w + m]
-            np.multiply(self._pac_stream[self._pac_ptr:self._pac_ptr + m], sigma, dst)
-            dst += v.hp_pac
+            tile = v.pac_tiles[m]  # sigma and the transient copied to m rows: nothing is broadcast
+            tile[...] = sigma
+            np.multiply(self._pac_stream[self._pac_ptr:self._pac_ptr + m], tile, dst)
+            tile[...] = v.hp_pac
+            dst += tile
             self._pac_w = w + m
             self._pac_ptr += m
             self._pac_new_count += m
@@ -631,7 +652,7 @@ class BioTacArray:
         if t1 * spec.frame_rate_hz // _US_PER_S <= t0 * spec.frame_rate_hz // _US_PER_S:
             return None
         np.add(self._pdc_now, v.lag_pdc, v.frame_pdc)
-        self._electrodes(q2, floors[1])
+        self._electrodes(floors[1])
         if t1 * spec.temperature_rate_hz // _US_PER_S > t0 * spec.temperature_rate_hz // _US_PER_S:
             p = self.params
             v.frame_tdc[...] = self._tdc_base + v.lag_warm - p.tdc_counts_per_k * v.lag_cooling + zt[:, 0]
@@ -645,15 +666,10 @@ class BioTacArray:
         self._pac_w = spec.pac_slots
         return self._quantise(self._frame_f, z, t1)
 
-    def _electrodes(self, q2: np.ndarray, ft_floor: np.ndarray) -> None:
+    def _electrodes(self, ft_floor: np.ndarray) -> None:
         """Write the electrode values (float counts, noise-free) of the current contact into the frame."""
         k, v = self._k, self._v
-        # Mindlin tangential displacement (1 - (1-u)^(2/3)) drags the contact centre along Ft
-        shift = np.subtract(k.one, q2, v.shift)
-        shift *= v.limit
-        shift *= k.shear_compliance
-        np.minimum(shift, k.shear_max, out=shift)
-        shift /= ft_floor
+        v.shift /= ft_floor  # the shear shift along Ft per newton of Ft (see step)
         # arithmetic on contiguous buffers only (on strided or broadcast operands it costs twice);
         # the results are copied into place, aug = (centre, |centre|^2, 1, ln(F/F_e))
         v.shift3[...] = v.shift_col
@@ -661,10 +677,7 @@ class BioTacArray:
         centre += v.location
         v.aug_centre[...] = centre
         v.aug_centre_sq[...] = np.dot(centre * centre, k.ones3)
-        force_term = v.ff_electrode
-        force_term += k.tiny
-        np.minimum(force_term, k.force_ratio_cap, out=force_term)
-        np.log(force_term, v.aug_log_force)
+        np.log(v.force_term, v.aug_log_force)
         # ln(k_i F / F_e) = -(|e_i - c|^2 - t^2) / (2 s^2) + ln(F / F_e): one product with the
         # precomputed rows (-2 e, 1, |e|^2 - t^2) / (-2 s^2) and 1
         arg = np.dot(self._centre_aug, self._e_kernel, v.el_arg)
