@@ -215,15 +215,16 @@ def run_trial(plan: TrialPlan, protocol: CollectionProtocol) -> Iterator[Trial]:
         approach = np.array([grasp.approach_directions[f] for f in fingers])
         pid = _PressurePid(protocol, len(fingers), frame_s)
 
-        touched = np.zeros(len(fingers), dtype=bool)
-
-        press = approach.copy()  # the direction the PID presses along: the contact normal once surveyed
+        press = approach.copy()  # the direction the PID presses along: the contact normal once touched
 
         def command(tangential_mps: np.ndarray) -> np.ndarray:
-            """Flex at the approach speed until first contact, then hold P* by PID."""
+            """Flex at the approach speed while out of contact, hold P* by PID along the contact normal
+            while in it (pressing along the approach instead slid the tips over the curved can; a
+            finger that loses the surface flexes back to it as at the start)."""
+            press[:] = _press_directions(world, rows, press)
             grounded = grounding.apply(recorder.frames[-1])[:, pdc]
-            touched[:] |= grounded > LabelConfig().contact_threshold_counts
-            normal_speed = np.where(touched, pid.update(plan.pressure_counts - grounded),
+            in_contact = grounded > LabelConfig().contact_threshold_counts
+            normal_speed = np.where(in_contact, pid.update(plan.pressure_counts - grounded, in_contact),
                                     protocol.approach_speed_mps)
             return _joint_velocities(world, fingers, press * normal_speed[:, None] + tangential_mps, press,
                                      protocol.survey_normal_weight)
@@ -239,7 +240,6 @@ def run_trial(plan: TrialPlan, protocol: CollectionProtocol) -> Iterator[Trial]:
                 break
         # 4. survey: random segments in each contact's tangent plane near the pressed point, the tip
         #    tracking its path
-        press[:] = _press_directions(world, rows, approach)
         velocity = still.copy()
         remaining = np.zeros(len(fingers))
         centre = np.array(recorder.positions[-1], dtype=float)
@@ -247,7 +247,6 @@ def run_trial(plan: TrialPlan, protocol: CollectionProtocol) -> Iterator[Trial]:
         cap = protocol.survey_tracking_max_factor * max(protocol.survey_speed_mps[1], 1e-6)
         for _ in range(round(protocol.survey_s / frame_s)):
             tip = recorder.positions[-1]
-            press[:] = _press_directions(world, rows, press)  # the tangent plane follows the surface
             for i in range(len(fingers)):
                 offset = path[i] - centre[i]
                 offset -= (offset @ press[i]) * press[i]
@@ -321,7 +320,8 @@ class _PressurePid:
         self.integral = np.zeros(n)
         self.previous = np.zeros(n)
 
-    def update(self, error_counts: np.ndarray) -> np.ndarray:
+    def update(self, error_counts: np.ndarray, active: np.ndarray | None = None) -> np.ndarray:
+        """The speed per finger; the integral of a finger not ``active`` (out of contact) stands still."""
         derivative = (error_counts - self.previous) / self.dt
         self.previous = error_counts
         integral = self.integral + error_counts * self.dt
@@ -329,18 +329,20 @@ class _PressurePid:
         # Anti-windup by clamping: the integral stands still while the output is saturated in the
         # direction the error pushes. A wound-up integral kept a finger retracting for most of a
         # second after a hard press and lost the contact.
-        saturated = (np.abs(speed) > self.limit) & (np.sign(speed) == np.sign(error_counts))
-        self.integral = np.where(saturated, self.integral, integral)
+        hold = (np.abs(speed) > self.limit) & (np.sign(speed) == np.sign(error_counts))
+        if active is not None:
+            hold |= ~active
+        self.integral = np.where(hold, self.integral, integral)
         return np.clip(speed, -self.limit, self.limit)
 
 
-def _press_directions(world: World, rows: list[int], approach: np.ndarray) -> np.ndarray:
-    """Each finger's contact normal (world frame, into the object); its approach where it touches nothing."""
+def _press_directions(world: World, rows: list[int], previous: np.ndarray) -> np.ndarray:
+    """Each finger's contact normal (world frame, into the object); ``previous`` where it touches nothing."""
     import pybullet as p
 
     contact = world.contact_state.select(rows)
     _, orientations = world.tip_poses()
-    directions = approach.copy()
+    directions = previous.copy()
     for i, row in enumerate(rows):
         if contact.in_contact[i]:
             rotation = np.reshape(p.getMatrixFromQuaternion(orientations[row]), (3, 3))
