@@ -159,6 +159,8 @@ def _evaluate_run(args: argparse.Namespace) -> int:
     if not args.json:
         print((result.out_dir / "predictor_results.md").read_text())
         print(f"label agreement (automatic slip vs true slip): {json.dumps(result.label_agreement)}")
+        print("label persistence (slip F1 of 'the label at t + tau_f is the label at t', a reference "
+              f"for how predictable the protocol's labels are): {json.dumps(result.label_persistence)}")
         print(f"table, plots and summary in {result.out_dir}")
     print(json.dumps(result.summary))
     return 0

@@ -188,13 +188,38 @@ def _stride(n: int, max_rows: int) -> np.ndarray:
 
 @dataclass
 class EvaluationResult:
-    """Everything evaluated: rows of the results table, the summary, the label agreement."""
+    """Everything evaluated: rows of the results table, the summary, the label agreement, and how
+    predictable the labels are at all (``label_persistence``)."""
 
     rows: list[dict[str, Any]]
     summary: dict[str, dict[str, Any]]
     selected: dict[str, dict[str, Any]]
     label_agreement: dict[str, dict[str, Any]]
     out_dir: Path
+    label_persistence: dict[str, dict[str, dict[int, float]]] = field(default_factory=dict)
+
+
+def label_persistence(
+    trials: Iterable[Trial], tau_f_frames: Sequence[int]
+) -> dict[str, dict[int, float]]:
+    """Scores of the guess "the label at t + tau_f is the label at t", per horizon.
+
+    Not a predictor (it reads the present label, which a finger does not have) but a reference for
+    how much of the future the present holds: where the protocol switches between sliding and
+    pausing at random, no sensor can foresee the switch, and this guess falls with tau_f as any
+    predictor must. Returns {"macro_f1": {tau_f: x}, "slip_f1": {tau_f: x}}.
+    """
+    trials = list(trials)
+    out: dict[str, dict[int, float]] = {"macro_f1": {}, "slip_f1": {}}
+    for tau in tau_f_frames:
+        now = [t.labels[: t.labels.shape[0] - tau] for t in trials if t.labels.shape[0] > tau]
+        later = [t.labels[tau:] for t in trials if t.labels.shape[0] > tau]
+        if not now:
+            continue
+        s = score(np.concatenate(later).astype(np.int64), np.concatenate(now).astype(np.int64))
+        out["macro_f1"][int(tau)] = s.macro_f1
+        out["slip_f1"][int(tau)] = s.f1[SLIP]
+    return out
 
 
 def evaluate_predictors(
@@ -208,21 +233,30 @@ def evaluate_predictors(
     data = _load(dataset_paths)
     rows: list[dict[str, Any]] = []
     agreement: dict[str, dict[str, Any]] = {}
+    persistence: dict[str, dict[str, dict[int, float]]] = {}
     for sensor, sd in data.items():
         agreement[sensor] = _agreement(sd)
+        held_out = [o for _, _, test in _folds(sd.trials, config) for o in test]
+        persistence[sensor] = label_persistence(
+            (t for o in held_out for t in sd.trials[o]), config.tau_f_frames
+        )
         rows += _evaluate_sensor(sd, config)
     summary, selected = {}, {}
     for sensor in data:
         summary[sensor], selected[sensor] = summarise(rows, sensor)
     _write_table(rows, out_dir)
     for sensor in data:
-        plot_macro_f1(rows, sensor, selected[sensor], out_dir / f"macro_f1_vs_tau_f_{sensor}.png")
+        plot_macro_f1(rows, sensor, selected[sensor], out_dir / f"macro_f1_vs_tau_f_{sensor}.png",
+                      persistence[sensor]["macro_f1"])
     (out_dir / "summary.json").write_text(
         json.dumps(
-            {"summary": summary, "selected": selected, "label_agreement": agreement}, indent=2, default=str
+            {"summary": summary, "selected": selected, "label_agreement": agreement,
+             "label_persistence": persistence},
+            indent=2,
+            default=str,
         )
     )
-    return EvaluationResult(rows, summary, selected, agreement, out_dir)
+    return EvaluationResult(rows, summary, selected, agreement, out_dir, persistence)
 
 
 def _agreement(sd: _SensorData) -> dict[str, Any]:
@@ -460,8 +494,15 @@ def _write_table(rows: list[dict[str, Any]], out_dir: Path) -> None:
     (out_dir / "predictor_results.md").write_text("\n".join(lines) + "\n")
 
 
-def plot_macro_f1(rows: list[dict[str, Any]], sensor: str, selected: dict[str, Any], path: Path) -> None:
-    """Held-out macro-F1 against tau_f, one line per classifier (its best features by the selection fold)."""
+def plot_macro_f1(
+    rows: list[dict[str, Any]],
+    sensor: str,
+    selected: dict[str, Any],
+    path: Path,
+    persistence_macro_f1: dict[int, float] | None = None,
+) -> None:
+    """Held-out macro-F1 against tau_f, one line per classifier (its best features by the selection
+    fold), and the label-persistence reference dashed."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -485,6 +526,10 @@ def plot_macro_f1(rows: list[dict[str, Any]], sensor: str, selected: dict[str, A
             and (r["features"], r["tau_h"]) == (feat, tau_h)
         )
         ax.plot([p[0] for p in pts], [p[1] for p in pts], marker="o", label=f"{clf} ({feat}, tau_H={tau_h})")
+    if persistence_macro_f1:
+        taus = sorted(persistence_macro_f1)
+        ax.plot(taus, [persistence_macro_f1[t] for t in taus], "k--",
+                label="present label held (reference, not a predictor)")
     ax.set_xlabel("prediction horizon tau_f (frames)")
     ax.set_ylabel("macro-F1, held-out objects")
     ax.set_title(f"slip prediction, {sensor}")
