@@ -65,6 +65,7 @@ def main() -> None:
     for sensor, sel in result.selected.items():
         print(f"{sensor}: selected {json.dumps(sel)}")
     print(f"label agreement per hand: {json.dumps(result.label_agreement)}")
+    print(f"label persistence (present label held tau_f frames): {json.dumps(result.label_persistence)}")
     final = dict(result.summary)
     final["targets"] = TARGETS
     final["meets_targets"] = {sensor: meets(s) for sensor, s in result.summary.items()}
