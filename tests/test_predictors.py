@@ -278,6 +278,8 @@ def test_evaluation_writes_table_plot_and_summary(tmp_path: Path) -> None:
     ):
         assert (tmp_path / "out" / name).stat().st_size > 0
     assert "allegro" in res.label_agreement["biotac"]
+    for row in res.rows:
+        assert 0.0 <= row["f1_slip_vs_true_slip"] <= 1.0  # synthetic trials carry their true slip
     persistence = res.label_persistence["biotac"]
     assert persistence["slip_f1"][0] == 1.0  # the present label is the label at tau_f = 0
     assert persistence["slip_f1"][10] < 1.0  # slip starts and stops within the trials

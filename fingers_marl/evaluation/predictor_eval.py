@@ -288,13 +288,16 @@ def _evaluate_sensor(sd: _SensorData, config: EvaluationConfig) -> list[dict[str
     for fs in feature_sets:
         extractor = FeatureExtractor(sd.sensor, fs)
         feats = {
-            obj: [(extractor.batch(t.counts, t.baseline_counts).astype(np.float32), t.labels) for t in trials]
+            obj: [
+                (extractor.batch(t.counts, t.baseline_counts).astype(np.float32), t.labels, t.true_slip)
+                for t in trials
+            ]
             for obj, trials in sd.trials.items()
         }
         for tau_f in config.tau_f_frames:
             xy = {obj: _shifted(items, tau_f, config.max_rows_per_trial) for obj, items in feats.items()}
             for clf in [c for f, c in jobs if f == fs]:
-                held: list[tuple[str, np.ndarray, np.ndarray, np.ndarray]] = []  # fold, truth, label, score
+                held: list[_Held] = []
                 for fold, train_objs, test_objs in folds:
                     x_tr = np.concatenate([xy[o][0] for o in train_objs])
                     y_tr = np.concatenate([xy[o][1] for o in train_objs])
@@ -311,65 +314,79 @@ def _evaluate_sensor(sd: _SensorData, config: EvaluationConfig) -> list[dict[str
                         }
                     model = make_classifier(clf, seed=config.seed, **params).fit(x_tr, y_tr)
                     for obj in test_objs:
-                        x_te, y_te = xy[obj]
+                        x_te, y_te, true_te = xy[obj]
                         pred = model.predict(x_te)
                         slip_score = model.predict_proba(x_te)[:, SLIP]
                         name = f"test:{obj}" if fold == "test" else fold
-                        rows.append(
-                            _row(
-                                sd.sensor,
-                                name,
-                                obj,
-                                clf,
-                                fs,
-                                tau_f,
-                                score(y_te, pred, slip_score),
-                                x_tr.shape[0],
-                            )
-                        )
-                        held.append((name, y_te, pred, slip_score))
+                        h = _Held(name, y_te, pred, slip_score, true_te)
+                        rows.append(_row(sd.sensor, name, obj, clf, fs, tau_f, h, x_tr.shape[0]))
+                        held.append(h)
                     bar.update(1)
                 rows.append(_pooled(sd.sensor, "held_out", held, clf, fs, tau_f))
-                loo = [h for h in held if h[0].startswith("loo:")]
+                loo = [h for h in held if h.fold.startswith("loo:")]
                 if loo:
                     rows.append(_pooled(sd.sensor, "loo_pooled", loo, clf, fs, tau_f))
     bar.close()
     return rows
 
 
+@dataclass(frozen=True)
+class _Held:
+    """One held-out object's frames: automatic labels, predictions, slip scores, the true slip."""
+
+    fold: str
+    labels: np.ndarray
+    predicted: np.ndarray
+    slip_score: np.ndarray
+    true_slip: np.ndarray  # int8, -1 unknown
+
+    def scores(self) -> Scores:
+        return score(self.labels, self.predicted, self.slip_score)
+
+    def slip_f1_against_truth(self) -> float:
+        """Predicted SLIP against the simulator's true slip (frames with a known truth): what a
+        predictor catches of the real slips, which the automatic labels miss in part."""
+        from sklearn.metrics import f1_score
+
+        known = self.true_slip >= 0
+        if not known.any():
+            return float("nan")
+        return float(f1_score(self.true_slip[known] == 1, self.predicted[known] == SLIP, zero_division=0))
+
+
 def _pooled(
-    sensor: str,
-    fold: str,
-    held: list[tuple[str, np.ndarray, np.ndarray, np.ndarray]],
-    clf: str,
-    fs: FeatureConfig,
-    tau_f: int,
+    sensor: str, fold: str, held: list[_Held], clf: str, fs: FeatureConfig, tau_f: int
 ) -> dict[str, Any]:
     """Scores over the concatenation of several held-out folds' frames."""
-    sc = score(
-        np.concatenate([h[1] for h in held]),
-        np.concatenate([h[2] for h in held]),
-        np.concatenate([h[3] for h in held]),
+    pooled = _Held(
+        fold,
+        np.concatenate([h.labels for h in held]),
+        np.concatenate([h.predicted for h in held]),
+        np.concatenate([h.slip_score for h in held]),
+        np.concatenate([h.true_slip for h in held]),
     )
-    objects = "+".join(h[0].split(":", 1)[1] for h in held)
-    return _row(sensor, fold, objects, clf, fs, tau_f, sc, -1)
+    objects = "+".join(h.fold.split(":", 1)[1] for h in held)
+    return _row(sensor, fold, objects, clf, fs, tau_f, pooled, -1)
 
 
 def _shifted(
-    items: list[tuple[np.ndarray, np.ndarray]], tau_f: int, max_rows: int
-) -> tuple[np.ndarray, np.ndarray]:
-    xs, ys = [], []
-    for x, y in items:
+    items: list[tuple[np.ndarray, np.ndarray, np.ndarray]], tau_f: int, max_rows: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    xs, ys, ts = [], [], []
+    for x, y, truth in items:
         xa, ya = shift_for_horizon(x, y, tau_f)
+        _, ta = shift_for_horizon(x, truth, tau_f)
         keep = _stride(xa.shape[0], max_rows)
         xs.append(xa[keep])
         ys.append(ya[keep].astype(np.int64))
-    return np.concatenate(xs), np.concatenate(ys)
+        ts.append(ta[keep])
+    return np.concatenate(xs), np.concatenate(ys), np.concatenate(ts)
 
 
 def _row(
-    sensor: str, fold: str, objects: str, clf: str, fs: FeatureConfig, tau_f: int, s: Scores, n_train: int
+    sensor: str, fold: str, objects: str, clf: str, fs: FeatureConfig, tau_f: int, held: _Held, n_train: int
 ) -> dict[str, Any]:
+    s = held.scores()
     row: dict[str, Any] = {
         "sensor": sensor,
         "fold": fold,
@@ -382,6 +399,7 @@ def _row(
         "n_train": n_train,
         "macro_f1": s.macro_f1,
         "slip_ap": s.slip_average_precision,
+        "f1_slip_vs_true_slip": held.slip_f1_against_truth(),
     }
     for i, name in enumerate(LABEL_NAMES):
         row[f"f1_{name}"] = s.f1[i]
@@ -430,6 +448,8 @@ def summarise(rows: list[dict[str, Any]], sensor: str) -> tuple[dict[str, Any], 
         "tau_h": best[2],
         "selected_on": select_fold,
         "held_out_macro_f1": {t: held[t]["macro_f1"] for t in sorted(held)},
+        "held_out_slip_f1": {t: held[t]["f1_slip"] for t in sorted(held)},
+        "held_out_slip_f1_vs_true_slip": {t: held[t]["f1_slip_vs_true_slip"] for t in sorted(held)},
         "spectral_macro_f1": {t: spectral[t] for t in sorted(spectral)},
     }
     return summary, selected
@@ -449,6 +469,7 @@ _TABLE_COLUMNS = (
     "f1_no_contact",
     "f1_contact",
     "f1_slip",
+    "f1_slip_vs_true_slip",
     "precision_slip",
     "recall_slip",
     "slip_ap",
@@ -476,6 +497,7 @@ def _write_table(rows: list[dict[str, Any]], out_dir: Path) -> None:
         "precision_slip",
         "recall_slip",
         "slip_ap",
+        "f1_slip_vs_true_slip",
         "n_test",
     )
     lines = [
