@@ -261,7 +261,6 @@ class BioTacArray:
         self._k = SimpleNamespace(
             one=full(1.0), tiny=full(p.tiny_force_n), tiny2=np.full((2, n), p.tiny_force_n), ones3=np.ones(3),
             vibration_exponents=np.repeat([[p.slide_speed_exponent], [p.force_exponent]], n, axis=1),
-            inv_ref_speed=full(1.0 / p.slide_ref_speed_mps),
             a_pre=full(p.precursor_rms_counts), stick_slip_speed=full(p.stick_slip_max_speed_mps),
             stick_slip_burst=full(p.stick_slip_burst_counts), onset_burst=full(p.slip_onset_burst_counts),
             # lockstep operands, rows (precursor, shift): * (-A, -1), + (5A, 1), + (-5A, -0.0); then caps
@@ -270,9 +269,9 @@ class BioTacArray:
             lock_add=np.repeat([[5.0 * p.precursor_rms_counts], [1.0]], n, axis=1),
             lock_sub=np.repeat([[-5.0 * p.precursor_rms_counts], [-0.0]], n, axis=1),
             caps=np.repeat([[p.shear_shift_max_m], [1.0], [p.electrode_force_ratio_cap]], n, axis=1),
-            force_scales=np.repeat([[1.0 / p.force_ref_n], [-1.0 / p.pdc_force_scale_n],
-                                    [-1.0 / p.contact_area_force_n], [1.0 / p.electrode_force_scale_n]],
-                                   n, axis=1),
+            ff_scales=np.repeat([[1.0 / p.slide_ref_speed_mps], [1.0 / p.force_ref_n],
+                                 [-1.0 / p.pdc_force_scale_n], [-1.0 / p.contact_area_force_n],
+                                 [1.0 / p.electrode_force_scale_n]], n, axis=1),
             hp_in_scale=np.repeat([[p.pdc_pa_per_count / p.pac_pa_per_count], [1.0]], n, axis=1),
         )
 
@@ -307,7 +306,7 @@ class BioTacArray:
         self._pac_stream = np.empty((0, n))  # unit AR(1) noise, time-major
         self._pac_ptr = 0
         self._gauss = np.empty((0, n, spec.frame_len))
-        self._gauss_temp = np.empty((0, n, 2))
+        self._gauss_temp = np.empty((0, 2, n))
         self._qbuf = np.empty((n, spec.frame_len))
         self._dtype = spec.dtype
         self._count_max = np.full((n, spec.frame_len), float(COUNT_MAX))
@@ -328,14 +327,15 @@ class BioTacArray:
         n, sl = self.n_sensors, self.spec.channel_slices
         vec = np.empty((3 * n, 3))  # rows: tangential forces, sliding velocities, locations
         squares = np.empty((3, n))  # |Ft|^2, speed^2, |location|^2: one matrix product
-        rows = np.empty((4, n))  # q = (1-u)^(1/3), mu F, |Ft|, speed
+        rows = np.empty((8, n))  # q = (1-u)^(1/3), mu F, |Ft|, speed, F four times
         # lockstep rows (see step): precursor A w(u), shear shift, load rate r, F / electrode_force_scale
         lock = np.empty((4, n))
         q2_shear = np.empty((2, n))  # q^2, shear_compliance
         q2_shear[1] = self.params.shear_compliance_m_per_n
-        # rows: speed / slide_ref_speed, F / force_ref, -F / pdc_force_scale, -F / contact_area_force,
-        # F / electrode_force_scale
+        # ff rows (speed, F, F, F, F) times ff_scales: speed / slide_ref_speed, F / force_ref,
+        # -F / pdc_force_scale, -F / contact_area_force, F / electrode_force_scale
         ff = np.empty((5, n))
+        floors = np.empty((2, n))  # max(mu F, tiny), max(|Ft|, tiny)
         frame, lag, aug = self._frame_f, self._lag, self._centre_aug
         vibration = np.empty((2, n))  # rows: slide, g (see step)
         pac_tile = np.empty((self._max_new, n))
@@ -343,9 +343,10 @@ class BioTacArray:
             vec=vec, ft=vec[:n], velocity=vec[n:2 * n], location=vec[2 * n:],
             squares=squares.reshape(-1), squares_ft_speed=squares[:2].reshape(-1),
             q=rows[0], q_limit=rows[:2], limit=rows[1], limit_ft=rows[1:3], ft_speed=rows[2:4].reshape(-1),
-            ft_mag=rows[2], speed=rows[3], q2=q2_shear[0], q2_shear=q2_shear,
+            ft_mag=rows[2], speed=rows[3], force4=rows[4:], speed_force=rows[3:], floors=floors,
+            limit_floor=floors[0], ft_floor=floors[1], q2=q2_shear[0], q2_shear=q2_shear,
             lock=lock[:2], pre=lock[0], shift=lock[1], rate=lock[2], force_term=lock[3], capped=lock[1:],
-            ff=ff, ff_force=ff[1:], ff_slide=ff[0], ff_vibration=ff[:2], ff_exp=ff[2:4], ff_electrode=ff[4],
+            ff=ff, ff_vibration=ff[:2], ff_exp=ff[2:4], ff_electrode=ff[4],
             lag_pdc=lag[0], lag_cooling=lag[1], lag_warm=lag[2], lag_hp_in=lag[:2],
             target_force=self._lag_target[:2], hp_pac=self._hp[0], hp_tac=self._hp[1],
             frame_pdc=frame[:, self._i_pdc], frame_tdc=frame[:, self._i_tdc], frame_tac=frame[:, self._i_tac],
@@ -522,7 +523,7 @@ class BioTacArray:
             gauss = self._rng.standard_normal((b, n, self._std.shape[1])) * self._std
             gauss += self._noise_offset
             self._gauss = np.ascontiguousarray(gauss[..., :-2])  # frame-shaped rows
-            self._gauss_temp = np.ascontiguousarray(gauss[..., -2:])  # Tdc, Tac
+            self._gauss_temp = np.ascontiguousarray(gauss[..., -2:].swapaxes(1, 2))  # rows Tdc, Tac
             self._unif = self._rng.random((b, n))
             self._block_ptr = 0
         if self._pac_ptr + m_needed > self._pac_stream.shape[0]:
@@ -552,6 +553,7 @@ class BioTacArray:
         v.location[...] = contact.location_tip_m
         np.dot(vec * vec, k.ones3, v.squares)
         np.multiply(contact.friction_coefficient, force, v.limit)
+        v.force4[...] = force
         if not math.isfinite(sum(v.squares.tolist()) + sum(v.limit.tolist())):
             raise self._not_finite(contact)
         np.sqrt(v.squares_ft_speed, v.ft_speed)
@@ -563,14 +565,12 @@ class BioTacArray:
         m = t1 * spec.pac_rate_hz // _US_PER_S - t0 * spec.pac_rate_hz // _US_PER_S
         if self._block_ptr >= self._gauss.shape[0] or self._pac_ptr + m > self._pac_stream.shape[0]:
             self._refill(m)
-        z = self._gauss[self._block_ptr]
-        zt = self._gauss_temp[self._block_ptr]
-        unif = self._unif[self._block_ptr]
-        self._block_ptr += 1
+        block = self._block_ptr
+        z = self._gauss[block]
+        unif = self._unif[block]
+        self._block_ptr = block + 1
 
-        # force terms (see _views), and the sliding speed over its reference
-        np.multiply(force, k.force_scales, v.ff_force)
-        np.multiply(speed, k.inv_ref_speed, v.ff_slide)
+        np.multiply(v.speed_force, k.ff_scales, v.ff)  # the sliding speed and force terms (see _views)
         # first-order lags: Pdc rise (saturating in force), interface cooling, Tdc warm-up
         lag, target = self._lag, self._lag_target
         np.multiply(np.expm1(v.ff_exp), self._target_scale, v.target_force)
@@ -586,8 +586,8 @@ class BioTacArray:
         self._hp_prev = x
 
         # friction utilisation u and Mindlin's q = (1-u)^(1/3)
-        floors = np.maximum(v.limit_ft, k.tiny2)  # max(mu F, tiny), max(|Ft|, tiny)
-        u = np.minimum(ft_mag / floors[0], k.one)
+        np.maximum(v.limit_ft, k.tiny2, out=v.floors)
+        u = np.minimum(ft_mag / v.limit_floor, k.one)
         q = np.cbrt(k.one - u, v.q)
         q2 = np.multiply(q, q, v.q2)
         # Pac vibration amplitudes at the reference force: sliding texture, partial-slip precursor;
@@ -652,11 +652,11 @@ class BioTacArray:
         if t1 * spec.frame_rate_hz // _US_PER_S <= t0 * spec.frame_rate_hz // _US_PER_S:
             return None
         np.add(self._pdc_now, v.lag_pdc, v.frame_pdc)
-        self._electrodes(floors[1])
+        self._electrodes()
         if t1 * spec.temperature_rate_hz // _US_PER_S > t0 * spec.temperature_rate_hz // _US_PER_S:
-            p = self.params
-            v.frame_tdc[...] = self._tdc_base + v.lag_warm - p.tdc_counts_per_k * v.lag_cooling + zt[:, 0]
-            v.frame_tac[...] = self._tac_base + p.tac_counts_per_k * v.hp_tac + zt[:, 1]
+            p, zt = self.params, self._gauss_temp[block]
+            v.frame_tdc[...] = self._tdc_base + v.lag_warm - p.tdc_counts_per_k * v.lag_cooling + zt[0]
+            v.frame_tac[...] = self._tac_base + p.tac_counts_per_k * v.hp_tac + zt[1]
             self._pdc_now = self._pdc_offset + p.pdc_per_tdc_count * v.lag_warm  # drifts with temperature
         # the frame's Pac slots: the newest pac_slots samples; keep them as history
         w = self._pac_w
@@ -666,10 +666,10 @@ class BioTacArray:
         self._pac_w = spec.pac_slots
         return self._quantise(self._frame_f, z, t1)
 
-    def _electrodes(self, ft_floor: np.ndarray) -> None:
+    def _electrodes(self) -> None:
         """Write the electrode values (float counts, noise-free) of the current contact into the frame."""
         k, v = self._k, self._v
-        v.shift /= ft_floor  # the shear shift along Ft per newton of Ft (see step)
+        v.shift /= v.ft_floor  # the shear shift along Ft per newton of Ft (see step)
         # arithmetic on contiguous buffers only (on strided or broadcast operands it costs twice);
         # the results are copied into place, aug = (centre, |centre|^2, 1, ln(F/F_e))
         v.shift3[...] = v.shift_col
