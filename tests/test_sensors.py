@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import copy
 import json
+import pickle
 
 import numpy as np
 import pytest
@@ -384,6 +386,37 @@ def test_same_seed_same_counts_bit_for_bit(name):
     a, b, c = record(42), record(42), record(43)
     assert a.tobytes() == b.tobytes()
     assert a.tobytes() != c.tobytes()
+
+
+@pytest.mark.parametrize("name", SENSORS)
+def test_a_copied_sensor_continues_exactly_like_the_original(name):
+    """Copies and pickles (checkpoints, branching rollouts) carry every state, noise stream included."""
+    spec = get_sensor_spec(name)
+    sensor = BioTacArray(name, 3, np.random.default_rng(5), material=["can", "box", "ball"])
+    contacts = list(S.load_ramp(spec, 3, 2.0, 0.1))
+    S.run(sensor, contacts[:150])
+    twins = copy.deepcopy(sensor), pickle.loads(pickle.dumps(sensor))
+    frames = S.run(sensor, contacts[150:])
+    for twin in twins:
+        assert np.array_equal(S.run(twin, contacts[150:]), frames)
+
+
+def test_returned_frames_are_the_callers_and_contact_arrays_may_be_reused():
+    """A later step changes no frame already returned, and a world that updates one set of contact
+    arrays in place gets the same counts as one that makes new arrays every step."""
+    spec = get_sensor_spec("biotac_sp")
+    contacts = list(S.slide(spec, 3, 1.5, 0.01, 0.05))
+    fresh = BioTacArray(spec, 3, np.random.default_rng(8))
+    kept = [(f, f.copy()) for f in (fresh.step(c) for c in contacts)]
+    assert all(np.array_equal(f, f_then) for f, f_then in kept)
+    reused = BioTacArray(spec, 3, np.random.default_rng(8))
+    state = ContactState.empty(3)
+    frames = []
+    for c in contacts:
+        for key in vars(c):
+            getattr(state, key)[...] = getattr(c, key)
+        frames.append(reused.step(state))
+    assert np.array_equal(np.stack(frames), np.stack([f for f, _ in kept]))
 
 
 def test_bad_contact_states_are_clear_errors_and_never_reach_counts():

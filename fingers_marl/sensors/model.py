@@ -359,6 +359,17 @@ class BioTacArray:
             el_arg=np.empty((n, self.spec.n_electrodes)),
         )
 
+    def __getstate__(self) -> dict:
+        """Copies and pickles rebuild the views of the hot path (a copied view would no longer
+        share memory with the copied state)."""
+        state = self.__dict__.copy()
+        del state["_v"]
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._v = self._views()
+
     # ------------------------------------------------------------------ public state
     @property
     def time_s(self) -> float:
