@@ -287,6 +287,7 @@ class BioTacArray:
         self._onset_min_stick_us = round(p.onset_min_stick_s * _US_PER_S)
         self._burst_live = False  # any burst above burst_floor_counts (else the burst math is skipped)
         self._last_slip_us = np.full(n, -(2**62), dtype=np.int64)  # time of the last sliding step
+        self._slip_list = [False] * n  # which contacts slid in the previous step
         self._prev_u = np.zeros(n)
         self._frame_f = base.copy()  # float frame: channels hold their last sample (noise-free
         self._frame_f[:, sl["pac"]] = 0.0  # except Tdc/Tac; Pac zero-mean): noise rows go on top
@@ -628,7 +629,8 @@ class BioTacArray:
         np.minimum(v.capped, k.caps, out=v.capped)  # shift, r and the electrodes' force term
         pre *= rate
         slipping = contact.slip & contact.in_contact
-        if self._burst_live or any(slipping.tolist()):
+        slip_list = slipping.tolist()
+        if self._burst_live or any(slip_list):
             pre[slipping] = 0.0  # partial slip exists only while the contact as a whole sticks
             burst = self._burst
             burst *= burst_decay
@@ -636,14 +638,18 @@ class BioTacArray:
             lucky = unif < ss_prob
             if any(lucky.tolist()):
                 burst += (lucky & (speed < k.stick_slip_speed) & slipping) * k.stick_slip_burst
-            onset = (self._last_slip_us < t0 - self._onset_min_stick_us) & slipping  # stuck long enough
-            if any(onset.tolist()):
-                burst += onset * k.onset_burst
+            # an onset needs a contact that did not slide in the previous step (which set its
+            # _last_slip_us to t0), so with the same sliding contacts as then there is none
+            if slip_list != self._slip_list:
+                onset = (self._last_slip_us < t0 - self._onset_min_stick_us) & slipping  # stuck long enough
+                if any(onset.tolist()):
+                    burst += onset * k.onset_burst
             self._last_slip_us[slipping] = t1
             self._burst_live = max(burst.tolist()) > self.params.burst_floor_counts
             sigma = np.hypot(np.hypot(np.hypot(slide, pre) * g, self._pac_rest_std), burst)
         else:
             sigma = np.hypot(np.hypot(slide, pre) * g, self._pac_rest_std)
+        self._slip_list = slip_list
 
         # Pac samples falling in this step (zero-order hold of the transient within the step)
         if m:
