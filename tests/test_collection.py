@@ -137,3 +137,16 @@ def test_surveying_fingers_stay_on_the_surface(allegro_trials):
         moving_in_contact += int(np.sum(fast & (trial.labels[1:] != NO_CONTACT)))
     assert moving > 0
     assert moving_in_contact / moving >= 0.8, f"{moving_in_contact} of {moving} moving frames in contact"
+
+
+def test_fingers_the_grasp_puts_on_the_object_back_off_before_the_baseline():
+    """The Allegro can grasp starts with tips on the can: the rest frames must still touch nothing,
+    or the baseline hides the press and the labels lose the contact."""
+    protocol = CollectionProtocol(pressures_counts=(50.0,), trials_per_pressure=1, objects=("can",),
+                                  test_objects=(), survey_s=0.2, rest_s=0.1)
+    plan = trial_plans("allegro", protocol, seed=0)[0]
+    rest_frames = round(protocol.rest_s / 0.01)
+    for trial in run_trial(plan, protocol):
+        assert np.all(trial.labels[:rest_frames] == NO_CONTACT), trial.meta.finger
+        grounded_pdc = trial.counts[:, 0] - trial.baseline_counts[0]
+        assert grounded_pdc.max() > plan.pressure_counts - protocol.pressure_tolerance_counts, trial.meta.finger

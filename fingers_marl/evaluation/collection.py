@@ -93,6 +93,9 @@ class CollectionProtocol:
     #: into lift-offs. Over 30 single-finger ball and box trials of 2 s (Allegro, seeds 3..7), 8 % of
     #: the moving frames were off the surface with this solver, 19 % with plain least squares.
     survey_normal_weight: float = 10.0
+    #: assumption: before the rest frames, a finger that starts on the object backs off until it
+    #: has this clearance ("all fingers are positioned in an initial configuration", off the object)
+    start_clearance_m: float = 0.002
     lift_s: float = 0.3  # the fingers lift off at the end: frames without contact
     lift_speed_mps: float = 0.01
 
@@ -101,7 +104,7 @@ class CollectionProtocol:
             if int(getattr(self, name)) < 1:
                 raise FingersMarlError(f"{name}={getattr(self, name)!r} is not allowed; it must be >= 1")
         for name in ("rest_s", "approach_speed_mps", "pid_max_speed_mps", "settle_s", "press_timeout_s",
-                     "survey_s", "survey_radius_m", "survey_normal_weight", "lift_s"):
+                     "survey_s", "survey_radius_m", "survey_normal_weight", "start_clearance_m", "lift_s"):
             if not getattr(self, name) > 0:
                 raise FingersMarlError(f"{name}={getattr(self, name)!r} is not allowed; it must be > 0")
         if not self.pressures_counts or min(self.pressures_counts) <= 0:
@@ -208,11 +211,28 @@ def run_trial(plan: TrialPlan, protocol: CollectionProtocol) -> Iterator[Trial]:
         pdc = sensor_spec.channel_slices["pdc"].start
         frame_s = steps_per_frame * world.settings.dt_s
 
-        # 2. rest: baselines from frames that touch nothing
-        for _ in range(max(1, round(protocol.rest_s / frame_s))):
-            recorder.frame(np.zeros(len(hand.actuated_joint_indices)), steps_per_frame)
-        grounding = Grounding.fit(sensor_spec, np.asarray(recorder.frames))
         approach = np.array([grasp.approach_directions[f] for f in fingers])
+        # 2. rest: baselines from frames that touch nothing. The grasp table puts some tips on the
+        #    object (the can's), so those first back off (unrecorded): a baseline taken while pressing
+        #    hides the press from the grounded Pdc and with it the contact from the labels.
+        still_joints = np.zeros(len(hand.actuated_joint_indices))
+        recorder.frame(still_joints, steps_per_frame, keep=False)  # a first contact query
+        need = np.ceil(protocol.start_clearance_m / (protocol.lift_speed_mps * frame_s))
+        backing = np.zeros(len(fingers), dtype=bool)
+        clear = np.zeros(len(fingers))
+        for _ in range(round(protocol.press_timeout_s / frame_s)):
+            touching = world.contact_state.select(rows).in_contact
+            backing |= touching
+            clear = np.where(touching, 0.0, clear + 1.0)
+            moving = backing & (clear < need)
+            if not moving.any():
+                break
+            back = np.where(moving[:, None], -approach * protocol.lift_speed_mps, 0.0)
+            recorder.frame(_joint_velocities(world, fingers, back, approach, protocol.survey_normal_weight),
+                           steps_per_frame, keep=False)
+        for _ in range(max(1, round(protocol.rest_s / frame_s))):
+            recorder.frame(still_joints, steps_per_frame)
+        grounding = Grounding.fit(sensor_spec, np.asarray(recorder.frames))
         pid = _PressurePid(protocol, len(fingers), frame_s)
 
         press = approach.copy()  # the direction the PID presses along: the contact normal once touched
@@ -295,7 +315,8 @@ class _Recorder:
         self.positions: list[np.ndarray] = []
         self.slipped: list[np.ndarray] = []
 
-    def frame(self, joint_velocities: np.ndarray, steps: int) -> None:
+    def frame(self, joint_velocities: np.ndarray, steps: int, keep: bool = True) -> None:
+        """One sensor frame of physics; ``keep=False`` steps world and sensors but records nothing."""
         self.world.command_joint_velocities(joint_velocities)
         slipped = np.zeros(len(self.rows), dtype=bool)
         frame = None
@@ -305,9 +326,10 @@ class _Recorder:
             frame = self.sensors.step(contact, self.world.settings.dt_s)
         if frame is None:
             raise FingersMarlError("the sensor delivered no frame in one frame period")
-        self.frames.append(frame)
-        self.positions.append(self.world.tip_poses()[0][self.rows])
-        self.slipped.append(slipped)
+        if keep:
+            self.frames.append(frame)
+            self.positions.append(self.world.tip_poses()[0][self.rows])
+            self.slipped.append(slipped)
 
 
 class _PressurePid:
