@@ -325,7 +325,7 @@ class BioTacArray:
         On 5 sensors making a view costs about half of the arithmetic on it, so :meth:`step`
         slices nothing; rows that take the same operation are adjacent, so that one call does them.
         """
-        n, sl = self.n_sensors, self.spec.channel_slices
+        n, sl, slots = self.n_sensors, self.spec.channel_slices, self.spec.pac_slots
         vec = np.empty((3 * n, 3))  # rows: tangential forces, sliding velocities, locations
         squares = np.empty((3, n))  # |Ft|^2, speed^2, |location|^2: one matrix product
         rows = np.empty((8, n))  # q = (1-u)^(1/3), mu F, |Ft|, speed, F four times
@@ -352,7 +352,8 @@ class BioTacArray:
             target_force=self._lag_target[:2], hp_pac=self._hp[0], hp_tac=self._hp[1],
             frame_pdc=frame[:, self._i_pdc], frame_tdc=frame[:, self._i_tdc], frame_tac=frame[:, self._i_tac],
             frame_pac=frame[:, sl["pac"]], frame_electrodes=frame[:, sl["electrodes"]],
-            pac_kept=self._pac_hist[:self.spec.pac_slots],
+            pac_kept=self._pac_hist[:slots], frame_pac_t=frame[:, sl["pac"]].T,
+            pac_newest_t={w: self._pac_hist[w - slots:w].T for w in range(slots, len(self._pac_hist) + 1)},
             pac_tiles=[pac_tile[:m] for m in range(len(pac_tile) + 1)],  # m rows for m new samples
             vibration=vibration, slide=vibration[0], g=vibration[1],
             shift_col=lock[1][:, None], shift3=np.empty((n, 3)), centre=np.empty((n, 3)),
@@ -677,9 +678,8 @@ class BioTacArray:
             self._pdc_now = self._pdc_offset + p.pdc_per_tdc_count * v.lag_warm  # drifts with temperature
         # the frame's Pac slots: the newest pac_slots samples; keep them as history
         w = self._pac_w
-        newest = self._pac_hist[w - spec.pac_slots:w]
-        v.frame_pac[...] = newest.T
-        v.pac_kept[...] = newest
+        v.frame_pac[...] = v.pac_newest_t[w]
+        v.pac_kept[...] = v.frame_pac_t  # from the frame: a copy within _pac_hist checks for overlap
         self._pac_w = spec.pac_slots
         return self._quantise(self._frame_f, z, t1)
 
