@@ -282,8 +282,6 @@ SENSOR_REST_S = 0.1
 SENSOR_SETTLE_S = 0.1
 #: the human hand observes the time since reset clipped to this (an hour)
 MAX_OBSERVED_TIME_S = 3600.0
-#: a contact point between hand and object counts above this normal force (as in the world)
-_TOUCH_THRESHOLD_N = PhysicsSettings().contact_force_threshold_n
 
 
 # -- configuration --------------------------------------------------------------------------------
@@ -431,12 +429,6 @@ def render_rgb(client_id: int, width: int, height: int, camera: Camera,
     return np.reshape(np.asarray(rgba, dtype=np.uint8), (height, width, 4))[:, :, :3].copy()
 
 
-def _touching(client_id: int, body_a: int, body_b: int) -> bool:
-    """Whether any contact point between the two bodies carries a normal force."""
-    points = p.getContactPoints(body_a, body_b, physicsClientId=client_id)
-    return any(pt[9] > _TOUCH_THRESHOLD_N for pt in points)
-
-
 def _link_contact_forces(client_id: int, body: int, link: int) -> tuple[float, float]:
     """Total normal force and the magnitude of the total friction force on one link (N)."""
     normal = fx = fy = fz = 0.0
@@ -465,7 +457,7 @@ class _SavedScene:
     """
 
     _FIELDS = ("_setpoints_rad", "_velocity_command_rad_s", "_joint_forces", "_wrenches", "time_s",
-               "_contact")
+               "_contact", "_hand_points")
 
     def __init__(self, key: tuple, world: World, scene: Scene) -> None:
         self.key, self.world, self.scene = key, world, scene
@@ -859,7 +851,7 @@ class FingersEnv(ParallelEnv):
                                                        scene.human_finger_joint)
         # termination: displaced beyond the drop distance, or untouched by the hand too long
         displacement = math.dist(self._pose[0].tolist(), self._hold)
-        if _touching(world.client_id, scene.object_id, scene.hand.body_id):
+        if world.hand_touches(scene.object_id):
             self._untouched_steps = 0
         else:
             self._untouched_steps += 1

@@ -120,6 +120,7 @@ class World:
         self._friction: dict[tuple[int, int], float] = {}
         self._static_bodies: set[int] = set()
         self._contact = ContactState.empty(0)
+        self._hand_points: tuple = ()  # every contact point of the hand at the last physics step
         self._joint_forces: dict[tuple[int, int], float] = {}
         self._wrenches: dict[int, tuple[list[float], list[float]]] = {}
         self.time_s = 0.0
@@ -382,6 +383,12 @@ class World:
         """The per-fingertip contact state of the last physics step."""
         return self._contact
 
+    def hand_touches(self, body: int) -> bool:
+        """Whether any link of the hand pressed on ``body`` (normal force above the contact
+        threshold) at the last physics step; read from that step's contact query, no new one."""
+        threshold = self.settings.contact_force_threshold_n
+        return any(pt[2] == body and pt[9] > threshold for pt in self._hand_points)
+
     def joint_positions(self) -> np.ndarray:
         hand = self._require_hand()
         states = p.getJointStates(hand.body_id, self._actuated, physicsClientId=self._client)
@@ -488,8 +495,8 @@ class World:
         hand_id = hand.body_id
         threshold = self.settings.contact_force_threshold_n
         tip_row = self._tip_row
-        points = [pt for pt in p.getContactPoints(bodyA=hand_id, physicsClientId=c)
-                  if pt[9] > threshold and pt[3] in tip_row]
+        self._hand_points = every = p.getContactPoints(bodyA=hand_id, physicsClientId=c)
+        points = [pt for pt in every if pt[9] > threshold and pt[3] in tip_row]
         n = len(hand.fingers)
         if not points:
             return ContactState.empty(n)
