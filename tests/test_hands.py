@@ -26,6 +26,7 @@ from fingers_marl.scenes.urdf import (
     load_hand,
     urdf_text,
 )
+from fingers_marl.world import World
 
 EXPECTED_JOINTS = {"allegro": (16, 16), "wessling": (20, 15), "pa10": (7, 7)}  # (revolute, actuated)
 REACH_TOLERANCE_M = 1e-4
@@ -350,6 +351,46 @@ def test_wessling_dip_follows_pip_while_pressing_5n(client: int) -> None:
         held = held + 1 if force >= PRESS_HOLD_FRACTION * PRESS_FORCE_N else 0
         if held >= PRESS_HOLD_STEPS:
             break
+    assert held >= PRESS_HOLD_STEPS, f"normal force {force:.2f} N never held near {PRESS_FORCE_N} N"
+    assert force == pytest.approx(PRESS_FORCE_N, rel=0.3)
+    assert max(lag) < COUPLING_TOLERANCE_RAD
+
+
+def test_world_dip_follows_pip_while_pressing_5n() -> None:
+    """The same press through the world (its servos and its coupling of the DIP): the set-points
+    creep into the plate until ~5 N, then hold."""
+    finger = "middle"
+    spec = get_hand_spec("wessling")
+    with World() as world:
+        assert world.settings.dt_s == DT_S and world.settings.solver_iterations == SOLVER_ITERATIONS
+        hand = world.add_hand(spec)
+        c, body = world.client_id, hand.body_id
+        index = joint_indices(c, body)
+        columns = [hand.actuated_joint_indices.index(index[f"{finger}_{j}"]) for j in ("mcp", "pip")]
+        q = np.zeros(len(hand.actuated_joint_indices))
+        q[columns] = 0.5
+        world.set_joint_positions(q)
+        row = spec.finger_names.index(finger)
+        position, orientation = world.tip_poses()
+        rotation = np.reshape(p.getMatrixFromQuaternion(orientation[row]), (3, 3))
+        normal = -rotation[:, 2]
+        offset = spec.finger(finger).tip.capsule_radius_m + PLATE_GAP_M + PLATE_HALF_EXTENTS_M[2]
+        shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=PLATE_HALF_EXTENTS_M, physicsClientId=c)
+        plate = p.createMultiBody(0.0, shape, basePosition=(position[row] + normal * offset).tolist(),
+                                  baseOrientation=_matrix_to_quaternion(rotation), physicsClientId=c)
+        world.register_body(plate)
+        creep = np.zeros_like(q)
+        creep[columns] = CREEP_RAD_PER_STEP / DT_S
+        force, lag, held = 0.0, [], 0
+        for _ in range(MAX_PRESS_STEPS):
+            world.command_joint_velocities(creep if force < PRESS_FORCE_N else np.zeros_like(q))
+            force = float(world.step().normal_force_n[row])
+            pip, dip = (p.getJointState(body, index[f"{finger}_{j}"], physicsClientId=c)[0]
+                        for j in ("pip", "dip"))
+            lag.append(abs(pip - dip))
+            held = held + 1 if force >= PRESS_HOLD_FRACTION * PRESS_FORCE_N else 0
+            if held >= PRESS_HOLD_STEPS:
+                break
     assert held >= PRESS_HOLD_STEPS, f"normal force {force:.2f} N never held near {PRESS_FORCE_N} N"
     assert force == pytest.approx(PRESS_FORCE_N, rel=0.3)
     assert max(lag) < COUPLING_TOLERANCE_RAD
