@@ -250,6 +250,22 @@ def test_tac_and_tdc_answer_heat_flow_by_material():
     assert tdc_end[0] < tdc_end[1] < 0
 
 
+def test_tdc_warms_up_after_power_on():
+    """Tdc rises toward the warm-up it reaches after power-on (here compressed to seconds)."""
+    from dataclasses import replace
+
+    from fingers_marl.sensors.model import DEFAULT_PARAMETERS
+
+    params = replace(DEFAULT_PARAMETERS, tdc_warmup_tau_s=1.0, max_time_since_power_on_s=1e-3)
+    spec = get_sensor_spec("biotac_sp")
+    sensor = BioTacArray(spec, 2, np.random.default_rng(0), params=params)
+    frames = S.run(sensor, rest_contacts(2, 3000)).astype(float)
+    tdc = frames[..., spec.channel_slices["tdc"].start]
+    rise = tdc[-100:].mean(axis=0) - tdc[:100].mean(axis=0)
+    expected = params.tdc_warmup_counts * (np.exp(-0.05) - np.exp(-2.95))  # window centres
+    np.testing.assert_allclose(rise, expected, rtol=0.1)
+
+
 # ---------------------------------------------------------------- instances, grounding, normal
 
 

@@ -280,6 +280,7 @@ class BioTacArray:
         self._lag = np.stack([np.zeros(n), np.zeros(n), warm0])
         self._lag_target = np.empty((3, n))
         self._lag_target[2] = p.tdc_warmup_counts
+        self._lag_step = np.empty((3, n))  # scratch: the target rows must survive the update
         # high-pass rows: 0 Pac (Pac counts), 1 Tac (K); inputs = lag[:2] * _hp_in_scale
         self._hp = np.zeros((2, n))
         self._hp_prev = np.zeros((2, n))
@@ -587,9 +588,9 @@ class BioTacArray:
         # first-order lags: Pdc rise (saturating in force), interface cooling, Tdc warm-up
         lag, target = self._lag, self._lag_target
         np.multiply(np.expm1(v.ff_exp), self._target_scale, v.target_force)
-        target -= lag
-        target *= lag_gain
-        lag += target
+        step = np.subtract(target, lag, out=self._lag_step)
+        step *= lag_gain
+        lag += step
         # high-passes: Pac (10 Hz, of the pressure in Pac counts) and Tac (of the cooling)
         x = v.lag_hp_in * k.hp_in_scale
         hp = self._hp
