@@ -7,7 +7,7 @@ import itertools
 import json
 import math
 import xml.etree.ElementTree as ET
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 
 import numpy as np
 import pybullet as p
@@ -335,25 +335,19 @@ def test_wessling_dip_follows_pip_while_pressing_5n(client: int) -> None:
     shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=PLATE_HALF_EXTENTS_M, physicsClientId=client)
     plate = p.createMultiBody(0.0, shape, basePosition=(tip + normal * offset).tolist(),
                               baseOrientation=_matrix_to_quaternion(rotation), physicsClientId=client)
-    force, lag, held = 0.0, [], 0
-    for _ in range(MAX_PRESS_STEPS):
+
+    def step(force: float) -> float:
         if force < PRESS_FORCE_N:  # creep the set-points into the plate until the force is reached
-            targets = {name: angle + CREEP_RAD_PER_STEP for name, angle in targets.items()}
+            for name in targets:
+                targets[name] += CREEP_RAD_PER_STEP
         for name, target in targets.items():
             p.setJointMotorControl2(body, index[f"{finger}_{name}"], p.POSITION_CONTROL,
                                     targetPosition=target, force=torque[name], physicsClientId=client)
         p.stepSimulation(physicsClientId=client)
         contacts = p.getContactPoints(body, plate, links[f"{finger}_tip"], -1, physicsClientId=client)
-        force = sum(c[9] for c in contacts)
-        pip, dip = (p.getJointState(body, index[f"{finger}_{j}"], physicsClientId=client)[0]
-                    for j in ("pip", "dip"))
-        lag.append(abs(pip - dip))
-        held = held + 1 if force >= PRESS_HOLD_FRACTION * PRESS_FORCE_N else 0
-        if held >= PRESS_HOLD_STEPS:
-            break
-    assert held >= PRESS_HOLD_STEPS, f"normal force {force:.2f} N never held near {PRESS_FORCE_N} N"
-    assert force == pytest.approx(PRESS_FORCE_N, rel=0.3)
-    assert max(lag) < COUPLING_TOLERANCE_RAD
+        return sum(c[9] for c in contacts)
+
+    _press_and_hold(step, client, body, index, finger)
 
 
 def test_world_dip_follows_pip_while_pressing_5n() -> None:
@@ -381,16 +375,27 @@ def test_world_dip_follows_pip_while_pressing_5n() -> None:
         world.register_body(plate)
         creep = np.zeros_like(q)
         creep[columns] = CREEP_RAD_PER_STEP / DT_S
-        force, lag, held = 0.0, [], 0
-        for _ in range(MAX_PRESS_STEPS):
+
+        def step(force: float) -> float:
             world.command_joint_velocities(creep if force < PRESS_FORCE_N else np.zeros_like(q))
-            force = float(world.step().normal_force_n[row])
-            pip, dip = (p.getJointState(body, index[f"{finger}_{j}"], physicsClientId=c)[0]
-                        for j in ("pip", "dip"))
-            lag.append(abs(pip - dip))
-            held = held + 1 if force >= PRESS_HOLD_FRACTION * PRESS_FORCE_N else 0
-            if held >= PRESS_HOLD_STEPS:
-                break
+            return float(world.step().normal_force_n[row])
+
+        _press_and_hold(step, c, body, index, finger)
+
+
+def _press_and_hold(step: Callable[[float], float], client: int, body: int, index: dict[str, int],
+                    finger: str) -> None:
+    """Step (``step(force) -> force``) until the tip force has held near PRESS_FORCE_N; the DIP must
+    follow the PIP throughout."""
+    force, lag, held = 0.0, [], 0
+    for _ in range(MAX_PRESS_STEPS):
+        force = step(force)
+        pip, dip = (p.getJointState(body, index[f"{finger}_{j}"], physicsClientId=client)[0]
+                    for j in ("pip", "dip"))
+        lag.append(abs(pip - dip))
+        held = held + 1 if force >= PRESS_HOLD_FRACTION * PRESS_FORCE_N else 0
+        if held >= PRESS_HOLD_STEPS:
+            break
     assert held >= PRESS_HOLD_STEPS, f"normal force {force:.2f} N never held near {PRESS_FORCE_N} N"
     assert force == pytest.approx(PRESS_FORCE_N, rel=0.3)
     assert max(lag) < COUPLING_TOLERANCE_RAD
