@@ -409,6 +409,13 @@ class World:
                                  physicsClientId=self._client)
         return np.array([s[4] for s in states]), np.array([s[5] for s in states])
 
+    def tip_frames(self) -> tuple[np.ndarray, np.ndarray]:
+        """World positions (n, 3) m and rotation matrices (n, 3, 3) of every fingertip (sensor)
+        frame: column 0 is the finger's long axis, -column 2 the outward pad normal."""
+        positions, orientations = self.tip_poses()
+        rotations = np.array([np.reshape(p.getMatrixFromQuaternion(q), (3, 3)) for q in orientations])
+        return positions, rotations
+
     def tip_jacobian(self, finger: str) -> tuple[np.ndarray, np.ndarray]:
         """Linear and angular Jacobians (3, finger's actuated joints each) of ``finger``'s tip frame,
         world frame, from the joints' world axes: column i is a_i x (tip - p_i) and a_i. A coupled

@@ -360,15 +360,12 @@ class _PressurePid:
 
 def _press_directions(world: World, rows: list[int], previous: np.ndarray) -> np.ndarray:
     """Each finger's contact normal (world frame, into the object); ``previous`` where it touches nothing."""
-    import pybullet as p
-
     contact = world.contact_state.select(rows)
-    _, orientations = world.tip_poses()
+    _, rotations = world.tip_frames()
     directions = previous.copy()
     for i, row in enumerate(rows):
         if contact.in_contact[i]:
-            rotation = np.reshape(p.getMatrixFromQuaternion(orientations[row]), (3, 3))
-            directions[i] = rotation @ contact.normal_tip[i]
+            directions[i] = rotations[row] @ contact.normal_tip[i]
     return directions / np.linalg.norm(directions, axis=1, keepdims=True)
 
 
@@ -390,25 +387,25 @@ def _joint_velocities(world: World, fingers: tuple[str, ...], tip_velocities_mps
     can move: a joint whose set-point sits on a limit and would be driven past it is left out and
     the rest solved again. Where a tangential command cannot be followed (the grasp tables put
     some joints on their limits) the finger then falls short along the surface instead of lifting
-    off it.
+    off it. (The grasp closing in ``scenes.tasks`` leaves joints on a limit out the same way, with a
+    plain pseudo-inverse and no normal weight.)
     """
     hand = world.hand
     setpoints = world.joint_setpoints()
     damping = world.settings.tip_velocity_damping_m ** 2
     qdot = np.zeros(len(hand.actuated_joint_indices))
     for finger, velocity, normal in zip(fingers, tip_velocities_mps, normals, strict=True):
-        joints = hand.spec.finger(finger).actuated_joints
-        lower = np.array([j.lower_rad for j in joints])
-        upper = np.array([j.upper_rad for j in joints])
+        limits = hand.fingers[hand.spec.finger_names.index(finger)]
         q = setpoints[hand.finger_slice(finger)]
         linear, _ = world.tip_jacobian(finger)
         weight = np.eye(3) + (normal_weight**2 - 1.0) * np.outer(normal, normal)
-        free = np.ones(len(joints), dtype=bool)
+        free = np.ones(len(q), dtype=bool)
         while True:
             jac = linear * free
-            solution = np.linalg.solve(jac.T @ weight @ jac + damping * np.eye(len(joints)),
+            solution = np.linalg.solve(jac.T @ weight @ jac + damping * np.eye(len(q)),
                                        jac.T @ weight @ velocity)
-            blocked = free & (((q <= lower) & (solution < 0)) | ((q >= upper) & (solution > 0)))
+            blocked = free & (((q <= limits.lower_rad) & (solution < 0))
+                              | ((q >= limits.upper_rad) & (solution > 0)))
             if not blocked.any():
                 break
             free &= ~blocked

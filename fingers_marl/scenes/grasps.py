@@ -184,10 +184,10 @@ class _Problem:
 
     def pads(self) -> tuple[np.ndarray, np.ndarray]:
         """Pad contact points (n, 3) and outward pad normals (n, 3) of the gripping fingers."""
-        positions, orientations = self.world.tip_poses()
+        positions, rotations = self.world.tip_frames()
         points, normals = [], []
         for k, row in enumerate(self.rows):
-            rotation = np.reshape(p.getMatrixFromQuaternion(orientations[row]), (3, 3))
+            rotation = rotations[row]
             normal = rotation @ (0.0, 0.0, -1.0)
             points.append(positions[row] + rotation[:, 0] * self.pad_offset[k] + normal * self.radius[k])
             normals.append(normal)

@@ -107,8 +107,8 @@ def build_scene(
 # -- pin and joint hold -------------------------------------------------------------------------
 def _pad_frame(world: World, row: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """World position, pad normal (outward) and long axis of fingertip ``row``."""
-    positions, orientations = world.tip_poses()
-    rotation = np.reshape(p.getMatrixFromQuaternion(orientations[row]), (3, 3))
+    positions, rotations = world.tip_frames()
+    rotation = rotations[row]
     return positions[row], rotation @ np.array([0.0, 0.0, -1.0]), rotation @ np.array([1.0, 0.0, 0.0])
 
 
