@@ -216,11 +216,11 @@ def label_persistence(
     trials = list(trials)
     out: dict[str, dict[int, float]] = {"macro_f1": {}, "slip_f1": {}}
     for tau in tau_f_frames:
-        now = [t.labels[: t.labels.shape[0] - tau] for t in trials if t.labels.shape[0] > tau]
-        later = [t.labels[tau:] for t in trials if t.labels.shape[0] > tau]
-        if not now:
+        pairs = [shift_for_horizon(t.labels, t.labels, tau) for t in trials]  # (label at t, at t + tau)
+        now = np.concatenate([a for a, _ in pairs]).astype(np.int64)
+        if not now.size:
             continue
-        s = score(np.concatenate(later).astype(np.int64), np.concatenate(now).astype(np.int64))
+        s = score(np.concatenate([b for _, b in pairs]).astype(np.int64), now)
         out["macro_f1"][int(tau)] = s.macro_f1
         out["slip_f1"][int(tau)] = s.f1[SLIP]
     return out
