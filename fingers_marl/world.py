@@ -327,7 +327,6 @@ class World:
             raise FingersMarlError(f"{argument}={values.tolist()} contains NaN or infinity")
         return values
 
-
     def _reset_coupled_followers(self) -> None:
         hand = self._require_hand()
         c = self._client
@@ -348,7 +347,6 @@ class World:
             forces=self._torque_list, positionGains=self._position_gains,
             velocityGains=self._velocity_gains, physicsClientId=self._client,
         )
-
 
     # -- stepping -----------------------------------------------------------------------------
     def step(self, n_steps: int = 1) -> ContactState:
