@@ -75,6 +75,13 @@ class CollectionProtocol:
     #: mm/s) made a third of the sliding frames "contact" by label while they slid
     survey_speed_mps: tuple[float, float] = (0.008, 0.020)
     pause_probability: float = 0.3  # assumption: a segment stands still (contact, no slip)
+    #: assumption: a segment's direction is one the finger can follow, its tip moving at least this
+    #: fraction of the commanded speed along it (redrawn up to survey_direction_tries times). Drawn
+    #: anywhere in the tangent plane, a third of the thumb's sliding frames on the ball crept below
+    #: the label's 5 mm/s: near-singular directions, where the joints turn the tip about its sensor
+    #: frame, so the contact slid while the fingertip (the label's position) barely moved
+    survey_min_reach: float = 0.8
+    survey_direction_tries: int = 8
     #: assumption: the survey tracks a tip path (position feedback, 1/s) instead of commanding a bare
     #: velocity: the joint servo alone lets the tip stick and creep at 1..3 mm/s against friction,
     #: below the label threshold while truly sliding; the feedback holds a pause still as well
@@ -100,11 +107,12 @@ class CollectionProtocol:
     lift_speed_mps: float = 0.01
 
     def __post_init__(self) -> None:
-        for name in ("trials_per_pressure", "n_fingers"):
+        for name in ("trials_per_pressure", "n_fingers", "survey_direction_tries"):
             if int(getattr(self, name)) < 1:
                 raise FingersMarlError(f"{name}={getattr(self, name)!r} is not allowed; it must be >= 1")
         for name in ("rest_s", "approach_speed_mps", "pid_max_speed_mps", "settle_s", "press_timeout_s",
-                     "survey_s", "survey_radius_m", "survey_normal_weight", "start_clearance_m", "lift_s"):
+                     "survey_s", "survey_radius_m", "survey_normal_weight", "survey_min_reach", "start_clearance_m",
+                     "lift_s"):
             if not getattr(self, name) > 0:
                 raise FingersMarlError(f"{name}={getattr(self, name)!r} is not allowed; it must be > 0")
         if not self.pressures_counts or min(self.pressures_counts) <= 0:
@@ -242,6 +250,9 @@ def run_trial(plan: TrialPlan, protocol: CollectionProtocol) -> Iterator[Trial]:
             while in it (pressing along the approach instead slid the tips over the curved can; a
             finger that loses the surface flexes back to it as at the start)."""
             press[:] = _press_directions(world, rows, press)
+            # the surface motion lies in the tangent plane of the contact as it is now: a segment's
+            # direction, drawn where it began, tilts into or off a curved surface as the tip moves
+            tangential_mps = tangential_mps - np.sum(tangential_mps * press, axis=1, keepdims=True) * press
             grounded = grounding.apply(recorder.frames[-1])[:, pdc]
             in_contact = grounded > LabelConfig().contact_threshold_counts
             normal_speed = np.where(in_contact, pid.update(plan.pressure_counts - grounded, in_contact),
@@ -272,7 +283,7 @@ def run_trial(plan: TrialPlan, protocol: CollectionProtocol) -> Iterator[Trial]:
                 offset -= (offset @ press[i]) * press[i]
                 outside = np.linalg.norm(offset) >= protocol.survey_radius_m
                 if remaining[i] <= 0 or (outside and velocity[i] @ offset > 0):
-                    velocity[i] = _random_tangent_velocity(rng, press[i], protocol)
+                    velocity[i] = _segment_velocity(rng, world, fingers[i], press[i], protocol)
                     if outside and velocity[i] @ offset > 0:  # mirrored to head back inside
                         velocity[i] -= 2.0 * (velocity[i] @ offset) / (offset @ offset) * offset
                     remaining[i] = rng.uniform(*protocol.segment_s)
@@ -369,48 +380,72 @@ def _press_directions(world: World, rows: list[int], previous: np.ndarray) -> np
     return directions / np.linalg.norm(directions, axis=1, keepdims=True)
 
 
-def _random_tangent_velocity(rng: np.random.Generator, approach: np.ndarray,
-                             protocol: CollectionProtocol) -> np.ndarray:
+def _segment_velocity(rng: np.random.Generator, world: World, finger: str, normal: np.ndarray,
+                      protocol: CollectionProtocol) -> np.ndarray:
+    """A survey segment's tip velocity: a pause, or a random direction in the tangent plane of
+    ``normal`` at a random speed, among the directions the finger can follow.
+
+    A direction is redrawn (up to ``survey_direction_tries``) while the joints, solved as they will
+    be, move the tip less than ``survey_min_reach`` of it along it; the best draw is kept if none
+    does.
+    """
     if rng.random() < protocol.pause_probability:
         return np.zeros(3)
-    direction = rng.standard_normal(3)
-    direction -= (direction @ approach) * approach
-    direction /= np.linalg.norm(direction)
-    return direction * rng.uniform(*protocol.survey_speed_mps)
+    speed = rng.uniform(*protocol.survey_speed_mps)
+    best, best_reach = np.zeros(3), -np.inf
+    for _ in range(protocol.survey_direction_tries):
+        direction = rng.standard_normal(3)
+        direction -= (direction @ normal) * normal
+        direction /= np.linalg.norm(direction)
+        solution, linear = _finger_joint_velocities(world, finger, direction, normal,
+                                                    protocol.survey_normal_weight)
+        reach = float(direction @ linear @ solution)
+        if reach > best_reach:
+            best, best_reach = direction, reach
+        if reach >= protocol.survey_min_reach:
+            break
+    return best * speed
 
 
 def _joint_velocities(world: World, fingers: tuple[str, ...], tip_velocities_mps: np.ndarray,
                       normals: np.ndarray, normal_weight: float) -> np.ndarray:
-    """Joint velocities that move each tip as asked, the motion along its normal first.
+    """Joint velocities of the whole hand that move each finger's tip as asked
+    (:func:`_finger_joint_velocities` per finger, the other joints still)."""
+    hand = world.hand
+    qdot = np.zeros(len(hand.actuated_joint_indices))
+    for finger, velocity, normal in zip(fingers, tip_velocities_mps, normals, strict=True):
+        qdot[hand.finger_slice(finger)], _ = _finger_joint_velocities(world, finger, velocity, normal,
+                                                                      normal_weight)
+    return qdot
 
-    Damped least squares weighted ``normal_weight`` along each finger's normal, over the joints that
-    can move: a joint whose set-point sits on a limit and would be driven past it is left out and
-    the rest solved again. Where a tangential command cannot be followed (the grasp tables put
-    some joints on their limits) the finger then falls short along the surface instead of lifting
-    off it. (The grasp closing in ``scenes.tasks`` leaves joints on a limit out the same way, with a
+
+def _finger_joint_velocities(world: World, finger: str, velocity_mps: np.ndarray, normal: np.ndarray,
+                             normal_weight: float) -> tuple[np.ndarray, np.ndarray]:
+    """``finger``'s joint velocities that move its tip as asked, the motion along its normal first,
+    and the tip's linear Jacobian they were solved with.
+
+    Damped least squares weighted ``normal_weight`` along the normal, over the joints that can
+    move: a joint whose set-point sits on a limit and would be driven past it is left out and the
+    rest solved again. Where a tangential command cannot be followed (the grasp tables put some
+    joints on their limits) the finger then falls short along the surface instead of lifting off
+    it. (The grasp closing in ``scenes.tasks`` leaves joints on a limit out the same way, with a
     plain pseudo-inverse and no normal weight.)
     """
     hand = world.hand
-    setpoints = world.joint_setpoints()
+    limits = hand.fingers[hand.spec.finger_names.index(finger)]
+    q = world.joint_setpoints()[hand.finger_slice(finger)]
     damping = world.settings.tip_velocity_damping_m ** 2
-    qdot = np.zeros(len(hand.actuated_joint_indices))
-    for finger, velocity, normal in zip(fingers, tip_velocities_mps, normals, strict=True):
-        limits = hand.fingers[hand.spec.finger_names.index(finger)]
-        q = setpoints[hand.finger_slice(finger)]
-        linear, _ = world.tip_jacobian(finger)
-        weight = np.eye(3) + (normal_weight**2 - 1.0) * np.outer(normal, normal)
-        free = np.ones(len(q), dtype=bool)
-        while True:
-            jac = linear * free
-            solution = np.linalg.solve(jac.T @ weight @ jac + damping * np.eye(len(q)),
-                                       jac.T @ weight @ velocity)
-            blocked = free & (((q <= limits.lower_rad) & (solution < 0))
-                              | ((q >= limits.upper_rad) & (solution > 0)))
-            if not blocked.any():
-                break
-            free &= ~blocked
-        qdot[hand.finger_slice(finger)] = solution
-    return qdot
+    linear, _ = world.tip_jacobian(finger)
+    weight = np.eye(3) + (normal_weight**2 - 1.0) * np.outer(normal, normal)
+    free = np.ones(len(q), dtype=bool)
+    while True:
+        jac = linear * free
+        solution = np.linalg.solve(jac.T @ weight @ jac + damping * np.eye(len(q)), jac.T @ weight @ velocity_mps)
+        blocked = free & (((q <= limits.lower_rad) & (solution < 0))
+                          | ((q >= limits.upper_rad) & (solution > 0)))
+        if not blocked.any():
+            return solution, linear
+        free &= ~blocked
 
 
 def _add_support_plates(world: World, object_spec, centre_m: np.ndarray, orientation_xyzw) -> None:
