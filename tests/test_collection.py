@@ -150,3 +150,14 @@ def test_fingers_the_grasp_puts_on_the_object_back_off_before_the_baseline():
         assert np.all(trial.labels[:rest_frames] == NO_CONTACT), trial.meta.finger
         grounded_pdc = trial.counts[:, 0] - trial.baseline_counts[0]
         assert grounded_pdc.max() > plan.pressure_counts - protocol.pressure_tolerance_counts, trial.meta.finger
+
+
+def test_survey_slides_are_slips_by_label(allegro_trials):
+    """A finger the survey slides moves its fingertip past the label's threshold: segment
+    directions are ones the finger can follow (drawn anywhere in the tangent plane, 15 % of this
+    trial's truly sliding frames crept below the threshold and were labelled contact)."""
+    _, trials = allegro_trials
+    sliding = np.concatenate([t.true_slip == 1 for t in trials])
+    labels = np.concatenate([t.labels for t in trials])
+    assert sliding.sum() > 100
+    assert np.mean(labels[sliding] == SLIP) >= 0.9
