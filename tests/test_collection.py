@@ -149,7 +149,8 @@ def test_fingers_the_grasp_puts_on_the_object_back_off_before_the_baseline():
     for trial in run_trial(plan, protocol):
         assert np.all(trial.labels[:rest_frames] == NO_CONTACT), trial.meta.finger
         grounded_pdc = trial.counts[:, 0] - trial.baseline_counts[0]
-        assert grounded_pdc.max() > plan.pressure_counts - protocol.pressure_tolerance_counts, trial.meta.finger
+        reached = plan.pressure_counts - protocol.pressure_tolerance_counts
+        assert grounded_pdc.max() > reached, trial.meta.finger
 
 
 def test_survey_slides_are_slips_by_label(allegro_trials):

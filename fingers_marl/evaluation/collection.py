@@ -111,8 +111,8 @@ class CollectionProtocol:
             if int(getattr(self, name)) < 1:
                 raise FingersMarlError(f"{name}={getattr(self, name)!r} is not allowed; it must be >= 1")
         for name in ("rest_s", "approach_speed_mps", "pid_max_speed_mps", "settle_s", "press_timeout_s",
-                     "survey_s", "survey_radius_m", "survey_normal_weight", "survey_min_reach", "start_clearance_m",
-                     "lift_s"):
+                     "survey_s", "survey_radius_m", "survey_normal_weight", "survey_min_reach",
+                     "start_clearance_m", "lift_s"):
             if not getattr(self, name) > 0:
                 raise FingersMarlError(f"{name}={getattr(self, name)!r} is not allowed; it must be > 0")
         if not self.pressures_counts or min(self.pressures_counts) <= 0:
@@ -440,7 +440,8 @@ def _finger_joint_velocities(world: World, finger: str, velocity_mps: np.ndarray
     free = np.ones(len(q), dtype=bool)
     while True:
         jac = linear * free
-        solution = np.linalg.solve(jac.T @ weight @ jac + damping * np.eye(len(q)), jac.T @ weight @ velocity_mps)
+        solution = np.linalg.solve(jac.T @ weight @ jac + damping * np.eye(len(q)),
+                                   jac.T @ weight @ velocity_mps)
         blocked = free & (((q <= limits.lower_rad) & (solution < 0))
                           | ((q >= limits.upper_rad) & (solution > 0)))
         if not blocked.any():
