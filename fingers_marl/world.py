@@ -30,6 +30,8 @@ from fingers_marl.scenes.spec import HandSpec
 
 #: outward normal of the pad in the tip frame, reported for tips that touch nothing
 _PAD_NORMAL_TIP = (0.0, 0.0, -1.0)
+#: a contact-state row of a tip that touches nothing: [N, friction, location, normal, sliding, mu]
+_NO_CONTACT_ROW = (0.0,) * 7 + _PAD_NORMAL_TIP + (0.0,) * 4
 
 
 @dataclass(frozen=True)
@@ -316,14 +318,15 @@ class World:
     def command_joint_velocities(self, velocities_rad_s: np.ndarray) -> None:
         """Hold these actuated-joint velocities (clipped to each joint's limit) until the next command."""
         qdot = self._check_joint_vector("velocities_rad_s", velocities_rad_s)
-        self._velocity_command_rad_s = np.clip(qdot, -self._speed_limits, self._speed_limits)
+        # a maximum/minimum pair: np.clip costs several times more on a few values (per env step)
+        self._velocity_command_rad_s = np.minimum(np.maximum(qdot, -self._speed_limits), self._speed_limits)
 
     def _check_joint_vector(self, argument: str, values: np.ndarray) -> np.ndarray:
         values = np.asarray(values, dtype=float)
         n = len(self._require_hand().actuated_joint_indices)
         if values.shape != (n,):
             raise FingersMarlError(f"{argument} has shape {values.shape}; this hand needs ({n},)")
-        if not np.all(np.isfinite(values)):
+        if not np.isfinite(values).all():
             raise FingersMarlError(f"{argument}={values.tolist()} contains NaN or infinity")
         return values
 
@@ -352,7 +355,7 @@ class World:
     def step(self, n_steps: int = 1) -> ContactState:
         """Advance ``n_steps`` physics steps of dt; returns the contact state after the last one."""
         c = self._client
-        moving = self.hand is not None and bool(np.any(self._velocity_command_rad_s))
+        moving = self.hand is not None and bool(self._velocity_command_rad_s.any())
         for _ in range(n_steps):
             if moving:
                 self._advance_setpoints()
@@ -510,18 +513,18 @@ class World:
                                                  computeForwardKinematics=1, physicsClientId=c), strict=True))
         motion = {}
         friction_of = self._friction
-        # Per touched tip, world frame: [N, friction xyz, N*location xyz, N*normal xyz, N*sliding xyz, N*mu]
-        sums = {link: [0.0] * 14 for link in links}
-        for pt in points:
-            other, link, force = pt[2], pt[3], pt[9]
+        # Per touched tip, world frame: [N, friction xyz, N*location xyz, N*normal xyz, N*sliding xyz, N*mu],
+        # summed point by point in the order PyBullet reports them (a new list per point: cheaper than
+        # adding into a list element by element)
+        sums = dict.fromkeys(links, (0.0,) * 14)
+        for _, _, other, link, other_link, (px, py, pz), _, (bx, by, bz), _, force, f1, d1, f2, d2 in points:
             if other not in motion:
                 motion[other] = self._body_motion(other)
             ox, oy, oz, ovx, ovy, ovz, owx, owy, owz = motion[other]
             state = states[link]
             (tx, ty, tz), (tvx, tvy, tvz), (twx, twy, twz) = state[0], state[6], state[7]
-            px, py, pz = pt[5]
             # normalOnB points from the other body into the tip: the tip's outward normal is its negative.
-            nx, ny, nz = -pt[7][0], -pt[7][1], -pt[7][2]
+            nx, ny, nz = -bx, -by, -bz
             # Surface velocities at the contact point: v + w x r, tip minus touched body.
             rx, ry, rz = px - tx, py - ty, pz - tz
             sx, sy, sz = px - ox, py - oy, pz - oz
@@ -531,34 +534,35 @@ class World:
             vn = vx * nx + vy * ny + vz * nz
             # Friction acts on the body with the lower unique id as reported; flip it onto the tip.
             sign = 1.0 if hand_id < other else -1.0
-            f1, d1, f2, d2 = sign * pt[10], pt[11], sign * pt[12], pt[13]
-            mu = friction_of[(hand_id, link)] * friction_of.get((other, pt[4]), 0.0)
-            for k, value in enumerate((
-                    force, f1 * d1[0] + f2 * d2[0], f1 * d1[1] + f2 * d2[1], f1 * d1[2] + f2 * d2[2],
-                    force * px, force * py, force * pz, force * nx, force * ny, force * nz,
-                    force * (vx - vn * nx), force * (vy - vn * ny), force * (vz - vn * nz), force * mu)):
-                sums[link][k] += value
+            f1, f2 = sign * f1, sign * f2
+            mu = friction_of[(hand_id, link)] * friction_of.get((other, other_link), 0.0)
+            terms = (force, f1 * d1[0] + f2 * d2[0], f1 * d1[1] + f2 * d2[1], f1 * d1[2] + f2 * d2[2],
+                     force * px, force * py, force * pz, force * nx, force * ny, force * nz,
+                     force * (vx - vn * nx), force * (vy - vn * ny), force * (vz - vn * nz), force * mu)
+            sums[link] = [a + b for a, b in zip(sums[link], terms, strict=True)]
         # Into each tip's sensor frame (v_tip = R^T v_world), one row per tip:
-        # [N, friction xyz, location xyz, normal xyz, sliding xyz, mu, slip speed]
-        table = [[0.0] * 7 + list(_PAD_NORMAL_TIP) + [0.0] * 5 for _ in range(n)]
-        for link in links:
-            s = sums[link]
+        # [N, friction xyz, location xyz, normal xyz, sliding xyz, mu]
+        table = [_NO_CONTACT_ROW] * n
+        in_contact = [False] * n
+        slip = [False] * n
+        for link, s in sums.items():
             total = s[0]
             state = states[link]
-            r = p.getMatrixFromQuaternion(state[5], physicsClientId=c)
+            r = p.getMatrixFromQuaternion(state[5])
             ox, oy, oz = state[4]
-            vectors = ((s[1], s[2], s[3]), (s[4] / total - ox, s[5] / total - oy, s[6] / total - oz),
-                       (s[7], s[8], s[9]), (s[10] / total, s[11] / total, s[12] / total))
             row = [total]
-            for x, y, z in vectors:
+            for x, y, z in ((s[1], s[2], s[3]), (s[4] / total - ox, s[5] / total - oy, s[6] / total - oz),
+                            (s[7], s[8], s[9]), (s[10] / total, s[11] / total, s[12] / total)):
                 row += (r[0] * x + r[3] * y + r[6] * z, r[1] * x + r[4] * y + r[7] * z,
                         r[2] * x + r[5] * y + r[8] * z)
             length = math.sqrt(row[7] ** 2 + row[8] ** 2 + row[9] ** 2) or 1.0
             row[7:10] = (row[7] / length, row[8] / length, row[9] / length)
-            row += (s[13] / total, math.sqrt(row[10] ** 2 + row[11] ** 2 + row[12] ** 2))
-            table[tip_row[link]] = row
+            row.append(s[13] / total)
+            i = tip_row[link]
+            table[i] = row
+            in_contact[i] = True  # total > threshold > 0
+            slip[i] = math.sqrt(row[10] ** 2 + row[11] ** 2 + row[12] ** 2) > SLIP_SPEED_THRESHOLD_MPS
         values = np.array(table)
-        in_contact = values[:, 0] > 0
         return ContactState(
             normal_force_n=values[:, 0],
             tangential_force_tip_n=values[:, 1:4],
@@ -566,8 +570,8 @@ class World:
             normal_tip=values[:, 7:10],
             sliding_velocity_tip_mps=values[:, 10:13],
             friction_coefficient=values[:, 13],
-            in_contact=in_contact,
-            slip=in_contact & (values[:, 14] > SLIP_SPEED_THRESHOLD_MPS),
+            in_contact=np.array(in_contact),
+            slip=np.array(slip),
         )
 
     def _body_motion(self, body: int) -> tuple[float, ...]:
