@@ -442,10 +442,8 @@ def _link_contact_forces(client_id: int, body: int, link: int) -> tuple[float, f
 
 
 def _joint_states(world: World) -> tuple[np.ndarray, np.ndarray]:
-    """Positions and velocities of the hand's actuated joints in one query."""
-    hand = world.hand
-    states = p.getJointStates(hand.body_id, hand.actuated_joint_indices, physicsClientId=world.client_id)
-    return np.array([s[0] for s in states]), np.array([s[1] for s in states])
+    """Positions and velocities of the hand's actuated joints (the observation's joint part)."""
+    return world.joint_state()
 
 
 class _SavedScene:
@@ -457,7 +455,7 @@ class _SavedScene:
     """
 
     _FIELDS = ("_setpoints_rad", "_velocity_command_rad_s", "_joint_forces", "_wrenches", "time_s",
-               "_contact", "_hand_points")
+               "_contact", "_hand_points", "_joint_reads")
 
     def __init__(self, key: tuple, world: World, scene: Scene) -> None:
         self.key, self.world, self.scene = key, world, scene
@@ -760,6 +758,8 @@ class FingersEnv(ParallelEnv):
         self._rows = None if every_tip else rows  # the sensors get the active fingers' rows only
         joints = np.arange(len(scene.hand.actuated_joint_indices))
         self._joint_index = np.stack([joints[scene.hand.finger_slice(f)] for f in self.fingers])
+        # where each finger's observed joint positions, then velocities, sit in [q, qd] of the hand
+        self._obs_joints = np.concatenate((self._joint_index, self._joint_index + len(joints)), axis=1)
         self._qdot = np.zeros(len(scene.hand.actuated_joint_indices))
         if not cfg.randomize_sensor_baselines:
             sensor_rng = np.random.default_rng(np.random.SeedSequence(0))
@@ -950,8 +950,9 @@ class FingersEnv(ParallelEnv):
             np.subtract(self._frame, self._baseline, out=obs[:, :L])
         else:
             obs[:, :L] = self._frame
-        joints = np.concatenate((q[self._joint_index], qd[self._joint_index]), axis=1)
-        obs[:, L:] = np.minimum(np.maximum(joints, self._obs_low), self._obs_high)
+        joints = np.concatenate((q, qd))[self._obs_joints]
+        np.maximum(joints, self._obs_low, out=joints)
+        np.minimum(joints, self._obs_high, out=obs[:, L:])
         self._obs = obs
         out = {agent: obs[i] for i, agent in enumerate(self.finger_agents)}
         for agent in self.human_agents:

@@ -123,6 +123,7 @@ class World:
         self._static_bodies: set[int] = set()
         self._contact = ContactState.empty(0)
         self._hand_points: tuple = ()  # every contact point of the hand at the last physics step
+        self._joint_reads: tuple | None = None  # see _read_joints
         self._joint_forces: dict[tuple[int, int], float] = {}
         self._wrenches: dict[int, tuple[list[float], list[float]]] = {}
         self.time_s = 0.0
@@ -311,6 +312,7 @@ class World:
         for index, value in zip(hand.actuated_joint_indices, q, strict=True):
             p.resetJointState(hand.body_id, index, float(value), physicsClientId=c)
         self._reset_coupled_followers()
+        self._joint_reads = None
         self._setpoints_rad = q.copy()
         self._velocity_command_rad_s[:] = 0.0
         self._send_setpoints()
@@ -362,6 +364,7 @@ class World:
             if self._joint_forces or self._wrenches:
                 self._apply_held_forces()
             p.stepSimulation(physicsClientId=c)
+            self._joint_reads = None
             self.time_s += self.settings.dt_s
             if self.hand is not None:
                 self._contact = self._measure_contacts()
@@ -369,7 +372,7 @@ class World:
 
     def _advance_setpoints(self) -> None:
         # The per-step path: minimum/maximum pairs (np.clip costs several times more on a few values).
-        q = self.joint_positions()
+        q = np.array([s[0] for s in self._read_joints()])
         lead = self.settings.max_setpoint_lead_rad
         target = self._setpoints_rad + self._velocity_command_rad_s * self.settings.dt_s
         np.minimum(target, q + lead, out=target)
@@ -389,6 +392,24 @@ class World:
         threshold) at the last physics step; read from that step's contact query, no new one."""
         threshold = self.settings.contact_force_threshold_n
         return any(pt[2] == body and pt[9] > threshold for pt in self._hand_points)
+
+    def _read_joints(self) -> tuple:
+        """PyBullet's joint states of the actuated joints, queried once per simulator state: a
+        physics step or a teleport through the world forgets them. So the env's observation after a
+        step and the set-point update before the next step share one query. The env's saved scenes
+        restore them with the simulator state; code that moves joints by PyBullet calls of its own
+        (the grasp planner) reads them fresh through :meth:`joint_positions`."""
+        if self._joint_reads is None:
+            self._joint_reads = p.getJointStates(self.hand.body_id, self._actuated,
+                                                 physicsClientId=self._client)
+        return self._joint_reads
+
+    def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Positions (rad) and velocities (rad/s) of the actuated joints, from the query the next
+        step's set-point update uses too (see :meth:`_read_joints`)."""
+        self._require_hand()
+        reads = self._read_joints()
+        return np.array([s[0] for s in reads]), np.array([s[1] for s in reads])
 
     def joint_positions(self) -> np.ndarray:
         hand = self._require_hand()

@@ -141,6 +141,26 @@ def test_same_commands_give_bitwise_identical_contact_states():
     np.testing.assert_array_equal(runs[0], runs[1])
 
 
+def test_the_shared_joint_state_follows_steps_and_teleports():
+    """joint_state() shares its query with the next step's set-point update, but never serves a
+    state the simulator has left (a step or a teleport through the world)."""
+    world, scene = pin_world()
+    back_off(world, scene, 1e-3)
+
+    def fresh() -> tuple[bytes, bytes]:
+        return world.joint_positions().tobytes(), world.joint_velocities().tobytes()
+
+    for _ in range(3):
+        q, qd = world.joint_state()
+        assert (q.tobytes(), qd.tobytes()) == fresh()
+        world.step()
+        assert world.joint_state()[0].tobytes() != q.tobytes()  # the finger moved
+    world.set_joint_positions(q + 0.01)
+    q, qd = world.joint_state()
+    assert (q.tobytes(), qd.tobytes()) == fresh()
+    world.close()
+
+
 @pytest.mark.parametrize("hand", ["allegro", "wessling", "pa10"])
 def test_every_hand_pins_a_box(hand):
     world, scene = pin_world(hand)
