@@ -506,9 +506,11 @@ def clear_scene_cache() -> None:
 
 
 def _norms(contact: ContactState) -> tuple[list[float], list[float]]:
-    """|tangential force| (N) and slip speed (m/s) per tip, as lists (cheaper than np.linalg.norm)."""
-    ft, v = contact.tangential_force_tip_n, contact.sliding_velocity_tip_mps
-    return np.sqrt((ft * ft).sum(axis=1)).tolist(), np.sqrt((v * v).sum(axis=1)).tolist()
+    """|tangential force| (N) and slip speed (m/s) per tip, as lists: Python floats on a few rows
+    cost less than numpy's row reductions, and give the same bits (numpy sums a row of three in
+    this order too, (x x + y y) + z z, and both square roots are IEEE's)."""
+    return ([math.sqrt(x * x + y * y + z * z) for x, y, z in contact.tangential_force_tip_n.tolist()],
+            [math.sqrt(x * x + y * y + z * z) for x, y, z in contact.sliding_velocity_tip_mps.tolist()])
 
 
 def _contact_rows(contact: ContactState, rows: np.ndarray) -> ContactState:
@@ -790,7 +792,7 @@ class FingersEnv(ParallelEnv):
         self._slip_count = np.zeros(n)
         self._force_sum = np.zeros(n)
         self._contact_last = held
-        self._reward_terms = np.zeros((3, n))
+        self._reward_terms = [[0.0] * n] * 3  # slip, excess force, drop per finger, of the last step
         self._human_force_n = 0.0
         self._human_contact = (0.0, 0.0)
         self._wrench = np.zeros(6)
@@ -860,17 +862,15 @@ class FingersEnv(ParallelEnv):
                    or self._untouched_steps * self.dt_s > cfg.release_grace_s + 1e-12)
         self._dropped = dropped
         self._displacement = displacement
-        # rewards, local to each finger
+        # rewards, local to each finger (Python floats: on a few fingers cheaper than numpy calls)
         w = cfg.reward
-        terms = self._reward_terms
-        np.multiply(slip, self._slip_scale, out=terms[0])
-        excess = terms[1]
-        np.multiply(force, self._force_scale, out=excess)
-        excess -= 1.0
-        np.minimum(np.maximum(excess, 0.0, out=excess), w.excess_cap, out=excess)
-        excess *= -w.excess_force
-        terms[2] = -w.drop if dropped else 0.0
-        rewards = dict(zip(self.finger_agents, terms.sum(axis=0).tolist(), strict=True))
+        slip_terms = [s * self._slip_scale for s in slip.tolist()]
+        excess_terms = [min(max(f * self._force_scale - 1.0, 0.0), w.excess_cap) * -w.excess_force
+                        for f in force.tolist()]
+        drop_term = -w.drop if dropped else 0.0
+        self._reward_terms = [slip_terms, excess_terms, [drop_term] * len(slip_terms)]
+        rewards = {agent: s + e + drop_term
+                   for agent, s, e in zip(self.finger_agents, slip_terms, excess_terms, strict=True)}
         for agent in self.human_agents:
             rewards[agent] = 0.0
         truncated = self._cycle >= self.max_cycles
@@ -903,7 +903,7 @@ class FingersEnv(ParallelEnv):
                                        "scripted policy acts)")
         try:  # all fingers at once; on any doubt, check agent by agent for the message
             a = np.array([actions[agent] for agent in self.finger_agents], dtype=float)
-            ok = a.shape == self._act_low.shape and math.isfinite(a.sum())
+            ok = a.shape == self._act_low.shape and bool(np.isfinite(a).all())
         except (TypeError, ValueError):
             ok = False
         if not ok:
@@ -937,7 +937,7 @@ class FingersEnv(ParallelEnv):
         if a.shape != (size,):
             raise FingersMarlError(f"action for agent {agent!r} has shape {a.shape} ({action!r}); it needs "
                                    f"({size},)")
-        if not math.isfinite(sum(a.tolist())):
+        if not np.isfinite(a).all():
             raise FingersMarlError(f"action for agent {agent!r} is {a.tolist()!r}: it holds NaN or infinity")
         return a
 
@@ -980,7 +980,7 @@ class FingersEnv(ParallelEnv):
         else:
             fraction = (self._slip_count / steps).tolist()
             mean_force = (self._force_sum / steps).tolist()
-            terms = self._reward_terms.tolist()
+            terms = self._reward_terms
         position = tuple(self._pose[0].tolist())
         orientation = tuple(self._pose[1].tolist())
         displacement = 0.0 if reset else self._displacement
