@@ -325,7 +325,8 @@ class World:
 
     def _check_joint_vector(self, argument: str, values: np.ndarray) -> np.ndarray:
         values = np.asarray(values, dtype=float)
-        n = len(self._require_hand().actuated_joint_indices)
+        self._require_hand()
+        n = len(self._actuated)  # the property builds its list anew each call
         if values.shape != (n,):
             raise FingersMarlError(f"{argument} has shape {values.shape}; this hand needs ({n},)")
         if not np.isfinite(values).all():
