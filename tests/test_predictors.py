@@ -288,3 +288,35 @@ def test_evaluation_writes_table_plot_and_summary(tmp_path: Path) -> None:
     )
     assert load_predictor(tmp_path / "m.fmslip", sensor="biotac").training_digest == model.training_digest
     assert model.extra["objects"] == ["ball", "box"]
+
+
+def test_the_selection_is_made_per_horizon_on_the_leave_one_object_out_folds():
+    """Each horizon takes the configuration best at that horizon on the training objects' folds;
+    the held-out scores of that configuration are the ones reported."""
+    from fingers_marl.evaluation.predictor_eval import summarise
+
+    def row(clf, features, fold, tau_f, macro, slip=0.5):
+        return {"sensor": "biotac", "classifier": clf, "features": features, "tau_h": 5, "fold": fold,
+                "tau_f": tau_f, "macro_f1": macro, "f1_slip": slip, "f1_slip_vs_true_slip": slip}
+
+    rows = [
+        # on the leave-one-object-out folds: window best at tau_f = 0, pac_band at 10 and on the mean
+        row("random_forest", "window", "loo_pooled", 0, 0.95),
+        row("random_forest", "window", "loo_pooled", 10, 0.70),
+        row("random_forest", "pac_band", "loo_pooled", 0, 0.94),
+        row("random_forest", "pac_band", "loo_pooled", 10, 0.80),
+        row("random_forest", "window", "held_out", 0, 0.90, 0.81),
+        row("random_forest", "window", "held_out", 10, 0.60),
+        row("random_forest", "pac_band", "held_out", 0, 0.99),
+        row("random_forest", "pac_band", "held_out", 10, 0.75, 0.72),
+        row("spectral", "pac_band", "held_out", 0, 0.85),
+        row("spectral", "pac_band", "held_out", 10, 0.76),
+    ]
+    summary, selected = summarise(rows, "biotac")
+    assert selected["per_horizon"][0]["features"] == "window"
+    assert selected["per_horizon"][10]["features"] == "pac_band"
+    assert summary["macro_f1_tau0"] == 0.90  # window's held-out score, not the better pac_band's
+    assert summary["slip_f1_tau10"] == 0.72
+    assert summary["beats_spectral_all_horizons"] is False  # 0.75 < 0.76 at tau_f = 10
+    single = selected["single_configuration"]
+    assert single["features"] == "pac_band" and single["held_out_macro_f1"] == {0: 0.99, 10: 0.75}

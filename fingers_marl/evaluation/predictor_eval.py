@@ -8,9 +8,11 @@ precision / recall / F1, macro-F1 and slip average precision, per fold and poole
 held-out folds ("held_out"). Outputs in ``out_dir``: predictor_results.csv, predictor_results.md,
 macro_f1_vs_tau_f_<sensor>.png, summary.json.
 
-Selection is honest: "the best learned predictor" of a sensor is the (classifier, features, tau_H)
-with the highest mean macro-F1 over tau_f on the leave-one-object-out folds (training objects
-only); its held-out figures are the ones reported.
+Selection is honest: "the best learned predictor" of a sensor at a horizon is the (classifier,
+features, tau_H) with the highest macro-F1 at that tau_f on the leave-one-object-out folds
+(training objects only); its held-out figures are the ones reported. Each horizon's predictor is a
+model of its own, so each horizon has its own choice; the one configuration best on the mean over
+the horizons is reported beside it (``summarise``).
 """
 
 from __future__ import annotations
@@ -415,46 +417,64 @@ def _row(
 def summarise(rows: list[dict[str, Any]], sensor: str) -> tuple[dict[str, Any], dict[str, Any]]:
     """{"macro_f1_tau0", "slip_f1_tau10", "beats_spectral_all_horizons"} of a sensor, and the selection.
 
-    The best learned predictor is chosen on the leave-one-object-out folds (held-out if there are
-    none); it beats the spectral baseline at a horizon when its held-out macro-F1 is higher than the
-    best spectral configuration's.
+    Each horizon's predictor is a model of its own (``fingers-marl train --tau-f``), so the best
+    learned predictor is chosen per horizon: the (classifier, features, tau_H) with the highest
+    macro-F1 at that tau_f on the leave-one-object-out folds (held-out if there are none). It beats
+    the spectral baseline at a horizon when its held-out macro-F1 is higher than the best spectral
+    configuration's. ``single_configuration`` keeps the one (classifier, features, tau_H) best on
+    the mean over the horizons, for comparison.
     """
     mine = [r for r in rows if r["sensor"] == sensor]
     learned = [r for r in mine if r["classifier"] != "spectral"]
     if not learned:
         raise FingersMarlError(f"no learned classifier was evaluated for sensor {sensor!r}")
     select_fold = "loo_pooled" if any(r["fold"] == "loo_pooled" for r in learned) else "held_out"
-    by_cfg: dict[tuple[str, str, int], list[float]] = defaultdict(list)
-    for r in learned:
-        if r["fold"] == select_fold:
-            by_cfg[(r["classifier"], r["features"], r["tau_h"])].append(r["macro_f1"])
-    best = max(by_cfg, key=lambda k: float(np.nanmean(by_cfg[k])))
-    held = {
-        r["tau_f"]: r
-        for r in learned
-        if r["fold"] == "held_out" and (r["classifier"], r["features"], r["tau_h"]) == best
-    }
+    selecting = [r for r in learned if r["fold"] == select_fold]
+    held_out = {(r["classifier"], r["features"], r["tau_h"], r["tau_f"]): r
+                for r in learned if r["fold"] == "held_out"}
+    per_cfg: dict[tuple[str, str, int], list[float]] = defaultdict(list)
+    for r in selecting:
+        per_cfg[(r["classifier"], r["features"], r["tau_h"])].append(r["macro_f1"])
+    single = max(per_cfg, key=lambda k: float(np.nanmean(per_cfg[k])))
+    choice: dict[int, tuple[str, str, int]] = {}
+    for tau_f in sorted({r["tau_f"] for r in selecting}):
+        at = [r for r in selecting if r["tau_f"] == tau_f]
+        best = max(at, key=lambda r: r["macro_f1"])
+        choice[tau_f] = (best["classifier"], best["features"], best["tau_h"])
+    held = {t: held_out[(*cfg, t)] for t, cfg in choice.items() if (*cfg, t) in held_out}
     spectral: dict[int, float] = {}
     for r in mine:
         if r["classifier"] == "spectral" and r["fold"] == "held_out":
             spectral[r["tau_f"]] = max(spectral.get(r["tau_f"], -1.0), r["macro_f1"])
-    beats: bool | None = None
-    if spectral:
-        beats = all(held[t]["macro_f1"] > spectral[t] for t in held if t in spectral)
+
+    def beats_spectral(scores: dict[int, dict[str, Any]]) -> bool | None:
+        if not spectral:
+            return None
+        return all(scores[t]["macro_f1"] > spectral[t] for t in scores if t in spectral)
+
     summary = {
         "macro_f1_tau0": float(held[0]["macro_f1"]) if 0 in held else float("nan"),
         "slip_f1_tau10": float(held[10]["f1_slip"]) if 10 in held else float("nan"),
-        "beats_spectral_all_horizons": beats,
+        "beats_spectral_all_horizons": beats_spectral(held),
     }
+    single_held = {t: held_out[(*single, t)] for t in choice if (*single, t) in held_out}
     selected = {
-        "classifier": best[0],
-        "features": best[1],
-        "tau_h": best[2],
         "selected_on": select_fold,
+        "per_horizon": {
+            t: {"classifier": choice[t][0], "features": choice[t][1], "tau_h": choice[t][2]} for t in choice
+        },
         "held_out_macro_f1": {t: held[t]["macro_f1"] for t in sorted(held)},
         "held_out_slip_f1": {t: held[t]["f1_slip"] for t in sorted(held)},
         "held_out_slip_f1_vs_true_slip": {t: held[t]["f1_slip_vs_true_slip"] for t in sorted(held)},
         "spectral_macro_f1": {t: spectral[t] for t in sorted(spectral)},
+        "single_configuration": {
+            "classifier": single[0],
+            "features": single[1],
+            "tau_h": single[2],
+            "held_out_macro_f1": {t: single_held[t]["macro_f1"] for t in sorted(single_held)},
+            "held_out_slip_f1": {t: single_held[t]["f1_slip"] for t in sorted(single_held)},
+            "beats_spectral_all_horizons": beats_spectral(single_held),
+        },
     }
     return summary, selected
 
@@ -528,7 +548,7 @@ def plot_macro_f1(
     persistence_macro_f1: dict[int, float] | None = None,
 ) -> None:
     """Held-out macro-F1 against tau_f, one line per classifier (its best features by the selection
-    fold), and the label-persistence reference dashed."""
+    fold), the predictor selected per horizon, and the label-persistence reference dashed."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -552,6 +572,11 @@ def plot_macro_f1(
             and (r["features"], r["tau_h"]) == (feat, tau_h)
         )
         ax.plot([p[0] for p in pts], [p[1] for p in pts], marker="o", label=f"{clf} ({feat}, tau_H={tau_h})")
+    chosen = selected.get("held_out_macro_f1", {})
+    if chosen:
+        taus = sorted(chosen)
+        ax.plot(taus, [chosen[t] for t in taus], "k-", linewidth=2.5, alpha=0.4,
+                label=f"selected per horizon on {fold}")
     if persistence_macro_f1:
         taus = sorted(persistence_macro_f1)
         ax.plot(taus, [persistence_macro_f1[t] for t in taus], "k--",
