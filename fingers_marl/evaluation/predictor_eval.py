@@ -54,8 +54,8 @@ def default_feature_sets(sensor: str) -> tuple[FeatureConfig, ...]:
     The Pac band window spans about 50 ms on both sensors (BioTac 5 frames of 10 ms, SP 50 of 1 ms)
     so 30..200 Hz is resolved (20 Hz bins); windows of raw deltas grow with tau_H * frame length.
     The BioTac's 10-frame window (100 ms) matches the 100 ms horizon tau_f = 10; on the held-out
-    can and cup it generalised better than the 5-frame Pac band (slip F1 0.72 against 0.65 at
-    tau_f = 0, 0.58 against 0.53 at tau_f = 10, 30 trees trained on ball and box).
+    cup it generalised better than the 5-frame Pac band (slip F1 0.74 against 0.62 at tau_f = 0,
+    0.67 against 0.60 at tau_f = 10; 30 trees trained on ball and box, full collection).
     """
     name = str(resolve_spec(sensor).name)
     if name == "biotac":
