@@ -792,7 +792,8 @@ class FingersEnv(ParallelEnv):
         self._slip_count = np.zeros(n)
         self._force_sum = np.zeros(n)
         self._contact_last = held
-        self._reward_terms = [[0.0] * n] * 3  # slip, excess force, drop per finger, of the last step
+        # slip, excess force and drop terms per finger, of the last step
+        self._reward_terms = [[0.0] * n for _ in range(3)]
         self._human_force_n = 0.0
         self._human_contact = (0.0, 0.0)
         self._wrench = np.zeros(6)
