@@ -346,10 +346,8 @@ class _Problem:
 def _finger_samples(problem: _Problem, k: int, count: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Joint-grid samples of gripping finger k: joint angles, pad points and pad normals."""
     sl = problem.slices[k]
-    offset = sl.start - problem.slices[0].start if k == 0 else None
     columns = np.arange(len(problem.active))[[problem.active[i] in range(sl.start, sl.stop)
                                               for i in range(len(problem.active))]]
-    del offset
     axes = [np.linspace(problem.lower[c], problem.upper[c], count) for c in columns]
     grid = np.array(np.meshgrid(*axes, indexing="ij")).reshape(len(axes), -1).T
     q = problem.reference_q.copy()
