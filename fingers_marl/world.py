@@ -10,6 +10,14 @@ set-point held by PyBullet's torque-limited position servo; the compliant BioTac
 (contact stiffness about 1e4 N/m) turns the set-point's lead into force gradually, so pushing into
 a contact builds force instead of jumping to the torque limit.
 
+The hand is one PyBullet body. Bullet's multibody solver works on vectors as long as the body's
+degrees of freedom for every contact and motor row, and on the held Wessling cup grip it does not
+converge within 150 iterations (the step's cost grows linearly with them,
+benchmarks/physics_iterations.py). One body per finger beside a fixed palm steps the same grip
+1.5..1.7x faster with the same grasp plans (branch ``split-hand-bodies``), but its converged
+contact solution makes the scripted closing of the Allegro 4-finger box and 2-finger cup fail, so
+it waits for a closing that copes with it.
+
 Contact state comes from one batched ``getContactPoints`` query for the whole hand per physics
 step. Sign rule (FACTS.md section 5): ``contactNormalOnB`` points from B to A, and the reported
 lateral friction acts on the body with the lower unique id, whatever the query order.
