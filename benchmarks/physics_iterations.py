@@ -31,7 +31,8 @@ def step_time_ms(client: int, state: int, steps: int) -> float:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--hand", default="wessling")
     parser.add_argument("--fingers", type=int, default=5)
     parser.add_argument("--object", default="cup")
