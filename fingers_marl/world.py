@@ -14,9 +14,9 @@ The hand is one PyBullet body. Bullet's multibody solver works on vectors as lon
 degrees of freedom for every contact and motor row, and on the held Wessling cup grip it does not
 converge within 150 iterations (the step's cost grows linearly with them,
 benchmarks/physics_iterations.py). One body per finger beside a fixed palm steps the same grip
-1.5..1.7x faster with the same grasp plans (branch ``split-hand-bodies``), but its converged
-contact solution makes the scripted closing of the Allegro 4-finger box and 2-finger cup fail, and
-its tangential forces converge more slowly with iterations, so it waits.
+1.5..1.7x faster with the same grasp plans (branch ``split-hand-bodies``), but its contact
+solution differs: the scripted closing of the Allegro 4-finger box and 2-finger cup fails, and the
+tangential forces need more iterations to settle, so it waits.
 
 Contact state comes from one batched ``getContactPoints`` query for the whole hand per physics
 step. Sign rule (FACTS.md section 5): ``contactNormalOnB`` points from B to A, and the reported
