@@ -441,38 +441,44 @@ def summarise(rows: list[dict[str, Any]], sensor: str) -> tuple[dict[str, Any], 
         at = [r for r in selecting if r["tau_f"] == tau_f]
         best = max(at, key=lambda r: r["macro_f1"])
         choice[tau_f] = (best["classifier"], best["features"], best["tau_h"])
-    held = {t: held_out[(*cfg, t)] for t, cfg in choice.items() if (*cfg, t) in held_out}
+
+    def held_rows(config_at: dict[int, tuple[str, str, int]]) -> dict[int, dict[str, Any]]:
+        return {t: held_out[(*cfg, t)] for t, cfg in config_at.items() if (*cfg, t) in held_out}
+
+    def scores(held: dict[int, dict[str, Any]]) -> dict[str, dict[int, float]]:
+        return {"held_out_macro_f1": {t: held[t]["macro_f1"] for t in sorted(held)},
+                "held_out_slip_f1": {t: held[t]["f1_slip"] for t in sorted(held)}}
+
+    held = held_rows(choice)
     spectral: dict[int, float] = {}
     for r in mine:
         if r["classifier"] == "spectral" and r["fold"] == "held_out":
             spectral[r["tau_f"]] = max(spectral.get(r["tau_f"], -1.0), r["macro_f1"])
 
-    def beats_spectral(scores: dict[int, dict[str, Any]]) -> bool | None:
+    def beats_spectral(held: dict[int, dict[str, Any]]) -> bool | None:
         if not spectral:
             return None
-        return all(scores[t]["macro_f1"] > spectral[t] for t in scores if t in spectral)
+        return all(held[t]["macro_f1"] > spectral[t] for t in held if t in spectral)
 
     summary = {
         "macro_f1_tau0": float(held[0]["macro_f1"]) if 0 in held else float("nan"),
         "slip_f1_tau10": float(held[10]["f1_slip"]) if 10 in held else float("nan"),
         "beats_spectral_all_horizons": beats_spectral(held),
     }
-    single_held = {t: held_out[(*single, t)] for t in choice if (*single, t) in held_out}
+    single_held = held_rows(dict.fromkeys(choice, single))
     selected = {
         "selected_on": select_fold,
         "per_horizon": {
             t: {"classifier": choice[t][0], "features": choice[t][1], "tau_h": choice[t][2]} for t in choice
         },
-        "held_out_macro_f1": {t: held[t]["macro_f1"] for t in sorted(held)},
-        "held_out_slip_f1": {t: held[t]["f1_slip"] for t in sorted(held)},
+        **scores(held),
         "held_out_slip_f1_vs_true_slip": {t: held[t]["f1_slip_vs_true_slip"] for t in sorted(held)},
         "spectral_macro_f1": {t: spectral[t] for t in sorted(spectral)},
         "single_configuration": {
             "classifier": single[0],
             "features": single[1],
             "tau_h": single[2],
-            "held_out_macro_f1": {t: single_held[t]["macro_f1"] for t in sorted(single_held)},
-            "held_out_slip_f1": {t: single_held[t]["f1_slip"] for t in sorted(single_held)},
+            **scores(single_held),
             "beats_spectral_all_horizons": beats_spectral(single_held),
         },
     }
