@@ -320,3 +320,36 @@ def test_the_selection_is_made_per_horizon_on_the_leave_one_object_out_folds():
     assert summary["beats_spectral_all_horizons"] is False  # 0.75 < 0.76 at tau_f = 10
     single = selected["single_configuration"]
     assert single["features"] == "pac_band" and single["held_out_macro_f1"] == {0: 0.99, 10: 0.75}
+
+
+def test_the_one_standard_error_rule_takes_the_simpler_model_only_when_the_folds_cannot_tell():
+    """Gradient boosting beats a random forest on the pooled training folds by 0.01; the forest is
+    taken when the best one's two object folds spread wider than that (standard error 0.02), the
+    boosting when they agree (0.005). The plain best is reported beside the rule's choice."""
+    from fingers_marl.evaluation.predictor_eval import summarise
+
+    def rows_with_fold_spread(half_spread):
+        out = []
+        for clf, pooled, held in (("gradient_boosting", 0.92, 0.84), ("random_forest", 0.91, 0.87)):
+            spread = half_spread if clf == "gradient_boosting" else 0.0
+            for fold, macro in (("loo_pooled", pooled), ("loo:ball", pooled + spread),
+                                ("loo:box", pooled - spread), ("held_out", held)):
+                out.append({"sensor": "biotac", "classifier": clf, "features": "raw_delta", "tau_h": 2,
+                            "fold": fold, "tau_f": 0, "macro_f1": macro, "f1_slip": held,
+                            "f1_slip_vs_true_slip": held})
+        out.append({"sensor": "biotac", "classifier": "spectral", "features": "pac_band", "tau_h": 5,
+                    "fold": "held_out", "tau_f": 0, "macro_f1": 0.85, "f1_slip": 0.8,
+                    "f1_slip_vs_true_slip": 0.8})
+        return out
+
+    summary, selected = summarise(rows_with_fold_spread(0.02), "biotac")
+    assert selected["per_horizon"][0]["classifier"] == "random_forest"
+    assert selected["rule_per_horizon"][0]["standard_error"] == pytest.approx(0.02)
+    assert summary["macro_f1_tau0"] == 0.87 and summary["beats_spectral_all_horizons"] is True
+    plain = selected["best_on_training_folds"]
+    assert plain["per_horizon"][0]["classifier"] == "gradient_boosting"
+    assert plain["held_out_macro_f1"] == {0: 0.84} and plain["beats_spectral_all_horizons"] is False
+
+    summary, selected = summarise(rows_with_fold_spread(0.005), "biotac")
+    assert selected["per_horizon"][0]["classifier"] == "gradient_boosting"
+    assert summary["macro_f1_tau0"] == 0.84 and summary["beats_spectral_all_horizons"] is False

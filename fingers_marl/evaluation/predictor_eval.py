@@ -8,11 +8,17 @@ precision / recall / F1, macro-F1 and slip average precision, per fold and poole
 held-out folds ("held_out"). Outputs in ``out_dir``: predictor_results.csv, predictor_results.md,
 macro_f1_vs_tau_f_<sensor>.png, summary.json.
 
-Selection is honest: "the best learned predictor" of a sensor at a horizon is the (classifier,
-features, tau_H) with the highest macro-F1 at that tau_f on the leave-one-object-out folds
-(training objects only); its held-out figures are the ones reported. Each horizon's predictor is a
-model of its own, so each horizon has its own choice; the one configuration best on the mean over
-the horizons is reported beside it (``summarise``).
+Selection is honest: it sees the leave-one-object-out folds (training objects only), and the
+held-out figures of what it picks are the ones reported. Each horizon's predictor is a model of its
+own, so each horizon has its own choice, by the one-standard-error rule (Breiman et al., CART, 1984;
+Hastie, Tibshirani & Friedman, ESL 2nd ed., section 7.10): the simplest (classifier, features,
+tau_H) whose leave-one-object-out macro-F1 is within one standard error of the best one's, the
+standard error taken over the best one's object folds. Simplest means the least able to fit one
+training object's quirks: ``CLASSIFIER_SIMPLICITY`` first, then the shorter feature vector. With two
+training objects every fold trains on one object, so where the two folds disagree the best score is
+uncertain by that much and the rule prefers the model likelier to carry over; where they agree it is
+the best score's choice. The plain best on the folds and the one configuration best on the mean over
+the horizons are reported beside it (``summarise``).
 """
 
 from __future__ import annotations
@@ -46,6 +52,10 @@ TAU_F_FRAMES: tuple[int, ...] = (0, 1, 2, 5, 10)
 TRAIN_OBJECTS: tuple[str, ...] = ("ball", "box")
 TEST_OBJECTS: tuple[str, ...] = ("can", "cup")
 LEARNED_CLASSIFIERS: tuple[str, ...] = ("random_forest", "gradient_boosting", "logistic_regression")
+#: simplest first, for the one-standard-error selection: a linear model; averaged independent trees
+#: (bagging lowers the variance); boosted trees, each fitted to the others' residuals (the most able
+#: to fit what is particular to one training object)
+CLASSIFIER_SIMPLICITY: tuple[str, ...] = ("logistic_regression", "random_forest", "gradient_boosting")
 
 
 def default_feature_sets(sensor: str) -> tuple[FeatureConfig, ...]:
@@ -414,42 +424,81 @@ def _row(
     return row
 
 
+Config = tuple[str, str, int]  # (classifier, features, tau_H)
+
+
+def _simplicity(sensor: str, cfg: Config) -> tuple[int, int]:
+    """Sort key, simplest first: the classifier's place in ``CLASSIFIER_SIMPLICITY``, then the
+    length of the feature vector."""
+    clf, kind, tau_h = cfg
+    dim = FeatureExtractor(sensor, FeatureConfig(kind, tau_h)).dim
+    return CLASSIFIER_SIMPLICITY.index(clf), dim
+
+
+def _one_standard_error_choice(
+    sensor: str, selecting: dict[Config, float], per_fold: dict[Config, list[float]]
+) -> tuple[Config, Config, float]:
+    """(the rule's choice, the best on the selection fold, the best one's standard error).
+
+    The standard error is the best configuration's spread over its object folds (sample standard
+    deviation / sqrt(folds)); with fewer than two folds it is 0 and the rule picks the best.
+    """
+    best = max(selecting, key=lambda c: (selecting[c], c))
+    folds = per_fold.get(best, [])
+    se = float(np.std(folds, ddof=1) / np.sqrt(len(folds))) if len(folds) > 1 else 0.0
+    near = [c for c in selecting if selecting[c] >= selecting[best] - se]
+    choice = min(near, key=lambda c: (_simplicity(sensor, c), -selecting[c], c))
+    return choice, best, se
+
+
 def summarise(rows: list[dict[str, Any]], sensor: str) -> tuple[dict[str, Any], dict[str, Any]]:
     """{"macro_f1_tau0", "slip_f1_tau10", "beats_spectral_all_horizons"} of a sensor, and the selection.
 
-    Each horizon's predictor is a model of its own (``fingers-marl train --tau-f``), so the best
-    learned predictor is chosen per horizon: the (classifier, features, tau_H) with the highest
-    macro-F1 at that tau_f on the leave-one-object-out folds (held-out if there are none). It beats
-    the spectral baseline at a horizon when its held-out macro-F1 is higher than the best spectral
-    configuration's. ``single_configuration`` keeps the one (classifier, features, tau_H) best on
-    the mean over the horizons, for comparison.
+    Each horizon's predictor is a model of its own (``fingers-marl train --tau-f``), so the learned
+    predictor is chosen per horizon on the leave-one-object-out folds (held-out if there are none)
+    by the one-standard-error rule (module docstring). It beats the spectral baseline at a horizon
+    when its held-out macro-F1 is higher than the best spectral configuration's.
+    ``best_on_training_folds`` keeps the plain best at each horizon, ``single_configuration`` the
+    one (classifier, features, tau_H) best on the mean over the horizons, for comparison.
     """
     mine = [r for r in rows if r["sensor"] == sensor]
     learned = [r for r in mine if r["classifier"] != "spectral"]
     if not learned:
         raise FingersMarlError(f"no learned classifier was evaluated for sensor {sensor!r}")
     select_fold = "loo_pooled" if any(r["fold"] == "loo_pooled" for r in learned) else "held_out"
-    selecting = [r for r in learned if r["fold"] == select_fold]
-    held_out = {(r["classifier"], r["features"], r["tau_h"], r["tau_f"]): r
-                for r in learned if r["fold"] == "held_out"}
-    per_cfg: dict[tuple[str, str, int], list[float]] = defaultdict(list)
-    for r in selecting:
-        per_cfg[(r["classifier"], r["features"], r["tau_h"])].append(r["macro_f1"])
-    single = max(per_cfg, key=lambda k: float(np.nanmean(per_cfg[k])))
-    choice: dict[int, tuple[str, str, int]] = {}
-    for tau_f in sorted({r["tau_f"] for r in selecting}):
-        at = [r for r in selecting if r["tau_f"] == tau_f]
-        best = max(at, key=lambda r: r["macro_f1"])
-        choice[tau_f] = (best["classifier"], best["features"], best["tau_h"])
 
-    def held_rows(config_at: dict[int, tuple[str, str, int]]) -> dict[int, dict[str, Any]]:
-        return {t: held_out[(*cfg, t)] for t, cfg in config_at.items() if (*cfg, t) in held_out}
+    def cfg(r: dict[str, Any]) -> Config:
+        return r["classifier"], r["features"], r["tau_h"]
+
+    held_out = {(*cfg(r), r["tau_f"]): r for r in learned if r["fold"] == "held_out"}
+    per_cfg: dict[Config, list[float]] = defaultdict(list)
+    choice: dict[int, Config] = {}
+    best_at: dict[int, Config] = {}
+    rule: dict[int, dict[str, float]] = {}
+    for tau_f in sorted({r["tau_f"] for r in learned if r["fold"] == select_fold}):
+        at = [r for r in learned if r["tau_f"] == tau_f]
+        selecting = {cfg(r): r["macro_f1"] for r in at if r["fold"] == select_fold}
+        per_fold: dict[Config, list[float]] = defaultdict(list)
+        for r in at:
+            if select_fold == "loo_pooled" and r["fold"].startswith("loo:"):
+                per_fold[cfg(r)].append(r["macro_f1"])
+        for c, value in selecting.items():
+            per_cfg[c].append(value)
+        choice[tau_f], best_at[tau_f], se = _one_standard_error_choice(sensor, selecting, per_fold)
+        rule[tau_f] = {"best_macro_f1": selecting[best_at[tau_f]], "standard_error": se,
+                       "chosen_macro_f1": selecting[choice[tau_f]]}
+    single = max(per_cfg, key=lambda k: float(np.nanmean(per_cfg[k])))
+
+    def held_rows(config_at: dict[int, Config]) -> dict[int, dict[str, Any]]:
+        return {t: held_out[(*c, t)] for t, c in config_at.items() if (*c, t) in held_out}
 
     def scores(held: dict[int, dict[str, Any]]) -> dict[str, dict[int, float]]:
         return {"held_out_macro_f1": {t: held[t]["macro_f1"] for t in sorted(held)},
                 "held_out_slip_f1": {t: held[t]["f1_slip"] for t in sorted(held)}}
 
-    held = held_rows(choice)
+    def named(config_at: dict[int, Config]) -> dict[int, dict[str, Any]]:
+        return {t: {"classifier": c[0], "features": c[1], "tau_h": c[2]} for t, c in config_at.items()}
+
     spectral: dict[int, float] = {}
     for r in mine:
         if r["classifier"] == "spectral" and r["fold"] == "held_out":
@@ -460,20 +509,27 @@ def summarise(rows: list[dict[str, Any]], sensor: str) -> tuple[dict[str, Any], 
             return None
         return all(held[t]["macro_f1"] > spectral[t] for t in held if t in spectral)
 
+    held = held_rows(choice)
+    best_held = held_rows(best_at)
+    single_held = held_rows(dict.fromkeys(choice, single))
     summary = {
         "macro_f1_tau0": float(held[0]["macro_f1"]) if 0 in held else float("nan"),
         "slip_f1_tau10": float(held[10]["f1_slip"]) if 10 in held else float("nan"),
         "beats_spectral_all_horizons": beats_spectral(held),
     }
-    single_held = held_rows(dict.fromkeys(choice, single))
     selected = {
         "selected_on": select_fold,
-        "per_horizon": {
-            t: {"classifier": choice[t][0], "features": choice[t][1], "tau_h": choice[t][2]} for t in choice
-        },
+        "rule": "one standard error",
+        "per_horizon": named(choice),
+        "rule_per_horizon": rule,
         **scores(held),
         "held_out_slip_f1_vs_true_slip": {t: held[t]["f1_slip_vs_true_slip"] for t in sorted(held)},
         "spectral_macro_f1": {t: spectral[t] for t in sorted(spectral)},
+        "best_on_training_folds": {
+            "per_horizon": named(best_at),
+            **scores(best_held),
+            "beats_spectral_all_horizons": beats_spectral(best_held),
+        },
         "single_configuration": {
             "classifier": single[0],
             "features": single[1],
@@ -582,7 +638,7 @@ def plot_macro_f1(
     if chosen:
         taus = sorted(chosen)
         ax.plot(taus, [chosen[t] for t in taus], "k-", linewidth=2.5, alpha=0.4,
-                label=f"selected per horizon on {fold}")
+                label=f"selected per horizon on {fold} (one-SE rule)")
     if persistence_macro_f1:
         taus = sorted(persistence_macro_f1)
         ax.plot(taus, [persistence_macro_f1[t] for t in taus], "k--",
