@@ -1,0 +1,89 @@
+"""Held grips against the solver's iteration count: does a grip closed at 150 hold at fewer? (issue 4)
+
+Every grip (hand x finger count x object) is built as the env builds it (``build_scene``, closing at
+``PhysicsSettings.solver_iterations``), saved, and held for 1 s from that state at each iteration
+count. A row says whether the grip held at each count (object within 5 mm, every gripping tip
+pressing) and, against the highest count as the reference, the largest change of a tip's normal
+force and of its tangential force, each as a fraction of the tip's reference normal force. The last
+line is JSON: {"grips": [...], "iterations": [...], "reference": n}.
+
+    python benchmarks/holding_iterations.py [--iterations 100 150 300] [--hand wessling]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import numpy as np
+import pybullet as p
+
+from fingers_marl.errors import FingersMarlError
+from fingers_marl.scenes.tasks import build_scene, default_fingers
+from fingers_marl.world import World
+
+GRIPS = {"allegro": (2, 3, 4), "wessling": (2, 3, 4, 5)}
+OBJECTS = ("ball", "box", "can", "cup")
+HOLD_STEPS = 1000
+MAX_DISPLACEMENT_M = 5e-3  # the grasp table's and tests/test_grasps.py's hold criterion
+
+
+def hold_at(world: World, scene, saved: int, iterations: int) -> dict:
+    p.restoreState(saved, physicsClientId=world.client_id)
+    world.set_solver_iterations(iterations)
+    world.step(HOLD_STEPS)
+    position, _ = world.body_pose(scene.object_id)
+    state = world.contact_state
+    rows = scene.finger_rows()
+    normal = state.normal_force_n[rows].copy()
+    displacement = float(np.linalg.norm(position - scene.hold_position_m))
+    held = displacement < MAX_DISPLACEMENT_M and bool(state.in_contact[rows].all()) and normal.min() > 0
+    return {"held": bool(held), "normal_n": normal,
+            "tangential_n": state.tangential_force_magnitude_n[rows].copy()}
+
+
+def measure(hand: str, count: int, obj: str, iterations: list[int]) -> dict:
+    row: dict = {"hand": hand, "count": count, "object": obj}
+    try:
+        with World() as world:
+            scene = build_scene(world, "grip", hand, default_fingers(hand, count), obj,
+                                np.random.default_rng(0))
+            saved = p.saveState(physicsClientId=world.client_id)
+            runs = {n: hold_at(world, scene, saved, n) for n in iterations}
+    except FingersMarlError as error:
+        row["error"] = str(error)
+        return row
+    ref = runs[max(iterations)]
+    row["held"] = {n: runs[n]["held"] for n in iterations}
+    row["normal_change"] = {n: round(float(np.max(np.abs(runs[n]["normal_n"] - ref["normal_n"])
+                                                  / ref["normal_n"])), 3) for n in iterations}
+    row["tangential_change"] = {n: round(float(np.max(np.abs(runs[n]["tangential_n"] - ref["tangential_n"])
+                                                      / ref["normal_n"])), 3) for n in iterations}
+    return row
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--iterations", type=int, nargs="+", default=[100, 150, 300])
+    parser.add_argument("--hand", action="append", choices=sorted(GRIPS), help="repeatable; default both")
+    args = parser.parse_args()
+    iterations = sorted(set(args.iterations))
+    rows = []
+    for hand in args.hand or sorted(GRIPS):
+        for count in GRIPS[hand]:
+            for obj in OBJECTS:
+                row = measure(hand, count, obj, iterations)
+                rows.append(row)
+                if "error" in row:
+                    print(f"{hand:9} {count} {obj:5} not built: {row['error'][:70]}", flush=True)
+                    continue
+                cells = "  ".join(f"{n}: held {row['held'][n]!s:5} dN/N {row['normal_change'][n]:.3f} "
+                                  f"dFt/N {row['tangential_change'][n]:.3f}" for n in iterations[:-1])
+                print(f"{hand:9} {count} {obj:5} {cells}  (reference {iterations[-1]}: held "
+                      f"{row['held'][iterations[-1]]})", flush=True)
+    print(json.dumps({"grips": rows, "iterations": iterations, "reference": iterations[-1]}))
+
+
+if __name__ == "__main__":
+    main()
