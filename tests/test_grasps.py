@@ -104,7 +104,10 @@ def tangential_by_iterations(hand: str, count: int, obj: str) -> dict[int, tuple
 @pytest.mark.parametrize(("count", "obj"), [(3, "ball"), (5, "can")])
 def test_tangential_forces_do_not_depend_on_solver_iterations(count: int, obj: str) -> None:
     """Issue 2: with compliant tips each tip's |Ft| changes by < 5 % of its N from 100 to 150 iterations
-    (the 5-finger grip holds the can, the heaviest object: Wessling has no 5-finger ball grasp)."""
+    (the 5-finger grip holds the can, the heaviest object: Wessling has no 5-finger ball grasp).
+
+    From the grip settled at the default 150. This bounds the change between the two counts, not the
+    error: neither is converged (``benchmarks/holding_iterations.py`` compares them with 300)."""
     result = tangential_by_iterations("wessling", count, obj)
     (tangential_100, normal_100), (tangential_150, normal_150) = result[100], result[150]
     assert np.all(normal_100 > 0) and np.all(normal_150 > 0)
