@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import warnings
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -288,6 +289,53 @@ def test_evaluation_writes_table_plot_and_summary(tmp_path: Path) -> None:
     )
     assert load_predictor(tmp_path / "m.fmslip", sensor="biotac").training_digest == model.training_digest
     assert model.extra["objects"] == ["ball", "box"]
+
+
+def test_an_interrupted_evaluation_goes_on_from_its_finished_jobs(tmp_path: Path, monkeypatch) -> None:
+    """Stopped at its 7th of 12 fits, a rerun fits only what was not finished and gives the rows of
+    an uninterrupted run; another configuration does not reuse them; success removes the file."""
+    from fingers_marl.evaluation import predictor_eval
+
+    rng = np.random.default_rng(3)
+    path = tmp_path / "allegro.h5"
+    cfg = SyntheticConfig(duration_s=1.0, no_contact_s=0.2)
+    with DatasetWriter(path, hand="allegro", sensor="biotac") as w:
+        for obj in ("ball", "box", "can"):
+            w.append(synthetic_trial("biotac", rng, object_name=obj, hand="allegro", config=cfg))
+    config = EvaluationConfig(tau_f_frames=(0, 10), classifiers=("random_forest", "spectral"),
+                              feature_sets=(FeatureConfig("pac_band", 5),), classifier_params=SMALL,
+                              progress=False)
+    real = predictor_eval.make_classifier
+    fits = []
+
+    def counting(*args, fail_at=None, **kwargs):
+        fits.append(args[0])
+        if len(fits) == fail_at:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    whole = evaluate_predictors([path], tmp_path / "whole", config).rows
+    out = tmp_path / "out"
+    monkeypatch.setattr(predictor_eval, "make_classifier", lambda *a, **k: counting(*a, fail_at=7, **k))
+    with pytest.raises(KeyboardInterrupt):
+        evaluate_predictors([path], out, config)
+    partial = out / predictor_eval.PARTIAL_ROWS_FILE
+    assert len(partial.read_text().splitlines()) == 2  # two jobs of three folds each were finished
+    fits.clear()
+    monkeypatch.setattr(predictor_eval, "make_classifier", lambda *a, **k: counting(*a, **k))
+    resumed = evaluate_predictors([path], out, config).rows
+    assert len(fits) == 6
+    assert json.dumps(resumed) == json.dumps(whole)
+    assert not partial.exists()
+
+    fits.clear()
+    monkeypatch.setattr(predictor_eval, "make_classifier", lambda *a, **k: counting(*a, fail_at=4, **k))
+    with pytest.raises(KeyboardInterrupt):
+        evaluate_predictors([path], out, config)  # leaves one job of this configuration
+    fits.clear()
+    monkeypatch.setattr(predictor_eval, "make_classifier", lambda *a, **k: counting(*a, **k))
+    evaluate_predictors([path], out, replace(config, seed=1))
+    assert len(fits) == 12
 
 
 def test_the_selection_is_made_per_horizon_on_the_leave_one_object_out_folds():

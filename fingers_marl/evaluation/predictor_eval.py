@@ -6,7 +6,10 @@ and all training objects against each test-only object (can, cup: "test:<obj>").
 (classifier, feature set, tau_H) is scored per tau_f in {0, 1, 2, 5, 10} frames by per-class
 precision / recall / F1, macro-F1 and slip average precision, per fold and pooled over all
 held-out folds ("held_out"). Outputs in ``out_dir``: predictor_results.csv, predictor_results.md,
-macro_f1_vs_tau_f_<sensor>.png, summary.json.
+macro_f1_vs_tau_f_<sensor>.png, summary.json. Each finished (features, tau_f, classifier) is
+appended to ``predictor_rows.partial.jsonl`` as it ends, so a run that stops midway (the full grid
+takes hours) goes on from there when started again with the same data and configuration; the file
+is removed once the outputs are written.
 
 Selection is honest: it sees the leave-one-object-out folds (training objects only), and the
 held-out figures of what it picks are the ones reported. Each horizon's predictor is a model of its
@@ -24,10 +27,11 @@ the horizons are reported beside it (``summarise``).
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 from collections import defaultdict
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -247,6 +251,7 @@ def evaluate_predictors(
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     data = _load(dataset_paths)
+    checkpoint = _Checkpoint(out_dir / PARTIAL_ROWS_FILE, _run_key(data, config))
     rows: list[dict[str, Any]] = []
     agreement: dict[str, dict[str, Any]] = {}
     persistence: dict[str, dict[str, dict[int, float]]] = {}
@@ -256,7 +261,7 @@ def evaluate_predictors(
         persistence[sensor] = label_persistence(
             (t for o in held_out for t in sd.trials[o]), config.tau_f_frames
         )
-        rows += _evaluate_sensor(sd, config)
+        rows += _evaluate_sensor(sd, config, checkpoint)
     summary, selected = {}, {}
     for sensor in data:
         summary[sensor], selected[sensor] = summarise(rows, sensor)
@@ -272,7 +277,57 @@ def evaluate_predictors(
             default=str,
         )
     )
+    checkpoint.path.unlink(missing_ok=True)
     return EvaluationResult(rows, summary, selected, agreement, out_dir, persistence)
+
+
+#: the finished jobs of a run in progress, one JSON line each (see the module docstring)
+PARTIAL_ROWS_FILE = "predictor_rows.partial.jsonl"
+
+
+def _run_key(data: dict[str, _SensorData], config: EvaluationConfig) -> str:
+    """SHA-256 of the configuration (but its progress switch) and of every trial's arrays: a
+    partial file is reused only by the run that wrote it."""
+    digest = hashlib.sha256(repr(replace(config, progress=True)).encode())
+    for sensor in sorted(data):
+        for obj in sorted(data[sensor].trials):
+            for t in data[sensor].trials[obj]:
+                digest.update(f"{sensor}/{obj}/{t.meta.trial_id}".encode())
+                for array in (t.counts, t.baseline_counts, t.labels, t.true_slip):
+                    digest.update(np.ascontiguousarray(array).tobytes())
+    return digest.hexdigest()
+
+
+class _Checkpoint:
+    """Rows of finished jobs, read from and appended to a JSON-lines file tagged with the run key."""
+
+    def __init__(self, path: Path, run_key: str) -> None:
+        self.path = path
+        self.run_key = run_key
+        self._done: dict[str, list[dict[str, Any]]] = {}
+        if path.exists():
+            for line in path.read_text().splitlines():
+                try:
+                    entry = json.loads(line)
+                except json.JSONDecodeError:  # a line cut short when the run was stopped
+                    continue
+                if entry.get("run") == run_key:
+                    self._done[entry["job"]] = entry["rows"]
+        if not self._done:
+            path.unlink(missing_ok=True)  # another run's (or an empty) file: start afresh
+
+    @staticmethod
+    def job(sensor: str, fs: FeatureConfig, tau_f: int, clf: str) -> str:
+        return f"{sensor}|{fs.kind}|{fs.tau_h}|{tau_f}|{clf}"
+
+    def rows(self, job: str) -> list[dict[str, Any]] | None:
+        return self._done.get(job)
+
+    def save(self, job: str, rows: list[dict[str, Any]]) -> None:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        with self.path.open("a") as handle:
+            handle.write(json.dumps({"run": self.run_key, "job": job, "rows": rows}) + "\n")
+        self._done[job] = rows
 
 
 def _agreement(sd: _SensorData) -> dict[str, Any]:
@@ -289,7 +344,9 @@ def _agreement(sd: _SensorData) -> dict[str, Any]:
     }
 
 
-def _evaluate_sensor(sd: _SensorData, config: EvaluationConfig) -> list[dict[str, Any]]:
+def _evaluate_sensor(
+    sd: _SensorData, config: EvaluationConfig, checkpoint: _Checkpoint
+) -> list[dict[str, Any]]:
     folds = _folds(sd.trials, config)
     feature_sets = config.feature_sets_for(sd.sensor)
     jobs = []
@@ -303,46 +360,69 @@ def _evaluate_sensor(sd: _SensorData, config: EvaluationConfig) -> list[dict[str
     bar = tqdm(total=n_fits, desc=f"evaluate {sd.sensor}", disable=not config.progress, unit="fit")
     for fs in feature_sets:
         extractor = FeatureExtractor(sd.sensor, fs)
-        feats = {
-            obj: [
-                (extractor.batch(t.counts, t.baseline_counts).astype(np.float32), t.labels, t.true_slip)
-                for t in trials
-            ]
-            for obj, trials in sd.trials.items()
-        }
+        feats = None  # computed only if a job of this feature set is not in the checkpoint
         for tau_f in config.tau_f_frames:
-            xy = {obj: _shifted(items, tau_f, config.max_rows_per_trial) for obj, items in feats.items()}
+            xy = None
             for clf in [c for f, c in jobs if f == fs]:
-                held: list[_Held] = []
-                for fold, train_objs, test_objs in folds:
-                    x_tr = np.concatenate([xy[o][0] for o in train_objs])
-                    y_tr = np.concatenate([xy[o][1] for o in train_objs])
-                    if x_tr.shape[0] > config.max_train_rows:
-                        keep = np.random.default_rng(config.seed).choice(
-                            x_tr.shape[0], config.max_train_rows, replace=False
-                        )
-                        x_tr, y_tr = x_tr[keep], y_tr[keep]
-                    params = dict(config.classifier_params.get(clf, {}))
-                    if clf == "spectral":
-                        params |= {
-                            "pdc_column": extractor.column("pdc"),
-                            "band_column": extractor.band_column,
+                job = _Checkpoint.job(sd.sensor, fs, tau_f, clf)
+                job_rows = checkpoint.rows(job)
+                if job_rows is None:
+                    if feats is None:
+                        feats = {
+                            obj: [(extractor.batch(t.counts, t.baseline_counts).astype(np.float32),
+                                   t.labels, t.true_slip) for t in trials]
+                            for obj, trials in sd.trials.items()
                         }
-                    model = make_classifier(clf, seed=config.seed, **params).fit(x_tr, y_tr)
-                    for obj in test_objs:
-                        x_te, y_te, true_te = xy[obj]
-                        pred = model.predict(x_te)
-                        slip_score = model.predict_proba(x_te)[:, SLIP]
-                        name = f"test:{obj}" if fold == "test" else fold
-                        h = _Held(name, y_te, pred, slip_score, true_te)
-                        rows.append(_row(sd.sensor, name, obj, clf, fs, tau_f, h, x_tr.shape[0]))
-                        held.append(h)
-                    bar.update(1)
-                rows.append(_pooled(sd.sensor, "held_out", held, clf, fs, tau_f))
-                loo = [h for h in held if h.fold.startswith("loo:")]
-                if loo:
-                    rows.append(_pooled(sd.sensor, "loo_pooled", loo, clf, fs, tau_f))
+                    if xy is None:
+                        xy = {obj: _shifted(items, tau_f, config.max_rows_per_trial)
+                              for obj, items in feats.items()}
+                    job_rows = _fit_job(sd.sensor, extractor, clf, tau_f, folds, xy, config, bar)
+                    checkpoint.save(job, job_rows)
+                else:
+                    bar.update(len(folds))
+                rows += job_rows
     bar.close()
+    return rows
+
+
+def _fit_job(
+    sensor: str,
+    extractor: FeatureExtractor,
+    clf: str,
+    tau_f: int,
+    folds: list[tuple[str, tuple[str, ...], tuple[str, ...]]],
+    xy: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]],
+    config: EvaluationConfig,
+    bar: tqdm,
+) -> list[dict[str, Any]]:
+    """Rows of one (features, tau_f, classifier): a fit per fold, its held-out objects, the pools."""
+    fs = extractor.config
+    rows: list[dict[str, Any]] = []
+    held: list[_Held] = []
+    for fold, train_objs, test_objs in folds:
+        x_tr = np.concatenate([xy[o][0] for o in train_objs])
+        y_tr = np.concatenate([xy[o][1] for o in train_objs])
+        if x_tr.shape[0] > config.max_train_rows:
+            rng = np.random.default_rng(config.seed)
+            keep = rng.choice(x_tr.shape[0], config.max_train_rows, replace=False)
+            x_tr, y_tr = x_tr[keep], y_tr[keep]
+        params = dict(config.classifier_params.get(clf, {}))
+        if clf == "spectral":
+            params |= {"pdc_column": extractor.column("pdc"), "band_column": extractor.band_column}
+        model = make_classifier(clf, seed=config.seed, **params).fit(x_tr, y_tr)
+        for obj in test_objs:
+            x_te, y_te, true_te = xy[obj]
+            pred = model.predict(x_te)
+            slip_score = model.predict_proba(x_te)[:, SLIP]
+            name = f"test:{obj}" if fold == "test" else fold
+            h = _Held(name, y_te, pred, slip_score, true_te)
+            rows.append(_row(sensor, name, obj, clf, fs, tau_f, h, x_tr.shape[0]))
+            held.append(h)
+        bar.update(1)
+    rows.append(_pooled(sensor, "held_out", held, clf, fs, tau_f))
+    loo = [h for h in held if h.fold.startswith("loo:")]
+    if loo:
+        rows.append(_pooled(sensor, "loo_pooled", loo, clf, fs, tau_f))
     return rows
 
 
