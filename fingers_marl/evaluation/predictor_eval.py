@@ -8,8 +8,8 @@ precision / recall / F1, macro-F1 and slip average precision, per fold and poole
 held-out folds ("held_out"). Outputs in ``out_dir``: predictor_results.csv, predictor_results.md,
 macro_f1_vs_tau_f_<sensor>.png, summary.json. Each finished (features, tau_f, classifier) is
 appended to ``predictor_rows.partial.jsonl`` as it ends, so a run that stops midway (the full grid
-takes hours) goes on from there when started again with the same data and configuration; the file
-is removed once the outputs are written.
+takes hours) goes on from there when started again with the same data, configuration and code
+version; the file is removed once the outputs are written.
 
 Selection is honest: it sees the leave-one-object-out folds (training objects only), and the
 held-out figures of what it picks are the ones reported. Each horizon's predictor is a model of its
@@ -45,7 +45,7 @@ from fingers_marl.agents.features import (
     resolve_spec,
     shift_for_horizon,
 )
-from fingers_marl.agents.predictors import SlipPredictor, make_classifier, train_slip_predictor
+from fingers_marl.agents.predictors import SlipPredictor, code_version, make_classifier, train_slip_predictor
 from fingers_marl.errors import FingersMarlError, check_choice
 from fingers_marl.evaluation.datasets import DatasetReader, Trial, iter_trials
 from fingers_marl.evaluation.labels import LABEL_NAMES, SLIP, label_agreement
@@ -286,9 +286,9 @@ PARTIAL_ROWS_FILE = "predictor_rows.partial.jsonl"
 
 
 def _run_key(data: dict[str, _SensorData], config: EvaluationConfig) -> str:
-    """SHA-256 of the configuration (but its progress switch) and of every trial's arrays: a
-    partial file is reused only by the run that wrote it."""
-    digest = hashlib.sha256(repr(replace(config, progress=True)).encode())
+    """SHA-256 of the code version, the configuration (but its progress switch) and every trial's
+    arrays: a partial file is reused only by the run that wrote it."""
+    digest = hashlib.sha256(f"{code_version()}|{replace(config, progress=True)!r}".encode())
     for sensor in sorted(data):
         for obj in sorted(data[sensor].trials):
             for t in data[sensor].trials[obj]:
