@@ -17,7 +17,8 @@ held-out objects, and the best learned predictor beating the spectral baseline a
 
 ``--quick-collect`` uses ``CollectionProtocol.quick()`` (one trial per pressure, short surveys);
 ``--quick-eval`` uses ``EvaluationConfig.quick()`` (small forests, fewer rows). The full run (both
-hands, full collection, full evaluation) takes about an hour on two cores.
+hands, full collection, full evaluation) takes hours: the BioTac grid alone ran 146 of its 240
+fits in 75 min on one core; an interrupted evaluation goes on from the fits it finished.
 """
 
 from __future__ import annotations
