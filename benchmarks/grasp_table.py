@@ -24,6 +24,16 @@ HOLD_STEPS = 1000
 MAX_DISPLACEMENT_MM = 5.0
 
 
+def hold_state(world: World, scene) -> tuple[float, np.ndarray, np.ndarray, bool]:
+    """The grip now: the object's displacement from where it was held (m), the gripping tips' normal
+    and tangential forces (N), and whether every gripping tip touches it."""
+    position, _ = world.body_pose(scene.object_id)
+    state = world.contact_state
+    rows = scene.finger_rows()
+    return (float(np.linalg.norm(position - scene.hold_position_m)), state.normal_force_n[rows].copy(),
+            state.tangential_force_magnitude_n[rows].copy(), bool(state.in_contact[rows].all()))
+
+
 def measure(hand: str, count: int, obj: str) -> dict:
     row: dict = {"hand": hand, "count": count, "object": obj}
     start = time.perf_counter()
@@ -35,14 +45,9 @@ def measure(hand: str, count: int, obj: str) -> dict:
             scene = build_scene(world, "grip", hand, fingers, obj, np.random.default_rng(0))
             row["closing_s"] = round(world.time_s, 2)
             world.step(HOLD_STEPS)
-            position, _ = world.body_pose(scene.object_id)
-            state = world.contact_state
-            rows = scene.finger_rows()
-            forces = state.normal_force_n[rows]
-            displacement = float(np.linalg.norm(position - scene.hold_position_m))
+            displacement, forces, _, touching = hold_state(world, scene)
             row.update(displacement_mm=round(displacement * 1e3, 2),
-                       min_normal_force_n=round(float(forces.min()), 3),
-                       all_touching=bool(state.in_contact[rows].all()))
+                       min_normal_force_n=round(float(forces.min()), 3), all_touching=touching)
             row["held"] = bool(row["displacement_mm"] < MAX_DISPLACEMENT_MM and row["all_touching"]
                                and forces.min() > 0)
     except FingersMarlError as error:

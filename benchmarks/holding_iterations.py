@@ -18,28 +18,21 @@ import json
 import numpy as np
 import pybullet as p
 
+# the sibling script (benchmarks/ is on sys.path when this runs): the same grips and hold criterion
+from grasp_table import HANDS, HOLD_STEPS, MAX_DISPLACEMENT_MM, OBJECTS, hold_state
+
 from fingers_marl.errors import FingersMarlError
 from fingers_marl.scenes.tasks import build_scene, default_fingers
 from fingers_marl.world import World
-
-GRIPS = {"allegro": (2, 3, 4), "wessling": (2, 3, 4, 5)}
-OBJECTS = ("ball", "box", "can", "cup")
-HOLD_STEPS = 1000
-MAX_DISPLACEMENT_M = 5e-3  # the grasp table's and tests/test_grasps.py's hold criterion
 
 
 def hold_at(world: World, scene, saved: int, iterations: int) -> dict:
     p.restoreState(saved, physicsClientId=world.client_id)
     world.set_solver_iterations(iterations)
     world.step(HOLD_STEPS)
-    position, _ = world.body_pose(scene.object_id)
-    state = world.contact_state
-    rows = scene.finger_rows()
-    normal = state.normal_force_n[rows].copy()
-    displacement = float(np.linalg.norm(position - scene.hold_position_m))
-    held = displacement < MAX_DISPLACEMENT_M and bool(state.in_contact[rows].all()) and normal.min() > 0
-    return {"held": bool(held), "normal_n": normal,
-            "tangential_n": state.tangential_force_magnitude_n[rows].copy()}
+    displacement, normal, tangential, touching = hold_state(world, scene)
+    held = displacement * 1e3 < MAX_DISPLACEMENT_MM and touching and normal.min() > 0
+    return {"held": bool(held), "normal_n": normal, "tangential_n": tangential}
 
 
 def measure(hand: str, count: int, obj: str, iterations: list[int]) -> dict:
@@ -66,12 +59,15 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--iterations", type=int, nargs="+", default=[100, 150, 300])
-    parser.add_argument("--hand", action="append", choices=sorted(GRIPS), help="repeatable; default both")
+    parser.add_argument("--hand", action="append", choices=[h for h, _ in HANDS],
+                        help="repeatable; default both")
     args = parser.parse_args()
     iterations = sorted(set(args.iterations))
     rows = []
-    for hand in args.hand or sorted(GRIPS):
-        for count in GRIPS[hand]:
+    for hand, counts in HANDS:
+        if args.hand and hand not in args.hand:
+            continue
+        for count in counts:
             for obj in OBJECTS:
                 row = measure(hand, count, obj, iterations)
                 rows.append(row)

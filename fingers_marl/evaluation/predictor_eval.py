@@ -368,11 +368,7 @@ def _evaluate_sensor(
                 job_rows = checkpoint.rows(job)
                 if job_rows is None:
                     if feats is None:
-                        feats = {
-                            obj: [(extractor.batch(t.counts, t.baseline_counts).astype(np.float32),
-                                   t.labels, t.true_slip) for t in trials]
-                            for obj, trials in sd.trials.items()
-                        }
+                        feats = _trial_features(extractor, sd)
                     if xy is None:
                         xy = {obj: _shifted(items, tau_f, config.max_rows_per_trial)
                               for obj, items in feats.items()}
@@ -383,6 +379,14 @@ def _evaluate_sensor(
                 rows += job_rows
     bar.close()
     return rows
+
+
+def _trial_features(
+    extractor: FeatureExtractor, sd: _SensorData
+) -> dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray]]]:
+    """Per object, each trial's (features as float32, labels, true slip)."""
+    return {obj: [(extractor.batch(t.counts, t.baseline_counts).astype(np.float32), t.labels, t.true_slip)
+                  for t in trials] for obj, trials in sd.trials.items()}
 
 
 def _fit_job(
