@@ -38,7 +38,7 @@ def slip_onset_ratio(hand: str, ramp_speed_mps: float, seed: int = 0) -> dict:
         threshold_n = scene.object_mass_kg * GRAVITY_MPS2 / (mu_wall + mu_tip)
         world.step(200)  # settle
         start, _ = world.body_pose(scene.object_id)
-        n_joints = len(scene.hand.actuated_joint_indices)
+        n_joints = scene.hand.n_actuated
         force_at_last_stick = None
         for _ in range(200_000):
             # Back the tip off along its pad normal at the ramp speed.

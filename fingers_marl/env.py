@@ -266,7 +266,7 @@ from fingers_marl.scenes.tasks import (
     least_holding_force_n,
 )
 from fingers_marl.sensors import COUNT_MAX, COUNT_MIN, BioTacArray, Grounding, get_sensor_spec
-from fingers_marl.world import PhysicsSettings, World
+from fingers_marl.world import FingerJoints, PhysicsSettings, World
 
 ENV_NAME = "fingers_marl_v0"
 RENDER_MODES = ("human", "rgb_array")
@@ -683,15 +683,16 @@ class FingersEnv(ParallelEnv):
         world = self._world
         self._scene = scene
         for finger, mu in zip(self.fingers, skin_mu, strict=True):
-            world.set_lateral_friction(scene.hand.body_id, self._tip_link(finger), float(mu))
+            joints = self._finger_joints(finger)
+            world.set_lateral_friction(joints.body, joints.tip_link, float(mu))
         self._least_n = self._least_holding_force(scene, skin_mu)
         self._setup_episode(scene, sensor_rng, human_rng)
         observations = self._observe()
         infos = self._infos(reset=True)
         return observations, infos
 
-    def _tip_link(self, finger: str) -> int:
-        return next(f.tip_link for f in self._scene.hand.fingers if f.name == finger)
+    def _finger_joints(self, finger: str) -> FingerJoints:
+        return next(f for f in self._scene.hand.fingers if f.name == finger)
 
     def _least_holding_force(self, scene: Scene, skin_mu: np.ndarray) -> float:
         mu_obj = self.object_spec.lateral_friction
@@ -758,11 +759,11 @@ class FingersEnv(ParallelEnv):
         rows = np.array([names.index(f) for f in self.fingers])
         every_tip = len(rows) == len(names) and np.array_equal(rows, np.arange(len(names)))
         self._rows = None if every_tip else rows  # the sensors get the active fingers' rows only
-        joints = np.arange(len(scene.hand.actuated_joint_indices))
+        joints = np.arange(scene.hand.n_actuated)
         self._joint_index = np.stack([joints[scene.hand.finger_slice(f)] for f in self.fingers])
         # where each finger's observed joint positions, then velocities, sit in [q, qd] of the hand
         self._obs_joints = np.concatenate((self._joint_index, self._joint_index + len(joints)), axis=1)
-        self._qdot = np.zeros(len(scene.hand.actuated_joint_indices))
+        self._qdot = np.zeros(scene.hand.n_actuated)
         if not cfg.randomize_sensor_baselines:
             sensor_rng = np.random.default_rng(np.random.SeedSequence(0))
         self._sensor = BioTacArray(self.sensor_spec, n, sensor_rng, material=cfg.object)

@@ -10,16 +10,14 @@ set-point held by PyBullet's torque-limited position servo; the compliant BioTac
 (contact stiffness about 1e4 N/m) turns the set-point's lead into force gradually, so pushing into
 a contact builds force instead of jumping to the torque limit.
 
-The hand is one PyBullet body. Bullet's multibody solver works on vectors as long as the body's
-degrees of freedom for every contact and motor row, and on the held Wessling cup grip it does not
-converge within 150 iterations (the step's cost grows linearly with them,
-benchmarks/physics_iterations.py). One body per finger beside a fixed palm steps the same grip
-1.5..1.7x faster with the same grasp plans (branch ``split-hand-bodies``), but its contact
-solution differs: the scripted closing of the Allegro 4-finger box and 2-finger cup fails, and the
-tangential forces need more iterations to settle, so it waits.
+The hand is loaded as one fixed-base body per finger beside a fixed palm body (see
+``fingers_marl.scenes.urdf``); the hand's bodies do not collide with each other, as the links of one
+body do not. On the Wessling five-finger cup grip (dt 1 ms, 150 iterations, the shared 2-core box)
+a bare physics step took 1.62 ms with the hand as one body and 0.87 ms split, with the same
+contacts, normal forces within 0.03 N and the cup within 0.1 mm after 0.5 s
+(benchmarks/world_speed.py measures the world's rates).
 
-Contact state comes from one batched ``getContactPoints`` query for the whole hand per physics
-step. Sign rule (FACTS.md section 5): ``contactNormalOnB`` points from B to A, and the reported
+Contact state comes from one ``getContactPoints`` query per hand body per physics step. Sign rule (FACTS.md section 5): ``contactNormalOnB`` points from B to A, and the reported
 lateral friction acts on the body with the lower unique id, whatever the query order.
 """
 
@@ -67,9 +65,10 @@ class PhysicsSettings:
 
 @dataclass
 class FingerJoints:
-    """PyBullet indices and limits of one finger's actuated joints."""
+    """The PyBullet body of one finger, its actuated joints' indices in it and their limits."""
 
     name: str
+    body: int
     joint_indices: list[int]
     lower_rad: np.ndarray
     upper_rad: np.ndarray
@@ -80,16 +79,26 @@ class FingerJoints:
 
 @dataclass
 class HandInWorld:
-    """A hand loaded into a world: its body id, its fingers' joints and its fingertip links."""
+    """A hand loaded into a world: its palm body, its fingers' bodies, joints and fingertip links."""
 
     spec: HandSpec
-    body_id: int
+    palm_body: int
     fingers: list[FingerJoints]
     coupling_constraints: list[int] = field(default_factory=list)
 
     @property
-    def actuated_joint_indices(self) -> list[int]:
-        return [j for f in self.fingers for j in f.joint_indices]
+    def bodies(self) -> list[int]:
+        """Every PyBullet body of the hand: the palm, then the fingers in the hand's order."""
+        return [self.palm_body] + [f.body for f in self.fingers]
+
+    @property
+    def actuated_joints(self) -> list[tuple[int, int]]:
+        """(body, joint index) of each entry of the hand's actuated-joint vector."""
+        return [(f.body, j) for f in self.fingers for j in f.joint_indices]
+
+    @property
+    def n_actuated(self) -> int:
+        return sum(len(f.joint_indices) for f in self.fingers)
 
     def finger_slice(self, finger: str) -> slice:
         """Where ``finger``'s joints sit in the hand's actuated-joint vector."""
@@ -171,61 +180,82 @@ class World:
         base_position_m: tuple[float, float, float] = (0.0, 0.0, 0.0),
         base_orientation_xyzw: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0),
     ) -> HandInWorld:
-        """Load ``spec`` (URDF generated from its tables) with a fixed base and set up its servos."""
-        from fingers_marl.scenes.urdf import add_coupling_constraints, hand_urdf_path
+        """Load ``spec`` (URDFs generated from its tables: the palm and one body per finger, all
+        with fixed bases at the palm's pose) and set up its servos."""
+        from fingers_marl.scenes.urdf import add_coupling_constraints, hand_part_urdf_paths
 
         if self.hand is not None:
             raise FingersMarlError("this world has a hand already; one hand per world")
         c = self._client
-        body = p.loadURDF(
-            str(hand_urdf_path(spec)), base_position_m, base_orientation_xyzw, useFixedBase=True,
-            flags=p.URDF_USE_INERTIA_FROM_FILE, physicsClientId=c,
-        )
-        by_name = {}
-        tip_links = {}
-        for j in range(p.getNumJoints(body, physicsClientId=c)):
-            info = p.getJointInfo(body, j, physicsClientId=c)
-            by_name[info[1].decode()] = j
-            tip_links[info[12].decode()] = j
-        fingers = []
+        palm_path, finger_paths = hand_part_urdf_paths(spec)
+
+        def load(path: object) -> int:
+            return p.loadURDF(str(path), base_position_m, base_orientation_xyzw, useFixedBase=True,
+                              flags=p.URDF_USE_INERTIA_FROM_FILE, physicsClientId=c)
+
+        palm = load(palm_path)
+        self._joint_index: dict[str, tuple[int, int]] = {}  # URDF joint name -> (body, joint index)
+        self._joint_axis: dict[tuple[int, int], tuple[float, ...]] = {}
+        fingers, constraints = [], []
         for finger in spec.fingers:
+            body = load(finger_paths[finger.name])
+            tip_link = -1
+            for j in range(p.getNumJoints(body, physicsClientId=c)):
+                info = p.getJointInfo(body, j, physicsClientId=c)
+                self._joint_index[info[1].decode()] = (body, j)
+                self._joint_axis[(body, j)] = info[13]
+                if info[12].decode() == f"{finger.name}_tip":
+                    tip_link = j
             actuated = finger.actuated_joints
             fingers.append(FingerJoints(
                 name=finger.name,
-                joint_indices=[by_name[f"{finger.name}_{j.name}"] for j in actuated],
+                body=body,
+                joint_indices=[self._joint_index[f"{finger.name}_{j.name}"][1] for j in actuated],
                 lower_rad=np.array([j.lower_rad for j in actuated]),
                 upper_rad=np.array([j.upper_rad for j in actuated]),
                 max_torque_nm=np.array([j.max_torque_nm for j in actuated]),
                 max_velocity_rad_s=np.array([j.max_velocity_rad_s for j in actuated]),
-                tip_link=tip_links[f"{finger.name}_tip"],
+                tip_link=tip_link,
             ))
-        # Passive joints must not be held by PyBullet's default velocity motor.
-        passive = [by_name[f"{f.name}_{j.name}"] for f in spec.fingers for j in f.joints if not j.actuated]
-        if passive:
-            p.setJointMotorControlArray(body, passive, p.VELOCITY_CONTROL, forces=[0.0] * len(passive),
-                                        physicsClientId=c)
-        constraints = add_coupling_constraints(c, body, spec)
-        self.hand = HandInWorld(spec=spec, body_id=body, fingers=fingers, coupling_constraints=constraints)
-        self._joint_index = by_name
-        self._joint_axis = {j: p.getJointInfo(body, j, physicsClientId=c)[13]
-                            for j in range(p.getNumJoints(body, physicsClientId=c))}
+            # Passive joints must not be held by PyBullet's default velocity motor.
+            passive = [self._joint_index[f"{finger.name}_{j.name}"][1] for j in finger.joints if not j.actuated]
+            if passive:
+                p.setJointMotorControlArray(body, passive, p.VELOCITY_CONTROL, forces=[0.0] * len(passive),
+                                            physicsClientId=c)
+            constraints += add_coupling_constraints(c, body, spec, fingers=(finger.name,))
+            p.changeDynamics(body, tip_link, frictionAnchor=int(self.settings.friction_anchor),
+                             physicsClientId=c)
+        self.hand = HandInWorld(spec=spec, palm_body=palm, fingers=fingers, coupling_constraints=constraints)
+        self._hand_bodies = self.hand.bodies
+        # No link of the hand touches another, as PyBullet collides no two links of one body: a
+        # pair filter for every pair of shaped links across the hand's bodies (a finger body's base
+        # has no shape). Collision groups would do it in fewer calls, but PyBullet does not apply
+        # them to a fixed base: the palm still met the fingers' first links.
+        shaped = [(palm, -1)] + [(f.body, link) for f in fingers
+                                 for link in range(p.getNumJoints(f.body, physicsClientId=c))]
+        for i, (body_a, link_a) in enumerate(shaped):
+            for body_b, link_b in shaped[i + 1:]:
+                if body_a != body_b:
+                    p.setCollisionFilterPair(body_a, body_b, link_a, link_b, 0, physicsClientId=c)
+        for body in self._hand_bodies:
+            self._cache_friction(body)
         self._finger_names = [f.name for f in fingers]
-        self._cache_friction(body)
-        for link in [f.tip_link for f in fingers]:
-            p.changeDynamics(body, link, frictionAnchor=int(self.settings.friction_anchor), physicsClientId=c)
-        self._tip_row = {f.tip_link: i for i, f in enumerate(fingers)}
-        self._tip_links = [f.tip_link for f in fingers]
-        n = len(self.hand.actuated_joint_indices)
+        self._tip_row = {(f.body, f.tip_link): i for i, f in enumerate(fingers)}
+        self._tips = [(f.body, f.tip_link) for f in fingers]
+        n = self.hand.n_actuated
         # limits of the actuated-joint vector, fixed once: the per-step set-point update reads them
         self._lower = np.concatenate([f.lower_rad for f in fingers])
         self._upper = np.concatenate([f.upper_rad for f in fingers])
         self._max_torques = np.concatenate([f.max_torque_nm for f in fingers])
         self._speed_limits = np.concatenate([f.max_velocity_rad_s for f in fingers])
-        # the servo call's fixed arguments, as the lists PyBullet takes
-        self._actuated = self.hand.actuated_joint_indices
-        self._torque_list = self._max_torques.tolist()
-        self._position_gains = [self.settings.servo_position_gain] * n
-        self._velocity_gains = [self.settings.servo_velocity_gain] * n
+        # the servo calls' fixed arguments per finger body, as the lists PyBullet takes
+        self._servo_groups = []
+        for f in fingers:
+            part = self.hand.finger_slice(f.name)
+            k = len(f.joint_indices)
+            self._servo_groups.append((f.body, f.joint_indices, part, self._max_torques[part].tolist(),
+                                       [self.settings.servo_position_gain] * k,
+                                       [self.settings.servo_velocity_gain] * k))
         self._setpoints_rad = np.zeros(n)
         self._velocity_command_rad_s = np.zeros(n)
         self._contact = ContactState.empty(len(fingers))
@@ -317,8 +347,8 @@ class World:
         q = self._check_joint_vector("positions_rad", positions_rad)
         q = np.clip(q, self._lower, self._upper)
         c = self._client
-        for index, value in zip(hand.actuated_joint_indices, q, strict=True):
-            p.resetJointState(hand.body_id, index, float(value), physicsClientId=c)
+        for (body, index), value in zip(hand.actuated_joints, q, strict=True):
+            p.resetJointState(body, index, float(value), physicsClientId=c)
         self._reset_coupled_followers()
         self._joint_reads = None
         self._setpoints_rad = q.copy()
@@ -334,7 +364,7 @@ class World:
     def _check_joint_vector(self, argument: str, values: np.ndarray) -> np.ndarray:
         values = np.asarray(values, dtype=float)
         self._require_hand()
-        n = len(self._actuated)  # the property builds its list anew each call
+        n = len(self._lower)  # the hand's property builds its sum anew each call
         if values.shape != (n,):
             raise FingersMarlError(f"{argument} has shape {values.shape}; this hand needs ({n},)")
         if not np.isfinite(values).all():
@@ -347,20 +377,20 @@ class World:
         for finger in hand.spec.fingers:
             for joint in finger.joints:
                 if joint.coupled_to is not None:
-                    driver = self._joint_index[f"{finger.name}_{joint.coupled_to}"]
-                    angle = p.getJointState(hand.body_id, driver, physicsClientId=c)[0]
-                    p.resetJointState(hand.body_id, self._joint_index[f"{finger.name}_{joint.name}"], angle,
+                    body, driver = self._joint_index[f"{finger.name}_{joint.coupled_to}"]
+                    angle = p.getJointState(body, driver, physicsClientId=c)[0]
+                    p.resetJointState(*self._joint_index[f"{finger.name}_{joint.name}"], angle,
                                       physicsClientId=c)
 
     def _send_setpoints(self) -> None:
-        hand = self._require_hand()
-        p.setJointMotorControlArray(
-            hand.body_id, self._actuated, p.POSITION_CONTROL,
-            targetPositions=self._setpoints_rad.tolist(),
-            targetVelocities=self._velocity_command_rad_s.tolist(),
-            forces=self._torque_list, positionGains=self._position_gains,
-            velocityGains=self._velocity_gains, physicsClientId=self._client,
-        )
+        self._require_hand()
+        setpoints, velocities = self._setpoints_rad.tolist(), self._velocity_command_rad_s.tolist()
+        for body, joints, part, torques, position_gains, velocity_gains in self._servo_groups:
+            p.setJointMotorControlArray(
+                body, joints, p.POSITION_CONTROL, targetPositions=setpoints[part],
+                targetVelocities=velocities[part], forces=torques, positionGains=position_gains,
+                velocityGains=velocity_gains, physicsClientId=self._client,
+            )
 
     # -- stepping -----------------------------------------------------------------------------
     def step(self, n_steps: int = 1) -> ContactState:
@@ -409,9 +439,14 @@ class World:
         restore them with the simulator state; code that moves joints by PyBullet calls of its own
         (the grasp planner) reads them fresh through :meth:`joint_positions`."""
         if self._joint_reads is None:
-            self._joint_reads = p.getJointStates(self.hand.body_id, self._actuated,
-                                                 physicsClientId=self._client)
+            self._joint_reads = self._query_joints()
         return self._joint_reads
+
+    def _query_joints(self) -> tuple:
+        reads: tuple = ()
+        for f in self.hand.fingers:
+            reads += p.getJointStates(f.body, f.joint_indices, physicsClientId=self._client)
+        return reads
 
     def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
         """Positions (rad) and velocities (rad/s) of the actuated joints, from the query the next
@@ -421,23 +456,21 @@ class World:
         return np.array([s[0] for s in reads]), np.array([s[1] for s in reads])
 
     def joint_positions(self) -> np.ndarray:
-        hand = self._require_hand()
-        states = p.getJointStates(hand.body_id, self._actuated, physicsClientId=self._client)
-        return np.array([s[0] for s in states])
+        self._require_hand()
+        return np.array([s[0] for s in self._query_joints()])
 
     def joint_velocities(self) -> np.ndarray:
-        hand = self._require_hand()
-        states = p.getJointStates(hand.body_id, hand.actuated_joint_indices, physicsClientId=self._client)
-        return np.array([s[1] for s in states])
+        self._require_hand()
+        return np.array([s[1] for s in self._query_joints()])
 
     def joint_setpoints(self) -> np.ndarray:
         return self._setpoints_rad.copy()
 
     def tip_poses(self) -> tuple[np.ndarray, np.ndarray]:
         """World positions (n, 3) m and orientations (n, 4) xyzw of every fingertip (sensor) frame."""
-        hand = self._require_hand()
-        states = p.getLinkStates(hand.body_id, self._tip_links, computeForwardKinematics=1,
-                                 physicsClientId=self._client)
+        self._require_hand()
+        states = [p.getLinkState(body, link, computeForwardKinematics=1, physicsClientId=self._client)
+                  for body, link in self._tips]
         return np.array([s[4] for s in states]), np.array([s[5] for s in states])
 
     def tip_frames(self) -> tuple[np.ndarray, np.ndarray]:
@@ -458,8 +491,8 @@ class World:
         joints = next(f for f in hand.fingers if f.name == finger)
         spec = hand.spec.finger(finger)
         names = [j.name for j in spec.actuated_joints]
-        indices = [self._joint_index[f"{finger}_{j.name}"] for j in spec.joints]
-        states = p.getLinkStates(hand.body_id, indices + [joints.tip_link], computeForwardKinematics=1,
+        indices = [self._joint_index[f"{finger}_{j.name}"][1] for j in spec.joints]
+        states = p.getLinkStates(joints.body, indices + [joints.tip_link], computeForwardKinematics=1,
                                  physicsClientId=c)
         tip = np.asarray(states[-1][4])
         linear = np.zeros((3, len(names)))
@@ -467,7 +500,7 @@ class World:
         for joint, index, state in zip(spec.joints, indices, states, strict=False):
             # A child link's frame is its joint's frame: the axis turns with it.
             rotation = np.reshape(p.getMatrixFromQuaternion(state[5], physicsClientId=c), (3, 3))
-            axis = rotation @ np.asarray(self._joint_axis[index])
+            axis = rotation @ np.asarray(self._joint_axis[(joints.body, index)])
             column = names.index(joint.coupled_to or joint.name)
             linear[:, column] += np.cross(axis, tip - np.asarray(state[4]))
             angular[:, column] += axis
@@ -481,13 +514,16 @@ class World:
         return linear.T @ np.linalg.solve(linear @ linear.T + damping * np.eye(3), tip_velocity_mps)
 
     def hand_base_pose(self) -> tuple[np.ndarray, np.ndarray]:
-        """World position and xyzw orientation of the hand's (fixed) base."""
-        return self.body_pose(self._require_hand().body_id)
+        """World position and xyzw orientation of the hand's (fixed) base: the palm body's pose as
+        PyBullet reports it (its centre of mass frame)."""
+        return self.body_pose(self._require_hand().palm_body)
 
     def set_hand_base_pose(self, position_m: np.ndarray, orientation_xyzw: tuple[float, ...]) -> None:
-        """Move the fixed base (scene setup, before anything touches the hand)."""
-        p.resetBasePositionAndOrientation(self._require_hand().body_id, [float(v) for v in position_m],
-                                          orientation_xyzw, physicsClientId=self._client)
+        """Move the fixed base, the palm as :meth:`hand_base_pose` gives it, and every finger's body
+        with it (scene setup, before anything touches the hand)."""
+        position = [float(v) for v in position_m]
+        for body in self._require_hand().bodies:  # the finger bodies' bases share the palm's frame
+            p.resetBasePositionAndOrientation(body, position, orientation_xyzw, physicsClientId=self._client)
 
     def body_pose(self, body: int) -> tuple[np.ndarray, np.ndarray]:
         position, orientation = p.getBasePositionAndOrientation(body, physicsClientId=self._client)
@@ -530,28 +566,31 @@ class World:
         # (benchmarks/world_speed.py measures this function's share of a step).
         hand = self.hand
         c = self._client
-        hand_id = hand.body_id
         threshold = self.settings.contact_force_threshold_n
         tip_row = self._tip_row
-        self._hand_points = every = p.getContactPoints(bodyA=hand_id, physicsClientId=c)
-        points = [pt for pt in every if pt[9] > threshold and pt[3] in tip_row]
+        every: tuple = ()
+        for body in self._hand_bodies:
+            every += p.getContactPoints(bodyA=body, physicsClientId=c)
+        self._hand_points = every
+        points = [pt for pt in every if pt[9] > threshold and (pt[1], pt[3]) in tip_row]
         n = len(hand.fingers)
         if not points:
             return ContactState.empty(n)
-        links = sorted({pt[3] for pt in points})
-        states = dict(zip(links, p.getLinkStates(hand_id, links, computeLinkVelocity=1,
-                                                 computeForwardKinematics=1, physicsClientId=c), strict=True))
+        tips = sorted({(pt[1], pt[3]) for pt in points})
+        states = {tip: p.getLinkState(*tip, computeLinkVelocity=1, computeForwardKinematics=1, physicsClientId=c)
+                  for tip in tips}
         motion = {}
         friction_of = self._friction
         # Per touched tip, world frame: [N, friction xyz, N*location xyz, N*normal xyz, N*sliding xyz, N*mu],
         # summed point by point in the order PyBullet reports them (a new list per point: cheaper than
         # adding into a list element by element)
-        sums = dict.fromkeys(links, (0.0,) * 14)
-        for _, _, other, link, other_link, (px, py, pz), _, (bx, by, bz), _, force, f1, d1, f2, d2 in points:
+        sums = dict.fromkeys(tips, (0.0,) * 14)
+        for _, body, other, link, other_link, (px, py, pz), _, (bx, by, bz), _, force, f1, d1, f2, d2 in points:
             if other not in motion:
                 motion[other] = self._body_motion(other)
             ox, oy, oz, ovx, ovy, ovz, owx, owy, owz = motion[other]
-            state = states[link]
+            tip = (body, link)
+            state = states[tip]
             (tx, ty, tz), (tvx, tvy, tvz), (twx, twy, twz) = state[0], state[6], state[7]
             # normalOnB points from the other body into the tip: the tip's outward normal is its negative.
             nx, ny, nz = -bx, -by, -bz
@@ -563,21 +602,21 @@ class World:
             vz = (tvz + twx * ry - twy * rx) - (ovz + owx * sy - owy * sx)
             vn = vx * nx + vy * ny + vz * nz
             # Friction acts on the body with the lower unique id as reported; flip it onto the tip.
-            sign = 1.0 if hand_id < other else -1.0
+            sign = 1.0 if body < other else -1.0
             f1, f2 = sign * f1, sign * f2
-            mu = friction_of[(hand_id, link)] * friction_of.get((other, other_link), 0.0)
+            mu = friction_of[tip] * friction_of.get((other, other_link), 0.0)
             terms = (force, f1 * d1[0] + f2 * d2[0], f1 * d1[1] + f2 * d2[1], f1 * d1[2] + f2 * d2[2],
                      force * px, force * py, force * pz, force * nx, force * ny, force * nz,
                      force * (vx - vn * nx), force * (vy - vn * ny), force * (vz - vn * nz), force * mu)
-            sums[link] = [a + b for a, b in zip(sums[link], terms, strict=True)]
+            sums[tip] = [a + b for a, b in zip(sums[tip], terms, strict=True)]
         # Into each tip's sensor frame (v_tip = R^T v_world), one row per tip:
         # [N, friction xyz, location xyz, normal xyz, sliding xyz, mu]
         table = [_NO_CONTACT_ROW] * n
         in_contact = [False] * n
         slip = [False] * n
-        for link, s in sums.items():
+        for tip, s in sums.items():
             total = s[0]
-            state = states[link]
+            state = states[tip]
             r = p.getMatrixFromQuaternion(state[5])
             ox, oy, oz = state[4]
             row = [total]
@@ -588,7 +627,7 @@ class World:
             length = math.sqrt(row[7] ** 2 + row[8] ** 2 + row[9] ** 2) or 1.0
             row[7:10] = (row[7] / length, row[8] / length, row[9] / length)
             row.append(s[13] / total)
-            i = tip_row[link]
+            i = tip_row[tip]
             table[i] = row
             in_contact[i] = True  # total > threshold > 0
             slip[i] = math.sqrt(row[10] ** 2 + row[11] ** 2 + row[12] ** 2) > SLIP_SPEED_THRESHOLD_MPS

@@ -358,13 +358,13 @@ def test_world_dip_follows_pip_while_pressing_5n() -> None:
     with World() as world:
         assert world.settings.dt_s == DT_S and world.settings.solver_iterations == SOLVER_ITERATIONS
         hand = world.add_hand(spec)
-        c, body = world.client_id, hand.body_id
+        row = spec.finger_names.index(finger)
+        c, body = world.client_id, hand.fingers[row].body
         index = joint_indices(c, body)
-        columns = [hand.actuated_joint_indices.index(index[f"{finger}_{j}"]) for j in ("mcp", "pip")]
-        q = np.zeros(len(hand.actuated_joint_indices))
+        columns = [hand.actuated_joints.index((body, index[f"{finger}_{j}"])) for j in ("mcp", "pip")]
+        q = np.zeros(hand.n_actuated)
         q[columns] = 0.5
         world.set_joint_positions(q)
-        row = spec.finger_names.index(finger)
         position, orientation = world.tip_poses()
         rotation = np.reshape(p.getMatrixFromQuaternion(orientation[row]), (3, 3))
         normal = -rotation[:, 2]

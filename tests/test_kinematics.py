@@ -27,7 +27,7 @@ def test_own_kinematics_match_the_world(hand, finger):
         row = spec.finger_names.index(finger)
         joints = loaded.fingers[row]
         for _ in range(3):
-            q = np.zeros(len(loaded.actuated_joint_indices))
+            q = np.zeros(loaded.n_actuated)
             q_finger = rng.uniform(joints.lower_rad, joints.upper_rad)
             q[loaded.finger_slice(finger)] = q_finger
             world.set_joint_positions(q)

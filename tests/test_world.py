@@ -34,7 +34,7 @@ def back_off(world: World, scene, speed_mps: float) -> None:
     """Command the pinning fingertip away from the box along its pad normal."""
     finger = scene.active_fingers[0]
     row = scene.finger_rows()[0]
-    qdot = np.zeros(len(scene.hand.actuated_joint_indices))
+    qdot = np.zeros(scene.hand.n_actuated)
     away = -pad_normal_world(world, row) * speed_mps
     qdot[scene.hand.finger_slice(finger)] = world.tip_velocity_to_joints(finger, away)
     world.command_joint_velocities(qdot)
@@ -115,7 +115,7 @@ def test_pressing_at_10_mm_per_s_builds_force_gradually():
     plate = FixtureSpec("plate", (0.005, 0.03, 0.03), 0.5, "wood")
     world.add_fixture(plate, tuple(tip[row] + normal * (radius + 0.001 + 0.005)))
     jacobian, _ = world.tip_jacobian("index")
-    qdot = np.zeros(len(hand.actuated_joint_indices))
+    qdot = np.zeros(hand.n_actuated)
     qdot[hand.finger_slice("index")] = np.linalg.pinv(jacobian) @ (normal * 0.01)
     world.command_joint_velocities(qdot)
     forces = np.array([world.step().normal_force_n[row] for _ in range(400)])
@@ -196,7 +196,7 @@ def test_bad_table_values_are_refused():
 
 def test_bad_joint_commands_never_reach_the_simulator():
     world, scene = pin_world()
-    n = len(scene.hand.actuated_joint_indices)
+    n = scene.hand.n_actuated
     with pytest.raises(FingersMarlError, match="shape"):
         world.command_joint_velocities(np.zeros(n + 1))
     bad = np.zeros(n)

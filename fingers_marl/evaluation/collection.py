@@ -223,7 +223,7 @@ def run_trial(plan: TrialPlan, protocol: CollectionProtocol) -> Iterator[Trial]:
         # 2. rest: baselines from frames that touch nothing. The grasp table puts some tips on the
         #    object (the can's), so those first back off (unrecorded): a baseline taken while pressing
         #    hides the press from the grounded Pdc and with it the contact from the labels.
-        still_joints = np.zeros(len(hand.actuated_joint_indices))
+        still_joints = np.zeros(hand.n_actuated)
         recorder.frame(still_joints, steps_per_frame, keep=False)  # a first contact query
         need = np.ceil(protocol.start_clearance_m / (protocol.lift_speed_mps * frame_s))
         backing = np.zeros(len(fingers), dtype=bool)
@@ -412,7 +412,7 @@ def _joint_velocities(world: World, fingers: tuple[str, ...], tip_velocities_mps
     """Joint velocities of the whole hand that move each finger's tip as asked
     (:func:`_finger_joint_velocities` per finger, the other joints still)."""
     hand = world.hand
-    qdot = np.zeros(len(hand.actuated_joint_indices))
+    qdot = np.zeros(hand.n_actuated)
     for finger, velocity, normal in zip(fingers, tip_velocities_mps, normals, strict=True):
         qdot[hand.finger_slice(finger)], _ = _finger_joint_velocities(world, finger, velocity, normal,
                                                                       normal_weight)

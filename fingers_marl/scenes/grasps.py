@@ -157,29 +157,34 @@ class _Problem:
         self.radius = np.array([t.capsule_radius_m for t in tips])
         self.pad_offset = np.array([t.capsule_offset_x_m for t in tips])  # pad centre along tip x
         self.probe = probe
-        active_tips = {hand.fingers[r].tip_link for r in self.rows}
-        n_links = p.getNumJoints(hand.body_id, physicsClientId=world.client_id)
-        self.links = [link for link in range(-1, n_links) if link not in active_tips]
+        c = world.client_id
+        active_tips = {(hand.fingers[r].body, hand.fingers[r].tip_link) for r in self.rows}
+        # every (body, link) of the hand with a shape, but the gripping tips: the palm, then each
+        # finger's links (a finger body's base has no shape)
+        self.links = [(hand.palm_body, -1)] + [
+            (f.body, link) for f in hand.fingers for link in range(p.getNumJoints(f.body, physicsClientId=c))
+            if (f.body, link) not in active_tips]
         self.model = "sphere"
         self.rotation0 = np.eye(3)
         self.reference_q = start_q[self.active]
-        # (PyBullet joint, variable) pairs, coupled followers (Wessling DIP) included, for fast FK
-        joint_index = {p.getJointInfo(hand.body_id, j, physicsClientId=world.client_id)[1].decode(): j
-                       for j in range(n_links)}
-        self.joint_map: list[tuple[int, int]] = []
+        # (PyBullet body, joint, variable), coupled followers (Wessling DIP) included, for fast FK
+        self.joint_map: list[tuple[int, int, int]] = []
         variable = 0
         for finger in fingers:
+            body = hand.fingers[hand.spec.finger_names.index(finger)].body
+            joint_index = {p.getJointInfo(body, j, physicsClientId=c)[1].decode(): j
+                           for j in range(p.getNumJoints(body, physicsClientId=c))}
             names = [j.name for j in hand.spec.finger(finger).actuated_joints]
             for joint in hand.spec.finger(finger).joints:
                 column = names.index(joint.coupled_to or joint.name)
-                self.joint_map.append((joint_index[f"{finger}_{joint.name}"], variable + column))
+                self.joint_map.append((body, joint_index[f"{finger}_{joint.name}"], variable + column))
             variable += len(names)
 
     # -- kinematics ---------------------------------------------------------------------------
     def set_q(self, q_active: np.ndarray) -> None:
         """Teleport the gripping fingers (kinematics only: the planner never steps this world)."""
-        body, c = self.hand.body_id, self.world.client_id
-        for joint, variable in self.joint_map:
+        c = self.world.client_id
+        for body, joint, variable in self.joint_map:
             p.resetJointState(body, joint, float(q_active[variable]), physicsClientId=c)
 
     def pads(self) -> tuple[np.ndarray, np.ndarray]:
@@ -299,9 +304,10 @@ class _Problem:
                                           physicsClientId=c)
         limit = self.s.clearance_m
         intrusion = dict.fromkeys(self.links, 0.0)
-        for pt in p.getClosestPoints(self.hand.body_id, self.probe, limit, physicsClientId=c):
-            if pt[3] in intrusion:
-                intrusion[pt[3]] = max(intrusion[pt[3]], limit - pt[8])
+        for body in self.hand.bodies:
+            for pt in p.getClosestPoints(body, self.probe, limit, physicsClientId=c):
+                if (body, pt[3]) in intrusion:
+                    intrusion[(body, pt[3])] = max(intrusion[(body, pt[3])], limit - pt[8])
         return np.array([intrusion[link] for link in self.links])
 
     def jacobian(self, x: np.ndarray) -> np.ndarray:

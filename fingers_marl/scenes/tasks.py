@@ -326,7 +326,7 @@ def _close_fingers(world: World, fingers: tuple[str, ...], target_force_n: float
     hand = world.hand
     rows = [hand.spec.finger_names.index(f) for f in fingers]
     targets = np.broadcast_to(np.asarray(target_force_n, dtype=float), (len(fingers),))
-    n_joints = len(hand.actuated_joint_indices)
+    n_joints = hand.n_actuated
     period = settings.control_period_steps
     settle_periods = int(round(settings.settle_time_s / (period * world.settings.dt_s)))
     settled = 0
