@@ -330,8 +330,8 @@ def _close_fingers(world: World, fingers: tuple[str, ...], target_force_n: float
     period = settings.control_period_steps
     settle_periods = int(round(settings.settle_time_s / (period * world.settings.dt_s)))
     settled = 0
+    forces = world.contact_state.normal_force_n[rows]
     for _ in range(int(settings.close_timeout_s / (period * world.settings.dt_s))):
-        forces = world.contact_state.normal_force_n[rows]
         error = (targets - forces) / targets
         settled = settled + 1 if np.all(np.abs(error) < settings.force_tolerance) else 0
         if settled >= settle_periods:
@@ -343,9 +343,10 @@ def _close_fingers(world: World, fingers: tuple[str, ...], target_force_n: float
             speed = settings.close_speed_mps * float(np.clip(e, -1.0, 1.0))
             qdot[hand.finger_slice(finger)] = _tip_velocity_to_joints(world, finger, direction * speed)
         world.command_joint_velocities(qdot)
-        world.step(period)
+        forces = np.zeros(len(rows))
+        for _ in range(period):  # the period's mean: a tip's contact can chatter from step to step
+            forces += world.step().normal_force_n[rows] / period
     world.command_joint_velocities(np.zeros(n_joints))
-    forces = world.contact_state.normal_force_n[rows]
     if np.all(forces >= settings.min_close_fraction * targets):
         return  # every finger presses firmly, if not exactly its target (a torque limit, say)
     raise FingersMarlError(
