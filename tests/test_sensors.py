@@ -489,3 +489,27 @@ def test_solver_chatter_while_sliding_is_not_a_train_of_slip_onsets(name):
     start = 200 // per  # the first frame of the slide (the 200 ms hold comes first)
     first = pac_rms(g[start:start + max(1, 10 // per)], spec).max()
     assert first > 1.5 * rms[False]
+
+
+@pytest.mark.parametrize("name", SENSORS)
+def test_one_sensors_counts_do_not_depend_on_another_sensors_slip(name):
+    """Sensor 0 lets go for 30 ms in every 200 (a burst each time) and holds in between; whether
+    sensor 1 holds or slides all along, sensor 0's counts are the same bit for bit (each finger agent
+    sees only its own sensor). A burst that decayed while nobody slid once stayed frozen just under
+    the floor, while another's slide kept decaying it: the next burst then rounded differently."""
+    spec = get_sensor_spec(name)
+    loc, nrm = S.surface_point(spec, -3e-3, 0.0)
+    tangent = np.cross(nrm, [0.0, 1.0, 0.0])
+    tangent /= np.linalg.norm(tangent)
+
+    def contact(k: int, other_slides: bool) -> ContactState:
+        speed = np.array([0.02 if k % 200 < 30 else 0.0, 0.02 if other_slides else 0.0])
+        return S.make_contact(np.ones(2), loc, nrm, tangential_force_tip_n=0.5 * tangent,
+                              sliding_velocity_tip_mps=speed[:, None] * tangent)
+
+    frames = {}
+    for other_slides in (False, True):
+        sensor = BioTacArray(name, 2, np.random.default_rng(7), material="box")
+        frames[other_slides] = S.run(sensor, [contact(k, other_slides) for k in range(4000)])
+    assert not np.array_equal(frames[False][:, 1], frames[True][:, 1])  # sensor 1 did differ
+    np.testing.assert_array_equal(frames[False][:, 0], frames[True][:, 0])

@@ -647,7 +647,10 @@ class BioTacArray:
                 if any(onset.tolist()):
                     burst += onset * k.onset_burst
             self._last_slip_us[slipping] = t1
-            self._burst_live = max(burst.tolist()) > self.params.burst_floor_counts
+            # drop decayed bursts per sensor: one sensor's burst state must not depend on whether
+            # another sensor keeps this branch running (observation locality)
+            burst[burst < self.params.burst_floor_counts] = 0.0
+            self._burst_live = max(burst.tolist()) > 0.0
             sigma = np.hypot(np.hypot(np.hypot(slide, pre) * g, self._pac_rest_std), burst)
         else:
             sigma = np.hypot(np.hypot(slide, pre) * g, self._pac_rest_std)
