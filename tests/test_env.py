@@ -222,10 +222,11 @@ def test_observation_of_one_finger_ignores_another_fingers_joints_and_sensor(mon
             qd[b_joints] -= 0.5
         return q, qd
 
-    monkeypatch.setattr(world, "step", step)
-    monkeypatch.setattr(env_module, "_joint_states", joints)
     obs_r, _ = reference.reset(seed=11)
     obs_p, _ = patched.reset(seed=11)
+    # patched after reset: the scripted closing in reset reads every physics step's contacts too
+    monkeypatch.setattr(world, "step", step)
+    monkeypatch.setattr(env_module, "_joint_states", joints)
     rng_r, rng_p = np.random.default_rng(5), np.random.default_rng(5)
     differs = False
     for _ in range(20):

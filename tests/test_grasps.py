@@ -2,9 +2,9 @@
 
 Each grip is built by ``build_scene(World(), "grip", ...)`` with a fixed seed, then simulated for 1 s
 with the fingers holding their set-points: the object must stay within 5 mm and every gripping tip
-must still press on it. Also: tangential tip forces are physically determined (issue 2: they change
-by less than 5 % of the normal force between 100 and 150 solver iterations), the planner is
-deterministic and cached. (The Wessling thumb's weak opposition to ring and little is a property of
+must still press on it. Also: in a two-finger grip, which statics alone determine, the tangential tip
+forces do not depend on the solver's iteration count (issue 2: they change by less than 5 % of the
+normal force between 100 and 150); the planner is deterministic and cached. (The Wessling thumb's weak opposition to ring and little is a property of
 the hand model, tested in tests/test_hands.py; the planner leaves the hand as it is.)
 """
 
@@ -36,8 +36,6 @@ IMPOSSIBLE: dict[tuple[str, int, str], str] = {
 KNOWN_FAILURES: dict[tuple[str, int, str], str] = {
     ("allegro", 2, "box"): "closing: the index touches the box but its force stays 0",
     ("allegro", 3, "box"): "closing: the middle finger touches the box but its force stays 0",
-    ("allegro", 3, "cup"): "closing: index and middle touch the cup but their forces stay 0",
-    ("allegro", 4, "cup"): "closing: the index touches the cup but its force stays 0",
 }
 
 #: the paper's own grips (Fig. grip stabilisation): these must hold
@@ -101,16 +99,22 @@ def tangential_by_iterations(hand: str, count: int, obj: str) -> dict[int, tuple
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("count", "obj"), [(3, "ball"), (5, "can")])
-def test_tangential_forces_do_not_depend_on_solver_iterations(count: int, obj: str) -> None:
-    """Issue 2: with compliant tips each tip's |Ft| changes by < 5 % of its N from 100 to 150 iterations
-    (the 5-finger grip holds the can, the heaviest object: Wessling has no 5-finger ball grasp).
+@pytest.mark.parametrize(("hand", "obj"), [("wessling", "can"), ("allegro", "ball")])
+def test_two_finger_tangential_forces_do_not_depend_on_solver_iterations(hand: str, obj: str) -> None:
+    """Issue 2: with compliant tips each tip's |Ft| changes by < 5 % of its N from 100 to 150 iterations,
+    from the grip settled at the default 150.
 
-    From the grip settled at the default 150. This bounds the change between the two counts, not the
-    error: neither is converged (``benchmarks/holding_iterations.py`` compares them with 300)."""
-    result = tangential_by_iterations("wessling", count, obj)
+    Only where statics determine |Ft|: two opposed tips share the weight in one way. With three or
+    more tips the internal tangential forces are statically indeterminate and PyBullet's friction
+    rows are rigid (no tangential compliance to pick one solution), so the solver's path sets them:
+    ``benchmarks/holding_iterations.py`` shows them 1..33 % of N away from 300 iterations' after 1 s
+    at 150, while normal forces stay within 1..11 %. (The 3-finger ball and 5-finger can this test
+    used to take changed by 3.4 % and 4.3 % on the one-body hand, and 13.5 % and 10.7 % with one body
+    per finger: a property of the grip picked, not of the physics.)"""
+    result = tangential_by_iterations(hand, 2, obj)
     (tangential_100, normal_100), (tangential_150, normal_150) = result[100], result[150]
     assert np.all(normal_100 > 0) and np.all(normal_150 > 0)
+    assert np.all(tangential_150 > 0.1 * normal_150)  # the tips do carry the weight tangentially
     change = np.abs(tangential_150 - tangential_100)
     assert np.all(change < TANGENTIAL_CHANGE_FRACTION * normal_150), (
         f"|Ft| 100 it {tangential_100.round(3).tolist()}, 150 it {tangential_150.round(3).tolist()}, "
