@@ -12,13 +12,16 @@ a contact builds force instead of jumping to the torque limit.
 
 The hand is loaded as one fixed-base body per finger beside a fixed palm body (see
 ``fingers_marl.scenes.urdf``); the hand's bodies do not collide with each other, as the links of one
-body do not. On the Wessling five-finger cup grip (dt 1 ms, 150 iterations, the shared 2-core box)
-a bare physics step took 1.62 ms with the hand as one body and 0.87 ms split, with the same
-contacts, normal forces within 0.03 N and the cup within 0.1 mm after 0.5 s
-(benchmarks/world_speed.py measures the world's rates).
+body do not. Why: Bullet's multibody solver works, for every contact and motor row, on vectors of
+6 + the body's joints (10 for a 4-joint finger, 26 for the 20-joint Wessling hand as one body). On the Wessling five-finger cup grip (dt 1 ms, 150 iterations, the shared 2-core box,
+2026-12-13) a bare physics step took 1.62 ms with the hand as one body and 0.87 ms split, with the
+same contacts, normal forces within 0.03 N and the cup within 0.1 mm after 0.5 s
+(benchmarks/world_speed.py and physics_iterations.py measure the rates). The fingers, like the
+paper's, then interact only through the object.
 
-Contact state comes from one ``getContactPoints`` query per hand body per physics step. Sign rule (FACTS.md section 5): ``contactNormalOnB`` points from B to A, and the reported
-lateral friction acts on the body with the lower unique id, whatever the query order.
+Contact state comes from one ``getContactPoints`` query per hand body per physics step. Sign rule
+(FACTS.md section 5): ``contactNormalOnB`` points from B to A, and the reported lateral friction
+acts on the body with the lower unique id, whatever the query order.
 """
 
 from __future__ import annotations
