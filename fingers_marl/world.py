@@ -13,13 +13,14 @@ a contact builds force instead of jumping to the torque limit.
 The hand is loaded as one fixed-base body per finger beside a fixed palm body (see
 ``fingers_marl.scenes.urdf``); the hand's bodies do not collide with each other, as the links of one
 body do not. Why: Bullet's multibody solver works, for every contact and motor row, on vectors of
-6 + the body's joints (10 for a 4-joint finger, 26 for the 20-joint Wessling hand as one body). On the Wessling five-finger cup grip (dt 1 ms, 150 iterations, the shared 2-core box,
-2026-12-13) a bare physics step took 1.62 ms with the hand as one body and 0.87 ms split, with the
-same contacts, normal forces within 0.03 N and the cup within 0.1 mm after 0.5 s
+6 + the body's joints (10 for a 4-joint finger, 26 for the 20-joint Wessling hand as one body). On
+the Wessling five-finger cup grip (dt 1 ms, 150 iterations, the shared 2-core box, 2026-12-13) a
+bare physics step took 1.62 ms with the hand as one body and 0.87 ms split, with the same
+contacts, normal forces within 0.03 N and the cup within 0.1 mm after 0.5 s
 (benchmarks/world_speed.py and physics_iterations.py measure the rates). The fingers, like the
 paper's, then interact only through the object.
 
-Contact state comes from one ``getContactPoints`` query per hand body per physics step. Sign rule
+Contact state comes from one ``getContactPoints`` query for the whole scene per physics step. Sign rule
 (FACTS.md section 5): ``contactNormalOnB`` points from B to A, and the reported lateral friction
 acts on the body with the lower unique id, whatever the query order.
 """
@@ -221,7 +222,8 @@ class World:
                 tip_link=tip_link,
             ))
             # Passive joints must not be held by PyBullet's default velocity motor.
-            passive = [self._joint_index[f"{finger.name}_{j.name}"][1] for j in finger.joints if not j.actuated]
+            passive = [self._joint_index[f"{finger.name}_{j.name}"][1]
+                       for j in finger.joints if not j.actuated]
             if passive:
                 p.setJointMotorControlArray(body, passive, p.VELOCITY_CONTROL, forces=[0.0] * len(passive),
                                             physicsClientId=c)
@@ -230,6 +232,7 @@ class World:
                              physicsClientId=c)
         self.hand = HandInWorld(spec=spec, palm_body=palm, fingers=fingers, coupling_constraints=constraints)
         self._hand_bodies = self.hand.bodies
+        self._hand_body_set = frozenset(self._hand_bodies)
         # No link of the hand touches another, as PyBullet collides no two links of one body: a
         # pair filter for every pair of shaped links across the hand's bodies (a finger body's base
         # has no shape). Collision groups would do it in fewer calls, but PyBullet does not apply
@@ -571,24 +574,23 @@ class World:
         c = self._client
         threshold = self.settings.contact_force_threshold_n
         tip_row = self._tip_row
-        every: tuple = ()
-        for body in self._hand_bodies:
-            every += p.getContactPoints(bodyA=body, physicsClientId=c)
+        every = self._hand_contact_points()
         self._hand_points = every
         points = [pt for pt in every if pt[9] > threshold and (pt[1], pt[3]) in tip_row]
         n = len(hand.fingers)
         if not points:
             return ContactState.empty(n)
         tips = sorted({(pt[1], pt[3]) for pt in points})
-        states = {tip: p.getLinkState(*tip, computeLinkVelocity=1, computeForwardKinematics=1, physicsClientId=c)
-                  for tip in tips}
+        states = {tip: p.getLinkState(*tip, computeLinkVelocity=1, computeForwardKinematics=1,
+                                      physicsClientId=c) for tip in tips}
         motion = {}
         friction_of = self._friction
         # Per touched tip, world frame: [N, friction xyz, N*location xyz, N*normal xyz, N*sliding xyz, N*mu],
         # summed point by point in the order PyBullet reports them (a new list per point: cheaper than
         # adding into a list element by element)
         sums = dict.fromkeys(tips, (0.0,) * 14)
-        for _, body, other, link, other_link, (px, py, pz), _, (bx, by, bz), _, force, f1, d1, f2, d2 in points:
+        for point in points:
+            _, body, other, link, other_link, (px, py, pz), _, (bx, by, bz), _, force, f1, d1, f2, d2 = point
             if other not in motion:
                 motion[other] = self._body_motion(other)
             ox, oy, oz, ovx, ovy, ovz, owx, owy, owz = motion[other]
@@ -645,6 +647,24 @@ class World:
             in_contact=np.array(in_contact),
             slip=np.array(slip),
         )
+
+    def _hand_contact_points(self) -> tuple:
+        """Every contact point of the hand, each seen from the hand (its body as A).
+
+        One query for the whole world costs a third of one per hand body (10 against 27 us for the
+        Wessling hand's six bodies). In every scene here PyBullet lists the hand's body first, even
+        beside a plate loaded before the hand; should a point list it second, the per-body queries
+        answer, in which PyBullet turns every point to the hand's view.
+        """
+        c = self._client
+        hand = self._hand_body_set
+        every = p.getContactPoints(physicsClientId=c)
+        if not any(pt[2] in hand and pt[1] not in hand for pt in every):
+            return tuple(pt for pt in every if pt[1] in hand)
+        points: tuple = ()
+        for body in self._hand_bodies:
+            points += p.getContactPoints(bodyA=body, physicsClientId=c)
+        return points
 
     def _body_motion(self, body: int) -> tuple[float, ...]:
         """Centre of mass, linear and angular velocity of a touched body's base (zero for fixtures)."""

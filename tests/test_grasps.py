@@ -4,8 +4,9 @@ Each grip is built by ``build_scene(World(), "grip", ...)`` with a fixed seed, t
 with the fingers holding their set-points: the object must stay within 5 mm and every gripping tip
 must still press on it. Also: in a two-finger grip, which statics alone determine, the tangential tip
 forces do not depend on the solver's iteration count (issue 2: they change by less than 5 % of the
-normal force between 100 and 150); the planner is deterministic and cached. (The Wessling thumb's weak opposition to ring and little is a property of
-the hand model, tested in tests/test_hands.py; the planner leaves the hand as it is.)
+normal force between 100 and 150); the planner is deterministic and cached. (The Wessling thumb's
+weak opposition to ring and little is a property of the hand model, tested in tests/test_hands.py;
+the planner leaves the hand as it is.)
 """
 
 from __future__ import annotations

@@ -104,6 +104,43 @@ def test_backing_off_makes_the_box_slip_and_the_flag_follow_sliding_speed():
     world.close()
 
 
+def test_one_contact_query_gives_what_the_per_body_queries_give(monkeypatch):
+    """The world reads the hand's contacts with one query for the whole scene. It gives what the
+    per-body queries give, point for point, with a plate loaded after the hand or before it; and
+    should PyBullet list a point with the hand second, the per-body queries answer instead."""
+    spec = get_hand_spec("allegro")
+    row = spec.finger_names.index("index")
+    radius = spec.finger("index").tip.capsule_radius_m
+    plate = FixtureSpec("plate", (0.005, 0.03, 0.03), 0.5, "wood")
+    with World() as probe:
+        probe.add_hand(spec)
+        tip, _ = probe.tip_poses()
+        position = tuple(tip[row] + pad_normal_world(probe, row) * (radius - 0.0005 + 0.005))
+    real_query = p.getContactPoints
+
+    def hand_listed_second(*args, **kwargs):  # the whole-scene query with A and B swapped
+        points = real_query(*args, **kwargs)
+        if args or "bodyA" in kwargs:
+            return points
+        return tuple((pt[0], pt[2], pt[1], pt[4], pt[3], *pt[5:]) for pt in points)
+
+    for plate_first in (False, True):
+        with World() as world:
+            if plate_first:
+                world.add_fixture(plate, position)
+            hand = world.add_hand(spec)
+            if not plate_first:
+                world.add_fixture(plate, position)
+            assert world.step(50).normal_force_n[row] > 0
+            c = world.client_id
+            per_body = sorted(pt for body in hand.bodies
+                              for pt in real_query(bodyA=body, physicsClientId=c))
+            assert per_body and sorted(world._hand_contact_points()) == per_body
+            with monkeypatch.context() as patch:
+                patch.setattr(p, "getContactPoints", hand_listed_second)
+                assert sorted(world._hand_contact_points()) == per_body
+
+
 def test_pressing_at_10_mm_per_s_builds_force_gradually():
     world = World()
     spec = get_hand_spec("allegro")
