@@ -221,12 +221,7 @@ class World:
                 max_velocity_rad_s=np.array([j.max_velocity_rad_s for j in actuated]),
                 tip_link=tip_link,
             ))
-            # Passive joints must not be held by PyBullet's default velocity motor.
-            passive = [self._joint_index[f"{finger.name}_{j.name}"][1]
-                       for j in finger.joints if not j.actuated]
-            if passive:
-                p.setJointMotorControlArray(body, passive, p.VELOCITY_CONTROL, forces=[0.0] * len(passive),
-                                            physicsClientId=c)
+            # the passive (coupled) joints: geared to their drivers, their default motors off
             constraints += add_coupling_constraints(c, body, spec, fingers=(finger.name,))
             p.changeDynamics(body, tip_link, frictionAnchor=int(self.settings.friction_anchor),
                              physicsClientId=c)
