@@ -507,12 +507,30 @@ class World:
             angular[:, column] += axis
         return linear, angular
 
-    def tip_velocity_to_joints(self, finger: str, tip_velocity_mps: np.ndarray) -> np.ndarray:
-        """Joint velocities of ``finger`` that move its tip at ``tip_velocity_mps`` (world frame),
-        by damped least squares, so that near a singular pose the joints slow down instead of racing."""
+    def tip_velocity_to_joints(self, finger: str, tip_velocity_mps: np.ndarray,
+                               weight: np.ndarray | None = None) -> np.ndarray:
+        """Joint velocities of ``finger`` that move its tip at ``tip_velocity_mps`` (world frame).
+
+        Damped least squares (residual weighted by the 3x3 ``weight``, default identity), so that
+        near a singular pose the joints slow down instead of racing, over the joints that can move:
+        a joint whose set-point sits on a limit and would be driven past it is left out and the
+        rest solved again. (A plain pseudo-inverse of a planar finger whose sideways joint sits on
+        its limit asks tens of thousands of rad/s for a 10 mm/s tip motion.)
+        """
         linear, _ = self.tip_jacobian(finger)
-        damping = self.settings.tip_velocity_damping_m ** 2
-        return linear.T @ np.linalg.solve(linear @ linear.T + damping * np.eye(3), tip_velocity_mps)
+        joints = self.hand.fingers[self.hand.spec.finger_names.index(finger)]
+        q = self._setpoints_rad[self.hand.finger_slice(finger)]
+        weight = np.eye(3) if weight is None else weight
+        damping = self.settings.tip_velocity_damping_m ** 2 * np.eye(len(q))
+        free = np.ones(len(q), dtype=bool)
+        while True:
+            jacobian = linear * free
+            qdot = np.linalg.solve(jacobian.T @ weight @ jacobian + damping,
+                                   jacobian.T @ weight @ tip_velocity_mps)
+            blocked = free & (((q <= joints.lower_rad) & (qdot < 0)) | ((q >= joints.upper_rad) & (qdot > 0)))
+            if not blocked.any():
+                return qdot
+            free &= ~blocked
 
     def hand_base_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """World position and xyzw orientation of the hand's (fixed) base: the palm body's pose as

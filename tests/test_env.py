@@ -17,8 +17,10 @@ from fingers_marl.errors import FingersMarlError
 
 PIN_SP = {"task": "pin", "hand": "wessling", "object": "ball"}  # BioTac SP: 1 physics step per env step
 PIN_BT = {"task": "pin", "hand": "allegro", "object": "box"}  # BioTac: 10 physics steps per env step
+#: candidates in order; the 2-finger box grip comes last: pressing 1.5 times the least holding force on
+#: two faces it drops within 0.1 s of the locality test's small random actions
 GRIPS = [{"task": "grip", "hand": "allegro", "fingers": n, "object": obj}
-         for n, obj in ((2, "box"), (2, "can"), (2, "cup"), (3, "ball"), (3, "can"))]
+         for n, obj in ((2, "can"), (2, "cup"), (3, "ball"), (3, "can"), (2, "box"))]
 
 
 @pytest.fixture(autouse=True)

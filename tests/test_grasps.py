@@ -33,11 +33,8 @@ IMPOSSIBLE: dict[tuple[str, int, str], str] = {
     "(best residual ~10 mm); a 4-finger ball grip on this proxy hand needs a different grasp type",
     ("wessling", 5, "ball"): "no plan, as for 4 fingers: the little finger sits below the 67 mm ball",
 }
-#: grips the planner plans but the closing does not yet establish (one finger touches without pressing)
-KNOWN_FAILURES: dict[tuple[str, int, str], str] = {
-    ("allegro", 2, "box"): "closing: the index touches the box but its force stays 0",
-    ("allegro", 3, "box"): "closing: the middle finger touches the box but its force stays 0",
-}
+#: grips the planner plans but the closing does not yet establish
+KNOWN_FAILURES: dict[tuple[str, int, str], str] = {}
 
 #: the paper's own grips (Fig. grip stabilisation): these must hold
 PAPER_GRIPS = [("allegro", 2, "can"), ("wessling", 2, "can"), ("allegro", 3, "ball"), ("wessling", 3, "ball"),

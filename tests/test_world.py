@@ -166,6 +166,36 @@ def test_pressing_at_10_mm_per_s_builds_force_gradually():
     world.close()
 
 
+def test_tip_velocity_map_leaves_a_joint_on_its_limit_out_and_stays_finite():
+    """The Allegro index with its sideways joint on its upper limit: its other joints all turn in
+    one plane, so a plain pseudo-inverse over them asks tens of thousands of rad/s for a tip
+    motion with a small part out of that plane (the 2-finger box grip's closing did). The damped
+    map leaves the pinned joint still and moves the tip toward the command at joint speeds the
+    finger has."""
+    world = World()
+    spec = get_hand_spec("allegro")
+    hand = world.add_hand(spec)
+    index = hand.finger_slice("index")
+    limits = hand.fingers[spec.finger_names.index("index")]
+    q = world.joint_setpoints()
+    q[index] = [limits.upper_rad[0], 1.2, 0.3, 0.3]
+    world.set_joint_positions(q)
+    jacobian, _ = world.tip_jacobian("index")
+    in_plane = jacobian[:, 1:] @ np.array([1.0, 0.0, 0.0])
+    out_of_plane = np.cross(jacobian[:, 1], jacobian[:, 2])
+    velocity = 0.01 * (in_plane / np.linalg.norm(in_plane)
+                       + 0.05 * out_of_plane / np.linalg.norm(out_of_plane))
+    velocity *= np.sign(jacobian[:, 0] @ velocity)  # so that the sideways joint would push past its limit
+    free_pinv = np.linalg.pinv(jacobian[:, 1:]) @ velocity
+    assert np.abs(free_pinv).max() > 100 * np.abs(limits.max_velocity_rad_s).max()  # the trap is real
+
+    qdot = world.tip_velocity_to_joints("index", velocity)
+    assert qdot[0] == 0.0
+    assert np.abs(qdot).max() < np.abs(limits.max_velocity_rad_s).max()
+    assert (jacobian @ qdot) @ velocity > 0.5 * velocity @ velocity
+    world.close()
+
+
 def test_same_commands_give_bitwise_identical_contact_states():
     runs = []
     for _ in range(2):

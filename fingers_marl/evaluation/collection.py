@@ -393,12 +393,12 @@ def _segment_velocity(rng: np.random.Generator, world: World, finger: str, norma
         return np.zeros(3)
     speed = rng.uniform(*protocol.survey_speed_mps)
     best, best_reach = np.zeros(3), -np.inf
+    linear, _ = world.tip_jacobian(finger)
     for _ in range(protocol.survey_direction_tries):
         direction = rng.standard_normal(3)
         direction -= (direction @ normal) * normal
         direction /= np.linalg.norm(direction)
-        solution, linear = _finger_joint_velocities(world, finger, direction, normal,
-                                                    protocol.survey_normal_weight)
+        solution = _finger_joint_velocities(world, finger, direction, normal, protocol.survey_normal_weight)
         reach = float(direction @ linear @ solution)
         if reach > best_reach:
             best, best_reach = direction, reach
@@ -414,39 +414,19 @@ def _joint_velocities(world: World, fingers: tuple[str, ...], tip_velocities_mps
     hand = world.hand
     qdot = np.zeros(hand.n_actuated)
     for finger, velocity, normal in zip(fingers, tip_velocities_mps, normals, strict=True):
-        qdot[hand.finger_slice(finger)], _ = _finger_joint_velocities(world, finger, velocity, normal,
-                                                                      normal_weight)
+        qdot[hand.finger_slice(finger)] = _finger_joint_velocities(world, finger, velocity, normal,
+                                                                   normal_weight)
     return qdot
 
 
 def _finger_joint_velocities(world: World, finger: str, velocity_mps: np.ndarray, normal: np.ndarray,
-                             normal_weight: float) -> tuple[np.ndarray, np.ndarray]:
-    """``finger``'s joint velocities that move its tip as asked, the motion along its normal first,
-    and the tip's linear Jacobian they were solved with.
-
-    Damped least squares weighted ``normal_weight`` along the normal, over the joints that can
-    move: a joint whose set-point sits on a limit and would be driven past it is left out and the
-    rest solved again. Where a tangential command cannot be followed (the grasp tables put some
-    joints on their limits) the finger then falls short along the surface instead of lifting off
-    it. (The grasp closing in ``scenes.tasks`` leaves joints on a limit out the same way, with a
-    plain pseudo-inverse and no normal weight.)
-    """
-    hand = world.hand
-    limits = hand.fingers[hand.spec.finger_names.index(finger)]
-    q = world.joint_setpoints()[hand.finger_slice(finger)]
-    damping = world.settings.tip_velocity_damping_m ** 2
-    linear, _ = world.tip_jacobian(finger)
+                             normal_weight: float) -> np.ndarray:
+    """``finger``'s joint velocities that move its tip as asked, the motion along its normal first:
+    :meth:`World.tip_velocity_to_joints` weighted ``normal_weight`` along the normal, so that where
+    a tangential command cannot be followed (the grasp tables put some joints on their limits) the
+    finger falls short along the surface instead of lifting off it."""
     weight = np.eye(3) + (normal_weight**2 - 1.0) * np.outer(normal, normal)
-    free = np.ones(len(q), dtype=bool)
-    while True:
-        jac = linear * free
-        solution = np.linalg.solve(jac.T @ weight @ jac + damping * np.eye(len(q)),
-                                   jac.T @ weight @ velocity_mps)
-        blocked = free & (((q <= limits.lower_rad) & (solution < 0))
-                          | ((q >= limits.upper_rad) & (solution > 0)))
-        if not blocked.any():
-            return solution, linear
-        free &= ~blocked
+    return world.tip_velocity_to_joints(finger, velocity_mps, weight)
 
 
 def _add_support_plates(world: World, object_spec, centre_m: np.ndarray, orientation_xyzw) -> None:

@@ -31,6 +31,9 @@ from fingers_marl.world import World
 
 GRAVITY_MPS2 = 9.81
 TASKS = ("pin", "joint_hold", "grip")
+#: a set-point this close to a joint limit counts as on it while closing (assumption: a thousandth
+#: of a joint's range, far below one control period's motion)
+LIMIT_MARGIN_RAD = 1e-3
 
 
 @dataclass(frozen=True)
@@ -286,25 +289,19 @@ def grip_forces_n(plan, mass_kg: float, friction_coefficients: np.ndarray,
 
 
 def _tip_velocity_to_joints(world: World, finger: str, velocity_mps: np.ndarray) -> np.ndarray:
-    """Joint velocities that move ``finger``'s tip at ``velocity_mps``, using only joints that are
-    not pressed against a limit in the direction they would move (a plain pseudo-inverse stalls
-    the finger when one joint sits at its limit)."""
-    row = world.hand.spec.finger_names.index(finger)
-    joints = world.hand.fingers[row]
+    """Joint velocities that move ``finger``'s tip at ``velocity_mps``: the exact pseudo-inverse while
+    it drives no joint past a limit its set-point sits on (within ``LIMIT_MARGIN_RAD``), else the
+    world's damped least squares over the joints left free. With a joint left out, a finger's
+    remaining joints may all turn in one plane; a pseudo-inverse then asks tens of thousands of
+    rad/s for the tip's small motion out of that plane (the Allegro index on the box, its
+    sideways joint on its limit), which the damping turns into a slower, in-plane approach."""
+    joints = world.hand.fingers[world.hand.spec.finger_names.index(finger)]
     q = world.joint_setpoints()[world.hand.finger_slice(finger)]
     jacobian, _ = world.tip_jacobian(finger)
-    free = np.ones(len(q), dtype=bool)
-    margin = 1e-3
-    qdot = np.zeros(len(q))
-    for _ in range(len(q)):
-        qdot = np.zeros(len(q))
-        qdot[free] = np.linalg.pinv(jacobian[:, free]) @ velocity_mps
-        blocked = free & (((q >= joints.upper_rad - margin) & (qdot > 0)) |
-                          ((q <= joints.lower_rad + margin) & (qdot < 0)))
-        if not blocked.any():
-            break
-        free &= ~blocked
-    return qdot
+    qdot = np.linalg.pinv(jacobian) @ velocity_mps
+    blocked = (((q >= joints.upper_rad - LIMIT_MARGIN_RAD) & (qdot > 0))
+               | ((q <= joints.lower_rad + LIMIT_MARGIN_RAD) & (qdot < 0)))
+    return world.tip_velocity_to_joints(finger, velocity_mps) if blocked.any() else qdot
 
 
 def _release_gradually(world: World, hold: int, settings: GraspSettings) -> None:
