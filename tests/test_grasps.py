@@ -33,8 +33,6 @@ IMPOSSIBLE: dict[tuple[str, int, str], str] = {
     "(best residual ~10 mm); a 4-finger ball grip on this proxy hand needs a different grasp type",
     ("wessling", 5, "ball"): "no plan, as for 4 fingers: the little finger sits below the 67 mm ball",
 }
-#: grips the planner plans but the closing does not yet establish
-KNOWN_FAILURES: dict[tuple[str, int, str], str] = {}
 
 #: the paper's own grips (Fig. grip stabilisation): these must hold
 PAPER_GRIPS = [("allegro", 2, "can"), ("wessling", 2, "can"), ("allegro", 3, "ball"), ("wessling", 3, "ball"),
@@ -60,8 +58,6 @@ def hold(hand: str, count: int, obj: str) -> tuple[float, np.ndarray, np.ndarray
 def check_hold(hand: str, count: int, obj: str) -> None:
     if (hand, count, obj) in IMPOSSIBLE:
         pytest.skip(IMPOSSIBLE[(hand, count, obj)])
-    if (hand, count, obj) in KNOWN_FAILURES:
-        pytest.xfail(KNOWN_FAILURES[(hand, count, obj)])
     displacement, forces, touching = hold(hand, count, obj)
     assert displacement < MAX_DISPLACEMENT_M, f"object moved {displacement * 1e3:.1f} mm"
     assert np.all(forces > 0) and np.all(touching), f"normal forces {forces.round(3).tolist()} N"
