@@ -397,6 +397,21 @@ def test_bad_actions_raise_naming_agent_and_value_and_never_reach_the_simulator(
     env.close()
 
 
+@pytest.mark.parametrize("obj", ["ball", "box", "can", "cup"])
+def test_joint_hold_with_the_human_finger_holds_every_object(obj):
+    """The PA-10 finger and the human fingertip hold each object between them for 0.5 s of still
+    robot actions, both pressing (the human finger once reached the far side only at its slider's
+    limit, so the box, can and cup fell at once)."""
+    env = FingersEnv(task="joint_hold", hand="pa10", object=obj)
+    env.reset(seed=0)
+    for _ in range(50):
+        observations, _, terminations, _, infos = env.step(_still(env))
+        assert not any(terminations.values())
+    assert infos["finger_0"]["normal_force_n"] > 0
+    assert observations["human_0"][0] > 0  # the human fingertip's own contact force
+    env.close()
+
+
 def test_human_action_with_nan_is_refused_by_name():
     env = FingersEnv(task="joint_hold", hand="pa10", object="ball")
     env.reset(seed=0)
