@@ -357,10 +357,17 @@ class World:
         self._send_setpoints()
 
     def command_joint_velocities(self, velocities_rad_s: np.ndarray) -> None:
-        """Hold these actuated-joint velocities (clipped to each joint's limit) until the next command."""
+        """Hold these actuated-joint velocities (clipped to each joint's limit) until the next command.
+
+        A stop is sent to the servos at once: they would keep the last moving step's target velocity,
+        whose feed-forward went on pressing a held finger (0.05..0.1 N on the Allegro 4-finger box
+        grip after its closing) until the next motion."""
         qdot = self._check_joint_vector("velocities_rad_s", velocities_rad_s)
+        was_moving = bool(self._velocity_command_rad_s.any())
         # a maximum/minimum pair: np.clip costs several times more on a few values (per env step)
         self._velocity_command_rad_s = np.minimum(np.maximum(qdot, -self._speed_limits), self._speed_limits)
+        if was_moving and not self._velocity_command_rad_s.any():
+            self._send_setpoints()
 
     def _check_joint_vector(self, argument: str, values: np.ndarray) -> np.ndarray:
         values = np.asarray(values, dtype=float)

@@ -196,6 +196,24 @@ def test_tip_velocity_map_leaves_a_joint_on_its_limit_out_and_stays_finite():
     world.close()
 
 
+def test_a_stop_reaches_the_servos_at_once():
+    """After a finger moves and stops, its servos hold with zero target velocity: sending them the
+    same set-points again (what any later command does) changes nothing. Before, they kept the last
+    moving step's target velocity, and the first later command shifted a held grip's forces."""
+    world, scene = pin_world()
+    row = scene.finger_rows()[0]
+    back_off(world, scene, 1e-3)
+    world.step(20)
+    world.command_joint_velocities(np.zeros(scene.hand.n_actuated))
+    world.step(100)
+    held = [world.step().normal_force_n[row] for _ in range(20)]
+    world._send_setpoints()  # the servo call every command makes
+    again = [world.step().normal_force_n[row] for _ in range(20)]
+    assert held[-1] > 0
+    np.testing.assert_allclose(again, held[-1], rtol=1e-6)
+    world.close()
+
+
 def test_same_commands_give_bitwise_identical_contact_states():
     runs = []
     for _ in range(2):
