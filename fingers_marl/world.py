@@ -525,19 +525,26 @@ class World:
         its limit asks tens of thousands of rad/s for a 10 mm/s tip motion.)
         """
         linear, _ = self.tip_jacobian(finger)
-        joints = self.hand.fingers[self.hand.spec.finger_names.index(finger)]
-        q = self._setpoints_rad[self.hand.finger_slice(finger)]
         weight = np.eye(3) if weight is None else weight
-        damping = self.settings.tip_velocity_damping_m ** 2 * np.eye(len(q))
-        free = np.ones(len(q), dtype=bool)
+        n = linear.shape[1]
+        damping = self.settings.tip_velocity_damping_m ** 2 * np.eye(n)
+        free = np.ones(n, dtype=bool)
         while True:
             jacobian = linear * free
             qdot = np.linalg.solve(jacobian.T @ weight @ jacobian + damping,
                                    jacobian.T @ weight @ tip_velocity_mps)
-            blocked = free & (((q <= joints.lower_rad) & (qdot < 0)) | ((q >= joints.upper_rad) & (qdot > 0)))
+            blocked = free & self.joints_driven_past_limits(finger, qdot)
             if not blocked.any():
                 return qdot
             free &= ~blocked
+
+    def joints_driven_past_limits(self, finger: str, qdot: np.ndarray, margin_rad: float = 0.0) -> np.ndarray:
+        """Which of ``finger``'s joints ``qdot`` would drive past a limit that their set-point sits on
+        (or within ``margin_rad`` of)."""
+        joints = self.hand.fingers[self.hand.spec.finger_names.index(finger)]
+        q = self._setpoints_rad[self.hand.finger_slice(finger)]
+        return (((q <= joints.lower_rad + margin_rad) & (qdot < 0))
+                | ((q >= joints.upper_rad - margin_rad) & (qdot > 0)))
 
     def hand_base_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """World position and xyzw orientation of the hand's (fixed) base: the palm body's pose as

@@ -298,13 +298,11 @@ def _tip_velocity_to_joints(world: World, finger: str, velocity_mps: np.ndarray)
     remaining joints may all turn in one plane; a pseudo-inverse then asks tens of thousands of
     rad/s for the tip's small motion out of that plane (the Allegro index on the box, its
     sideways joint on its limit), which the damping turns into a slower, in-plane approach."""
-    joints = world.hand.fingers[world.hand.spec.finger_names.index(finger)]
-    q = world.joint_setpoints()[world.hand.finger_slice(finger)]
     jacobian, _ = world.tip_jacobian(finger)
     qdot = np.linalg.pinv(jacobian) @ velocity_mps
-    blocked = (((q >= joints.upper_rad - LIMIT_MARGIN_RAD) & (qdot > 0))
-               | ((q <= joints.lower_rad + LIMIT_MARGIN_RAD) & (qdot < 0)))
-    return world.tip_velocity_to_joints(finger, velocity_mps) if blocked.any() else qdot
+    if world.joints_driven_past_limits(finger, qdot, LIMIT_MARGIN_RAD).any():
+        return world.tip_velocity_to_joints(finger, velocity_mps)
+    return qdot
 
 
 def _release_gradually(world: World, hold: int, settings: GraspSettings) -> None:
