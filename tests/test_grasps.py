@@ -17,7 +17,7 @@ import pytest
 
 from fingers_marl.errors import FingersMarlError
 from fingers_marl.scenes.grasps import plan_grasp
-from fingers_marl.scenes.tasks import build_scene, default_fingers
+from fingers_marl.scenes.tasks import GraspSettings, build_scene, default_fingers
 from fingers_marl.world import World
 
 HOLD_TIME_S = 1.0
@@ -72,6 +72,20 @@ def test_paper_grip_holds(hand: str, count: int, obj: str) -> None:
 @pytest.mark.parametrize(("hand", "count", "obj"), OTHER_GRIPS)
 def test_grip_holds(hand: str, count: int, obj: str) -> None:
     check_hold(hand, count, obj)
+
+
+@pytest.mark.parametrize("obj", ["ball", "box", "can", "cup"])
+@pytest.mark.parametrize("hand", ["allegro", "wessling", "pa10"])
+def test_a_pinning_finger_settles_at_its_target_force(hand: str, obj: str) -> None:
+    """The closing servo brings a pinning tip to its target force on every object. (With a fixed
+    gain the Wessling index on the cup cycled between 0 and 1.74 N around its 1 N target from one
+    5 ms period to the next and never closed.)"""
+    settings = GraspSettings()
+    with World() as world:
+        scene = build_scene(world, "pin", hand, default_fingers(hand, 1), obj, np.random.default_rng(SEED))
+        target = max(settings.initial_force_ratio * scene.least_holding_force_n, settings.min_initial_force_n)
+        (force,) = world.contact_state.normal_force_n[scene.finger_rows()]
+    assert abs(force - target) < settings.force_tolerance * target, f"{force:.3f} N against {target:.3f} N"
 
 
 def tangential_by_iterations(hand: str, count: int, obj: str) -> dict[int, tuple[np.ndarray, np.ndarray]]:

@@ -46,6 +46,8 @@ class GraspSettings:
     close_timeout_s: float = 3.0
     control_period_steps: int = 5  # the scripted closing re-plans every 5 ms
     force_tolerance: float = 0.15  # closing is done when every force is within 15 % of the target...
+    overshoot_speed_factor: float = 0.5  # each time a finger's force crosses its target, its speed halves
+    min_speed_gain: float = 0.1  # ...down to this fraction of the closing speed
     settle_time_s: float = 0.05  # ...for 50 ms
     gap_m: float = 0.002  # clearance between the pinning fingertip and the object at placement
     min_close_fraction: float = 0.5  # on timeout, closing still counts if every finger presses this
@@ -293,14 +295,18 @@ def grip_forces_n(plan, mass_kg: float, friction_coefficients: np.ndarray,
 
 def _tip_velocity_to_joints(world: World, finger: str, velocity_mps: np.ndarray) -> np.ndarray:
     """Joint velocities that move ``finger``'s tip at ``velocity_mps``: the exact pseudo-inverse while
-    it drives no joint past a limit its set-point sits on (within ``LIMIT_MARGIN_RAD``), else the
-    world's damped least squares over the joints left free. With a joint left out, a finger's
-    remaining joints may all turn in one plane; a pseudo-inverse then asks tens of thousands of
-    rad/s for the tip's small motion out of that plane (the Allegro index on the box, its
-    sideways joint on its limit), which the damping turns into a slower, in-plane approach."""
+    the joints can follow it (none driven past a limit its set-point sits on, within
+    ``LIMIT_MARGIN_RAD``, none above its speed limit), else the world's damped least squares over
+    the joints left free. With a joint left out, a finger's remaining joints may all turn in one
+    plane; a pseudo-inverse then asks tens of thousands of rad/s for the tip's small motion out of
+    that plane (the Allegro index on the box, its sideways joint on its limit), and near a
+    singular pose tens of rad/s (the Allegro thumb on the ball), which the servos clip into a
+    wandering approach; the damping turns either into a slower one the joints can follow."""
     jacobian, _ = world.tip_jacobian(finger)
     qdot = np.linalg.pinv(jacobian) @ velocity_mps
-    if world.joints_driven_past_limits(finger, qdot, LIMIT_MARGIN_RAD).any():
+    speed_limits = world.hand.fingers[world.hand.spec.finger_names.index(finger)].max_velocity_rad_s
+    if (world.joints_driven_past_limits(finger, qdot, LIMIT_MARGIN_RAD).any()
+            or np.any(np.abs(qdot) > speed_limits)):
         return world.tip_velocity_to_joints(finger, velocity_mps)
     return qdot
 
@@ -329,16 +335,26 @@ def _close_fingers(world: World, fingers: tuple[str, ...], target_force_n: float
     settle_periods = int(round(settings.settle_time_s / (period * world.settings.dt_s)))
     settled = 0
     forces = world.contact_state.normal_force_n[rows]
+    # A unilateral contact reads 0 N at any distance, so a stiff one can trap a fixed-gain servo in a
+    # cycle of full-speed approach and overshoot (the Wessling index on the cup: 0 / 1.74 N from one
+    # period to the next around 1 N); halving a finger's gain at each crossing of its target ends it.
+    speed_gain = np.ones(len(fingers))
+    previous_sign = np.zeros(len(fingers))
     for _ in range(int(settings.close_timeout_s / (period * world.settings.dt_s))):
         error = (targets - forces) / targets
         settled = settled + 1 if np.all(np.abs(error) < settings.force_tolerance) else 0
         if settled >= settle_periods:
             world.command_joint_velocities(np.zeros(n_joints))
             return
+        sign = np.sign(error)
+        crossed = sign * previous_sign < 0
+        speed_gain[crossed] = np.maximum(speed_gain[crossed] * settings.overshoot_speed_factor,
+                                         settings.min_speed_gain)
+        previous_sign = np.where(sign != 0, sign, previous_sign)
         qdot = np.zeros(n_joints)
-        for finger, row, e in zip(fingers, rows, error, strict=True):
+        for finger, row, e, gain in zip(fingers, rows, error, speed_gain, strict=True):
             direction = approach[finger] if approach else _pad_frame(world, row)[1]
-            speed = settings.close_speed_mps * float(np.clip(e, -1.0, 1.0))
+            speed = settings.close_speed_mps * gain * float(np.clip(e, -1.0, 1.0))
             qdot[hand.finger_slice(finger)] = _tip_velocity_to_joints(world, finger, direction * speed)
         world.command_joint_velocities(qdot)
         forces = np.zeros(len(rows))
