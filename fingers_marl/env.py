@@ -32,8 +32,9 @@ it). A finger agent is named `f"{finger}_{its index in the hand}"`.
 * `joint_hold`: the PA-10 arm's BioTac finger and a scripted human fingertip (agent `human_0`)
   hold the object between them (the paper's human-robot joint stabilisation).
 
-Scenes come from `fingers_marl.scenes.tasks.build_scene`; a configuration whose grasp cannot be
-established raises `FingersMarlError` at `reset()` with the builder's reason.
+Scenes come from `fingers_marl.scenes.tasks.build_scene`. A multi-finger grip the planner finds no
+grasp for (the Wessling 4- and 5-finger ball) raises `FingersMarlError` when the env is made; one whose
+fingers fail to close on the object raises it at `reset()`; both with the builder's reason.
 
 ## Agents and observations
 
@@ -252,7 +253,7 @@ from fingers_marl.agents.humans import (
 )
 from fingers_marl.contact import ContactState
 from fingers_marl.errors import FingersMarlError, check_choice, check_positive
-from fingers_marl.scenes.grasps import GRASPS
+from fingers_marl.scenes.grasps import GRASPS, plan_grasp
 from fingers_marl.scenes.hands import HANDS, get_hand_spec
 from fingers_marl.scenes.objects import FIXTURES, OBJECTS, get_object_spec
 from fingers_marl.scenes.scene import Scene
@@ -556,6 +557,8 @@ class FingersEnv(ParallelEnv):
         self.metadata = {**type(self).metadata, "render_fps": max(1, int(round(1.0 / self.dt_s)))}
 
         self.fingers: tuple[str, ...] = cfg.fingers
+        if cfg.task == "grip" and len(self.fingers) > 1:
+            plan_grasp(cfg.hand, self.fingers, cfg.object)  # cached; fails early where no grasp exists
         self.finger_agents = [agent_name(cfg.hand, f) for f in self.fingers]
         self.agent_finger = dict(zip(self.finger_agents, self.fingers, strict=True))
         humans = []

@@ -6,9 +6,11 @@ parallel_api_test, api_test on the AEC form, seed_test, max_cycles_test and rend
 only: render_test asks for render_mode="human" first, which a headless machine cannot open, so its
 env_fn here always builds rgb_array envs that list only that mode; FACTS.md section 6).
 
-A configuration whose scene does not build yet (the grasp planner is being tuned), or whose object
-falls out of a still hand within max_cycles_test's 4 steps, is skipped with the builder's message;
-each scene is tried once per session. Multi-finger grips are marked slow (seconds per build).
+A grip the planner has no grasp for is refused when the env is made, and its case checks that
+refusal. A configuration whose scene does not build (its fingers fail to close), or whose object
+falls out of a still hand within max_cycles_test's 4 steps, is skipped with the builder's message
+(none is, today); each scene is tried once per session. Multi-finger grips are marked slow (seconds
+per build).
 """
 
 from __future__ import annotations
@@ -51,6 +53,9 @@ def _param(config: dict):
     slow = config["task"] == "grip" and config["fingers"] > 1
     return pytest.param(config, id=_id(config), marks=[pytest.mark.slow] if slow else [])
 
+
+#: grips the planner finds no grasp for (tests/test_grasps.py IMPOSSIBLE): the env refuses them when made
+UNPLANNABLE_GRIPS = {("wessling", 4, "ball"), ("wessling", 5, "ball")}
 
 #: scene key -> None (usable) or the reason to skip; filled once per session
 _READY: dict[tuple, str | None] = {}
@@ -111,6 +116,10 @@ class _Closing:
 
 @pytest.mark.parametrize("config", [_param(c) for c in _all_configs()])
 def test_pettingzoo_suite(config):
+    if (config["hand"], config["fingers"], config["object"]) in UNPLANNABLE_GRIPS:
+        with pytest.raises(FingersMarlError, match="no collision-free grasp"):
+            FingersEnv(**config)
+        return  # the configuration is refused when the env is made, so there is nothing to test
     _require_ready(config)
     maker = _Closing(config)
     with warnings.catch_warnings():
