@@ -397,18 +397,26 @@ def test_bad_actions_raise_naming_agent_and_value_and_never_reach_the_simulator(
     env.close()
 
 
+#: a still joint hold keeps its object within this of where it was held over 2 s (assumption: a
+#: firm pinch; the box once pivoted 23 degrees and moved 13.9 mm, the cup 7.9 mm)
+JOINT_HOLD_MAX_DRIFT_M = 0.002
+
+
 @pytest.mark.parametrize("obj", ["ball", "box", "can", "cup"])
 def test_joint_hold_with_the_human_finger_holds_every_object(obj):
-    """The PA-10 finger and the human fingertip hold each object between them for 0.5 s of still
-    robot actions, both pressing (the human finger once reached the far side only at its slider's
-    limit, so the box, can and cup fell at once)."""
+    """The PA-10 finger and the human fingertip hold each object between them for 2 s of still
+    robot actions, both pressing, the object within 2 mm of where it was held. (The human finger
+    once reached the far side only at its slider's limit, so the box, can and cup fell at once;
+    then it pressed at the object's mid-height, above the robot's contact, and the couple of the
+    two forces turned the box.)"""
     env = FingersEnv(task="joint_hold", hand="pa10", object=obj)
     env.reset(seed=0)
-    for _ in range(50):
+    for _ in range(int(round(2.0 / env.dt_s))):
         observations, _, terminations, _, infos = env.step(_still(env))
         assert not any(terminations.values())
     assert infos["finger_0"]["normal_force_n"] > 0
     assert observations["human_0"][0] > 0  # the human fingertip's own contact force
+    assert infos["finger_0"]["object_displacement_m"] < JOINT_HOLD_MAX_DRIFT_M
     env.close()
 
 

@@ -189,7 +189,10 @@ def _build_pin_like(world: World, hand_spec: HandSpec, fingers: tuple[str, ...],
     fixtures: dict[str, int] = {}
     human_id = human_joint = None
     if human:
-        human_id, human_joint = _add_human_finger(world, centre + x_axis * thickness, x_axis)
+        # Opposite the robot's contact, so the two normal forces share one line: pressing at the
+        # object's mid-height above it, their couple turned the box 23 degrees in 2 s.
+        opposite = centre + x_axis * thickness - up * max(height, 0.0)
+        human_id, human_joint = _add_human_finger(world, opposite, x_axis)
         counter_mu = HUMAN_FINGER.lateral_friction
     else:
         wall = FIXTURES["wall"]
