@@ -236,9 +236,10 @@ def _add_human_finger(world: World, surface_m: np.ndarray, axis: np.ndarray) -> 
     """A fingertip sphere on a prismatic joint along -axis, touching the object's far side."""
     c = world.client_id
     spec = HUMAN_FINGER
-    # The slider's zero touches the surface, half its travel either way. (With the base half a travel
-    # further out the sphere reached the surface only at its joint limit and could not press: the
-    # joint hold of the box, can and cup dropped within 0.1 s of the reset.)
+    # The slider's zero touches ``surface_m`` (on a flat side the surface; on the ball, pressed below
+    # its equator, the surface lies some 8 mm further in), half its travel either way. (With the base
+    # half a travel further out the sphere reached the surface only at its joint limit and could not
+    # press: the joint hold of the box, can and cup dropped within 0.1 s of the reset.)
     base_position = surface_m + axis * spec.radius_m
     # The slider's axis is the base's x axis, pointing at the object.
     x_axis = -axis
