@@ -467,6 +467,12 @@ class World:
         self._require_hand()
         return np.array([s[0] for s in self._query_joints()])
 
+    def joint_motor_torques_nm(self) -> np.ndarray:
+        """The torque each actuated joint's servo applied in the last step (N m; its limit when it
+        saturates)."""
+        self._require_hand()
+        return np.array([s[3] for s in self._read_joints()])
+
     def joint_velocities(self) -> np.ndarray:
         self._require_hand()
         return np.array([s[1] for s in self._query_joints()])

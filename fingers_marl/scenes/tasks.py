@@ -51,6 +51,9 @@ class GraspSettings:
     settle_time_s: float = 0.05  # ...for 50 ms
     gap_m: float = 0.002  # clearance between the pinning fingertip and the object at placement
     min_close_fraction: float = 0.5  # on timeout, closing still counts if every finger presses this
+    #: ...and a finger below its target that presses this fraction of it with a joint's servo at its
+    #: torque limit counts as closed: it cannot press harder (assumption: at 99 % of the limit)
+    torque_saturation_fraction: float = 0.99
     release_time_s: float = 0.2  # grip: the holding constraint's force limit ramps to zero over this
     release_start_force_n: float = 5.0  # ...starting from this (well above any closing force)
     post_release_settle_s: float = 0.1  # grip: let the contacts take the weight before recording
@@ -326,6 +329,15 @@ def _release_gradually(world: World, hold: int, settings: GraspSettings) -> None
     world.release(hold)
 
 
+def _torque_saturated(world: World, fingers: tuple[str, ...], settings: GraspSettings) -> np.ndarray:
+    """Per finger: does one of its servos apply its torque limit? (The Allegro thumb on the 4-finger
+    box presses 2.24 N of its 3.1 N target with its third joint at 0.225 N m.)"""
+    hand = world.hand
+    limits = np.concatenate([f.max_torque_nm for f in hand.fingers])
+    saturated = np.abs(world.joint_motor_torques_nm()) >= settings.torque_saturation_fraction * limits
+    return np.array([saturated[hand.finger_slice(f)].any() for f in fingers])
+
+
 def _close_fingers(world: World, fingers: tuple[str, ...], target_force_n: float | np.ndarray,
                    settings: GraspSettings, approach: dict[str, np.ndarray] | None = None) -> None:
     """Force-servo every fingertip along its approach direction (default: its pad normal) until each
@@ -346,7 +358,10 @@ def _close_fingers(world: World, fingers: tuple[str, ...], target_force_n: float
     previous_sign = np.zeros(len(fingers))
     for _ in range(int(settings.close_timeout_s / (period * world.settings.dt_s))):
         error = (targets - forces) / targets
-        settled = settled + 1 if np.all(np.abs(error) < settings.force_tolerance) else 0
+        pressing_its_utmost = ((error > 0) & (forces >= settings.min_close_fraction * targets)
+                               & _torque_saturated(world, fingers, settings))
+        closed = (np.abs(error) < settings.force_tolerance) | pressing_its_utmost
+        settled = settled + 1 if np.all(closed) else 0
         if settled >= settle_periods:
             world.command_joint_velocities(np.zeros(n_joints))
             return
