@@ -88,6 +88,17 @@ def test_a_pinning_finger_settles_at_its_target_force(hand: str, obj: str) -> No
     assert abs(force - target) < settings.force_tolerance * target, f"{force:.3f} N against {target:.3f} N"
 
 
+def test_a_torque_limited_finger_does_not_hold_the_closing_to_its_timeout() -> None:
+    """The Allegro thumb on the 4-finger box cannot press its 3.1 N target (its third joint's servo
+    saturates at 0.225 N m near 2.24 N): it counts as closed, so the closing settles well before
+    its timeout instead of running on to it while the other fingers drift off their targets."""
+    settings = GraspSettings()
+    with World() as world:
+        build_scene(world, "grip", "allegro", default_fingers("allegro", 4), "box", np.random.default_rng(SEED))
+        closing_s = world.time_s - settings.release_time_s - settings.post_release_settle_s
+    assert closing_s < settings.close_timeout_s / 2, f"closing took {closing_s:.2f} s"
+
+
 def tangential_by_iterations(hand: str, count: int, obj: str) -> dict[int, tuple[np.ndarray, np.ndarray]]:
     """|Ft| and N of every gripping tip after settling the same held grasp at 100 and at 150 solver
     iterations: the grasp is built once, then each setting starts from the saved state."""
