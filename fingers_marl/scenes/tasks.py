@@ -341,8 +341,8 @@ def _torque_saturated(world: World, fingers: tuple[str, ...], settings: GraspSet
 def _close_fingers(world: World, fingers: tuple[str, ...], target_force_n: float | np.ndarray,
                    settings: GraspSettings, approach: dict[str, np.ndarray] | None = None) -> None:
     """Force-servo every fingertip along its approach direction (default: its pad normal) until each
-    presses its target (one value, or one per finger) within the tolerance for the settle time, then
-    hold the set-points."""
+    presses its target (one value, or one per finger) within the tolerance, or presses what its
+    torque limits allow, for the settle time; then hold the set-points."""
     hand = world.hand
     rows = [hand.spec.finger_names.index(f) for f in fingers]
     targets = np.broadcast_to(np.asarray(target_force_n, dtype=float), (len(fingers),))
