@@ -125,7 +125,8 @@ def test_pettingzoo_suite(config):
     with warnings.catch_warnings():
         # api_test's style hints that do not apply: heterogeneous human agents have other spaces,
         # and a human hand's observation at reset (t = 0, no wrench yet) is all zeros
-        warnings.filterwarnings("ignore", message=".*different (shapes|observation space sizes|number of).*")
+        warnings.filterwarnings(
+            "ignore", message=".*different (shapes|observation space sizes|action space sizes|number of).*")
         warnings.filterwarnings("ignore", message="Observation numpy array is all zeros")
         try:
             parallel_api_test(maker.parallel_env(), num_cycles=CYCLES)

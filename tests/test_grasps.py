@@ -94,7 +94,8 @@ def test_a_torque_limited_finger_does_not_hold_the_closing_to_its_timeout() -> N
     its timeout instead of running on to it while the other fingers drift off their targets."""
     settings = GraspSettings()
     with World() as world:
-        build_scene(world, "grip", "allegro", default_fingers("allegro", 4), "box", np.random.default_rng(SEED))
+        fingers = default_fingers("allegro", 4)
+        build_scene(world, "grip", "allegro", fingers, "box", np.random.default_rng(SEED))
         closing_s = world.time_s - settings.release_time_s - settings.post_release_settle_s
     assert closing_s < settings.close_timeout_s / 2, f"closing took {closing_s:.2f} s"
 
