@@ -467,11 +467,12 @@ class World:
         self._require_hand()
         return np.array([s[0] for s in self._query_joints()])
 
-    def joint_motor_torques_nm(self) -> np.ndarray:
-        """The torque each actuated joint's servo applied in the last step (N m; its limit when it
-        saturates)."""
+    def servos_at_torque_limit(self, fraction: float = 1.0) -> np.ndarray:
+        """Which actuated joints' servos applied at least ``fraction`` of their torque limit in the
+        last step (a saturated velocity servo reports its limit)."""
         self._require_hand()
-        return np.array([s[3] for s in self._read_joints()])
+        applied = np.abs(np.array([s[3] for s in self._read_joints()]))
+        return applied >= fraction * self._max_torques
 
     def joint_velocities(self) -> np.ndarray:
         self._require_hand()

@@ -332,10 +332,8 @@ def _release_gradually(world: World, hold: int, settings: GraspSettings) -> None
 def _torque_saturated(world: World, fingers: tuple[str, ...], settings: GraspSettings) -> np.ndarray:
     """Per finger: does one of its servos apply its torque limit? (The Allegro thumb on the 4-finger
     box presses 2.24 N of its 3.1 N target with its third joint at 0.225 N m.)"""
-    hand = world.hand
-    limits = np.concatenate([f.max_torque_nm for f in hand.fingers])
-    saturated = np.abs(world.joint_motor_torques_nm()) >= settings.torque_saturation_fraction * limits
-    return np.array([saturated[hand.finger_slice(f)].any() for f in fingers])
+    saturated = world.servos_at_torque_limit(settings.torque_saturation_fraction)
+    return np.array([saturated[world.hand.finger_slice(f)].any() for f in fingers])
 
 
 def _close_fingers(world: World, fingers: tuple[str, ...], target_force_n: float | np.ndarray,
