@@ -141,10 +141,11 @@ slices. None of this reaches an observation.
 
 ## Rates
 
-Physics runs at 1 kHz (150 solver iterations). An env step is one sensor frame by default: 10
-physics steps with the BioTac (Allegro, PA-10), 1 with the BioTac SP (Wessling);
-`physics_steps_per_step` overrides it (frames then hold or are skipped as the sensor delivers
-them). `env.dt_s` is the step's simulated duration.
+Physics runs at 1 kHz with the hand's solver iterations (`HandSpec.solver_iterations`: 150 for the
+Allegro and PA-10, 100 for the Wessling, whose coupled DIPs the world servos). An env step is one
+sensor frame by default: 10 physics steps with the BioTac (Allegro, PA-10), 1 with the BioTac SP
+(Wessling); `physics_steps_per_step` overrides it (frames then hold or are skipped as the sensor
+delivers them). `env.dt_s` is the step's simulated duration.
 
 ## Reset and determinism
 

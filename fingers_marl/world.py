@@ -8,7 +8,8 @@ is kept at module level.
 Actuation follows FACTS.md section 5: a commanded joint velocity is integrated into a position
 set-point held by PyBullet's torque-limited position servo; the compliant BioTac-like fingertip
 (contact stiffness about 1e4 N/m) turns the set-point's lead into force gradually, so pushing into
-a contact builds force instead of jumping to the torque limit.
+a contact builds force instead of jumping to the torque limit. A coupled joint (a Wessling DIP)
+has such a servo too, on its driver's command (``World._coupled_servos`` says why not a gear).
 
 The hand is loaded as one fixed-base body per finger beside a fixed palm body (see
 ``fingers_marl.scenes.urdf``); the hand's bodies do not collide with each other, as the links of one
@@ -28,7 +29,7 @@ acts on the body with the lower unique id, whatever the query order.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pybullet as p
@@ -44,12 +45,18 @@ _PAD_NORMAL_TIP = (0.0, 0.0, -1.0)
 _NO_CONTACT_ROW = (0.0,) * 7 + _PAD_NORMAL_TIP + (0.0,) * 4
 
 
+#: 100-150 for hands; 10-20 drop the object (FACTS.md section 5)
+DEFAULT_SOLVER_ITERATIONS = 150
+
+
 @dataclass(frozen=True)
 class PhysicsSettings:
     """Solver settings; the defaults are the ones FACTS.md section 5 measured for hands."""
 
     dt_s: float = 1e-3  # 1 kHz; 240 Hz grasps are unusable (FACTS.md section 5)
-    solver_iterations: int = 150  # 100-150 for hands; 10-20 drop the object (FACTS.md section 5)
+    #: solver iterations per physics step; None: the hand's own count (``HandSpec.solver_iterations``)
+    #: once a hand is added, DEFAULT_SOLVER_ITERATIONS before; a number overrides every hand's
+    solver_iterations: int | None = None
     gravity_mps2: float = -9.81
     friction_anchor: bool = True  # removes creep above the Coulomb threshold (FACTS.md section 5)
     #: a contact point counts when its normal force exceeds this (assumption: far below BioTac's
@@ -88,7 +95,6 @@ class HandInWorld:
     spec: HandSpec
     palm_body: int
     fingers: list[FingerJoints]
-    coupling_constraints: list[int] = field(default_factory=list)
 
     @property
     def bodies(self) -> list[int]:
@@ -132,7 +138,7 @@ class World:
         p.resetSimulation(physicsClientId=c)
         p.setPhysicsEngineParameter(
             fixedTimeStep=self.settings.dt_s,
-            numSolverIterations=self.settings.solver_iterations,
+            numSolverIterations=self.settings.solver_iterations or DEFAULT_SOLVER_ITERATIONS,
             deterministicOverlappingPairs=1,
             physicsClientId=c,
         )
@@ -148,6 +154,7 @@ class World:
         self._joint_forces: dict[tuple[int, int], float] = {}
         self._wrenches: dict[int, tuple[list[float], list[float]]] = {}
         self.time_s = 0.0
+        self.solver_iterations = self.settings.solver_iterations or DEFAULT_SOLVER_ITERATIONS
 
     def close(self) -> None:
         if self._client >= 0 and p.isConnected(self._client):
@@ -172,6 +179,7 @@ class World:
             raise FingersMarlError(f"iterations={iterations!r} is not allowed; it must be an integer >= 1")
         p.setPhysicsEngineParameter(numSolverIterations=int(iterations), physicsClientId=self._client)
         self.settings = replace(self.settings, solver_iterations=int(iterations))
+        self.solver_iterations = int(iterations)
 
     @property
     def client_id(self) -> int:
@@ -186,7 +194,7 @@ class World:
     ) -> HandInWorld:
         """Load ``spec`` (URDFs generated from its tables: the palm and one body per finger, all
         with fixed bases at the palm's pose) and set up its servos."""
-        from fingers_marl.scenes.urdf import add_coupling_constraints, hand_part_urdf_paths
+        from fingers_marl.scenes.urdf import hand_part_urdf_paths
 
         if self.hand is not None:
             raise FingersMarlError("this world has a hand already; one hand per world")
@@ -200,7 +208,7 @@ class World:
         palm = load(palm_path)
         self._joint_index: dict[str, tuple[int, int]] = {}  # URDF joint name -> (body, joint index)
         self._joint_axis: dict[tuple[int, int], tuple[float, ...]] = {}
-        fingers, constraints = [], []
+        fingers = []
         for finger in spec.fingers:
             body = load(finger_paths[finger.name])
             tip_link = -1
@@ -221,11 +229,12 @@ class World:
                 max_velocity_rad_s=np.array([j.max_velocity_rad_s for j in actuated]),
                 tip_link=tip_link,
             ))
-            # the passive (coupled) joints: geared to their drivers, their default motors off
-            constraints += add_coupling_constraints(c, body, spec, fingers=(finger.name,))
             p.changeDynamics(body, tip_link, frictionAnchor=int(self.settings.friction_anchor),
                              physicsClientId=c)
-        self.hand = HandInWorld(spec=spec, palm_body=palm, fingers=fingers, coupling_constraints=constraints)
+        self.hand = HandInWorld(spec=spec, palm_body=palm, fingers=fingers)
+        if self.settings.solver_iterations is None:
+            p.setPhysicsEngineParameter(numSolverIterations=spec.solver_iterations, physicsClientId=c)
+            self.solver_iterations = spec.solver_iterations
         self._hand_bodies = self.hand.bodies
         self._hand_body_set = frozenset(self._hand_bodies)
         # No link of the hand touches another, as PyBullet collides no two links of one body: a
@@ -249,12 +258,18 @@ class World:
         self._upper = np.concatenate([f.upper_rad for f in fingers])
         self._max_torques = np.concatenate([f.max_torque_nm for f in fingers])
         self._speed_limits = np.concatenate([f.max_velocity_rad_s for f in fingers])
-        # the servo calls' fixed arguments per finger body, as the lists PyBullet takes
+        # the servo calls' fixed arguments per finger body, as the lists PyBullet takes: the actuated
+        # joints, then the coupled ones, each of which servos to its driver's command (see
+        # _coupled_servos for why not a gear constraint)
         self._servo_groups = []
-        for f in fingers:
+        for f, finger in zip(fingers, spec.fingers, strict=True):
             part = self.hand.finger_slice(f.name)
-            k = len(f.joint_indices)
-            self._servo_groups.append((f.body, f.joint_indices, part, self._max_torques[part].tolist(),
+            passive, drivers, passive_torques = self._coupled_servos(f, finger)
+            joints = f.joint_indices + passive
+            command = np.r_[np.arange(part.start, part.stop), part.start + np.array(drivers, dtype=int)]
+            k = len(joints)
+            self._servo_groups.append((f.body, joints, command,
+                                       self._max_torques[part].tolist() + passive_torques,
                                        [self.settings.servo_position_gain] * k,
                                        [self.settings.servo_velocity_gain] * k))
         self._setpoints_rad = np.zeros(n)
@@ -379,6 +394,25 @@ class World:
             raise FingersMarlError(f"{argument}={values.tolist()} contains NaN or infinity")
         return values
 
+    def _coupled_servos(self, f: FingerJoints, finger) -> tuple[list[int], list[int], list[float]]:
+        """The finger's coupled joints, each driver's place in the finger's actuated joints, and the
+        coupled joints' torque limits.
+
+        A coupled joint gets a position servo of its own that follows its driver's command, not a
+        JOINT_GEAR constraint: Bullet's iterative solver converges slowly on a gear row between two
+        joints of one light chain. On held Wessling grips, one step after 150 iterations is 0.10..0.24
+        N (normal force) and 0.57..1.61 mm/s (object velocity) from the converged step with gears,
+        0.02..0.07 N and 0.07..0.30 mm/s servo-coupled (benchmarks/solver_convergence.py). The servo's
+        torque limit is the coupled joint's own, so the driver's motor does not carry its load."""
+        names = [j.name for j in finger.actuated_joints]
+        passive, drivers, torques = [], [], []
+        for joint in finger.joints:
+            if joint.coupled_to is not None:
+                passive.append(self._joint_index[f"{finger.name}_{joint.name}"][1])
+                drivers.append(names.index(joint.coupled_to))
+                torques.append(joint.max_torque_nm)
+        return passive, drivers, torques
+
     def _reset_coupled_followers(self) -> None:
         hand = self._require_hand()
         c = self._client
@@ -393,11 +427,11 @@ class World:
     def _send_setpoints(self) -> None:
         self._require_hand()
         setpoints, velocities = self._setpoints_rad.tolist(), self._velocity_command_rad_s.tolist()
-        for body, joints, part, torques, position_gains, velocity_gains in self._servo_groups:
+        for body, joints, command, torques, position_gains, velocity_gains in self._servo_groups:
             p.setJointMotorControlArray(
-                body, joints, p.POSITION_CONTROL, targetPositions=setpoints[part],
-                targetVelocities=velocities[part], forces=torques, positionGains=position_gains,
-                velocityGains=velocity_gains, physicsClientId=self._client,
+                body, joints, p.POSITION_CONTROL, targetPositions=[setpoints[i] for i in command],
+                targetVelocities=[velocities[i] for i in command], forces=torques,
+                positionGains=position_gains, velocityGains=velocity_gains, physicsClientId=self._client,
             )
 
     # -- stepping -----------------------------------------------------------------------------

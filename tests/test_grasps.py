@@ -118,11 +118,45 @@ def tangential_by_iterations(hand: str, count: int, obj: str) -> dict[int, tuple
         return result
 
 
+CONVERGED_ITERATIONS = 3000
+MAX_STEP_NORMAL_ERROR_N = 0.1  # assumption: a tenth of the ~1 N the grips' weakest tips press
+SLIP_SPEED_THRESHOLD_MPS = 1e-3  # fingers_marl.contact
+
+
+def test_a_held_wessling_step_at_the_hands_iterations_is_near_the_converged_step() -> None:
+    """Why the world servos the coupled DIPs instead of gearing them and the Wessling runs 100
+    iterations: one step of its held 3-finger can grip after 100 is within 0.1 N (each contact's
+    normal force) and half the slip threshold (the can's velocity) of the step after 3000. With
+    JOINT_GEAR couplings after 100 it was 0.18 N and 1.26 mm/s off (benchmarks/solver_convergence.py)."""
+    with World() as world:
+        scene = build_scene(world, "grip", "wessling", default_fingers("wessling", 3), "can",
+                            np.random.default_rng(SEED))
+        assert world.solver_iterations == 100
+        world.step(SETTLE_STEPS)
+        c = world.client_id
+        saved = p.saveState(physicsClientId=c)
+
+        def one_step(iterations: int) -> tuple[np.ndarray, np.ndarray]:
+            p.restoreState(saved, physicsClientId=c)
+            world.set_solver_iterations(iterations)
+            p.stepSimulation(physicsClientId=c)
+            points = sorted(p.getContactPoints(bodyA=scene.object_id, physicsClientId=c),
+                            key=lambda q: (q[2], q[4]))
+            return (np.array([q[9] for q in points]),
+                    np.array(p.getBaseVelocity(scene.object_id, physicsClientId=c)[0]))
+
+        normal, velocity = one_step(100)
+        normal_converged, velocity_converged = one_step(CONVERGED_ITERATIONS)
+    assert normal.shape == normal_converged.shape and len(normal) >= 3
+    assert np.abs(normal - normal_converged).max() < MAX_STEP_NORMAL_ERROR_N
+    assert np.abs(velocity - velocity_converged).max() < SLIP_SPEED_THRESHOLD_MPS / 2
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize(("hand", "obj"), [("wessling", "can"), ("allegro", "ball")])
 def test_two_finger_tangential_forces_do_not_depend_on_solver_iterations(hand: str, obj: str) -> None:
     """Issue 2: with compliant tips each tip's |Ft| changes by < 5 % of its N from 100 to 150 iterations,
-    from the grip settled at the default 150.
+    from the grip settled at the hand's own count (``HandSpec.solver_iterations``).
 
     Only where statics determine |Ft|: two opposed tips share the weight in one way. With three or
     more tips the internal tangential forces are statically indeterminate and PyBullet's friction

@@ -356,8 +356,9 @@ def test_world_dip_follows_pip_while_pressing_5n() -> None:
     finger = "middle"
     spec = get_hand_spec("wessling")
     with World() as world:
-        assert world.settings.dt_s == DT_S and world.settings.solver_iterations == SOLVER_ITERATIONS
+        assert world.settings.dt_s == DT_S
         hand = world.add_hand(spec)
+        assert world.solver_iterations == spec.solver_iterations
         row = spec.finger_names.index(finger)
         c, body = world.client_id, hand.fingers[row].body
         index = joint_indices(c, body)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -13,7 +14,7 @@ from fingers_marl.errors import FingersMarlError
 from fingers_marl.scenes.hands import get_hand_spec
 from fingers_marl.scenes.objects import FIXTURES, FixtureSpec, ObjectSpec, get_object_spec
 from fingers_marl.scenes.tasks import GRAVITY_MPS2, build_scene, default_fingers
-from fingers_marl.world import World
+from fingers_marl.world import PhysicsSettings, World
 
 SEED = 7
 
@@ -254,6 +255,21 @@ def test_every_hand_pins_a_box(hand):
     position, _ = world.body_pose(scene.object_id)
     assert np.linalg.norm(position - start) < 1e-3
     world.close()
+
+
+def test_a_hand_brings_its_solver_iterations_unless_the_settings_name_them():
+    for hand in ("allegro", "wessling", "pa10"):
+        spec = get_hand_spec(hand)
+        with World() as world:
+            world.add_hand(spec)
+            engine = p.getPhysicsEngineParameters(physicsClientId=world.client_id)
+            assert world.solver_iterations == engine["numSolverIterations"] == spec.solver_iterations
+    with World(PhysicsSettings(solver_iterations=150)) as world:
+        world.add_hand(get_hand_spec("wessling"))
+        engine = p.getPhysicsEngineParameters(physicsClientId=world.client_id)
+        assert world.solver_iterations == engine["numSolverIterations"] == 150
+    with pytest.raises(FingersMarlError, match="solver_iterations=0"):
+        dataclasses.replace(get_hand_spec("wessling"), solver_iterations=0)
 
 
 def test_bad_names_and_counts_are_refused_with_what_is_allowed():

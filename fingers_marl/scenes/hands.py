@@ -223,9 +223,16 @@ DLR_PIP_TORQUE_NM = DLR_FINGERTIP_FORCE_N * DLR_PIP_LEVER_M  # 0.5 N m
 SRC_DLR_TORQUE = f"~{DLR_FINGERTIP_FORCE_N} N fingertip force (DLR/HIT II paper) x lever arm (derived)"
 # Assumption: reflected inertia of each actuated drive (a ~1e-8 kg m^2 rotor through a ~50:1 gear gives
 # ~2.5e-5; real geared drives reflect at least this much). Without it PyBullet's solver lets the 1:1
-# DIP gear lag its PIP by 0.011 rad at 5 N and 150 iterations; with it the lag is ~2e-4 rad.
+# DIP gear lag its PIP by 0.011 rad at 5 N and 150 iterations; with it the lag is ~2e-4 rad (measured
+# with the JOINT_GEAR coupling the world used before its servo coupling).
 DLR_DRIVE_INERTIA_KG_M2 = 2.0e-5
-SRC_DLR_DRIVE = "drive inertia: assumption (reflected rotor inertia; keeps the DIP gear converged)"
+SRC_DLR_DRIVE = "drive inertia: assumption (reflected rotor inertia; keeps the DIP coupling converged)"
+# Solver iterations: with the DIPs servo-coupled (fingers_marl.world), one step of a held grip after 100
+# iterations is about as close to the converged step as it was after 150 with JOINT_GEAR couplings
+# (benchmarks/solver_convergence.py, 2026-12-14, grips with 1, 2, 3 and 5 fingers: the largest normal
+# force 0.04..0.20 N off against 0.10..0.24 N, the five-finger cup's 0.20 against 0.17; the object's
+# velocity 0.22..0.45 against 0.57..1.61 mm/s off), so 100 keep the accuracy the 150 gave.
+WESSLING_SOLVER_ITERATIONS = 100
 # Assumption: palm box spanning the finger bases below the MCP joints, 30 mm thick behind the palm face.
 WESSLING_PALM_BOX_M = (0.030, 0.100, 0.090)
 WESSLING_PALM_CENTRE_M = (-0.005, 0.0, 0.045)
@@ -280,7 +287,8 @@ WESSLING = HandSpec(
     source=f"{SRC_DLR}; {SRC_DLR_PAPER}",
     notes=("The DLR palm layout gives the thumb little opposition to the ring and little fingers "
            "(paper): kept as is.",
-           "The DIP joints are passive: the world couples them with add_coupling_constraints()."),
+           "The DIP joints have no drive of their own: the world servos each to its PIP's command."),
+    solver_iterations=WESSLING_SOLVER_ITERATIONS,
 )
 
 

@@ -8,7 +8,8 @@ Conventions the rest of the code relies on (the world finds everything by name):
 * every finger ends in the fixed link ``f"{f}_tip"`` whose frame is the sensor frame of
   Lin et al. 2013: x along the finger toward its end, the pad facing -z, origin at the
   sensor's centre;
-* a joint with ``coupled_to`` set is passive and follows that joint 1:1 (a JOINT_GEAR constraint).
+* a joint with ``coupled_to`` set has no drive of its own and follows that joint 1:1 (the world gives
+  it a servo on its driver's command).
 """
 
 from __future__ import annotations
@@ -155,6 +156,8 @@ class HandSpec:
     notes: tuple[str, ...] = field(default_factory=tuple)
     default_base_xyz_m: Vec3 = (0.0, 0.0, 0.0)  # where a scene puts the palm (base link) unless told
     default_base_rpy_rad: Vec3 = (0.0, 0.0, 0.0)
+    #: solver iterations per physics step this hand's grips need (FACTS.md section 5: 100-150 for hands)
+    solver_iterations: int = 150
 
     def __post_init__(self) -> None:
         self.validate()
@@ -180,6 +183,8 @@ class HandSpec:
 
         if not self.fingers:
             fail("", "fingers", self.fingers, "a hand needs at least one finger")
+        if not (isinstance(self.solver_iterations, int) and self.solver_iterations >= 1):
+            fail("", "solver_iterations", self.solver_iterations, "it must be an integer >= 1")
         names = self.finger_names
         if len(set(names)) != len(names):
             fail("", "fingers", names, "finger names must be unique")

@@ -38,23 +38,11 @@ PALM_LINK = "palm"
 # gearRatio -1 means q_passive = q_driver; without erp it drifts.
 GEAR_RATIO = -1.0
 GEAR_ERP = 0.8
-# What the gears cost, measured on the Wessling five-finger cup grip (pybullet 3.2.7, dt 1 ms, 150
-# iterations, the shared 2-core box; bare stepSimulation of the held grip, alternatives interleaved):
-# - With the tips pressing they cost no more than any other coupling: 0.76 ms per step with the gears,
-#   0.80 ms with each DIP servo-coupled instead (POSITION_CONTROL toward its PIP's set-point). "About
-#   4x faster without them" is what a *free* DIP gives: the tips fold back and 5 of 9 contacts go
-#   (0.56 ms). In free space an active gear does slow the solver (0.48 ms vs 0.25 ms servo-coupled,
-#   0.21 ms uncoupled), so random-action runs with few contacts step ~1.2x faster servo-coupled.
-# - Servo coupling was tried in World and reverted: following the PIP's set-point and set-point
-#   velocity, the closing of the Wessling 3-finger can chatters (the index force alternates 0 / 3 N in
-#   a 10 ms cycle locked to the 5 ms closing period, so it never settles) and the tripod ball's
-#   tangential change 100 -> 150 iterations rises to 6 % of N (3.4 % with the gears); with zero target
-#   velocity the 5-finger can does not close (little finger); following the PIP's measured angle the
-#   DIP trails it by up to 0.016 rad and the tripod ball and 5-finger can do not close.
-# - Gear erp 0.2..1.0 and maxForce 0.05..0.5 N m: no change of the held step time beyond noise.
-# - solverResidualThreshold (early solver exit): no effect on the held grip up to 1e-3, but 1e-5
-#   already changes the held forces and takes the 5-finger can's tangential change to 5.2 % of N
-#   (limit 5 %), and 1e-4 fails to close the tripod ball: the default (1e-7) stays.
+# The world does not use these gears: it servos each coupled joint to its driver's command
+# (fingers_marl.world.World._coupled_servos says why; benchmarks/solver_convergence.py compares the
+# two, building the gear variant with add_coupling_constraints). A servo coupling tried before the
+# closing halved its speed at each target crossing chattered in the Wessling 3-finger can's closing;
+# with that closing the can closes in 0.87 s, as with the gears (benchmarks/grasp_table.py).
 COLOURS = {"palm": "0.35 0.35 0.38 1", "link": "0.2 0.2 0.22 1", "tip": "0.93 0.85 0.62 1"}
 
 
@@ -297,7 +285,8 @@ def link_indices(client_id: int, body_id: int) -> dict[str, int]:
 
 def add_coupling_constraints(client_id: int, body_id: int, spec: HandSpec,
                              fingers: tuple[str, ...] | None = None) -> tuple[int, ...]:
-    """Couple every passive joint 1:1 to its driver with a PyBullet JOINT_GEAR constraint.
+    """Couple every passive joint 1:1 to its driver with a PyBullet JOINT_GEAR constraint (for a body
+    loaded with ``load_hand``; the world servo-couples instead, see the note at GEAR_ERP).
 
     Also switches off the passive joint's default velocity motor (which would otherwise brake it).
     The constraint force is bounded by the passive joint's ``max_torque_nm``. Settings per FACTS.md
