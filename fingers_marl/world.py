@@ -258,20 +258,24 @@ class World:
         self._upper = np.concatenate([f.upper_rad for f in fingers])
         self._max_torques = np.concatenate([f.max_torque_nm for f in fingers])
         self._speed_limits = np.concatenate([f.max_velocity_rad_s for f in fingers])
-        # the servo calls' fixed arguments per finger body, as the lists PyBullet takes: the actuated
+        # The servo calls' fixed arguments per finger body, as the lists PyBullet takes: the actuated
         # joints, then the coupled ones, each of which servos to its driver's command (see
-        # _coupled_servos for why not a gear constraint)
-        self._servo_groups = []
+        # _coupled_servos for why not a gear constraint). _servo_command maps the servo vector (every
+        # body's servos in turn) to the actuated-joint vector; a group's slice is its part of it.
+        self._servo_groups, commands = [], []
         for f, finger in zip(fingers, spec.fingers, strict=True):
             part = self.hand.finger_slice(f.name)
             passive, drivers, passive_torques = self._coupled_servos(f, finger)
             joints = f.joint_indices + passive
-            command = np.r_[np.arange(part.start, part.stop), part.start + np.array(drivers, dtype=int)]
+            start = sum(len(command) for command in commands)
+            drivers_in_hand = part.start + np.array(drivers, dtype=int)
+            commands.append(np.r_[np.arange(part.start, part.stop), drivers_in_hand])
             k = len(joints)
-            self._servo_groups.append((f.body, joints, command,
+            self._servo_groups.append((f.body, joints, slice(start, start + k),
                                        self._max_torques[part].tolist() + passive_torques,
                                        [self.settings.servo_position_gain] * k,
                                        [self.settings.servo_velocity_gain] * k))
+        self._servo_command = np.concatenate(commands)
         self._setpoints_rad = np.zeros(n)
         self._velocity_command_rad_s = np.zeros(n)
         self._contact = ContactState.empty(len(fingers))
@@ -426,12 +430,13 @@ class World:
 
     def _send_setpoints(self) -> None:
         self._require_hand()
-        setpoints, velocities = self._setpoints_rad.tolist(), self._velocity_command_rad_s.tolist()
-        for body, joints, command, torques, position_gains, velocity_gains in self._servo_groups:
+        setpoints = self._setpoints_rad[self._servo_command].tolist()
+        velocities = self._velocity_command_rad_s[self._servo_command].tolist()
+        for body, joints, part, torques, position_gains, velocity_gains in self._servo_groups:
             p.setJointMotorControlArray(
-                body, joints, p.POSITION_CONTROL, targetPositions=[setpoints[i] for i in command],
-                targetVelocities=[velocities[i] for i in command], forces=torques,
-                positionGains=position_gains, velocityGains=velocity_gains, physicsClientId=self._client,
+                body, joints, p.POSITION_CONTROL, targetPositions=setpoints[part],
+                targetVelocities=velocities[part], forces=torques, positionGains=position_gains,
+                velocityGains=velocity_gains, physicsClientId=self._client,
             )
 
     # -- stepping -----------------------------------------------------------------------------
