@@ -10,7 +10,9 @@ adds (sensors, observations, rewards, infos, checks). Env and bare alternate epi
 (the machine is shared, so both see the same load); the median of ``--rounds`` rounds counts.
 
 ``ratio`` = env physics steps per second / bare physics steps per second (target >= 0.65);
-``realtime_factor`` = simulated seconds per wall-clock second of the env (Wessling target >= 1).
+``realtime_factor`` = simulated seconds per wall-clock second of the env (Wessling target >= 1);
+``cpu_realtime_factor`` = the same per second of this process's CPU time, beside it: on a shared
+virtual machine the wall clock also counts the time the host gives to others.
 If a Wessling five-finger grip does not build yet, the Wessling pin scene stands in and the
 output says so. The last line is JSON.
 """
@@ -48,14 +50,16 @@ def _episodes(env: FingersEnv, steps: int, seed: int) -> list[tuple[int, list[di
     return episodes
 
 
-def _time_env(env: FingersEnv, seed: int, actions: list[dict]) -> float:
+def _time_env(env: FingersEnv, seed: int, actions: list[dict]) -> tuple[float, float]:
+    """Wall-clock and CPU seconds of the episode's steps."""
     env.reset(seed=seed)
-    elapsed = 0.0
+    elapsed = cpu = 0.0
     for a in actions:
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         env.step(a)
         elapsed += time.perf_counter() - t
-    return elapsed
+        cpu += time.process_time() - c
+    return elapsed, cpu
 
 
 def _time_bare(env: FingersEnv, seed: int, actions: list[dict]) -> float:
@@ -85,19 +89,22 @@ def measure(config: dict, steps: int, rounds: int, seed: int = 0) -> dict:
     physics = n_env * env.physics_steps_per_step
     per_round = []
     for _ in range(rounds):
-        t_env = t_bare = 0.0
+        t_env = t_bare = cpu_env = 0.0
         for episode_seed, actions in episodes:
-            t_env += _time_env(env, episode_seed, actions)
+            wall, cpu = _time_env(env, episode_seed, actions)
+            t_env += wall
+            cpu_env += cpu
             t_bare += _time_bare(env, episode_seed, actions)
-        per_round.append((physics / t_env / (physics / t_bare), t_env, t_bare))
+        per_round.append((physics / t_env / (physics / t_bare), t_env, t_bare, cpu_env))
     env.close()
-    ratio, t_env, t_bare = sorted(per_round)[len(per_round) // 2]  # the median round
+    ratio, t_env, t_bare, cpu_env = sorted(per_round)[len(per_round) // 2]  # the median round
     env_rate = n_env / t_env
     return {
         "config": config, "env_steps": n_env, "episodes": len(episodes),
         "env_steps_per_s": env_rate, "env_physics_steps_per_s": physics / t_env,
         "bare_physics_steps_per_s": physics / t_bare, "ratio": ratio,
-        "realtime_factor": env_rate * env.dt_s, "round_ratios": [round(r[0], 3) for r in per_round],
+        "realtime_factor": env_rate * env.dt_s, "cpu_realtime_factor": n_env / cpu_env * env.dt_s,
+        "round_ratios": [round(r[0], 3) for r in per_round],
     }
 
 
@@ -139,10 +146,11 @@ def main() -> None:
         print(f"{key}: {config}: env {r['env_steps_per_s']:.0f} steps/s ({r['env_physics_steps_per_s']:.0f} "
               f"physics steps/s) vs bare {r['bare_physics_steps_per_s']:.0f} physics steps/s: ratio "
               f"{r['ratio']:.2f} (rounds {r['round_ratios']}), realtime factor {r['realtime_factor']:.2f} "
-              f"({r['episodes']} episodes)")
+              f"(by CPU time {r['cpu_realtime_factor']:.2f}; {r['episodes']} episodes)")
     out = {
         "wessling5_ratio": round(results["wessling5"]["ratio"], 3),
         "wessling5_realtime_factor": round(results["wessling5"]["realtime_factor"], 3),
+        "wessling5_cpu_realtime_factor": round(results["wessling5"]["cpu_realtime_factor"], 3),
         "allegro4_ratio": round(results["allegro4"]["ratio"], 3),
         "allegro4_realtime_factor": round(results["allegro4"]["realtime_factor"], 3),
         "wessling5_scene": wessling, "allegro4_scene": allegro,
