@@ -37,7 +37,7 @@ import pybullet as p
 from fingers_marl.contact import SLIP_SPEED_THRESHOLD_MPS, ContactState
 from fingers_marl.errors import FingersMarlError, check_choice
 from fingers_marl.scenes.objects import FixtureSpec, ObjectSpec
-from fingers_marl.scenes.spec import HandSpec
+from fingers_marl.scenes.spec import FingerSpec, HandSpec
 
 #: outward normal of the pad in the tip frame, reported for tips that touch nothing
 _PAD_NORMAL_TIP = (0.0, 0.0, -1.0)
@@ -265,7 +265,7 @@ class World:
         self._servo_groups, commands = [], []
         for f, finger in zip(fingers, spec.fingers, strict=True):
             part = self.hand.finger_slice(f.name)
-            passive, drivers, passive_torques = self._coupled_servos(f, finger)
+            passive, drivers, passive_torques = self._coupled_servos(finger)
             joints = f.joint_indices + passive
             start = sum(len(command) for command in commands)
             drivers_in_hand = part.start + np.array(drivers, dtype=int)
@@ -398,7 +398,7 @@ class World:
             raise FingersMarlError(f"{argument}={values.tolist()} contains NaN or infinity")
         return values
 
-    def _coupled_servos(self, f: FingerJoints, finger) -> tuple[list[int], list[int], list[float]]:
+    def _coupled_servos(self, finger: FingerSpec) -> tuple[list[int], list[int], list[float]]:
         """The finger's coupled joints, each driver's place in the finger's actuated joints, and the
         coupled joints' torque limits.
 
