@@ -42,23 +42,29 @@ ALL_GRIPS = [(h, n, o) for h, counts in (("allegro", (2, 3, 4)), ("wessling", (2
 OTHER_GRIPS = [g for g in ALL_GRIPS if g not in PAPER_GRIPS]
 
 
-def hold(hand: str, count: int, obj: str) -> tuple[float, np.ndarray, np.ndarray]:
-    """Build the grip, simulate HOLD_TIME_S; displacement (m), normal forces and contact flags."""
+def hold(hand: str, count: int, obj: str) -> tuple[float, float, np.ndarray, np.ndarray]:
+    """Build the grip, simulate HOLD_TIME_S; the closing's simulated time (s), displacement (m),
+    normal forces and contact flags."""
+    settings = GraspSettings()
     with World() as world:
         fingers = default_fingers(hand, count)
         scene = build_scene(world, "grip", hand, fingers, obj, np.random.default_rng(SEED))
+        closing_s = world.time_s - settings.release_time_s - settings.post_release_settle_s
         world.step(int(round(HOLD_TIME_S / world.settings.dt_s)))
         position, _ = world.body_pose(scene.object_id)
         rows = scene.finger_rows()
         state = world.contact_state
-        return (float(np.linalg.norm(position - scene.hold_position_m)), state.normal_force_n[rows].copy(),
-                state.in_contact[rows].copy())
+        return (closing_s, float(np.linalg.norm(position - scene.hold_position_m)),
+                state.normal_force_n[rows].copy(), state.in_contact[rows].copy())
 
 
 def check_hold(hand: str, count: int, obj: str) -> None:
+    """The grip closes at its targets before the closing's timeout (not by its fallback, every
+    finger above half its target) and then holds."""
     if (hand, count, obj) in IMPOSSIBLE:
         pytest.skip(IMPOSSIBLE[(hand, count, obj)])
-    displacement, forces, touching = hold(hand, count, obj)
+    closing_s, displacement, forces, touching = hold(hand, count, obj)
+    assert closing_s < GraspSettings().close_timeout_s, "the closing ran to its timeout"
     assert displacement < MAX_DISPLACEMENT_M, f"object moved {displacement * 1e3:.1f} mm"
     assert np.all(forces > 0) and np.all(touching), f"normal forces {forces.round(3).tolist()} N"
 

@@ -46,6 +46,10 @@ class GraspSettings:
     close_timeout_s: float = 3.0
     control_period_steps: int = 5  # the scripted closing re-plans every 5 ms
     force_tolerance: float = 0.15  # closing is done when every force is within 15 % of the target...
+    #: a finger's closing speed is the full speed from a third of its target's force error down, and
+    #: proportional below (assumption: with a unit gain the Wessling thumb approached its 4 N on the
+    #: compliant cup with a time constant of about 2 s and reached it only at the timeout)
+    force_error_gain: float = 3.0
     overshoot_speed_factor: float = 0.5  # each time a finger's force crosses its target, its speed halves
     min_speed_gain: float = 0.1  # ...down to this fraction of the closing speed
     settle_time_s: float = 0.05  # ...for 50 ms
@@ -371,7 +375,7 @@ def _close_fingers(world: World, fingers: tuple[str, ...], target_force_n: float
         qdot = np.zeros(n_joints)
         for finger, row, e, gain in zip(fingers, rows, error, speed_gain, strict=True):
             direction = approach[finger] if approach else _pad_frame(world, row)[1]
-            speed = settings.close_speed_mps * gain * float(np.clip(e, -1.0, 1.0))
+            speed = settings.close_speed_mps * gain * float(np.clip(settings.force_error_gain * e, -1.0, 1.0))
             qdot[hand.finger_slice(finger)] = _tip_velocity_to_joints(world, finger, direction * speed)
         world.command_joint_velocities(qdot)
         forces = np.zeros(len(rows))
