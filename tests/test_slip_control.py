@@ -31,6 +31,20 @@ def test_l_rises_on_slip_falls_on_contact_and_holds_without_contact():
     assert law.speed_mps(-3.0) < law.speed_mps(0.0) < law.speed_mps(1.0)  # never negative
 
 
+def test_l_moves_at_the_same_rate_per_second_at_any_frame_rate():
+    """Ten BioTac SP frames (1 kHz) of a label move l as far as one BioTac frame (100 Hz)."""
+    law = ControlLaw()
+    fast = law.for_frame_rate(1000.0)
+    for label in (SLIP, CONTACT):
+        l_fast = 0.0
+        for _ in range(10):
+            l_fast = fast.update(l_fast, label)
+        assert l_fast == pytest.approx(law.update(0.0, label))
+    assert law.for_frame_rate(law.frame_rate_hz) == law
+    with pytest.raises(FingersMarlError, match="frame_rate_hz=0"):
+        ControlLaw(frame_rate_hz=0)
+
+
 def test_the_finger_presses_along_its_pad_and_harder_after_predicted_slip(biotac_predictor):
     predictor, trials = biotac_predictor
     finger = get_hand_spec("allegro").finger("index")

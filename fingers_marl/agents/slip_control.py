@@ -17,12 +17,16 @@ frame, its own joint angles and its own kinematic model; the fingers interact on
 The paper gives no values for s_slip, s_noslip, alpha, beta: the defaults below are assumptions,
 chosen so that a finger that predicts no slip creeps at 0.1 mm/s or less (1 N/s on a 1e4 N/m
 fingertip, falling toward zero), and three predicted slips in a row raise that to 2 mm/s, five to
-the 15 mm/s cap.
+the 15 mm/s cap. Those steps are per BioTac frame (100 Hz); a sensor that frames faster takes
+proportionally smaller steps (the BioTac SP at 1 kHz a tenth), so l moves at the same rate per
+second on either hand. (With the same steps per frame at 1 kHz, l reached its cap 5 ms into a
+predicted slip, and on the Wessling five-finger cup the fingers' 15 mm/s presses pushed the
+compliant cup along, which kept the prediction at slip until it fell.)
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -51,13 +55,21 @@ class ControlLaw:
     damping_m: float = 0.01  # damped least squares from tip to joint velocities
     #: a grounded frame is a contact, for the normal estimate, above this Pdc (FACTS.md 3: 8 counts)
     contact_pdc_counts: float = 8.0
+    #: the frame rate s_slip and s_noslip are steps for (the BioTac's, FACTS.md section 2)
+    frame_rate_hz: float = 100.0
 
     def __post_init__(self) -> None:
-        for name in ("s_slip", "s_noslip", "alpha", "beta_mps", "damping_m"):
+        for name in ("s_slip", "s_noslip", "alpha", "beta_mps", "damping_m", "frame_rate_hz"):
             if not getattr(self, name) > 0:
                 raise FingersMarlError(f"{name}={getattr(self, name)!r} is not allowed; it must be > 0")
         if not self.l_min < self.l_max:
             raise FingersMarlError(f"l_min={self.l_min!r} must be below l_max={self.l_max!r}")
+
+    def for_frame_rate(self, frame_rate_hz: float) -> ControlLaw:
+        """The same law for frames at ``frame_rate_hz``: steps scaled so l's rate per second stays."""
+        scale = self.frame_rate_hz / frame_rate_hz
+        return replace(self, s_slip=self.s_slip * scale, s_noslip=self.s_noslip * scale,
+                       frame_rate_hz=frame_rate_hz)
 
     def update(self, l_value: float, label: int) -> float:
         """The statistic after one prediction."""
@@ -84,8 +96,8 @@ class SlipPredictiveFinger:
                                    f"which carries a {finger.tip.sensor!r}")
         self.finger = finger
         self.predictor = predictor
-        self.law = law or ControlLaw()
         self.spec = get_sensor_spec(sensor)
+        self.law = (law or ControlLaw()).for_frame_rate(self.spec.frame_rate_hz)
         self.kinematics = FingerKinematics(finger)
         self.backend = backend
         self._limits = np.array([j.max_velocity_rad_s for j in finger.actuated_joints])
