@@ -27,7 +27,7 @@ def _describe_run(args: argparse.Namespace) -> int:
 
 def _format_description(info: dict) -> str:
     lines = [f"hand {info['name']}: {info.get('description', '')}".rstrip()]
-    for key in ("n_fingers", "n_joints", "n_actuated", "total_mass_kg"):
+    for key in ("n_fingers", "n_joints", "n_actuated", "total_mass_kg", "solver_iterations"):
         if key in info:
             lines.append(f"  {key}: {info[key]}")
     for finger in info["fingers"]:

@@ -314,6 +314,8 @@ def test_describe_prints_joints_and_reach(capsys):
     joints = [j for f in info["fingers"] for j in f["joints"]]
     assert len(joints) == 20 and sum(j["actuated"] for j in joints) == 15
     assert all(f["reach_at_zero_m"] > 0 for f in info["fingers"])
+    assert info["solver_iterations"] == get_hand_spec("wessling").solver_iterations
     assert cli_main(["describe", "allegro"]) == 0
-    assert "thumb" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "thumb" in out and f"solver_iterations: {get_hand_spec('allegro').solver_iterations}" in out
     assert cli_main(["describe", "shadow"]) == 2

@@ -350,6 +350,7 @@ def describe_hand(spec: HandSpec) -> dict[str, Any]:
         "n_joints": len(spec.joint_names),
         "n_actuated": len(spec.actuated_joint_names),
         "coupled_pairs": [list(pair) for pair in coupled_joint_pairs(spec)],
+        "solver_iterations": spec.solver_iterations,
         "palm_mass_kg": spec.palm.mass_kg,
         "total_mass_kg": spec.total_mass_kg,
         "source": spec.source,
