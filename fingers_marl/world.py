@@ -138,7 +138,7 @@ class World:
         p.resetSimulation(physicsClientId=c)
         p.setPhysicsEngineParameter(
             fixedTimeStep=self.settings.dt_s,
-            numSolverIterations=self.settings.solver_iterations or DEFAULT_SOLVER_ITERATIONS,
+            numSolverIterations=self.settings.solver_iterations or DEFAULT_SOLVER_ITERATIONS,  # no hand yet
             deterministicOverlappingPairs=1,
             physicsClientId=c,
         )
@@ -154,7 +154,6 @@ class World:
         self._joint_forces: dict[tuple[int, int], float] = {}
         self._wrenches: dict[int, tuple[list[float], list[float]]] = {}
         self.time_s = 0.0
-        self.solver_iterations = self.settings.solver_iterations or DEFAULT_SOLVER_ITERATIONS
 
     def close(self) -> None:
         if self._client >= 0 and p.isConnected(self._client):
@@ -179,7 +178,13 @@ class World:
             raise FingersMarlError(f"iterations={iterations!r} is not allowed; it must be an integer >= 1")
         p.setPhysicsEngineParameter(numSolverIterations=int(iterations), physicsClientId=self._client)
         self.settings = replace(self.settings, solver_iterations=int(iterations))
-        self.solver_iterations = int(iterations)
+
+    @property
+    def solver_iterations(self) -> int:
+        """The solver's iteration count: the settings' if they name one, else the hand's, else the default."""
+        if self.settings.solver_iterations is not None:
+            return self.settings.solver_iterations
+        return self.hand.spec.solver_iterations if self.hand is not None else DEFAULT_SOLVER_ITERATIONS
 
     @property
     def client_id(self) -> int:
@@ -233,8 +238,7 @@ class World:
                              physicsClientId=c)
         self.hand = HandInWorld(spec=spec, palm_body=palm, fingers=fingers)
         if self.settings.solver_iterations is None:
-            p.setPhysicsEngineParameter(numSolverIterations=spec.solver_iterations, physicsClientId=c)
-            self.solver_iterations = spec.solver_iterations
+            p.setPhysicsEngineParameter(numSolverIterations=self.solver_iterations, physicsClientId=c)
         self._hand_bodies = self.hand.bodies
         self._hand_body_set = frozenset(self._hand_bodies)
         # No link of the hand touches another, as PyBullet collides no two links of one body: a
