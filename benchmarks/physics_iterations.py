@@ -50,7 +50,7 @@ def main() -> None:
         p.stepSimulation(physicsClientId=client)
     state = p.saveState(physicsClientId=client)
     n_points = len(p.getContactPoints(physicsClientId=client))
-    default = world.settings.solver_iterations
+    default = world.solver_iterations
     result = {}
     for iterations in args.iterations:
         world.set_solver_iterations(iterations)

@@ -29,6 +29,7 @@ acts on the body with the lower unique id, whatever the query order.
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -174,7 +175,8 @@ class World:
 
     def set_solver_iterations(self, iterations: int) -> None:
         """Change the solver's iteration count from the next step on (keeps everything else)."""
-        if int(iterations) != iterations or iterations < 1:
+        if not isinstance(iterations, numbers.Real) or isinstance(iterations, bool) \
+                or int(iterations) != iterations or iterations < 1:
             raise FingersMarlError(f"iterations={iterations!r} is not allowed; it must be an integer >= 1")
         p.setPhysicsEngineParameter(numSolverIterations=int(iterations), physicsClientId=self._client)
         self.settings = replace(self.settings, solver_iterations=int(iterations))

@@ -270,6 +270,12 @@ def test_a_hand_brings_its_solver_iterations_unless_the_settings_name_them():
         assert world.solver_iterations == engine["numSolverIterations"] == 150
     with pytest.raises(FingersMarlError, match="solver_iterations=0"):
         dataclasses.replace(get_hand_spec("wessling"), solver_iterations=0)
+    with World() as world:
+        for bad in (None, 0, 2.5, True, "100"):
+            with pytest.raises(FingersMarlError, match=f"iterations={bad!r} is not allowed"):
+                world.set_solver_iterations(bad)
+        world.set_solver_iterations(np.int64(80))
+        assert world.solver_iterations == 80
 
 
 def test_bad_names_and_counts_are_refused_with_what_is_allowed():
