@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from fingers_marl.agents.baselines import FingerAgent, HoldFinger
 from fingers_marl.agents.predictors import SlipPredictor, load_predictor
 from fingers_marl.agents.slip_control import ControlLaw, SlipPredictiveFinger
 from fingers_marl.env import EnvConfig, FingersEnv
@@ -90,16 +91,17 @@ def run_trial(spec: TrialSpec, predictors: dict[str, SlipPredictor] | None = Non
         frame_len = env.sensor_spec.frame_len
         pdc = env.sensor_spec.channel_slices["pdc"].start
         baselines = env.sensor_grounding.baseline_counts
-        controllers = {}
+        n_joints = {a: env.action_space(a).shape[0] for a in agents}
+        controllers: dict[str, FingerAgent] = {a: HoldFinger(n_joints[a]) for a in agents}
         if spec.controller == "slip":
             if predictors is None or env.sensor_spec.name not in predictors:
                 raise FingersMarlError(f"controller 'slip' needs a predictor for sensor "
                                        f"{env.sensor_spec.name!r}; run `fingers-marl train`")
-            for i, agent in enumerate(agents):
+            for agent in agents:
                 finger = fingers_spec.finger(env.agent_finger[agent])
                 controllers[agent] = SlipPredictiveFinger(finger, predictors[env.sensor_spec.name], law)
-                controllers[agent].reset(baselines[i])
-        n_joints = {a: env.action_space(a).shape[0] for a in agents}
+        for i, agent in enumerate(agents):
+            controllers[agent].reset(baselines[i])
         steps = int(round(spec.seconds / env.dt_s))
         window = max(1, int(round(spec.settle_window_s / env.dt_s)))
         forces = np.zeros((steps, len(agents)))
@@ -113,8 +115,7 @@ def run_trial(spec: TrialSpec, predictors: dict[str, SlipPredictor] | None = Non
             for agent in agents:
                 obs = observations[agent]
                 q = obs[frame_len:frame_len + n_joints[agent]]
-                actions[agent] = (controllers[agent].act(obs[:frame_len], q) if agent in controllers
-                                  else np.zeros(n_joints[agent], dtype=np.float32))
+                actions[agent] = controllers[agent].act(obs[:frame_len], q)
             observations, _, terminations, truncations, infos = env.step(actions)
             forces[k] = [infos[a]["mean_normal_force_n"] for a in agents]
             slips[k] = [infos[a]["slip"] for a in agents]

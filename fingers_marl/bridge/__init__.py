@@ -1,0 +1,34 @@
+"""The hardware bridge: the same finger agents, driving real (or remote, or replayed) fingers.
+
+- :mod:`~fingers_marl.bridge.drivers`: :class:`HandDriver` (one hand, finger by finger: raw frame and
+  joint state in, joint velocities out, one exchange per sensor frame), :class:`SimHandDriver` (the
+  simulated hand), :class:`ReplayHandDriver` (a logged run played back);
+- :mod:`~fingers_marl.bridge.remote`: :func:`serve_hand` and :class:`RemoteHandDriver` (a hand on
+  another process or machine);
+- :mod:`~fingers_marl.bridge.runner`: :class:`FingerMap` (agent -> driver and finger, each finger one
+  agent at most), :class:`BridgeRunner` (the frame loop, on the wall clock if asked, logged to HDF5),
+  :func:`read_log`.
+
+A real hand joins by implementing :class:`HandDriver` for its controller; served with
+:func:`serve_hand`, it is driven from anywhere by the same runner and agents.
+"""
+
+from fingers_marl.bridge.drivers import FingerReading, HandDriver, HandInfo, ReplayHandDriver, SimHandDriver
+from fingers_marl.bridge.remote import DEFAULT_AUTHKEY, RemoteHandDriver, serve_hand
+from fingers_marl.bridge.runner import BridgeRunner, FingerMap, RunLog, RunReport, read_log
+
+__all__ = [
+    "DEFAULT_AUTHKEY",
+    "BridgeRunner",
+    "FingerMap",
+    "FingerReading",
+    "HandDriver",
+    "HandInfo",
+    "RemoteHandDriver",
+    "ReplayHandDriver",
+    "RunLog",
+    "RunReport",
+    "SimHandDriver",
+    "read_log",
+    "serve_hand",
+]

@@ -1,0 +1,212 @@
+"""Hand drivers: what the bridge's finger agents read and command, hand by hand.
+
+A driver speaks for one hand, finger by finger, in the terms a real hand's controller has: each
+finger's raw sensor frame and joint state in, each finger's joint velocity command out, one exchange
+per sensor frame. :class:`SimHandDriver` puts a simulated hand behind that interface (a
+:class:`~fingers_marl.env.FingersEnv`), :class:`ReplayHandDriver` plays a logged run back, and
+:class:`~fingers_marl.bridge.remote.RemoteHandDriver` talks to a hand server on another process
+or machine. A real hand's driver implements :class:`HandDriver` the same way.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from fingers_marl.env import EnvConfig, FingersEnv
+from fingers_marl.errors import FingersMarlError
+from fingers_marl.sensors import get_sensor_spec
+
+
+@dataclass(frozen=True)
+class FingerReading:
+    """One finger's view at one sensor frame: all a finger agent may see."""
+
+    time_s: float  # the driver's clock at the frame
+    frame_counts: np.ndarray  # raw sensor frame, shape (frame_len,), integer counts
+    joint_positions_rad: np.ndarray  # the finger's actuated joints
+    joint_velocities_rad_s: np.ndarray
+
+
+@dataclass(frozen=True)
+class HandInfo:
+    """What a driver drives: fixed for the driver's life."""
+
+    sensor: str  # sensor spec name ("biotac", "biotac_sp")
+    fingers: tuple[str, ...]  # finger names, in the hand's order
+    n_joints: dict[str, int]  # actuated joints per finger (the length of its command)
+    frame_period_s: float  # one exchange per sensor frame
+
+
+class HandDriver(ABC):
+    """One hand, finger by finger. Fingers left out of a command hold still (zero velocity)."""
+
+    info: HandInfo
+
+    @abstractmethod
+    def start(self, seed: int | None = None) -> dict[str, FingerReading]:
+        """Begin a session (a simulated hand builds its scene); the first frame of every finger."""
+
+    @abstractmethod
+    def baseline_counts(self) -> dict[str, np.ndarray]:
+        """Each finger's rest frame (grounding baseline), known once :meth:`start` returned."""
+
+    @abstractmethod
+    def exchange(self, commands: dict[str, np.ndarray]) -> dict[str, FingerReading]:
+        """Send joint velocity commands (rad/s) and return the next frame of every finger."""
+
+    @property
+    def done(self) -> bool:
+        """True when the hand can go on no longer (a simulated object dropped, a log ran out)."""
+        return False
+
+    def ground_truth(self) -> dict[str, dict[str, float]] | None:
+        """Per finger, what only a simulator knows (true normal force, true slip), for the log;
+        never handed to an agent. None for a real hand."""
+        return None
+
+    @abstractmethod
+    def close(self) -> None:
+        """Release the hand."""
+
+    def check_commands(self, commands: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """Known fingers, the right lengths, finite values: else a FingersMarlError naming them."""
+        checked = {}
+        for finger, qdot in commands.items():
+            if finger not in self.info.n_joints:
+                raise FingersMarlError(f"command for finger {finger!r}, which this hand does not drive; "
+                                       f"its fingers are {list(self.info.fingers)}")
+            a = np.asarray(qdot, dtype=float)
+            n = self.info.n_joints[finger]
+            if a.shape != (n,) or not np.isfinite(a).all():
+                raise FingersMarlError(f"command for finger {finger!r} is {a.tolist()!r}; it needs {n} "
+                                       "finite joint velocities (rad/s)")
+            checked[finger] = a
+        return checked
+
+
+class SimHandDriver(HandDriver):
+    """A simulated hand behind the driver interface: one env step per exchange.
+
+    The readings are cut from the env's observations (raw counts, so ``ground_observations`` must
+    be off); human agents, if the scene has them, run their scripted policies.
+    """
+
+    def __init__(self, config: EnvConfig | None = None, **overrides: Any) -> None:
+        self.env = FingersEnv(config, **overrides)
+        if self.env.config.ground_observations:
+            raise FingersMarlError("ground_observations=True is not allowed for a hand driver; a hand "
+                                   "reports raw counts and the agents ground them")
+        env = self.env
+        self._agent = {finger: agent for agent, finger in env.agent_finger.items()}
+        self.info = HandInfo(sensor=env.sensor_spec.name, fingers=env.fingers,
+                             n_joints={f: env.action_space(a).shape[0] for f, a in self._agent.items()},
+                             frame_period_s=env.dt_s)
+        self._dtype = env.sensor_spec.dtype
+        self._infos: dict[str, dict] = {}
+
+    def _readings(self, observations: dict[str, np.ndarray]) -> dict[str, FingerReading]:
+        L = self.env.frame_len
+        readings = {}
+        for finger, agent in self._agent.items():
+            obs, n = observations[agent], self.info.n_joints[finger]
+            readings[finger] = FingerReading(
+                time_s=self._infos[agent]["time_s"], frame_counts=obs[:L].astype(self._dtype),
+                joint_positions_rad=obs[L:L + n].astype(float),
+                joint_velocities_rad_s=obs[L + n:L + 2 * n].astype(float))
+        return readings
+
+    def start(self, seed: int | None = None) -> dict[str, FingerReading]:
+        observations, self._infos = self.env.reset(seed=seed)
+        return self._readings(observations)
+
+    def baseline_counts(self) -> dict[str, np.ndarray]:
+        baselines = self.env.sensor_grounding.baseline_counts
+        return {finger: baselines[i].copy() for i, finger in enumerate(self.info.fingers)}
+
+    def exchange(self, commands: dict[str, np.ndarray]) -> dict[str, FingerReading]:
+        if self.done:
+            raise FingersMarlError("the simulated episode has ended (object dropped or max_cycles); "
+                                   "call start() for a new one")
+        commands = self.check_commands(commands)
+        actions = {agent: commands.get(finger, np.zeros(self.info.n_joints[finger]))
+                   for finger, agent in self._agent.items()}
+        observations, _, _, _, self._infos = self.env.step(actions)
+        return self._readings(observations)
+
+    @property
+    def done(self) -> bool:
+        return not self.env.agents
+
+    def ground_truth(self) -> dict[str, dict[str, float]]:
+        return {finger: {"normal_force_n": self._infos[agent]["normal_force_n"],
+                         "slip": float(self._infos[agent]["slip"]),
+                         "object_displacement_m": self._infos[agent]["object_displacement_m"]}
+                for finger, agent in self._agent.items()}
+
+    def close(self) -> None:
+        self.env.close()
+
+
+class ReplayHandDriver(HandDriver):
+    """A logged bridge run played back frame by frame, whatever the agents command.
+
+    For trying an agent offline on frames a real hand recorded: the agent's new commands go to the
+    new run's log beside the old ones (:func:`fingers_marl.bridge.runner.read_log`).
+    """
+
+    def __init__(self, log_path: str | Path, driver: str | None = None) -> None:
+        path = Path(log_path)
+        if not path.is_file():
+            raise FingersMarlError(f"log_path={str(path)!r} is not a file; pass a bridge run's log (.h5)")
+        with h5py.File(path, "r") as f:
+            drivers = sorted(f["drivers"])
+            if driver is None and len(drivers) == 1:
+                driver = drivers[0]
+            if driver not in drivers:
+                raise FingersMarlError(f"driver={driver!r} is not allowed; the log holds drivers {drivers}")
+            g = f["drivers"][driver]
+            fingers = tuple(g.attrs["fingers"].tolist())
+            self.info = HandInfo(sensor=str(g.attrs["sensor"]), fingers=fingers,
+                                 n_joints={fi: int(g[fi]["joint_positions_rad"].shape[1]) for fi in fingers},
+                                 frame_period_s=float(f.attrs["frame_period_s"]))
+            self._time = f["time_s"][()]
+            self._frames = {fi: g[fi]["frame_counts"][()] for fi in fingers}
+            self._q = {fi: g[fi]["joint_positions_rad"][()] for fi in fingers}
+            self._qd = {fi: g[fi]["joint_velocities_rad_s"][()] for fi in fingers}
+            self._baselines = {fi: g[fi].attrs["baseline_counts"] for fi in fingers}
+        get_sensor_spec(self.info.sensor)  # a log of a sensor this version does not know fails here
+        self._next = 0
+
+    def _reading(self, k: int) -> dict[str, FingerReading]:
+        return {fi: FingerReading(float(self._time[k]), self._frames[fi][k], self._q[fi][k], self._qd[fi][k])
+                for fi in self.info.fingers}
+
+    def start(self, seed: int | None = None) -> dict[str, FingerReading]:
+        if len(self._time) == 0:
+            raise FingersMarlError("the log holds no frames")
+        self._next = 1
+        return self._reading(0)
+
+    def baseline_counts(self) -> dict[str, np.ndarray]:
+        return {fi: b.copy() for fi, b in self._baselines.items()}
+
+    def exchange(self, commands: dict[str, np.ndarray]) -> dict[str, FingerReading]:
+        self.check_commands(commands)
+        if self.done:
+            raise FingersMarlError(f"the log ends after {len(self._time)} frames")
+        k = self._next
+        self._next += 1
+        return self._reading(k)
+
+    @property
+    def done(self) -> bool:
+        return self._next >= len(self._time)
+
+    def close(self) -> None:
+        pass  # the log was read whole when the driver was made

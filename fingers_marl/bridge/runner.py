@@ -1,0 +1,252 @@
+"""The real-time runner: finger agents against hand drivers, one exchange per sensor frame.
+
+Each frame, every agent gets its own finger's reading (frame and joint angles, nothing else),
+returns its joint velocities, and every driver gets its fingers' commands and answers with the
+next frame. With ``realtime=True`` the runner keeps the frame clock on the wall clock (sleeping the
+rest of each period) and counts the frames whose work overran the period. Every frame is logged
+to an HDF5 file in chunks as the run goes (:class:`RunLog`), so a run that fails midway keeps what
+it did; :class:`~fingers_marl.bridge.drivers.ReplayHandDriver` plays such a log back.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from fingers_marl.agents.baselines import FingerAgent
+from fingers_marl.bridge.drivers import FingerReading, HandDriver
+from fingers_marl.errors import FingersMarlError
+
+#: frames kept in memory between writes to the log (1 s of BioTac SP frames)
+LOG_CHUNK_FRAMES = 1000
+
+
+@dataclass(frozen=True)
+class FingerMap:
+    """Which agent drives which finger of which driver: every agent exactly one finger, no finger
+    two agents (fingers no agent drives hold still)."""
+
+    assignments: Mapping[str, tuple[str, str]]  # agent -> (driver name, finger name)
+
+    def check(self, drivers: Mapping[str, HandDriver]) -> None:
+        taken: dict[tuple[str, str], str] = {}
+        for agent, (driver, finger) in self.assignments.items():
+            if driver not in drivers:
+                raise FingersMarlError(f"agent {agent!r} is mapped to driver {driver!r}; the drivers are "
+                                       f"{sorted(drivers)}")
+            fingers = drivers[driver].info.fingers
+            if finger not in fingers:
+                raise FingersMarlError(f"agent {agent!r} is mapped to finger {finger!r} of driver "
+                                       f"{driver!r}, which drives {list(fingers)}")
+            if (driver, finger) in taken:
+                raise FingersMarlError(f"agents {taken[(driver, finger)]!r} and {agent!r} are both mapped "
+                                       f"to finger {finger!r} of driver {driver!r}; a finger takes one agent")
+            taken[(driver, finger)] = agent
+
+    @staticmethod
+    def every_finger(drivers: Mapping[str, HandDriver]) -> FingerMap:
+        """One agent per finger of every driver, named ``driver/finger``."""
+        return FingerMap({f"{d}/{f}": (d, f) for d, driver in drivers.items() for f in driver.info.fingers})
+
+
+@dataclass(frozen=True)
+class RunReport:
+    """What a run did and how well it kept time (times in ms)."""
+
+    frames: int
+    stopped_by: str  # "frames" (all done) or "driver" (a driver could go on no longer)
+    frame_period_ms: float
+    realtime: bool
+    overruns: int  # frames whose agents + exchange took longer than the frame period
+    compute_ms_p50: float  # all agents' act() in one frame
+    compute_ms_p99: float
+    exchange_ms_p50: float  # all drivers' exchange() in one frame
+    exchange_ms_p99: float
+    realtime_factor: float  # driven seconds per wall-clock second
+    log_path: str | None
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+class RunLog:
+    """An HDF5 log of a run, written in chunks (readable with :func:`read_log`)."""
+
+    def __init__(self, path: str | Path, drivers: Mapping[str, HandDriver], finger_map: FingerMap,
+                 baselines: Mapping[str, Mapping[str, np.ndarray]], *, seed: int | None,
+                 overwrite: bool = False) -> None:
+        self.path = Path(path)
+        if self.path.exists() and not overwrite:
+            raise FingersMarlError(f"log_path={str(self.path)!r} exists; pass another path "
+                                   "(or overwrite=True)")
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file = h5py.File(self.path, "w")
+        f = self._file
+        first = next(iter(drivers.values())).info
+        f.attrs["frame_period_s"] = first.frame_period_s
+        f.attrs["seed"] = -1 if seed is None else seed
+        f.attrs["finger_map"] = json.dumps({a: list(df) for a, df in finger_map.assignments.items()})
+        self._columns: dict[str, list] = {}
+        self._datasets: dict[str, h5py.Dataset] = {}
+        agent_of = {df: a for a, df in finger_map.assignments.items()}
+        for name, driver in drivers.items():
+            g = f.create_group(f"drivers/{name}")
+            g.attrs["sensor"] = driver.info.sensor
+            g.attrs["fingers"] = list(driver.info.fingers)
+            for finger in driver.info.fingers:
+                fg = g.create_group(finger)
+                fg.attrs["baseline_counts"] = baselines[name][finger]
+                fg.attrs["agent"] = agent_of.get((name, finger), "")
+
+    def _append(self, key: str, value: Any) -> None:
+        self._columns.setdefault(key, []).append(value)
+
+    def record(self, readings: Mapping[str, Mapping[str, FingerReading]],
+               commands: Mapping[str, Mapping[str, np.ndarray]], truth: Mapping[str, Any],
+               compute_s: float, exchange_s: float) -> None:
+        """One frame: every finger's reading and the command it got, the simulator's truth if any
+        (the frame's time is the first driver's first finger's)."""
+        first = next(iter(next(iter(readings.values())).values()))
+        self._append("time_s", first.time_s)
+        self._append("compute_s", compute_s)
+        self._append("exchange_s", exchange_s)
+        for name, by_finger in readings.items():
+            for finger, r in by_finger.items():
+                base = f"drivers/{name}/{finger}/"
+                self._append(base + "frame_counts", r.frame_counts)
+                self._append(base + "joint_positions_rad", r.joint_positions_rad)
+                self._append(base + "joint_velocities_rad_s", r.joint_velocities_rad_s)
+                self._append(base + "command_rad_s", commands[name].get(finger, np.zeros_like(
+                    r.joint_positions_rad)))
+                for key, value in (truth.get(name) or {}).get(finger, {}).items():
+                    self._append(base + "truth_" + key, value)
+        if len(self._columns["time_s"]) >= LOG_CHUNK_FRAMES:
+            self.flush()
+
+    def flush(self) -> None:
+        for key, rows in self._columns.items():
+            if not rows:
+                continue
+            block = np.asarray(rows)
+            ds = self._datasets.get(key)
+            if ds is None:
+                ds = self._file.create_dataset(key, data=block, maxshape=(None, *block.shape[1:]),
+                                               chunks=True)
+                self._datasets[key] = ds
+            else:
+                n = ds.shape[0]
+                ds.resize(n + len(block), axis=0)
+                ds[n:] = block
+            rows.clear()
+        self._file.flush()
+
+    def close(self, report: RunReport | None = None) -> None:
+        self.flush()
+        if report is not None:
+            self._file.attrs["report"] = json.dumps(report.as_dict())
+        self._file.close()
+
+
+def read_log(path: str | Path) -> dict[str, Any]:
+    """A run's log as arrays: ``{"time_s", "compute_s", "exchange_s", "report", "drivers": {driver:
+    {finger: {"frame_counts", "joint_positions_rad", "joint_velocities_rad_s", "command_rad_s",
+    "truth_*", "baseline_counts", "agent"}}}}``."""
+    with h5py.File(path, "r") as f:
+        out: dict[str, Any] = {k: f[k][()] for k in ("time_s", "compute_s", "exchange_s") if k in f}
+        out["report"] = json.loads(f.attrs["report"]) if "report" in f.attrs else None
+        out["finger_map"] = json.loads(f.attrs["finger_map"])
+        out["drivers"] = {}
+        for name, g in f["drivers"].items():
+            out["drivers"][name] = {finger: {**{k: fg[k][()] for k in fg},
+                                             "baseline_counts": fg.attrs["baseline_counts"],
+                                             "agent": str(fg.attrs["agent"])}
+                                    for finger, fg in g.items()}
+    return out
+
+
+class BridgeRunner:
+    """Runs finger agents against hand drivers through a :class:`FingerMap`."""
+
+    def __init__(self, drivers: Mapping[str, HandDriver], agents: Mapping[str, FingerAgent],
+                 finger_map: FingerMap | None = None) -> None:
+        if not drivers:
+            raise FingersMarlError("drivers is empty; pass at least one hand driver")
+        self.drivers = dict(drivers)
+        self.finger_map = finger_map or FingerMap.every_finger(self.drivers)
+        self.finger_map.check(self.drivers)
+        mapped, given = set(self.finger_map.assignments), set(agents)
+        if mapped != given:
+            raise FingersMarlError(f"agents {sorted(given)} do not match the finger map's agents "
+                                   f"{sorted(mapped)}: every mapped agent needs an agent object and no other")
+        periods = {name: d.info.frame_period_s for name, d in self.drivers.items()}
+        if len(set(periods.values())) > 1:
+            raise FingersMarlError(f"the drivers frame at different periods {periods}; one runner runs one "
+                                   "frame clock")
+        self.agents = dict(agents)
+        self.frame_period_s = next(iter(periods.values()))
+
+    def run(self, frames: int, *, seed: int | None = None, realtime: bool = False,
+            log_path: str | Path | None = None, overwrite: bool = False, progress: bool = False) -> RunReport:
+        """Start every driver, reset every agent with its finger's baseline, run ``frames`` frames."""
+        if isinstance(frames, bool) or not isinstance(frames, int) or frames < 1:
+            raise FingersMarlError(f"frames={frames!r} is not allowed; it must be an integer >= 1")
+        from tqdm.auto import tqdm
+
+        readings = {name: d.start(seed) for name, d in self.drivers.items()}
+        baselines = {name: d.baseline_counts() for name, d in self.drivers.items()}
+        for agent, (name, finger) in self.finger_map.assignments.items():
+            self.agents[agent].reset(baselines[name][finger])
+        log = (RunLog(log_path, self.drivers, self.finger_map, baselines, seed=seed, overwrite=overwrite)
+               if log_path is not None else None)
+        period = self.frame_period_s
+        compute, exchange = np.zeros(frames), np.zeros(frames)
+        overruns, done, stopped_by, report = 0, 0, "frames", None
+        start = time.perf_counter()
+        try:
+            for k in tqdm(range(frames), desc="bridge", unit="frame", disable=not progress):
+                t0 = time.perf_counter()
+                commands: dict[str, dict[str, np.ndarray]] = {name: {} for name in self.drivers}
+                for agent, (name, finger) in self.finger_map.assignments.items():
+                    r = readings[name][finger]
+                    commands[name][finger] = self.agents[agent].act(r.frame_counts, r.joint_positions_rad)
+                t1 = time.perf_counter()
+                truth = {name: d.ground_truth() for name, d in self.drivers.items()}  # at this frame
+                ending = any(d.done for d in self.drivers.values())  # nothing more to exchange
+                frame_readings = readings
+                if not ending:
+                    readings = {name: d.exchange(commands[name]) for name, d in self.drivers.items()}
+                t2 = time.perf_counter()
+                compute[k], exchange[k] = t1 - t0, t2 - t1
+                if log is not None:
+                    log.record(frame_readings, commands, truth, t1 - t0, t2 - t1)
+                done = k + 1
+                if ending:
+                    stopped_by = "driver"
+                    break
+                if t2 - t0 > period:
+                    overruns += 1
+                if realtime:
+                    wait = start + done * period - time.perf_counter()
+                    if wait > 0:
+                        time.sleep(wait)
+            wall = time.perf_counter() - start
+            report = RunReport(
+                frames=done, stopped_by=stopped_by, frame_period_ms=period * 1e3, realtime=realtime,
+                overruns=overruns,
+                compute_ms_p50=float(np.median(compute[:done]) * 1e3),
+                compute_ms_p99=float(np.percentile(compute[:done], 99) * 1e3),
+                exchange_ms_p50=float(np.median(exchange[:done]) * 1e3),
+                exchange_ms_p99=float(np.percentile(exchange[:done], 99) * 1e3),
+                realtime_factor=done * period / wall if wall > 0 else float("inf"),
+                log_path=str(log.path) if log is not None else None)
+        finally:
+            if log is not None:
+                log.close(report)
+        return report
