@@ -109,6 +109,7 @@ class SimHandDriver(HandDriver):
                              frame_period_s=env.dt_s)
         self._dtype = env.sensor_spec.dtype
         self._infos: dict[str, dict] = {}
+        self._started = False
 
     def _readings(self, observations: dict[str, np.ndarray]) -> dict[str, FingerReading]:
         L = self.env.frame_len
@@ -123,13 +124,20 @@ class SimHandDriver(HandDriver):
 
     def start(self, seed: int | None = None) -> dict[str, FingerReading]:
         observations, self._infos = self.env.reset(seed=seed)
+        self._started = True
         return self._readings(observations)
 
     def baseline_counts(self) -> dict[str, np.ndarray]:
+        self._require_started("baseline_counts")
         baselines = self.env.sensor_grounding.baseline_counts
         return {finger: baselines[i].copy() for i, finger in enumerate(self.info.fingers)}
 
+    def _require_started(self, call: str) -> None:
+        if not self._started:
+            raise FingersMarlError(f"{call}() before start(); call start() first")
+
     def exchange(self, commands: dict[str, np.ndarray]) -> dict[str, FingerReading]:
+        self._require_started("exchange")
         if self.done:
             raise FingersMarlError("the simulated episode has ended (object dropped or max_cycles); "
                                    "call start() for a new one")

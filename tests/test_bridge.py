@@ -1,0 +1,190 @@
+"""The hardware bridge: the same agents behind a driver as in the env; remote and replayed hands."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from fingers_marl.agents.baselines import HoldFinger
+from fingers_marl.agents.predictors import train_slip_predictor
+from fingers_marl.agents.slip_control import SlipPredictiveFinger
+from fingers_marl.bridge import (
+    BridgeRunner,
+    FingerMap,
+    RemoteHandDriver,
+    ReplayHandDriver,
+    SimHandDriver,
+    read_log,
+    serve_hand,
+)
+from fingers_marl.env import FingersEnv
+from fingers_marl.errors import FingersMarlError
+from fingers_marl.evaluation.datasets import synthetic_trial
+from fingers_marl.scenes.hands import get_hand_spec
+
+SCENE = {"task": "grip", "hand": "allegro", "fingers": 3, "object": "ball"}
+FRAMES = 60
+SEED = 4
+
+
+@pytest.fixture(scope="module")
+def predictor():
+    rng = np.random.default_rng(9)
+    trials = [synthetic_trial("biotac", rng, object_name=o) for o in ("ball", "box")]
+    return train_slip_predictor(trials, "biotac", classifier_params={"n_estimators": 10})
+
+
+def slip_agents(predictor, fingers=("thumb", "index", "middle"), prefix="hand/"):
+    hand = get_hand_spec("allegro")
+    return {prefix + f: SlipPredictiveFinger(hand.finger(f), predictor) for f in fingers}
+
+
+@pytest.fixture(scope="module")
+def sim_log(predictor, tmp_path_factory):
+    """A logged bridge run of the slip law on the simulated Allegro 3-finger ball grip."""
+    path = tmp_path_factory.mktemp("bridge") / "sim.h5"
+    driver = SimHandDriver(**SCENE)
+    try:
+        report = BridgeRunner({"hand": driver}, slip_agents(predictor)).run(FRAMES, seed=SEED, log_path=path)
+    finally:
+        driver.close()
+    return path, report
+
+
+def test_the_bridge_runs_the_agents_exactly_as_the_env_does(predictor, sim_log):
+    path, report = sim_log
+    assert report.frames == FRAMES and report.stopped_by == "frames"
+    log = read_log(path)["drivers"]["hand"]
+    env = FingersEnv(**SCENE)
+    observations, _ = env.reset(seed=SEED)
+    agents = slip_agents(predictor, prefix="")
+    L = env.frame_len
+    for i, agent in enumerate(env.finger_agents):
+        agents[env.agent_finger[agent]].reset(env.sensor_grounding.baseline_counts[i])
+    for k in range(FRAMES):
+        actions = {}
+        for agent in env.finger_agents:
+            finger, obs = env.agent_finger[agent], observations[agent]
+            assert np.array_equal(log[finger]["frame_counts"][k], obs[:L])
+            actions[agent] = agents[finger].act(obs[:L], obs[L:L + 4])
+            assert np.array_equal(log[finger]["command_rad_s"][k], actions[agent])
+        observations, *_ = env.step(actions)
+    env.close()
+    commands = np.concatenate([log[f]["command_rad_s"] for f in log])
+    assert np.abs(commands).max() > 0  # the law moved the fingers: the comparison was not of zeros
+
+
+def test_a_served_hand_gives_what_the_local_driver_gives(predictor, sim_log):
+    path, _ = sim_log
+    address = []
+    server = threading.Thread(target=serve_hand, args=(SimHandDriver(**SCENE),),
+                              kwargs={"on_ready": address.append}, daemon=True)
+    server.start()
+    deadline = time.monotonic() + 30
+    while not address and time.monotonic() < deadline:
+        time.sleep(0.01)
+    remote = RemoteHandDriver(address[0])
+    assert remote.info.fingers == ("thumb", "index", "middle") and remote.info.sensor == "biotac"
+    with pytest.raises(FingersMarlError, match="hand server: exchange\\(\\) before start"):
+        remote.exchange({})
+    remote_path = path.with_name("remote.h5")
+    BridgeRunner({"hand": remote}, slip_agents(predictor)).run(FRAMES, seed=SEED, log_path=remote_path)
+    remote.close()
+    server.join(timeout=30)
+    local, served = read_log(path)["drivers"]["hand"], read_log(remote_path)["drivers"]["hand"]
+    for finger, columns in local.items():
+        for key, values in columns.items():
+            assert np.array_equal(values, served[finger][key]), (finger, key)
+
+
+def test_a_replayed_log_gives_fresh_agents_the_same_frames_and_they_command_the_same(predictor, sim_log):
+    path, _ = sim_log
+    replay = ReplayHandDriver(path)
+    report = BridgeRunner({"hand": replay}, slip_agents(predictor)).run(
+        10 * FRAMES, log_path=path.with_name("replay.h5"))
+    assert report.frames == FRAMES and report.stopped_by == "driver"  # the log ran out
+    original = read_log(path)["drivers"]["hand"]
+    again = read_log(path.with_name("replay.h5"))["drivers"]["hand"]
+    for finger in original:
+        for key in ("frame_counts", "joint_positions_rad", "command_rad_s", "baseline_counts"):
+            assert np.array_equal(original[finger][key], again[finger][key]), (finger, key)
+
+
+def test_a_run_that_fails_midway_keeps_its_log(tmp_path):
+    class FailsAtFrame:
+        def __init__(self, frame):
+            self.frame, self.k = frame, 0
+
+        def reset(self, baseline_counts):
+            pass
+
+        def act(self, frame_counts, joint_positions_rad):
+            self.k += 1
+            if self.k > self.frame:
+                raise RuntimeError("agent failed")
+            return np.zeros(4)
+
+    driver = SimHandDriver(task="pin", hand="allegro", fingers=1, object="box")
+    path = tmp_path / "failed.h5"
+    with pytest.raises(RuntimeError, match="agent failed"):
+        runner = BridgeRunner({"hand": driver}, {"index": FailsAtFrame(15)},
+                              FingerMap({"index": ("hand", "index")}))
+        runner.run(100, seed=0, log_path=path)
+    driver.close()
+    log = read_log(path)
+    assert len(log["time_s"]) == 15 and log["drivers"]["hand"]["index"]["frame_counts"].shape == (15, 44)
+    assert log["report"] is None  # the run did not finish
+    with pytest.raises(FingersMarlError, match="exists"):
+        BridgeRunner({"hand": ReplayHandDriver(path)}, {"index": HoldFinger(4)},
+                     FingerMap({"index": ("hand", "index")})).run(5, log_path=path)
+
+
+def test_fingers_no_agent_drives_hold_still_and_the_scripted_human_acts(tmp_path):
+    driver = SimHandDriver(task="joint_hold", hand="pa10", fingers=1, object="box")
+    assert driver.env.human_agents == ["human_0"]
+    report = BridgeRunner({"pa10": driver}, {}, FingerMap({})).run(20, seed=1, log_path=tmp_path / "h.h5")
+    driver.close()
+    log = read_log(tmp_path / "h.h5")["drivers"]["pa10"]
+    (finger,) = log
+    assert report.frames == 20 and not log[finger]["command_rad_s"].any()
+    assert log[finger]["truth_normal_force_n"].min() > 0  # still held between the robot and the human
+
+
+def test_realtime_runs_keep_the_frame_clock(sim_log):
+    path, _ = sim_log
+    start = time.perf_counter()
+    report = BridgeRunner({"hand": ReplayHandDriver(path)}, {"a": HoldFinger(4)},
+                          FingerMap({"a": ("hand", "index")})).run(20, realtime=True)
+    assert report.frames == 20 and report.realtime
+    assert time.perf_counter() - start >= 20 * 0.01  # every frame on its 10 ms tick
+
+
+def test_bad_maps_agents_and_commands_are_refused_by_name():
+    driver = SimHandDriver(task="pin", hand="allegro", fingers=1, object="box")
+    drivers = {"hand": driver}
+    with pytest.raises(FingersMarlError, match="driver 'arm'.*\\['hand'\\]"):
+        BridgeRunner(drivers, {"a": HoldFinger(4)}, FingerMap({"a": ("arm", "index")}))
+    with pytest.raises(FingersMarlError, match="finger 'ring' of driver 'hand', which drives \\['index'\\]"):
+        BridgeRunner(drivers, {"a": HoldFinger(4)}, FingerMap({"a": ("hand", "ring")}))
+    with pytest.raises(FingersMarlError, match="'a' and 'b' are both mapped to finger 'index'"):
+        BridgeRunner(drivers, {"a": HoldFinger(4), "b": HoldFinger(4)},
+                     FingerMap({"a": ("hand", "index"), "b": ("hand", "index")}))
+    with pytest.raises(FingersMarlError, match="do not match the finger map's agents \\['hand/index'\\]"):
+        BridgeRunner(drivers, {"index": HoldFinger(4)})
+    with pytest.raises(FingersMarlError, match="frames=0 is not allowed"):
+        BridgeRunner(drivers, {"hand/index": HoldFinger(4)}).run(0)
+    with pytest.raises(FingersMarlError, match="baseline_counts\\(\\) before start\\(\\)"):
+        driver.baseline_counts()
+    driver.start(seed=0)
+    with pytest.raises(FingersMarlError, match="finger 'index' is \\[0.0, nan, 0.0, 0.0\\].*4 finite"):
+        driver.exchange({"index": [0.0, float("nan"), 0.0, 0.0]})
+    with pytest.raises(FingersMarlError, match="finger 'thumb', which this hand does not drive"):
+        driver.exchange({"thumb": np.zeros(4)})
+    driver.close()
+    with pytest.raises(FingersMarlError, match="ground_observations=True is not allowed"):
+        SimHandDriver(task="pin", hand="allegro", fingers=1, object="box", ground_observations=True)
+    with pytest.raises(FingersMarlError, match="no hand server answers"):
+        RemoteHandDriver(("127.0.0.1", 1))
