@@ -281,6 +281,98 @@ def _env_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _scene_arguments(parser: argparse.ArgumentParser, what: str) -> None:
+    parser.add_argument("--task", default="grip", help=f"{what}: pin, grip or joint_hold (default grip)")
+    parser.add_argument("--hand", default="wessling", help="allegro, wessling or pa10 (default wessling)")
+    parser.add_argument("--fingers", type=int, default=5, help="finger count (default 5)")
+    parser.add_argument("--object", default="cup", help="ball, box, can or cup (default cup)")
+    parser.add_argument("--human", default="none", help="none, push, pulse or random")
+
+
+def _sim_driver(args: argparse.Namespace):
+    from fingers_marl.bridge import SimHandDriver
+
+    return SimHandDriver(task=args.task, hand=args.hand, fingers=args.fingers, object=args.object,
+                         human=args.human)
+
+
+def _address(text: str) -> tuple[str, int]:
+    host, _, port = text.rpartition(":")
+    if not host or not port.isdigit():
+        raise argparse.ArgumentTypeError(f"{text!r} is not HOST:PORT")
+    return host, int(port)
+
+
+def _serve_hand_configure(parser: argparse.ArgumentParser) -> None:
+    _scene_arguments(parser, "the simulated hand's scene")
+    parser.add_argument("--address", type=_address, default=("127.0.0.1", 6000), help="HOST:PORT to serve on "
+                        "(default 127.0.0.1:6000; port 0 takes a free one)")
+    parser.add_argument("--realtime", action="store_true", help="answer each exchange on the frame clock")
+    parser.add_argument("--clients", type=int, default=None, help="stop after this many clients "
+                        "(default: serve until killed)")
+
+
+def _serve_hand_run(args: argparse.Namespace) -> int:
+    from fingers_marl.bridge import serve_hand
+
+    driver = _sim_driver(args)
+    fingers = ", ".join(driver.info.fingers)
+
+    def ready(address: tuple[str, int]) -> None:
+        print(f"serving {driver.info.hand} ({fingers}) on {address[0]}:{address[1]}", flush=True)
+
+    try:
+        serve_hand(driver, args.address, realtime=args.realtime, clients=args.clients, on_ready=ready)
+    finally:
+        driver.close()
+    return 0
+
+
+def _bridge_configure(parser: argparse.ArgumentParser) -> None:
+    source = parser.add_mutually_exclusive_group()
+    source.add_argument("--connect", type=_address, help="drive the hand a `serve-hand` serves at HOST:PORT")
+    source.add_argument("--replay", help="play a bridge log (.h5) back to the agents")
+    _scene_arguments(parser, "without --connect or --replay, a simulated hand in this process")
+    parser.add_argument("--controller", choices=("slip", "hold"), default="slip",
+                        help="every finger's agent: the paper's law (default) or hold still")
+    parser.add_argument("--data-dir", default=DEFAULT_DATA_DIR,
+                        help="reads the slip predictors in DATA_DIR/models")
+    parser.add_argument("--frames", type=int, default=2000, help="sensor frames to run (default 2000)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--realtime", action="store_true", help="keep the frames on the wall clock")
+    parser.add_argument("--log", default=None,
+                        help="the run's HDF5 log (default DATA_DIR/bridge/run-SEED.h5)")
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing log")
+
+
+def _bridge_run(args: argparse.Namespace) -> int:
+    """Every finger of one hand on its own agent, through a driver; prints the run's report."""
+    from pathlib import Path
+
+    from fingers_marl.bridge import BridgeRunner, RemoteHandDriver, ReplayHandDriver, finger_agents
+    from fingers_marl.evaluation.stabilize import load_predictors
+
+    if args.connect:
+        driver = RemoteHandDriver(args.connect)
+    elif args.replay:
+        driver = ReplayHandDriver(args.replay)
+    else:
+        driver = _sim_driver(args)
+    try:
+        predictor = None
+        if args.controller == "slip":
+            predictor = load_predictors(Path(args.data_dir) / "models").get(driver.info.sensor)
+        agents = finger_agents("hand", driver.info, args.controller, predictor)
+        log = args.log or str(Path(args.data_dir) / "bridge" / f"run-{args.seed}.h5")
+        report = BridgeRunner({"hand": driver}, agents).run(
+            args.frames, seed=args.seed, realtime=args.realtime, log_path=log, overwrite=args.overwrite,
+            progress=True)
+    finally:
+        driver.close()
+    print(json.dumps(report.as_dict()))
+    return 0
+
+
 Configure = Callable[[argparse.ArgumentParser], None]
 Run = Callable[[argparse.Namespace], int]
 
@@ -298,6 +390,10 @@ COMMANDS: dict[str, tuple[str, Configure, Run]] = {
     "env": ("make a PettingZoo env, print its agents and spaces, run a few steps", _env_configure, _env_run),
     "describe": ("print a hand's fingers, joints, limits, masses and reach",
                  _describe_configure, _describe_run),
+    "serve-hand": ("serve a simulated hand to bridge clients (as a real hand's server would)",
+                   _serve_hand_configure, _serve_hand_run),
+    "bridge": ("run every finger's agent through a hand driver: simulated, served or replayed; logged",
+               _bridge_configure, _bridge_run),
 }
 
 

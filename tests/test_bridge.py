@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import threading
 import time
 
@@ -188,3 +189,18 @@ def test_bad_maps_agents_and_commands_are_refused_by_name():
         SimHandDriver(task="pin", hand="allegro", fingers=1, object="box", ground_observations=True)
     with pytest.raises(FingersMarlError, match="no hand server answers"):
         RemoteHandDriver(("127.0.0.1", 1))
+
+
+def test_the_bridge_command_runs_a_simulated_hand_and_replays_its_log(tmp_path, capsys):
+    from fingers_marl.cli import main
+
+    scene = ["--task", "pin", "--hand", "allegro", "--fingers", "1", "--object", "box"]
+    hold = ["--controller", "hold"]
+    assert main(["bridge", *scene, *hold, "--frames", "20", "--data-dir", str(tmp_path)]) == 0
+    report = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert report["frames"] == 20 and report["log_path"] == str(tmp_path / "bridge" / "run-0.h5")
+    assert main(["bridge", "--replay", report["log_path"], *hold, "--log", str(tmp_path / "again.h5")]) == 0
+    again = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert again["frames"] == 20 and again["stopped_by"] == "driver"
+    assert main(["bridge", *scene, "--frames", "5", "--data-dir", str(tmp_path / "empty")]) == 2
+    assert "needs a predictor for sensor 'biotac'; run `fingers-marl train`" in capsys.readouterr().err

@@ -37,6 +37,7 @@ class FingerReading:
 class HandInfo:
     """What a driver drives: fixed for the driver's life."""
 
+    hand: str  # hand spec name (its kinematics are the agents' model of the fingers)
     sensor: str  # sensor spec name ("biotac", "biotac_sp")
     fingers: tuple[str, ...]  # finger names, in the hand's order
     n_joints: dict[str, int]  # actuated joints per finger (the length of its command)
@@ -104,7 +105,7 @@ class SimHandDriver(HandDriver):
                                    "reports raw counts and the agents ground them")
         env = self.env
         self._agent = {finger: agent for agent, finger in env.agent_finger.items()}
-        self.info = HandInfo(sensor=env.sensor_spec.name, fingers=env.fingers,
+        self.info = HandInfo(hand=env.config.hand, sensor=env.sensor_spec.name, fingers=env.fingers,
                              n_joints={f: env.action_space(a).shape[0] for f, a in self._agent.items()},
                              frame_period_s=env.dt_s)
         self._dtype = env.sensor_spec.dtype
@@ -180,7 +181,7 @@ class ReplayHandDriver(HandDriver):
                 raise FingersMarlError(f"driver={driver!r} is not allowed; the log holds drivers {drivers}")
             g = f["drivers"][driver]
             fingers = tuple(g.attrs["fingers"].tolist())
-            self.info = HandInfo(sensor=str(g.attrs["sensor"]), fingers=fingers,
+            self.info = HandInfo(hand=str(g.attrs["hand"]), sensor=str(g.attrs["sensor"]), fingers=fingers,
                                  n_joints={fi: int(g[fi]["joint_positions_rad"].shape[1]) for fi in fingers},
                                  frame_period_s=float(f.attrs["frame_period_s"]))
             self._time = f["time_s"][()]

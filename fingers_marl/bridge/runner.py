@@ -20,10 +20,15 @@ from typing import Any
 import h5py
 import numpy as np
 
-from fingers_marl.agents.baselines import FingerAgent
-from fingers_marl.bridge.drivers import FingerReading, HandDriver
-from fingers_marl.errors import FingersMarlError
+from fingers_marl.agents.baselines import FingerAgent, HoldFinger
+from fingers_marl.agents.predictors import SlipPredictor
+from fingers_marl.agents.slip_control import SlipPredictiveFinger
+from fingers_marl.bridge.drivers import FingerReading, HandDriver, HandInfo
+from fingers_marl.errors import FingersMarlError, check_choice
+from fingers_marl.scenes.hands import get_hand_spec
 
+#: the finger agents the runner can make: the paper's slip-predictive law, or holding still
+CONTROLLERS = ("slip", "hold")
 #: frames kept in memory between writes to the log (1 s of BioTac SP frames)
 LOG_CHUNK_FRAMES = 1000
 
@@ -98,6 +103,7 @@ class RunLog:
         agent_of = {df: a for a, df in finger_map.assignments.items()}
         for name, driver in drivers.items():
             g = f.create_group(f"drivers/{name}")
+            g.attrs["hand"] = driver.info.hand
             g.attrs["sensor"] = driver.info.sensor
             g.attrs["fingers"] = list(driver.info.fingers)
             for finger in driver.info.fingers:
@@ -169,6 +175,20 @@ def read_log(path: str | Path) -> dict[str, Any]:
                                              "agent": str(fg.attrs["agent"])}
                                     for finger, fg in g.items()}
     return out
+
+
+def finger_agents(driver_name: str, info: HandInfo, controller: str,
+                  predictor: SlipPredictor | None = None) -> dict[str, FingerAgent]:
+    """One agent per finger of a driver, named ``driver/finger``: the paper's law (``slip``, with the
+    predictor of the hand's sensor) or ``hold``."""
+    check_choice("controller", controller, CONTROLLERS)
+    if controller == "hold":
+        return {f"{driver_name}/{f}": HoldFinger(info.n_joints[f]) for f in info.fingers}
+    if predictor is None:
+        raise FingersMarlError(f"controller 'slip' needs a predictor for sensor {info.sensor!r}; "
+                               "run `fingers-marl train`")
+    hand = get_hand_spec(info.hand)
+    return {f"{driver_name}/{f}": SlipPredictiveFinger(hand.finger(f), predictor) for f in info.fingers}
 
 
 class BridgeRunner:
