@@ -33,7 +33,7 @@ def test_own_kinematics_match_the_world(hand, finger):
             world.set_joint_positions(q)
             positions, orientations = world.tip_poses()
             world_rotation = np.reshape(p.getMatrixFromQuaternion(orientations[row]), (3, 3))
-            position, rotation, _ = kinematics.tip_pose(q_finger)
+            position, rotation = kinematics.tip_pose(q_finger)
             linear, _ = kinematics.jacobian(q_finger)
             world_linear, _ = world.tip_jacobian(finger)
             np.testing.assert_allclose(base[:3, :3] @ position + base[:3, 3], positions[row], atol=1e-6)

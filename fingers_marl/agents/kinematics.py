@@ -7,59 +7,76 @@ its sensor) to its own joint velocities with this module, never with the simulat
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from fingers_marl.errors import FingersMarlError
 from fingers_marl.scenes.spec import FingerSpec, origin_transform
 
 
-def _rotation_about(axis: np.ndarray, angle_rad: float) -> np.ndarray:
-    """Rodrigues' rotation matrix about a unit ``axis``."""
+def _cross_matrix(axis: np.ndarray) -> np.ndarray:
+    """K with K v = axis x v, so a turn by a about the unit axis is I + sin(a) K + (1 - cos(a)) K^2."""
     x, y, z = axis
-    c, s = np.cos(angle_rad), np.sin(angle_rad)
-    k = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
-    return np.eye(3) + s * k + (1.0 - c) * (k @ k)
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
 
 
 class FingerKinematics:
-    """Tip pose and Jacobian of one finger in its base frame, as functions of its actuated joints."""
+    """Tip pose and Jacobian of one finger in its base frame, as functions of its actuated joints.
+
+    Runs every frame of every finger's law (1 kHz on the BioTac SP), so each joint's constant parts
+    are computed once here and a pose is a few 3x3 products per joint.
+    """
 
     def __init__(self, finger: FingerSpec) -> None:
         self.finger = finger
-        self._origins = [origin_transform(j.origin_xyz_m, j.origin_rpy_rad) for j in finger.joints]
-        self._axes = [np.asarray(j.axis, dtype=float) / np.linalg.norm(j.axis) for j in finger.joints]
-        self._tip = origin_transform(finger.tip.origin_xyz_m, finger.tip.origin_rpy_rad)
+        origins = [origin_transform(j.origin_xyz_m, j.origin_rpy_rad) for j in finger.joints]
+        axes = [np.asarray(j.axis, dtype=float) / np.linalg.norm(j.axis) for j in finger.joints]
+        tip = origin_transform(finger.tip.origin_xyz_m, finger.tip.origin_rpy_rad)
         actuated = [j.name for j in finger.actuated_joints]
-        # joint k takes the angle of actuated joint column[k] (a coupled joint its driver's, 1:1)
-        self._column = [actuated.index(j.coupled_to or j.name) for j in finger.joints]
         self.n_joints = len(actuated)
+        # per joint: origin rotation and offset, axis, K and K^2, the actuated joint whose angle it takes
+        # (a coupled joint its driver's, 1:1)
+        self._joints = [(o[:3, :3].copy(), o[:3, 3].copy(), axis, _cross_matrix(axis),
+                         _cross_matrix(axis) @ _cross_matrix(axis), actuated.index(j.coupled_to or j.name))
+                        for o, axis, j in zip(origins, axes, finger.joints, strict=True)]
+        self._tip_rotation, self._tip_offset = tip[:3, :3].copy(), tip[:3, 3].copy()
+        # column k of the Jacobian sums the columns of the joints that take actuated joint k's angle
+        self._to_actuated = np.zeros((len(finger.joints), self.n_joints))
+        for row, joint in enumerate(self._joints):
+            self._to_actuated[row, joint[5]] = 1.0
 
-    def tip_pose(self, q_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
-        """Tip position (3,), tip rotation (3, 3) and every joint's frame (4x4), finger base frame."""
+    def _chain(self, q_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Tip position and rotation, and every joint's axis and origin, finger base frame."""
         q = np.asarray(q_rad, dtype=float)
         if q.shape != (self.n_joints,):
             raise FingersMarlError(f"q_rad has shape {q.shape}; finger {self.finger.name!r} has "
                                    f"{self.n_joints} actuated joints")
-        pose = np.eye(4)
-        frames = []
-        for origin, axis, column in zip(self._origins, self._axes, self._column, strict=True):
-            pose = pose @ origin
-            frames.append(pose.copy())
-            turn = np.eye(4)
-            turn[:3, :3] = _rotation_about(axis, q[column])
-            pose = pose @ turn
-        tip = pose @ self._tip
-        return tip[:3, 3], tip[:3, :3], frames
+        angles = q.tolist()
+        rotation, position = np.eye(3), np.zeros(3)
+        axes, origins = [], []
+        for origin_rotation, offset, axis, k, k2, column in self._joints:
+            position = position + rotation @ offset
+            rotation = rotation @ origin_rotation
+            axes.append(rotation @ axis)
+            origins.append(position)
+            a = angles[column]
+            rotation = rotation + math.sin(a) * (rotation @ k) + (1.0 - math.cos(a)) * (rotation @ k2)
+        position = position + rotation @ self._tip_offset
+        return position, rotation @ self._tip_rotation, np.array(axes), np.array(origins)
+
+    def tip_pose(self, q_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Tip position (3,) and tip rotation (3, 3), finger base frame."""
+        position, rotation, _, _ = self._chain(q_rad)
+        return position, rotation
 
     def jacobian(self, q_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Linear Jacobian (3, n_joints) of the tip and the tip rotation, finger base frame."""
-        tip, rotation, frames = self.tip_pose(q_rad)
-        linear = np.zeros((3, self.n_joints))
-        for frame, axis, column in zip(frames, self._axes, self._column, strict=True):
-            world_axis = frame[:3, :3] @ axis
-            linear[:, column] += np.cross(world_axis, tip - frame[:3, 3])
-        return linear, rotation
-
+        tip, rotation, axes, origins = self._chain(q_rad)
+        r = tip - origins  # (n, 3): from each joint to the tip
+        # axis x r, row by row (np.cross costs several times this on a few rows)
+        columns = axes[:, [1, 2, 0]] * r[:, [2, 0, 1]] - axes[:, [2, 0, 1]] * r[:, [1, 2, 0]]
+        return columns.T @ self._to_actuated, rotation
     def joint_velocities_for(self, q_rad: np.ndarray, tip_direction_tip: np.ndarray, speed_mps: float,
                              damping_m: float) -> np.ndarray:
         """Joint velocities moving the tip at ``speed_mps`` along a direction given in the tip frame
