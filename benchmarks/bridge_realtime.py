@@ -6,9 +6,10 @@ slip-predictive law on every finger through a `RemoteHandDriver`. Two runs:
 
 - ``free``: the server answers as fast as it can; ``bridge_ratio`` = bridge frames per second /
   the same scene's env steps per second, measured in this run (what the socket and the runner cost);
-- ``paced``: the server answers on the 1 kHz frame clock (``realtime=True``), as a real hand would;
-  ``late_fraction`` = share of frames that came later than one frame period after their tick,
-  ``realtime_factor`` = driven seconds per wall-clock second (1.0 when the server keeps the clock).
+- ``clocked``: the hand runs on its own 1 kHz frame clock (``realtime=True``), as a real hand does,
+  stepping with the newest commands it has; ``clocked_hand_realtime_factor`` = simulated seconds per
+  wall-clock second of the served hand (1.0 when it keeps the clock), ``clocked_skipped_fraction`` =
+  share of its frames the agents never saw (they were still busy with an earlier one).
 
 The law's predictor is trained on synthetic BioTac SP trials (its labels do not matter for timing).
 Run: python benchmarks/bridge_realtime.py [--frames 3000]; the last line is JSON.
@@ -60,23 +61,12 @@ def _bridge_run(realtime: bool, frames: int, predictor) -> dict:
     address = ready.get(timeout=120)
     driver = RemoteHandDriver(address)
     agents = finger_agents("hand", driver.info, "slip", predictor)
-    ticks = []
-    original = driver.exchange
-
-    def timed_exchange(commands):
-        readings = original(commands)
-        ticks.append(time.perf_counter())
-        return readings
-
-    driver.exchange = timed_exchange
     report = BridgeRunner({"hand": driver}, agents).run(frames, seed=SEED)
+    stats = driver.server_stats()
     driver.close()
     server.join(timeout=30)
-    period = driver.info.frame_period_s
-    t = np.asarray(ticks)
-    lateness = t - (t[0] + np.arange(len(t)) * period)  # behind the clock the first answer set
-    return {"report": report.as_dict(), "late_fraction": float(np.mean(lateness > period)),
-            "max_lateness_ms": float(lateness.max() * 1e3), "frames_per_s": report.realtime_factor / period}
+    return {"report": report.as_dict(), "server": stats,
+            "frames_per_s": report.realtime_factor / driver.info.frame_period_s}
 
 
 def main() -> None:
@@ -90,25 +80,29 @@ def main() -> None:
 
     env_rate = _env_steps_per_s(args.frames)
     free = _bridge_run(False, args.frames, predictor)
-    paced = _bridge_run(True, args.frames, predictor)
+    paced = _bridge_run(True, args.frames, predictor)  # the hand on its clock
     out = {
         "bridge_ratio": round(free["frames_per_s"] / env_rate, 3),
         "free_frames_per_s": round(free["frames_per_s"], 1),
         "env_steps_per_s": round(env_rate, 1),
         "law_compute_ms_p50": round(free["report"]["compute_ms_p50"], 3),
         "law_compute_ms_p99": round(free["report"]["compute_ms_p99"], 3),
-        "paced_realtime_factor": round(paced["report"]["realtime_factor"], 3),
-        "paced_late_fraction": round(paced["late_fraction"], 4),
-        "paced_max_lateness_ms": round(paced["max_lateness_ms"], 2),
-        "frames": paced["report"]["frames"],
+        "clocked_hand_realtime_factor": round(paced["server"]["realtime_factor"], 3),
+        "clocked_hand_late_ticks": paced["server"]["late_ticks"],
+        "clocked_frames_seen": paced["report"]["frames"],
+        "clocked_frames_skipped": paced["report"]["skipped_frames"],
+        "clocked_skipped_fraction": round(paced["report"]["skipped_frames"] / (
+            paced["report"]["skipped_frames"] + paced["report"]["frames"]), 4),
         "load_average_1min": round(os.getloadavg()[0], 2),
         "scene": SCENE,
     }
     print(f"free: {out['free_frames_per_s']} frames/s through the bridge against "
           f"{out['env_steps_per_s']} env steps/s (ratio {out['bridge_ratio']}); the law on five fingers "
           f"{out['law_compute_ms_p50']} ms per frame (p99 {out['law_compute_ms_p99']})")
-    print(f"paced at 1 kHz: realtime factor {out['paced_realtime_factor']}, {out['paced_late_fraction']:.2%} "
-          f"of frames more than a period late (at most {out['paced_max_lateness_ms']} ms)")
+    print(f"clocked at 1 kHz: the hand ran at real-time factor {out['clocked_hand_realtime_factor']} "
+          f"({out['clocked_hand_late_ticks']} ticks a period late); the agents saw "
+          f"{out['clocked_frames_seen']} frames and missed {out['clocked_frames_skipped']} "
+          f"({out['clocked_skipped_fraction']:.1%})")
     print(json.dumps(out))
 
 

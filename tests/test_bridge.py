@@ -43,6 +43,18 @@ def slip_agents(predictor, fingers=("thumb", "index", "middle"), prefix="hand/")
     return {prefix + f: SlipPredictiveFinger(hand.finger(f), predictor) for f in fingers}
 
 
+def served(driver, realtime=False):
+    """The driver served from a thread of this process, and a remote driver connected to it."""
+    address = []
+    server = threading.Thread(target=serve_hand, args=(driver,),
+                              kwargs={"on_ready": address.append, "realtime": realtime}, daemon=True)
+    server.start()
+    deadline = time.monotonic() + 30
+    while not address and time.monotonic() < deadline:
+        time.sleep(0.01)
+    return RemoteHandDriver(address[0]), server
+
+
 @pytest.fixture(scope="module")
 def sim_log(predictor, tmp_path_factory):
     """A logged bridge run of the slip law on the simulated Allegro 3-finger ball grip."""
@@ -80,14 +92,7 @@ def test_the_bridge_runs_the_agents_exactly_as_the_env_does(predictor, sim_log):
 
 def test_a_served_hand_gives_what_the_local_driver_gives(predictor, sim_log):
     path, _ = sim_log
-    address = []
-    server = threading.Thread(target=serve_hand, args=(SimHandDriver(**SCENE),),
-                              kwargs={"on_ready": address.append}, daemon=True)
-    server.start()
-    deadline = time.monotonic() + 30
-    while not address and time.monotonic() < deadline:
-        time.sleep(0.01)
-    remote = RemoteHandDriver(address[0])
+    remote, server = served(SimHandDriver(**SCENE))
     assert remote.info.fingers == ("thumb", "index", "middle") and remote.info.sensor == "biotac"
     with pytest.raises(FingersMarlError, match="hand server: exchange\\(\\) before start"):
         remote.exchange({})
@@ -95,10 +100,10 @@ def test_a_served_hand_gives_what_the_local_driver_gives(predictor, sim_log):
     BridgeRunner({"hand": remote}, slip_agents(predictor)).run(FRAMES, seed=SEED, log_path=remote_path)
     remote.close()
     server.join(timeout=30)
-    local, served = read_log(path)["drivers"]["hand"], read_log(remote_path)["drivers"]["hand"]
+    local, via_server = read_log(path)["drivers"]["hand"], read_log(remote_path)["drivers"]["hand"]
     for finger, columns in local.items():
         for key, values in columns.items():
-            assert np.array_equal(values, served[finger][key]), (finger, key)
+            assert np.array_equal(values, via_server[finger][key]), (finger, key)
 
 
 def test_a_replayed_log_gives_fresh_agents_the_same_frames_and_they_command_the_same(predictor, sim_log):
@@ -204,3 +209,19 @@ def test_the_bridge_command_runs_a_simulated_hand_and_replays_its_log(tmp_path, 
     assert again["frames"] == 20 and again["stopped_by"] == "driver"
     assert main(["bridge", *scene, "--frames", "5", "--data-dir", str(tmp_path / "empty")]) == 2
     assert "needs a predictor for sensor 'biotac'; run `fingers-marl train`" in capsys.readouterr().err
+
+
+def test_a_clocked_hand_keeps_stepping_while_a_slow_agent_misses_frames():
+    class Slow(HoldFinger):
+        def act(self, frame_counts, joint_positions_rad):
+            time.sleep(0.025)  # two and a half frame periods
+            return super().act(frame_counts, joint_positions_rad)
+
+    remote, server = served(SimHandDriver(task="pin", hand="allegro", fingers=1, object="box"), realtime=True)
+    runner = BridgeRunner({"hand": remote}, {"a": Slow(4)}, FingerMap({"a": ("hand", "index")}))
+    report = runner.run(8, seed=0)
+    stats = remote.server_stats()
+    remote.close()
+    server.join(timeout=30)
+    assert report.frames == 8 and report.skipped_frames > 0  # the hand did not wait for the agent
+    assert stats["ticks"] >= report.frames - 1 + report.skipped_frames

@@ -12,15 +12,23 @@ operation      payload                          answer
 ``start``      seed (int or None)               (readings, ground truth or None)
 ``baseline``   None                             finger -> rest frame
 ``exchange``   finger -> joint velocities       (readings, done, ground truth or None)
+``stats``      None                             the frame clock's ticks, late ticks, wall
+                                                time and real-time factor (None unclocked)
 ``close``      None                             None; the server ends the connection
 =============  ===============================  =========================================
 
 Every answer is ``("ok", value)`` or ``("error", message)``; the client raises the message.
-With ``realtime=True`` the server answers each exchange on the frame clock, as a real hand would.
+
+Unclocked (the default), the hand steps once per exchange: client and hand in lockstep, as fast as
+both go, reproducible frame for frame. With ``realtime=True`` the hand runs on its own frame clock,
+as a real hand does: it steps every frame period with the newest commands it has, and an exchange
+hands over the client's commands and waits for the next frame. A client slower than the frame
+rate then misses frames (the readings' ``time_s`` shows the gaps) instead of slowing the hand.
 """
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Callable
 from multiprocessing.connection import Client, Connection, Listener
@@ -35,41 +43,120 @@ from fingers_marl.errors import FingersMarlError
 DEFAULT_AUTHKEY = b"fingers-marl"
 
 
+class _Clock:
+    """A served hand on the frame clock: a thread steps the driver every frame period with the
+    newest commands (held until new ones come, as a real hand's controller holds them), whatever
+    the client does; an exchange leaves the client's commands and waits for the next frame."""
+
+    def __init__(self, driver: HandDriver) -> None:
+        self.driver = driver
+        self.period_s = driver.info.frame_period_s
+        self._lock = threading.Condition()
+        self._commands: dict[str, np.ndarray] = {}
+        self._frame = 0  # frames stepped since start
+        self._sent = 0  # the newest frame the client has
+        self._readings: dict[str, FingerReading] = {}
+        self._truth = None
+        self._error: str | None = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.ticks = self.late_ticks = 0
+        self._started_at = 0.0
+
+    def start(self, seed: int | None) -> tuple[dict[str, FingerReading], Any]:
+        self.stop()
+        readings = self.driver.start(seed)
+        self._commands, self._frame, self._sent = {}, 0, 0
+        self._readings, self._truth, self._error = readings, self.driver.ground_truth(), None
+        self.ticks = self.late_ticks = 0
+        self._stop.clear()
+        self._started_at = time.perf_counter()
+        self._thread = threading.Thread(target=self._run, name="hand clock", daemon=True)
+        self._thread.start()
+        return readings, self._truth
+
+    def _run(self) -> None:
+        next_tick = self._started_at + self.period_s
+        while not self._stop.is_set() and not self.driver.done:
+            wait = next_tick - time.perf_counter()
+            if wait > 0:
+                time.sleep(wait)
+            elif wait < -self.period_s:  # a whole period behind: count it, and keep time from now
+                self.late_ticks += 1
+                next_tick = time.perf_counter()
+            with self._lock:
+                commands = dict(self._commands)
+            try:
+                readings = self.driver.exchange(commands)
+            except FingersMarlError as error:
+                with self._lock:
+                    self._error = str(error)
+                    self._lock.notify_all()
+                return
+            with self._lock:
+                self._readings, self._truth = readings, self.driver.ground_truth()
+                self._frame += 1
+                self.ticks += 1
+                self._lock.notify_all()
+            next_tick += self.period_s
+
+    def exchange(self, commands: dict[str, np.ndarray]) -> tuple[dict[str, FingerReading], bool, Any]:
+        if self._thread is None:
+            raise FingersMarlError("exchange before start; call start first")
+        with self._lock:
+            self._commands = commands
+            while self._frame <= self._sent and self._error is None and self._thread.is_alive():
+                self._lock.wait(timeout=1.0)
+            if self._error is not None:
+                raise FingersMarlError(self._error)
+            self._sent = self._frame
+            return self._readings, self.driver.done, self._truth
+
+    def stats(self) -> dict[str, float]:
+        wall = time.perf_counter() - self._started_at if self._thread is not None else 0.0
+        return {"ticks": self.ticks, "late_ticks": self.late_ticks, "wall_s": wall,
+                "realtime_factor": self.ticks * self.period_s / wall if wall > 0 else 0.0}
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=10)
+
+
 def _answer(conn: Connection, driver: HandDriver, realtime: bool) -> None:
     """Serve one client until it closes or goes away."""
-    next_tick = None
-    period = driver.info.frame_period_s
-    while True:
-        try:
-            operation, payload = conn.recv()
-        except EOFError:
-            return
-        try:
-            if operation == "info":
-                value: Any = driver.info
-            elif operation == "start":
-                value = (driver.start(payload), driver.ground_truth())
-                next_tick = time.perf_counter() + period
-            elif operation == "baseline":
-                value = driver.baseline_counts()
-            elif operation == "exchange":
-                readings = driver.exchange(payload)
-                if realtime and next_tick is not None:
-                    wait = next_tick - time.perf_counter()
-                    if wait > 0:
-                        time.sleep(wait)
-                    next_tick += period
-                value = (readings, driver.done, driver.ground_truth())
-            elif operation == "close":
-                conn.send(("ok", None))
+    clock = _Clock(driver) if realtime else None
+    try:
+        while True:
+            try:
+                operation, payload = conn.recv()
+            except EOFError:
                 return
-            else:
-                raise FingersMarlError(f"operation {operation!r} is not allowed; the operations are "
-                                       "info, start, baseline, exchange, close")
-        except FingersMarlError as error:
-            conn.send(("error", str(error)))
-            continue
-        conn.send(("ok", value))
+            try:
+                if operation == "info":
+                    value: Any = driver.info
+                elif operation == "start":
+                    value = clock.start(payload) if clock else (driver.start(payload), driver.ground_truth())
+                elif operation == "baseline":
+                    value = driver.baseline_counts()
+                elif operation == "exchange":
+                    value = (clock.exchange(driver.check_commands(payload)) if clock else
+                             (driver.exchange(payload), driver.done, driver.ground_truth()))
+                elif operation == "stats":
+                    value = clock.stats() if clock else None
+                elif operation == "close":
+                    conn.send(("ok", None))
+                    return
+                else:
+                    raise FingersMarlError(f"operation {operation!r} is not allowed; the operations are "
+                                           "info, start, baseline, exchange, stats, close")
+            except FingersMarlError as error:
+                conn.send(("error", str(error)))
+                continue
+            conn.send(("ok", value))
+    finally:
+        if clock is not None:
+            clock.stop()
 
 
 def serve_hand(driver: HandDriver, address: tuple[str, int] = ("127.0.0.1", 0), *,
@@ -91,6 +178,10 @@ def serve_hand(driver: HandDriver, address: tuple[str, int] = ("127.0.0.1", 0), 
 
 class RemoteHandDriver(HandDriver):
     """The driver of a hand that :func:`serve_hand` serves elsewhere."""
+
+    def server_stats(self) -> dict[str, float] | None:
+        """The server's frame clock (ticks, late ticks, wall time, real-time factor); None unclocked."""
+        return self._call("stats")
 
     def __init__(self, address: tuple[str, int], *, authkey: bytes = DEFAULT_AUTHKEY) -> None:
         try:

@@ -70,6 +70,7 @@ class RunReport:
     frame_period_ms: float
     realtime: bool
     overruns: int  # frames whose agents + exchange took longer than the frame period
+    skipped_frames: int  # frames the hands made that no agent saw (a clocked hand and slow agents)
     compute_ms_p50: float  # all agents' act() in one frame
     compute_ms_p99: float
     exchange_ms_p50: float  # all drivers' exchange() in one frame
@@ -79,6 +80,11 @@ class RunReport:
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+
+def _frame_time(readings: Mapping[str, Mapping[str, FingerReading]]) -> float:
+    """A frame's time: the first driver's first finger's (the runner's drivers share one clock)."""
+    return next(iter(next(iter(readings.values())).values())).time_s
 
 
 class RunLog:
@@ -117,10 +123,8 @@ class RunLog:
     def record(self, readings: Mapping[str, Mapping[str, FingerReading]],
                commands: Mapping[str, Mapping[str, np.ndarray]], truth: Mapping[str, Any],
                compute_s: float, exchange_s: float) -> None:
-        """One frame: every finger's reading and the command it got, the simulator's truth if any
-        (the frame's time is the first driver's first finger's)."""
-        first = next(iter(next(iter(readings.values())).values()))
-        self._append("time_s", first.time_s)
+        """One frame: every finger's reading and the command it got, the simulator's truth if any."""
+        self._append("time_s", _frame_time(readings))
         self._append("compute_s", compute_s)
         self._append("exchange_s", exchange_s)
         for name, by_finger in readings.items():
@@ -227,11 +231,16 @@ class BridgeRunner:
                if log_path is not None else None)
         period = self.frame_period_s
         compute, exchange = np.zeros(frames), np.zeros(frames)
-        overruns, done, stopped_by, report = 0, 0, "frames", None
+        overruns, skipped, done, stopped_by, report = 0, 0, 0, "frames", None
+        previous_time = 0.0
         start = time.perf_counter()
         try:
             for k in tqdm(range(frames), desc="bridge", unit="frame", disable=not progress):
                 t0 = time.perf_counter()
+                frame_time = _frame_time(readings)
+                if k:
+                    skipped += max(0, round((frame_time - previous_time) / period) - 1)
+                previous_time = frame_time
                 commands: dict[str, dict[str, np.ndarray]] = {name: {} for name in self.drivers}
                 for agent, (name, finger) in self.finger_map.assignments.items():
                     r = readings[name][finger]
@@ -259,7 +268,7 @@ class BridgeRunner:
             wall = time.perf_counter() - start
             report = RunReport(
                 frames=done, stopped_by=stopped_by, frame_period_ms=period * 1e3, realtime=realtime,
-                overruns=overruns,
+                overruns=overruns, skipped_frames=skipped,
                 compute_ms_p50=float(np.median(compute[:done]) * 1e3),
                 compute_ms_p99=float(np.percentile(compute[:done], 99) * 1e3),
                 exchange_ms_p50=float(np.median(exchange[:done]) * 1e3),
