@@ -35,11 +35,15 @@ class FingerKinematics:
         tip = origin_transform(finger.tip.origin_xyz_m, finger.tip.origin_rpy_rad)
         actuated = [j.name for j in finger.actuated_joints]
         self.n_joints = len(actuated)
-        # per joint: origin rotation and offset, axis, K and K^2, the actuated joint whose angle it takes
-        # (a coupled joint its driver's, 1:1)
-        self._joints = [(o[:3, :3].copy(), o[:3, 3].copy(), axis, _cross_matrix(axis),
-                         _cross_matrix(axis) @ _cross_matrix(axis), actuated.index(j.coupled_to or j.name))
-                        for o, axis, j in zip(origins, axes, finger.joints, strict=True)]
+        # per joint: its offset, and with A its origin rotation and K its axis' cross matrix, A, A K, A K^2
+        # (the joint's frame then turns by A (I + sin(a) K + (1 - cos(a)) K^2)), its axis in the frame
+        # before the turn (A axis), and the actuated joint whose angle it takes (a coupled joint its
+        # driver's, 1:1)
+        self._joints = []
+        for o, axis, joint in zip(origins, axes, finger.joints, strict=True):
+            a, k = o[:3, :3], _cross_matrix(axis)
+            self._joints.append((o[:3, 3].copy(), a.copy(), a @ k, a @ k @ k, a @ axis,
+                                 actuated.index(joint.coupled_to or joint.name)))
         self._tip_rotation, self._tip_offset = tip[:3, :3].copy(), tip[:3, 3].copy()
         # column k of the Jacobian sums the columns of the joints that take actuated joint k's angle
         self._to_actuated = np.zeros((len(finger.joints), self.n_joints))
@@ -55,13 +59,12 @@ class FingerKinematics:
         angles = q.tolist()
         rotation, position = np.eye(3), np.zeros(3)
         axes, origins = [], []
-        for origin_rotation, offset, axis, k, k2, column in self._joints:
+        for offset, a, ak, ak2, a_axis, column in self._joints:
             position = position + rotation @ offset
-            rotation = rotation @ origin_rotation
-            axes.append(rotation @ axis)
             origins.append(position)
-            a = angles[column]
-            rotation = rotation + math.sin(a) * (rotation @ k) + (1.0 - math.cos(a)) * (rotation @ k2)
+            axes.append(rotation @ a_axis)
+            angle = angles[column]
+            rotation = rotation @ (a + math.sin(angle) * ak + (1.0 - math.cos(angle)) * ak2)
         position = position + rotation @ self._tip_offset
         return position, rotation @ self._tip_rotation, np.array(axes), np.array(origins)
 
