@@ -281,6 +281,33 @@ def _env_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _trial_configure(parser: argparse.ArgumentParser) -> None:
+    _scene_arguments(parser, "the trial's scene")
+    parser.add_argument("--controller", choices=("slip", "hold"), default="slip")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seconds", type=float, default=2.0, help="episode length (default 2)")
+    parser.add_argument("--data-dir", default=DEFAULT_DATA_DIR,
+                        help="reads DATA_DIR/models; writes DATA_DIR/trial/ unless --out")
+    parser.add_argument("--out", default=None, help="output folder")
+    parser.add_argument("--no-video", action="store_true", help="traces only")
+
+
+def _trial_run(args: argparse.Namespace) -> int:
+    """One stabilisation trial to look at: pressure traces per finger and a video."""
+    from pathlib import Path
+
+    from fingers_marl.evaluation.stabilize import TrialSpec, load_predictors
+    from fingers_marl.evaluation.trial_media import record_trial
+
+    spec = TrialSpec(args.task, args.hand, args.fingers, args.object, args.human, seed=args.seed,
+                     controller=args.controller, seconds=args.seconds)
+    predictors = load_predictors(Path(args.data_dir) / "models") if args.controller == "slip" else None
+    out = args.out or str(Path(args.data_dir) / "trial" / spec.key.replace("/", "_"))
+    row = record_trial(spec, out, predictors, video=not args.no_video)
+    print(json.dumps(row))
+    return 0
+
+
 def _scene_arguments(parser: argparse.ArgumentParser, what: str) -> None:
     parser.add_argument("--task", default="grip", help=f"{what}: pin, grip or joint_hold (default grip)")
     parser.add_argument("--hand", default="wessling", help="allegro, wessling or pa10 (default wessling)")
@@ -390,6 +417,8 @@ COMMANDS: dict[str, tuple[str, Configure, Run]] = {
     "env": ("make a PettingZoo env, print its agents and spaces, run a few steps", _env_configure, _env_run),
     "describe": ("print a hand's fingers, joints, limits, masses and reach",
                  _describe_configure, _describe_run),
+    "trial": ("one stabilisation trial to look at: pressure traces per finger and a video",
+              _trial_configure, _trial_run),
     "serve-hand": ("serve a simulated hand to bridge clients (as a real hand's server would)",
                    _serve_hand_configure, _serve_hand_run),
     "bridge": ("run every finger's agent through a hand driver: simulated, served or replayed; logged",

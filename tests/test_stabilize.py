@@ -54,3 +54,20 @@ def test_a_sweep_appends_and_skips_what_it_has(tmp_path):
     assert len(results.read_text().splitlines()) == 2 and len(rows) == 2
     (summary,) = summarize(rows)
     assert summary["trials"] == 2 and summary["success_rate"] == 1.0
+
+
+def test_a_recorded_trial_has_its_traces_and_a_real_time_video(tmp_path):
+    from PIL import Image
+
+    from fingers_marl.evaluation.trial_media import VIDEO_FPS, record_trial
+
+    spec = TrialSpec("pin", "allegro", 1, "box", "push", seed=0, controller="hold", seconds=0.4,
+                     settle_window_s=0.1)
+    row = record_trial(spec, tmp_path)
+    assert row["success"] and json.loads((tmp_path / "trial.json").read_text())["key"] == spec.key
+    assert Image.open(row["traces"]).size[0] > 0
+    video = Image.open(row["video"])
+    assert video.n_frames == round(spec.seconds * VIDEO_FPS) and video.info["duration"] == 1000 / VIDEO_FPS
+    assert video.size == (320, 240)
+    with pytest.raises(FingersMarlError, match="video_fps=0 is not allowed"):
+        TrialTrace(video_fps=0)

@@ -27,7 +27,7 @@ from fingers_marl.agents.baselines import FingerAgent, HoldFinger
 from fingers_marl.agents.predictors import SlipPredictor, load_predictor
 from fingers_marl.agents.slip_control import ControlLaw, SlipPredictiveFinger
 from fingers_marl.env import EnvConfig, FingersEnv
-from fingers_marl.errors import FingersMarlError, check_choice
+from fingers_marl.errors import FingersMarlError, check_choice, check_positive
 from fingers_marl.scenes.hands import get_hand_spec
 from fingers_marl.scenes.tasks import GraspSettings
 
@@ -75,6 +75,14 @@ class TrialTrace:
     normal_force_n: list[list[float]] = field(default_factory=list)
     slip: list[list[bool]] = field(default_factory=list)
     displacement_mm: list[float] = field(default_factory=list)
+    #: rendered frames per second of simulated time for a video of the trial (None: no frames)
+    video_fps: float | None = None
+    #: (time_s, (H, W, 3) uint8 image) pairs, when video_fps is set
+    video_frames: list[tuple[float, np.ndarray]] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        if self.video_fps is not None:
+            check_positive("video_fps", self.video_fps)
 
 
 def run_trial(spec: TrialSpec, predictors: dict[str, SlipPredictor] | None = None,
@@ -108,6 +116,7 @@ def run_trial(spec: TrialSpec, predictors: dict[str, SlipPredictor] | None = Non
         slips = np.zeros((steps, len(agents)), dtype=bool)
         displacement = np.zeros(steps)
         least = infos[agents[0]]["least_holding_force_n"]
+        video_every = max(1, int(round(1.0 / ((trace.video_fps or 1.0) * env.dt_s)))) if trace else 1
         dropped_at = None
         done = 0
         for k in range(steps):
@@ -128,6 +137,8 @@ def run_trial(spec: TrialSpec, predictors: dict[str, SlipPredictor] | None = Non
                 trace.normal_force_n.append(forces[k].tolist())
                 trace.slip.append(slips[k].tolist())
                 trace.displacement_mm.append(float(displacement[k]))
+                if trace.video_fps and k % video_every == 0:
+                    trace.video_frames.append((first["time_s"], env.render("rgb_array")))
             done = k + 1
             if first["dropped"]:
                 dropped_at = first["time_s"]
