@@ -53,22 +53,21 @@ class _Clock:
         self.period_s = driver.info.frame_period_s
         self._lock = threading.Condition()
         self._commands: dict[str, np.ndarray] = {}
-        self._frame = 0  # frames stepped since start
-        self._sent = 0  # the newest frame the client has
+        self.ticks = 0  # frames stepped since start
+        self.late_ticks = 0  # ticks that came a whole period late
+        self._sent = 0  # the newest frame the client has (its tick)
         self._readings: dict[str, FingerReading] = {}
         self._truth = None
         self._error: str | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self.ticks = self.late_ticks = 0
         self._started_at = 0.0
 
     def start(self, seed: int | None) -> tuple[dict[str, FingerReading], Any]:
         self.stop()
         readings = self.driver.start(seed)
-        self._commands, self._frame, self._sent = {}, 0, 0
+        self._commands, self.ticks, self.late_ticks, self._sent = {}, 0, 0, 0
         self._readings, self._truth, self._error = readings, self.driver.ground_truth(), None
-        self.ticks = self.late_ticks = 0
         self._stop.clear()
         self._started_at = time.perf_counter()
         self._thread = threading.Thread(target=self._run, name="hand clock", daemon=True)
@@ -95,21 +94,20 @@ class _Clock:
                 return
             with self._lock:
                 self._readings, self._truth = readings, self.driver.ground_truth()
-                self._frame += 1
                 self.ticks += 1
                 self._lock.notify_all()
             next_tick += self.period_s
 
     def exchange(self, commands: dict[str, np.ndarray]) -> tuple[dict[str, FingerReading], bool, Any]:
         if self._thread is None:
-            raise FingersMarlError("exchange before start; call start first")
+            raise FingersMarlError("exchange() before start(); call start() first")
         with self._lock:
             self._commands = commands
-            while self._frame <= self._sent and self._error is None and self._thread.is_alive():
+            while self.ticks <= self._sent and self._error is None and self._thread.is_alive():
                 self._lock.wait(timeout=1.0)
             if self._error is not None:
                 raise FingersMarlError(self._error)
-            self._sent = self._frame
+            self._sent = self.ticks
             return self._readings, self.driver.done, self._truth
 
     def stats(self) -> dict[str, float]:
@@ -179,10 +177,6 @@ def serve_hand(driver: HandDriver, address: tuple[str, int] = ("127.0.0.1", 0), 
 class RemoteHandDriver(HandDriver):
     """The driver of a hand that :func:`serve_hand` serves elsewhere."""
 
-    def server_stats(self) -> dict[str, float] | None:
-        """The server's frame clock (ticks, late ticks, wall time, real-time factor); None unclocked."""
-        return self._call("stats")
-
     def __init__(self, address: tuple[str, int], *, authkey: bytes = DEFAULT_AUTHKEY) -> None:
         try:
             self._conn = Client(tuple(address), authkey=authkey)
@@ -198,6 +192,10 @@ class RemoteHandDriver(HandDriver):
         if status == "error":
             raise FingersMarlError(f"hand server: {value}")
         return value
+
+    def server_stats(self) -> dict[str, float] | None:
+        """The server's frame clock (ticks, late ticks, wall time, real-time factor); None unclocked."""
+        return self._call("stats")
 
     def start(self, seed: int | None = None) -> dict[str, FingerReading]:
         self._done = False
