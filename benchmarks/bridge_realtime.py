@@ -66,7 +66,7 @@ def _bridge_run(realtime: bool, frames: int, predictor) -> dict:
     driver.close()
     server.join(timeout=30)
     return {"report": report.as_dict(), "server": stats,
-            "frames_per_s": report.realtime_factor / driver.info.frame_period_s}
+            "frames_per_s": report.realtime_factor / driver.info.frame_period_s}  # lockstep: none skipped
 
 
 def main() -> None:

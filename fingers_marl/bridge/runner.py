@@ -75,7 +75,7 @@ class RunReport:
     compute_ms_p99: float
     exchange_ms_p50: float  # all drivers' exchange() in one frame
     exchange_ms_p99: float
-    realtime_factor: float  # driven seconds per wall-clock second
+    realtime_factor: float  # the hands' seconds (frames seen and skipped) per wall-clock second
     log_path: str | None
 
     def as_dict(self) -> dict[str, Any]:
@@ -218,7 +218,11 @@ class BridgeRunner:
 
     def run(self, frames: int, *, seed: int | None = None, realtime: bool = False,
             log_path: str | Path | None = None, overwrite: bool = False, progress: bool = False) -> RunReport:
-        """Start every driver, reset every agent with its finger's baseline, run ``frames`` frames."""
+        """Start every driver, reset every agent with its finger's baseline, run ``frames`` frames.
+
+        ``realtime`` paces the frames on the wall clock here, for drivers that answer at once (a
+        simulated hand in this process, a replay, an unclocked server); a clocked hand paces itself.
+        """
         if isinstance(frames, bool) or not isinstance(frames, int) or frames < 1:
             raise FingersMarlError(f"frames={frames!r} is not allowed; it must be an integer >= 1")
         from tqdm.auto import tqdm
@@ -273,7 +277,7 @@ class BridgeRunner:
                 compute_ms_p99=float(np.percentile(compute[:done], 99) * 1e3),
                 exchange_ms_p50=float(np.median(exchange[:done]) * 1e3),
                 exchange_ms_p99=float(np.percentile(exchange[:done], 99) * 1e3),
-                realtime_factor=done * period / wall if wall > 0 else float("inf"),
+                realtime_factor=(done + skipped) * period / wall if wall > 0 else float("inf"),
                 log_path=str(log.path) if log is not None else None)
         finally:
             if log is not None:
