@@ -82,16 +82,40 @@ def test_grip_holds(hand: str, count: int, obj: str) -> None:
 
 @pytest.mark.parametrize("obj", ["ball", "box", "can", "cup"])
 @pytest.mark.parametrize("hand", ["allegro", "wessling", "pa10"])
-def test_a_pinning_finger_settles_at_its_target_force(hand: str, obj: str) -> None:
-    """The closing servo brings a pinning tip to its target force on every object. (With a fixed
-    gain the Wessling index on the cup cycled between 0 and 1.74 N around its 1 N target from one
-    5 ms period to the next and never closed.)"""
+def test_a_pinning_finger_settles_at_its_target_force_and_holds_it(hand: str, obj: str) -> None:
+    """The closing servo brings a pinning tip to its target force on every object, and the released
+    object stays put at that force. (With a fixed gain the Wessling index on the cup cycled between
+    0 and 1.74 N around its 1 N target and never closed; released at once, the compliant cup had
+    not yet pressed into the wall and the Allegro dropped it in 0.11 s.)"""
     settings = GraspSettings()
     with World() as world:
         scene = build_scene(world, "pin", hand, default_fingers(hand, 1), obj, np.random.default_rng(SEED))
         target = max(settings.initial_force_ratio * scene.least_holding_force_n, settings.min_initial_force_n)
         (force,) = world.contact_state.normal_force_n[scene.finger_rows()]
+        start, _ = world.body_pose(scene.object_id)
+        world.step(300)
+        (held,) = world.contact_state.normal_force_n[scene.finger_rows()]
+        moved_mm = np.linalg.norm(world.body_pose(scene.object_id)[0] - start) * 1e3
     assert abs(force - target) < settings.force_tolerance * target, f"{force:.3f} N against {target:.3f} N"
+    assert abs(held - force) < 0.05 * force, f"{force:.3f} N at the start, {held:.3f} N 0.3 s on"
+    assert moved_mm < 0.5, f"the object moved {moved_mm:.2f} mm in 0.3 s"
+
+
+def test_a_grip_starts_at_rest() -> None:
+    """The released grasp settles until the object is still, so an episode does not start in the
+    release's last creep (the Wessling five-finger cup moved at 1.3 mm/s after 0.1 s, and 3 ms into
+    the episode its little finger's contact gained a second point: 1.05 -> 1.71 N, which the
+    sensors read as a press and the slip predictors as slip)."""
+    settings = GraspSettings()
+    with World() as world:
+        scene = build_scene(world, "grip", "wessling", default_fingers("wessling", 5), "cup",
+                            np.random.default_rng(SEED))
+        speed = np.linalg.norm(world.body_velocity(scene.object_id)[0])
+        forces = [world.contact_state.normal_force_n[scene.finger_rows()]]
+        for _ in range(50):
+            forces.append(world.step().normal_force_n[scene.finger_rows()])
+    assert speed < settings.rest_speed_mps
+    assert np.abs(np.diff(forces, axis=0)).max() < 0.05
 
 
 def test_a_torque_limited_finger_does_not_hold_the_closing_to_its_timeout() -> None:

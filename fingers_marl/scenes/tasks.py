@@ -58,9 +58,18 @@ class GraspSettings:
     #: ...and a finger below its target that presses this fraction of it with a joint's servo at its
     #: torque limit counts as closed: it cannot press harder (assumption: at 99 % of the limit)
     torque_saturation_fraction: float = 0.99
-    release_time_s: float = 0.2  # grip: the holding constraint's force limit ramps to zero over this
+    release_time_s: float = 0.2  # the holding constraint's force limit ramps to zero over this
     release_start_force_n: float = 5.0  # ...starting from this (well above any closing force)
-    post_release_settle_s: float = 0.1  # grip: let the contacts take the weight before recording
+    post_release_settle_s: float = 0.1  # let the contacts take the weight before recording...
+    #: ...and then until the object is at rest: slower than this (a tenth of the slip threshold,
+    #: contact.SLIP_SPEED_THRESHOLD_MPS) for rest_time_s, or at most settle_timeout_s in all
+    #: (assumption: the Wessling five-finger cup still crept at 1.3 mm/s after 0.1 s, and its little
+    #: finger's contact gained a second point 3 ms into the episode, its force 1.05 -> 1.71 N)
+    rest_speed_mps: float = 1e-4
+    #: pin and joint hold: presses on the released object until its force at rest is within tolerance
+    pin_press_rounds: int = 3
+    rest_time_s: float = 0.02
+    settle_timeout_s: float = 1.0
 
 
 #: the finger each hand pins with when a task uses one finger (the index, as the paper's PA-10 did)
@@ -216,7 +225,20 @@ def _build_pin_like(world: World, hand_spec: HandSpec, fingers: tuple[str, ...],
     if human_id is not None:
         world.set_joint_force(human_id, human_joint, target)
     _close_fingers(world, (finger,), target, settings)
-    world.release(hold)
+    # The hold carried the counter-force while the finger closed; a compliant object (the cup,
+    # 300 N/m) must first press into the wall or the human fingertip before either pushes back, so
+    # a sudden release dropped it (the Allegro cup in 0.11 s). Hand the load over gradually, then
+    # press again on the free object, which the counter-surface alone now holds, until the force at
+    # rest is the target (the Allegro cup fell to 0.25 N on the release and relaxed from 0.89 to
+    # 0.72 N after the first press).
+    _release_gradually(world, hold, settings)
+    _settle(world, object_id, settings)
+    for _ in range(settings.pin_press_rounds):
+        force = world.contact_state.normal_force_n[row]
+        if abs(force - target) < settings.force_tolerance * target:
+            break
+        _close_fingers(world, (finger,), target, settings)
+        _settle(world, object_id, settings)
     position, _ = world.body_pose(object_id)
     return Scene(task="joint_hold" if human else "pin", world=world, hand=hand, active_fingers=(finger,),
                  object_spec=object_spec, object_id=object_id, object_mass_kg=mass,
@@ -285,7 +307,7 @@ def _build_grip(world: World, hand_spec: HandSpec, fingers: tuple[str, ...], obj
     targets = grip_forces_n(plan, mass, mu, settings)
     _close_fingers(world, fingers, targets, settings, plan.approach_directions)
     _release_gradually(world, hold, settings)
-    world.step(max(1, int(round(settings.post_release_settle_s / world.settings.dt_s))))
+    _settle(world, object_id, settings)
     position, _ = world.body_pose(object_id)
     return Scene(task="grip", world=world, hand=hand, active_fingers=fingers, object_spec=object_spec,
                  object_id=object_id, object_mass_kg=mass, hold_position_m=position,
@@ -331,6 +353,21 @@ def _release_gradually(world: World, hold: int, settings: GraspSettings) -> None
         p.changeConstraint(hold, maxForce=force, physicsClientId=world.client_id)
         world.step()
     world.release(hold)
+
+
+def _settle(world: World, object_id: int, settings: GraspSettings) -> None:
+    """Step the released grasp for post_release_settle_s, then on until the object is at rest (or the
+    settle timeout), so an episode starts from a still hold instead of the release's last creep."""
+    dt = world.settings.dt_s
+    world.step(max(1, int(round(settings.post_release_settle_s / dt))))
+    still_needed = max(1, int(round(settings.rest_time_s / dt)))
+    still = 0
+    for _ in range(int(round((settings.settle_timeout_s - settings.post_release_settle_s) / dt))):
+        if still >= still_needed:
+            return
+        world.step()
+        speed = float(np.linalg.norm(world.body_velocity(object_id)[0]))
+        still = still + 1 if speed < settings.rest_speed_mps else 0
 
 
 def _torque_saturated(world: World, fingers: tuple[str, ...], settings: GraspSettings) -> np.ndarray:
