@@ -278,10 +278,13 @@ DROP_DISTANCE_M = 0.02
 #: enough for a push disturbance and the grip's reaction, short enough for sweeps)
 DEFAULT_EPISODE_S = 5.0
 #: before an episode the sensors are tared on rest frames (no contact) for this long, then they run
-#: on the held contact for SENSOR_SETTLE_S so that their lags and the Pac high-pass (10 Hz,
-#: about 16 ms) have settled (assumptions; the world is not stepped meanwhile)
+#: on the held contact for SENSOR_SETTLE_S so that their lags and the Pac high-pass have settled, as
+#: on a real hand whose sensors touched the object while the grasp closed (assumptions; the world
+#: is not stepped meanwhile). A press from rest leaves a Pac offset that falls with about 30 ms
+#: (1994 counts at the first BioTac frame, 14 after 0.1 s, within the 10-count noise after 0.2 s);
+#: after 0.1 s the first frames of a held pin read as slip to the predictors.
 SENSOR_REST_S = 0.1
-SENSOR_SETTLE_S = 0.1
+SENSOR_SETTLE_S = 0.3
 #: the human hand observes the time since reset clipped to this (an hour)
 MAX_OBSERVED_TIME_S = 3600.0
 
