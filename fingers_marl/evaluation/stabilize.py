@@ -116,7 +116,9 @@ def run_trial(spec: TrialSpec, predictors: dict[str, SlipPredictor] | None = Non
         slips = np.zeros((steps, len(agents)), dtype=bool)
         displacement = np.zeros(steps)
         least = infos[agents[0]]["least_holding_force_n"]
-        video_every = max(1, int(round(1.0 / ((trace.video_fps or 1.0) * env.dt_s)))) if trace else 1
+        # env steps between video frames (0: no video)
+        video_every = (max(1, int(round(1.0 / (trace.video_fps * env.dt_s))))
+                       if trace is not None and trace.video_fps else 0)
         dropped_at = None
         done = 0
         for k in range(steps):
@@ -137,7 +139,7 @@ def run_trial(spec: TrialSpec, predictors: dict[str, SlipPredictor] | None = Non
                 trace.normal_force_n.append(forces[k].tolist())
                 trace.slip.append(slips[k].tolist())
                 trace.displacement_mm.append(float(displacement[k]))
-                if trace.video_fps and k % video_every == 0:
+                if video_every and k % video_every == 0:
                     trace.video_frames.append((first["time_s"], env.render("rgb_array")))
             done = k + 1
             if first["dropped"]:

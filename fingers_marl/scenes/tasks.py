@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 import pybullet as p
 
+from fingers_marl.contact import SLIP_SPEED_THRESHOLD_MPS
 from fingers_marl.errors import FingersMarlError, check_choice
 from fingers_marl.scenes.geometry import quaternion_from_matrix
 from fingers_marl.scenes.grasps import GRASP_BASE_ORIENTATION, GRASP_BASE_POSITION_M, GRASPS, plan_grasp
@@ -61,15 +62,15 @@ class GraspSettings:
     release_time_s: float = 0.2  # the holding constraint's force limit ramps to zero over this
     release_start_force_n: float = 5.0  # ...starting from this (well above any closing force)
     post_release_settle_s: float = 0.1  # let the contacts take the weight before recording...
-    #: ...and then until the object is at rest: slower than this (a tenth of the slip threshold,
-    #: contact.SLIP_SPEED_THRESHOLD_MPS) for rest_time_s, or at most settle_timeout_s in all
+    #: ...and then until the object is at rest: slower than this (a tenth of the slip threshold)
+    #: for rest_time_s, or at most settle_timeout_s in all
     #: (assumption: the Wessling five-finger cup still crept at 1.3 mm/s after 0.1 s, and its little
     #: finger's contact gained a second point 3 ms into the episode, its force 1.05 -> 1.71 N)
-    rest_speed_mps: float = 1e-4
-    #: pin and joint hold: presses on the released object until its force at rest is within tolerance
-    pin_press_rounds: int = 3
+    rest_speed_mps: float = SLIP_SPEED_THRESHOLD_MPS / 10
     rest_time_s: float = 0.02
     settle_timeout_s: float = 1.0
+    #: pin and joint hold: presses on the released object until its force at rest is within tolerance
+    pin_press_rounds: int = 3
 
 
 #: the finger each hand pins with when a task uses one finger (the index, as the paper's PA-10 did)
