@@ -134,15 +134,18 @@ def test_a_run_that_fails_midway_keeps_its_log(tmp_path):
             return np.zeros(4)
 
     driver = SimHandDriver(task="pin", hand="allegro", fingers=1, object="box")
-    path = tmp_path / "failed.h5"
+    one_finger = FingerMap({"index": ("hand", "index")})
+    path, empty = tmp_path / "failed.h5", tmp_path / "empty.h5"
     with pytest.raises(RuntimeError, match="agent failed"):
-        runner = BridgeRunner({"hand": driver}, {"index": FailsAtFrame(15)},
-                              FingerMap({"index": ("hand", "index")}))
-        runner.run(100, seed=0, log_path=path)
+        BridgeRunner({"hand": driver}, {"index": FailsAtFrame(15)}, one_finger).run(50, seed=0, log_path=path)
+    with pytest.raises(RuntimeError, match="agent failed"):
+        BridgeRunner({"hand": driver}, {"index": FailsAtFrame(0)}, one_finger).run(5, seed=0, log_path=empty)
     driver.close()
     log = read_log(path)
     assert len(log["time_s"]) == 15 and log["drivers"]["hand"]["index"]["frame_counts"].shape == (15, 44)
     assert log["report"] is None  # the run did not finish
+    with pytest.raises(FingersMarlError, match="holds no frames"):
+        ReplayHandDriver(empty)
     with pytest.raises(FingersMarlError, match="exists"):
         BridgeRunner({"hand": ReplayHandDriver(path)}, {"index": HoldFinger(4)},
                      FingerMap({"index": ("hand", "index")})).run(5, log_path=path)

@@ -163,7 +163,8 @@ class SimHandDriver(HandDriver):
 
 
 class ReplayHandDriver(HandDriver):
-    """A logged bridge run played back frame by frame, whatever the agents command.
+    """A logged bridge run played back frame by frame, whatever the agents command (and whatever
+    seed ``start`` gets: the log is what it is).
 
     For trying an agent offline on frames a real hand recorded: the agent's new commands go to the
     new run's log beside the old ones (:func:`fingers_marl.bridge.runner.read_log`).
@@ -174,6 +175,9 @@ class ReplayHandDriver(HandDriver):
         if not path.is_file():
             raise FingersMarlError(f"log_path={str(path)!r} is not a file; pass a bridge run's log (.h5)")
         with h5py.File(path, "r") as f:
+            if "time_s" not in f:
+                raise FingersMarlError(f"log_path={str(path)!r} holds no frames (its run ended before "
+                                       "its first frame)")
             drivers = sorted(f["drivers"])
             if driver is None and len(drivers) == 1:
                 driver = drivers[0]
@@ -197,8 +201,6 @@ class ReplayHandDriver(HandDriver):
                 for fi in self.info.fingers}
 
     def start(self, seed: int | None = None) -> dict[str, FingerReading]:
-        if len(self._time) == 0:
-            raise FingersMarlError("the log holds no frames")
         self._next = 1
         return self._reading(0)
 
