@@ -16,12 +16,17 @@ the motion fades to a jitter about zero once it is not. The finger uses nothing 
 frame, its own joint angles and its own kinematic model; the fingers interact only through the object.
 The paper gives no values for s_slip, s_noslip, alpha, beta: the defaults below are assumptions,
 chosen so that a finger that predicts no slip creeps at 0.1 mm/s or less (1 N/s on a 1e4 N/m
-fingertip, falling toward zero), and three predicted slips in a row raise that to 2 mm/s, five to
-the 15 mm/s cap. Those steps are per BioTac frame (100 Hz); a sensor that frames faster takes
+fingertip, falling toward zero), and three predicted slips in a row raise that to the cap, 2 mm/s
+(20 N/s). Those steps are per BioTac frame (100 Hz); a sensor that frames faster takes
 proportionally smaller steps (the BioTac SP at 1 kHz a tenth), so l moves at the same rate per
 second on either hand. (With the same steps per frame at 1 kHz, l reached its cap 5 ms into a
-predicted slip, and on the Wessling five-finger cup the fingers' 15 mm/s presses pushed the
-compliant cup along, which kept the prediction at slip until it fell.)
+predicted slip, and on the Wessling five-finger cup the fingers' presses pushed the compliant cup
+along, which kept the prediction at slip until it fell.) The cap was 15 mm/s (l_max 5) until the
+paper's grips were swept under taps of 1 m g (``benchmarks/stabilization_paper_grips.py --human
+pulse``, 2 seeds): at 15 mm/s the pressing fingers pushed the Allegro 4-finger box off its ring
+finger (slip in 22.5 % of the frames; ``hold``: none) and success was 0.80 against ``hold``'s 0.85;
+at 2 mm/s no finger lost contact, success 0.85 and the weakest finger's median margin 4.16 against
+3.84 (``hold`` 2.27), the single-finger pins still pressing to 2.8..3.3 times their least force.
 """
 
 from __future__ import annotations
@@ -51,7 +56,7 @@ class ControlLaw:
     alpha: float = 1.0  # 1 / units of l
     beta_mps: float = 1e-4  # tip speed along N at l = 0: 0.1 mm/s
     l_min: float = -5.0  # exp(-5) beta = 0.7 um/s: the "jitter around zero" of the paper
-    l_max: float = 5.0  # exp(5) beta = 15 mm/s at most
+    l_max: float = 3.0  # exp(3) beta = 2 mm/s at most (see the module docstring)
     damping_m: float = 0.01  # damped least squares from tip to joint velocities
     #: a grounded frame is a contact, for the normal estimate, above this Pdc (FACTS.md 3: 8 counts)
     contact_pdc_counts: float = 8.0
