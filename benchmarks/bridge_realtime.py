@@ -11,8 +11,9 @@ slip-predictive law on every finger through a `RemoteHandDriver`. Two runs:
   wall-clock second of the served hand (1.0 when it keeps the clock), ``clocked_skipped_fraction`` =
   share of its frames the agents never saw (they were still busy with an earlier one).
 
-The law's predictor is trained on synthetic BioTac SP trials (its labels do not matter for timing).
-Run: python benchmarks/bridge_realtime.py [--frames 3000]; the last line is JSON.
+The law's predictor is a `fingers-marl train` model (``--models DIR``: what a user runs; its forest
+sets the law's cost) or, by default, a small forest trained on synthetic BioTac SP trials.
+Run: python benchmarks/bridge_realtime.py [--frames 3000] [--models DIR]; the last line is JSON.
 """
 
 from __future__ import annotations
@@ -22,10 +23,11 @@ import json
 import multiprocessing as mp
 import os
 import time
+from pathlib import Path
 
 import numpy as np
 
-from fingers_marl.agents.predictors import train_slip_predictor
+from fingers_marl.agents.predictors import load_predictor, train_slip_predictor
 from fingers_marl.bridge import BridgeRunner, RemoteHandDriver, SimHandDriver, finger_agents, serve_hand
 from fingers_marl.env import FingersEnv
 from fingers_marl.evaluation.datasets import synthetic_trial
@@ -73,10 +75,16 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--frames", type=int, default=3000)
+    parser.add_argument("--models", default=None,
+                        help="a `fingers-marl train` models folder: its BioTac SP predictor drives the law "
+                             "(default: a 30-tree forest trained on synthetic trials)")
     args = parser.parse_args()
-    rng = np.random.default_rng(SEED)
-    trials = [synthetic_trial("biotac_sp", rng, object_name=o) for o in ("ball", "box")]
-    predictor = train_slip_predictor(trials, "biotac_sp", classifier_params={"n_estimators": 30})
+    if args.models:
+        predictor = load_predictor(Path(args.models) / "biotac_sp.model", sensor="biotac_sp")
+    else:
+        rng = np.random.default_rng(SEED)
+        trials = [synthetic_trial("biotac_sp", rng, object_name=o) for o in ("ball", "box")]
+        predictor = train_slip_predictor(trials, "biotac_sp", classifier_params={"n_estimators": 30})
 
     env_rate = _env_steps_per_s(args.frames)
     free = _bridge_run(False, args.frames, predictor)
@@ -93,6 +101,7 @@ def main() -> None:
         "clocked_frames_skipped": paced["report"]["skipped_frames"],
         "clocked_skipped_fraction": round(paced["report"]["skipped_frames"] / (
             paced["report"]["skipped_frames"] + paced["report"]["frames"]), 4),
+        "predictor": args.models or "synthetic, 30 trees",
         "load_average_1min": round(os.getloadavg()[0], 2),
         "scene": SCENE,
     }
