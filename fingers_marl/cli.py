@@ -7,6 +7,8 @@ import json
 import sys
 from collections.abc import Callable, Sequence
 
+from fingers_marl.agents.baselines import CONTROLLERS
+
 
 def _describe_configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("hand", help="allegro, wessling or pa10")
@@ -175,7 +177,7 @@ def _stabilize_configure(parser: argparse.ArgumentParser) -> None:
                         help="repeatable; default all four")
     parser.add_argument("--human", action="append",
                         help="disturbance profiles (repeatable; default none, push)")
-    parser.add_argument("--controller", action="append", choices=("slip", "hold"),
+    parser.add_argument("--controller", action="append", choices=CONTROLLERS,
                         help="repeatable; default slip and hold")
     parser.add_argument("--seeds", type=int, default=3, help="episodes per configuration")
     parser.add_argument("--seconds", type=float, default=3.0, help="episode length")
@@ -283,7 +285,7 @@ def _env_run(args: argparse.Namespace) -> int:
 
 def _trial_configure(parser: argparse.ArgumentParser) -> None:
     _scene_arguments(parser, "the trial's scene")
-    parser.add_argument("--controller", choices=("slip", "hold"), default="slip")
+    parser.add_argument("--controller", choices=CONTROLLERS, default="slip")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--seconds", type=float, default=2.0, help="episode length (default 2)")
     parser.add_argument("--data-dir", default=DEFAULT_DATA_DIR,
@@ -334,7 +336,8 @@ def _serve_hand_configure(parser: argparse.ArgumentParser) -> None:
     _scene_arguments(parser, "the simulated hand's scene")
     parser.add_argument("--address", type=_address, default=("127.0.0.1", 6000), help="HOST:PORT to serve on "
                         "(default 127.0.0.1:6000; port 0 takes a free one)")
-    parser.add_argument("--realtime", action="store_true", help="answer each exchange on the frame clock")
+    parser.add_argument("--realtime", action="store_true",
+                        help="run the hand on its own frame clock, stepping with the newest commands")
     parser.add_argument("--clients", type=int, default=None, help="stop after this many clients "
                         "(default: serve until killed)")
 
@@ -360,7 +363,7 @@ def _bridge_configure(parser: argparse.ArgumentParser) -> None:
     source.add_argument("--connect", type=_address, help="drive the hand a `serve-hand` serves at HOST:PORT")
     source.add_argument("--replay", help="play a bridge log (.h5) back to the agents")
     _scene_arguments(parser, "without --connect or --replay, a simulated hand in this process")
-    parser.add_argument("--controller", choices=("slip", "hold"), default="slip",
+    parser.add_argument("--controller", choices=CONTROLLERS, default="slip",
                         help="every finger's agent: the paper's law (default) or hold still")
     parser.add_argument("--data-dir", default=DEFAULT_DATA_DIR,
                         help="reads the slip predictors in DATA_DIR/models")

@@ -162,13 +162,28 @@ def test_fingers_no_agent_drives_hold_still_and_the_scripted_human_acts(tmp_path
     assert log[finger]["truth_normal_force_n"].min() > 0  # still held between the robot and the human
 
 
-def test_realtime_runs_keep_the_frame_clock(sim_log):
+def test_realtime_runs_keep_the_frame_clock(sim_log, monkeypatch):
+    """With ``realtime`` the runner sleeps out each frame period: on a clock that moves only when the
+    runner sleeps (no wall time in the test), 20 frames end exactly 20 periods after the start."""
+    import fingers_marl.bridge.runner as runner_module
+
+    class SleepClock:
+        now, sleeps = 100.0, 0
+
+        def perf_counter(self):
+            return self.now
+
+        def sleep(self, seconds):
+            self.now += seconds
+            self.sleeps += 1
+
+    clock = SleepClock()
+    monkeypatch.setattr(runner_module, "time", clock)
     path, _ = sim_log
-    start = time.perf_counter()
     report = BridgeRunner({"hand": ReplayHandDriver(path)}, {"a": HoldFinger(4)},
                           FingerMap({"a": ("hand", "index")})).run(20, realtime=True)
-    assert report.frames == 20 and report.realtime
-    assert time.perf_counter() - start >= 20 * 0.01  # every frame on its 10 ms tick
+    assert report.frames == 20 and report.realtime and clock.sleeps == 20
+    assert clock.now - 100.0 == pytest.approx(20 * 0.01)  # every frame on its 10 ms tick
 
 
 def test_bad_maps_agents_and_commands_are_refused_by_name():

@@ -11,6 +11,9 @@ from typing import Protocol
 
 import numpy as np
 
+#: the finger controllers the project runs: the paper's slip-predictive law, or holding still
+CONTROLLERS = ("slip", "hold")
+
 
 class FingerAgent(Protocol):
     """The interface :class:`~fingers_marl.agents.slip_control.SlipPredictiveFinger` has."""

@@ -20,15 +20,13 @@ from typing import Any
 import h5py
 import numpy as np
 
-from fingers_marl.agents.baselines import FingerAgent, HoldFinger
+from fingers_marl.agents.baselines import CONTROLLERS, FingerAgent, HoldFinger
 from fingers_marl.agents.predictors import SlipPredictor
 from fingers_marl.agents.slip_control import SlipPredictiveFinger
 from fingers_marl.bridge.drivers import FingerReading, HandDriver, HandInfo
 from fingers_marl.errors import FingersMarlError, check_choice
 from fingers_marl.scenes.hands import get_hand_spec
 
-#: the finger agents the runner can make: the paper's slip-predictive law, or holding still
-CONTROLLERS = ("slip", "hold")
 #: frames kept in memory between writes to the log (1 s of BioTac SP frames)
 LOG_CHUNK_FRAMES = 1000
 
@@ -250,7 +248,8 @@ class BridgeRunner:
                     r = readings[name][finger]
                     commands[name][finger] = self.agents[agent].act(r.frame_counts, r.joint_positions_rad)
                 t1 = time.perf_counter()
-                truth = {name: d.ground_truth() for name, d in self.drivers.items()}  # at this frame
+                truth = ({name: d.ground_truth() for name, d in self.drivers.items()}  # at this frame
+                         if log is not None else {})
                 ending = any(d.done for d in self.drivers.values())  # nothing more to exchange
                 frame_readings = readings
                 if not ending:
