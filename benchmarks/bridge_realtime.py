@@ -29,8 +29,8 @@ import numpy as np
 
 from fingers_marl.agents.predictors import load_predictor, train_slip_predictor
 from fingers_marl.bridge import BridgeRunner, RemoteHandDriver, SimHandDriver, finger_agents, serve_hand
-from fingers_marl.env import FingersEnv
 from fingers_marl.evaluation.datasets import synthetic_trial
+from fingers_marl.fingers_env import FingersEnv
 
 SCENE = {"task": "grip", "hand": "wessling", "fingers": 5, "object": "cup"}
 SEED = 0

@@ -25,8 +25,8 @@ import time
 
 import numpy as np
 
-from fingers_marl.env import FingersEnv
 from fingers_marl.errors import FingersMarlError
+from fingers_marl.fingers_env import FingersEnv
 
 WESSLING5_OBJECTS = ("cup", "ball", "box", "can")  # the paper's five-finger grip is the cup
 

@@ -17,7 +17,7 @@ import time
 
 import pybullet as p
 
-from fingers_marl.env import FingersEnv
+from fingers_marl.fingers_env import FingersEnv
 
 SETTLE_STEPS = 200  # let the released grip take the weight before timing
 

@@ -2,7 +2,7 @@
 
 ``parallel_env(**config)`` is the PettingZoo ParallelEnv, ``env(**config)`` its AEC form
 (``parallel_to_aec`` plus PettingZoo's order enforcing), ``raw_env(**config)`` the AEC form without
-wrappers; ``EnvConfig`` lists the configuration (documentation: :mod:`fingers_marl.env`). Importing
+wrappers; ``EnvConfig`` lists the configuration (documentation: :mod:`fingers_marl.fingers_env`). Importing
 this package registers the ids of :data:`ENV_IDS` with PettingZoo's registry::
 
     import fingers_marl, pettingzoo
@@ -16,7 +16,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from fingers_marl.env import EnvConfig, FingersEnv
+    from fingers_marl.fingers_env import EnvConfig, FingersEnv
 
 __all__ = ["ENV_IDS", "EnvConfig", "FingersEnv", "env", "parallel_env", "raw_env"]
 
@@ -30,29 +30,29 @@ ENV_IDS: dict[str, dict[str, Any]] = {
 
 
 def parallel_env(config: EnvConfig | None = None, **overrides: Any) -> FingersEnv:
-    """The PettingZoo ParallelEnv of :mod:`fingers_marl.env`."""
-    from fingers_marl.env import parallel_env as make
+    """The PettingZoo ParallelEnv of :mod:`fingers_marl.fingers_env`."""
+    from fingers_marl.fingers_env import parallel_env as make
 
     return make(config, **overrides)
 
 
 def env(config: EnvConfig | None = None, **overrides: Any):
     """The AEC form (``parallel_to_aec`` and PettingZoo's OrderEnforcingWrapper)."""
-    from fingers_marl.env import env as make
+    from fingers_marl.fingers_env import env as make
 
     return make(config, **overrides)
 
 
 def raw_env(config: EnvConfig | None = None, **overrides: Any):
     """The AEC form without wrappers: ``parallel_to_aec(parallel_env(...))``."""
-    from fingers_marl.env import raw_env as make
+    from fingers_marl.fingers_env import raw_env as make
 
     return make(config, **overrides)
 
 
 def __getattr__(name: str) -> Any:
     if name in ("EnvConfig", "FingersEnv"):
-        from fingers_marl import env as module
+        from fingers_marl import fingers_env as module
 
         return getattr(module, name)
     raise AttributeError(f"module 'fingers_marl' has no attribute {name!r}")
@@ -65,9 +65,10 @@ def _register() -> None:
         return
     for env_id, defaults in ENV_IDS.items():
         if env_id not in parallel_registry:
-            register("parallel", env_id, entry_point="fingers_marl.env:parallel_env", kwargs=dict(defaults))
+            register("parallel", env_id, entry_point="fingers_marl.fingers_env:parallel_env",
+                     kwargs=dict(defaults))
         if env_id not in aec_registry:
-            register("aec", env_id, entry_point="fingers_marl.env:env", kwargs=dict(defaults))
+            register("aec", env_id, entry_point="fingers_marl.fingers_env:env", kwargs=dict(defaults))
 
 
 _register()

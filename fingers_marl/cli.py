@@ -251,7 +251,7 @@ def _env_run(args: argparse.Namespace) -> int:
     """Make the env, print its agents and spaces, run some steps, summarise what happened."""
     import numpy as np
 
-    from fingers_marl.env import FingersEnv
+    from fingers_marl.fingers_env import FingersEnv
 
     env = FingersEnv(task=args.task, hand=args.hand, fingers=args.fingers, object=args.object,
                      human=args.human)

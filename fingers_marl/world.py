@@ -75,6 +75,36 @@ class PhysicsSettings:
     servo_velocity_gain: float = 1.0
 
 
+@dataclass(frozen=True)
+class Camera:
+    """A camera orbiting a target (assumption for the defaults: a side view, along the wall in
+    ``pin``, so neither the wall nor the palm hides the contact)."""
+
+    distance_m: float = 0.35
+    yaw_deg: float = 0.0
+    pitch_deg: float = -20.0
+    fov_deg: float = 50.0
+    near_m: float = 0.01
+    far_m: float = 3.0
+
+
+#: the world's own bookkeeping that a snapshot carries beside PyBullet's saveState
+_SNAPSHOT_FIELDS = ("_setpoints_rad", "_velocity_command_rad_s", "_joint_forces", "_wrenches", "time_s",
+                    "_contact", "_hand_points", "_joint_reads", "_friction")
+
+
+@dataclass(frozen=True)
+class WorldSnapshot:
+    """A saved moment of one world (:meth:`World.snapshot`)."""
+
+    state_id: int
+    fields: dict
+
+
+def _copy(value: object) -> object:
+    return value.copy() if isinstance(value, np.ndarray | dict) else value
+
+
 @dataclass
 class FingerJoints:
     """The PyBullet body of one finger, its actuated joints' indices in it and their limits."""
@@ -191,6 +221,39 @@ class World:
     @property
     def client_id(self) -> int:
         return self._client
+
+    # -- snapshots ----------------------------------------------------------------------------
+    def snapshot(self) -> WorldSnapshot:
+        """The simulator's state and the world's own bookkeeping (servo set-points, held forces,
+        friction cache, last contact state), for :meth:`restore`: closing a grasp takes simulated
+        seconds, restoring it milliseconds, with bitwise the same state (FACTS.md section 5)."""
+        state_id = p.saveState(physicsClientId=self._client)
+        return WorldSnapshot(state_id, {name: _copy(getattr(self, name)) for name in _SNAPSHOT_FIELDS})
+
+    def restore(self, snapshot: WorldSnapshot) -> None:
+        """Back to the moment of ``snapshot`` (taken from this world since its last :meth:`reset`)."""
+        p.restoreState(snapshot.state_id, physicsClientId=self._client)
+        c = self._client
+        for (body, link), mu in snapshot.fields["_friction"].items():
+            if self._friction.get((body, link)) != mu:  # saveState keeps poses, not dynamics
+                p.changeDynamics(body, link, lateralFriction=mu, physicsClientId=c)
+        for name, value in snapshot.fields.items():
+            setattr(self, name, _copy(value))
+        if self.hand is not None:
+            self._send_setpoints()
+
+    # -- rendering ----------------------------------------------------------------------------
+    def render_rgb(self, width: int, height: int, camera: Camera, target_m: np.ndarray) -> np.ndarray:
+        """An (height, width, 3) uint8 image through TinyRenderer, which works headless."""
+        c = self._client
+        view = p.computeViewMatrixFromYawPitchRoll(
+            cameraTargetPosition=[float(v) for v in target_m], distance=camera.distance_m,
+            yaw=camera.yaw_deg, pitch=camera.pitch_deg, roll=0.0, upAxisIndex=2, physicsClientId=c)
+        projection = p.computeProjectionMatrixFOV(camera.fov_deg, width / height, camera.near_m,
+                                                  camera.far_m, physicsClientId=c)
+        _, _, rgba, _, _ = p.getCameraImage(width, height, view, projection, renderer=p.ER_TINY_RENDERER,
+                                            physicsClientId=c)
+        return np.reshape(np.asarray(rgba, dtype=np.uint8), (height, width, 4))[:, :, :3].copy()
 
     # -- building -----------------------------------------------------------------------------
     def add_hand(
@@ -353,6 +416,12 @@ class World:
         c = self._client
         for link in range(-1, p.getNumJoints(body, physicsClientId=c)):
             self._friction[(body, link)] = p.getDynamicsInfo(body, link, physicsClientId=c)[1]
+
+    def set_constraint_max_force(self, constraint: int, max_force_n: float) -> None:
+        """The most force a constraint may apply (a hold handed over gradually to the fingers)."""
+        if not max_force_n >= 0:
+            raise FingersMarlError(f"max_force_n={max_force_n!r} is not allowed; it must be >= 0")
+        p.changeConstraint(constraint, maxForce=max_force_n, physicsClientId=self._client)
 
     def set_lateral_friction(self, body: int, link: int, mu: float) -> None:
         """Change one link's friction (domain randomisation); keeps the cached value in step."""
@@ -634,6 +703,18 @@ class World:
         if not np.isfinite(force):
             raise FingersMarlError(f"joint force={force!r} is not finite")
         self._joint_forces[(body, joint)] = float(force)
+
+    def link_contact_forces(self, body: int, link: int) -> tuple[float, float]:
+        """Total normal force and the magnitude of the total friction force on one link (N), at the
+        last physics step (the scripted human fingertip's own contact)."""
+        normal = fx = fy = fz = 0.0
+        for pt in p.getContactPoints(bodyA=body, linkIndexA=link, physicsClientId=self._client):
+            normal += pt[9]
+            f1, d1, f2, d2 = pt[10], pt[11], pt[12], pt[13]
+            fx += f1 * d1[0] + f2 * d2[0]
+            fy += f1 * d1[1] + f2 * d2[1]
+            fz += f1 * d1[2] + f2 * d2[2]
+        return normal, math.sqrt(fx * fx + fy * fy + fz * fz)
 
     def _apply_held_forces(self) -> None:
         c = self._client

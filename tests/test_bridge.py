@@ -21,9 +21,9 @@ from fingers_marl.bridge import (
     read_log,
     serve_hand,
 )
-from fingers_marl.env import FingersEnv
 from fingers_marl.errors import FingersMarlError
 from fingers_marl.evaluation.datasets import synthetic_trial
+from fingers_marl.fingers_env import FingersEnv
 from fingers_marl.scenes.hands import get_hand_spec
 
 SCENE = {"task": "grip", "hand": "allegro", "fingers": 3, "object": "ball"}
@@ -72,17 +72,16 @@ def test_the_bridge_runs_the_agents_exactly_as_the_env_does(predictor, sim_log):
     assert report.frames == FRAMES and report.stopped_by == "frames"
     log = read_log(path)["drivers"]["hand"]
     env = FingersEnv(**SCENE)
-    observations, _ = env.reset(seed=SEED)
+    observations, infos = env.reset(seed=SEED)
     agents = slip_agents(predictor, prefix="")
-    L = env.frame_len
-    for i, agent in enumerate(env.finger_agents):
-        agents[env.agent_finger[agent]].reset(env.sensor_grounding.baseline_counts[i])
+    for agent in env.finger_agents:
+        agents[env.agent_finger[agent]].reset(infos[agent]["baseline_counts"])
     for k in range(FRAMES):
         actions = {}
         for agent in env.finger_agents:
             finger, obs = env.agent_finger[agent], observations[agent]
-            assert np.array_equal(log[finger]["frame_counts"][k], obs[:L])
-            actions[agent] = agents[finger].act(obs[:L], obs[L:L + 4])
+            assert np.array_equal(log[finger]["frame_counts"][k], env.layout.frame_counts(obs))
+            actions[agent] = agents[finger].act(obs)
             assert np.array_equal(log[finger]["command_rad_s"][k], actions[agent])
         observations, *_ = env.step(actions)
     env.close()
@@ -127,7 +126,7 @@ def test_a_run_that_fails_midway_keeps_its_log(tmp_path):
         def reset(self, baseline_counts):
             pass
 
-        def act(self, frame_counts, joint_positions_rad):
+        def act(self, observation):
             self.k += 1
             if self.k > self.frame:
                 raise RuntimeError("agent failed")
@@ -231,9 +230,9 @@ def test_the_bridge_command_runs_a_simulated_hand_and_replays_its_log(tmp_path, 
 
 def test_a_clocked_hand_keeps_stepping_while_a_slow_agent_misses_frames():
     class Slow(HoldFinger):
-        def act(self, frame_counts, joint_positions_rad):
+        def act(self, observation):
             time.sleep(0.025)  # two and a half frame periods
-            return super().act(frame_counts, joint_positions_rad)
+            return super().act(observation)
 
     remote, server = served(SimHandDriver(task="pin", hand="allegro", fingers=1, object="box"), realtime=True)
     runner = BridgeRunner({"hand": remote}, {"a": Slow(4)}, FingerMap({"a": ("hand", "index")}))

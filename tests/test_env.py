@@ -10,10 +10,9 @@ import numpy as np
 import pytest
 
 import fingers_marl
-import fingers_marl.env as env_module
 from fingers_marl.contact import ContactState
-from fingers_marl.env import EnvConfig, FingersEnv, RewardWeights
 from fingers_marl.errors import FingersMarlError
+from fingers_marl.fingers_env import EnvConfig, FingersEnv, RewardWeights
 
 PIN_SP = {"task": "pin", "hand": "wessling", "object": "ball"}  # BioTac SP: 1 physics step per env step
 PIN_BT = {"task": "pin", "hand": "allegro", "object": "box"}  # BioTac: 10 physics steps per env step
@@ -178,14 +177,14 @@ def test_an_observation_is_exactly_the_fingers_own_frame_and_joints():
     rng = np.random.default_rng(0)
     for _ in range(5):
         obs, *_ = env.step(_small_actions(env, rng))
-    frame = env._sensor.latest_frame
-    q, qd = env_module._joint_states(env._world)
+    frame = env._rig.sensors.latest_frame
+    q, qd = env._world.joint_state()
     hand = env._scene.hand
-    L = env.frame_len
+    L = env.layout.frame_len
     for i, agent in enumerate(env.finger_agents):
         own = hand.finger_slice(env.agent_finger[agent])
         low, high = env.observation_space(agent).low, env.observation_space(agent).high
-        m = L + env.n_joints
+        m = L + env.layout.n_joints
         expected = np.concatenate((frame[i].astype(np.float32), np.clip(q[own], low[L:m], high[L:m]),
                                    np.clip(qd[own], low[m:], high[m:])))
         np.testing.assert_array_equal(obs[agent], expected.astype(np.float32))
@@ -215,20 +214,19 @@ def test_observation_of_one_finger_ignores_another_fingers_joints_and_sensor(mon
         arrays["slip"][b_row] = True
         return ContactState(**arrays)
 
-    real_joints = env_module._joint_states
+    real_joints = world.joint_state
 
-    def joints(w):
-        q, qd = real_joints(w)
-        if w is world:
-            q[b_joints] += 0.05
-            qd[b_joints] -= 0.5
+    def joints():
+        q, qd = real_joints()
+        q[b_joints] += 0.05
+        qd[b_joints] -= 0.5
         return q, qd
 
     obs_r, _ = reference.reset(seed=11)
     obs_p, _ = patched.reset(seed=11)
     # patched after reset: the scripted closing in reset reads every physics step's contacts too
     monkeypatch.setattr(world, "step", step)
-    monkeypatch.setattr(env_module, "_joint_states", joints)
+    monkeypatch.setattr(world, "joint_state", joints)
     rng_r, rng_p = np.random.default_rng(5), np.random.default_rng(5)
     differs = False
     for _ in range(20):
@@ -266,7 +264,7 @@ def test_grounded_observations_subtract_the_rest_baseline():
     obs_raw, _ = raw.reset(seed=2)
     obs_g, _ = grounded.reset(seed=2)
     baseline = grounded.sensor_grounding.baseline_counts[0].astype(np.float32)
-    L = raw.frame_len
+    L = raw.layout.frame_len
     np.testing.assert_array_equal(obs_g[agent][:L], obs_raw[agent][:L] - baseline)
     np.testing.assert_array_equal(obs_g[agent][L:], obs_raw[agent][L:])
     assert obs_g[agent][0] > 8  # the held contact shows on grounded Pdc (contact above 8..10 counts)
@@ -366,7 +364,7 @@ def test_friction_randomisation_changes_the_least_holding_force_per_seed():
 
 # -- bad actions -----------------------------------------------------------------------------------
 def _snapshot(env: FingersEnv):
-    q, qd = env_module._joint_states(env._world)
+    q, qd = env._world.joint_state()
     return env._world.time_s, q.tobytes(), qd.tobytes(), env._world.joint_setpoints().tobytes()
 
 
@@ -574,7 +572,7 @@ def test_registry_ids_make_both_forms():
 
 
 def test_package_level_env_functions():
-    import fingers_marl.env  # binds the module to the package attribute: it must stay callable
+    import fingers_marl.fingers_env  # noqa: F401  (importing the module must not shadow fingers_marl.env)
 
     assert isinstance(fingers_marl.parallel_env(**PIN_SP), FingersEnv)
     aec = fingers_marl.env(**PIN_SP)

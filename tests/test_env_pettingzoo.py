@@ -24,8 +24,8 @@ import pytest
 from pettingzoo.test import api_test, max_cycles_test, parallel_api_test, render_test, seed_test
 
 import fingers_marl
-from fingers_marl.env import EnvConfig, FingersEnv
 from fingers_marl.errors import FingersMarlError
+from fingers_marl.fingers_env import EnvConfig, FingersEnv
 from fingers_marl.scenes.hands import HANDS
 from fingers_marl.scenes.objects import OBJECTS
 
@@ -64,7 +64,7 @@ _READY: dict[tuple, str | None] = {}
 def _require_ready(config: dict) -> None:
     """Skip unless this configuration's scene builds and holds its object for 4 still steps."""
     probe = FingersEnv(**config, max_cycles=10)
-    key = probe._scene_key(probe.object_spec.mass_kg)
+    key = probe.task.scene_key(probe.object_spec.mass_kg)
     if key not in _READY:
         try:
             probe.reset(seed=0)

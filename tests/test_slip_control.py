@@ -52,9 +52,10 @@ def test_the_finger_presses_along_its_pad_and_harder_after_predicted_slip(biotac
     trial = trials[0]
     controller.reset(trial.baseline_counts)
     q = np.array([0.0, 0.5, 0.5, 0.5])
+    lay = controller.layout
     speeds, labels = [], []
     for frame in trial.counts:
-        qdot = controller.act(frame, q)
+        qdot = controller.act(lay.compose(frame, q, np.zeros(4)))
         linear, rotation = controller.kinematics.jacobian(q)
         tip_velocity = rotation.T @ (linear @ qdot)
         speeds.append(np.linalg.norm(tip_velocity))
@@ -77,4 +78,4 @@ def test_acting_before_reset_is_refused(biotac_predictor):
     predictor, trials = biotac_predictor
     controller = SlipPredictiveFinger(get_hand_spec("allegro").finger("index"), predictor, backend="sklearn")
     with pytest.raises(FingersMarlError, match="reset"):
-        controller.act(trials[0].counts[0], np.zeros(4))
+        controller.act(controller.layout.compose(trials[0].counts[0], np.zeros(4), np.zeros(4)))

@@ -1,7 +1,8 @@
 """What a finger agent is to the code that drives it, and the simplest one.
 
-A finger agent sees its own raw frame and its own joint angles and returns its own joint
-velocities; it never sees the world or the env. So one agent object runs in the env
+A finger agent sees its own observation (its raw sensor frame and its own joints, laid out as
+:class:`~fingers_marl.layout.ObservationLayout` says) and returns its own joint velocities; it never
+sees the world or the env. So one agent object runs in the env
 (:mod:`fingers_marl.evaluation.stabilize`) and behind the hardware bridge (:mod:`fingers_marl.bridge`).
 """
 
@@ -21,7 +22,7 @@ class FingerAgent(Protocol):
     def reset(self, baseline_counts: np.ndarray) -> None:
         """A new episode, with this finger's rest frame (its grounding baseline)."""
 
-    def act(self, frame_counts: np.ndarray, joint_positions_rad: np.ndarray) -> np.ndarray:
+    def act(self, observation: np.ndarray) -> np.ndarray:
         """This frame's joint velocities (rad/s) for this finger's actuated joints."""
 
 
@@ -34,5 +35,5 @@ class HoldFinger:
     def reset(self, baseline_counts: np.ndarray) -> None:
         pass
 
-    def act(self, frame_counts: np.ndarray, joint_positions_rad: np.ndarray) -> np.ndarray:
+    def act(self, observation: np.ndarray) -> np.ndarray:
         return self._still.copy()

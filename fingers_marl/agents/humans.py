@@ -1,6 +1,6 @@
 """Scripted human agents: the human finger of ``joint_hold`` and the human hand that disturbs the object.
 
-Both are PettingZoo agents of :mod:`fingers_marl.env` (named ``human_0``, ``human_1``, ...). When a
+Both are PettingZoo agents of :mod:`fingers_marl.fingers_env` (named ``human_0``, ``human_1``, ...). When a
 step's action dict leaves a human agent out, the env asks the policy built here (seeded from the
 env's own generator at ``reset``); a user may instead pass the human's action like any other agent's.
 A policy sees only its agent's observation, as finger agents do.

@@ -40,6 +40,7 @@ from fingers_marl.agents.kinematics import FingerKinematics
 from fingers_marl.agents.predictors import SlipPredictor
 from fingers_marl.errors import FingersMarlError
 from fingers_marl.evaluation.labels import CONTACT, NO_CONTACT, SLIP
+from fingers_marl.layout import ObservationLayout
 from fingers_marl.scenes.spec import FingerSpec
 from fingers_marl.sensors import estimate_contact_normal, get_sensor_spec
 
@@ -91,10 +92,12 @@ class ControlLaw:
 
 
 class SlipPredictiveFinger:
-    """One finger's controller: raw frame and own joint angles in, own joint velocities out."""
+    """One finger's controller: its own observation (raw frame, own joint angles) in, its own joint
+    velocities out. ``layout`` is where those sit in the observation (by default the env's for this
+    finger, ungrounded: the law grounds frames itself, on the baseline :meth:`reset` gives)."""
 
     def __init__(self, finger: FingerSpec, predictor: SlipPredictor, law: ControlLaw | None = None,
-                 *, backend: str = "onnx") -> None:
+                 *, backend: str = "onnx", layout: ObservationLayout | None = None) -> None:
         sensor = predictor.sensor
         if sensor != finger.tip.sensor:
             raise FingersMarlError(f"predictor for sensor {sensor!r} cannot drive finger {finger.name!r}, "
@@ -102,6 +105,12 @@ class SlipPredictiveFinger:
         self.finger = finger
         self.predictor = predictor
         self.spec = get_sensor_spec(sensor)
+        self.layout = layout or ObservationLayout(self.spec, len(finger.actuated_joints))
+        lay, n = self.layout, len(finger.actuated_joints)
+        if lay.grounded or lay.sensor.name != sensor or lay.n_joints != n:
+            raise FingersMarlError(f"layout (sensor {lay.sensor.name!r}, {lay.n_joints} joints, "
+                                   f"grounded={lay.grounded}) is not allowed for finger {finger.name!r}: the "
+                                   f"law needs raw {sensor!r} frames and {n} joints")
         self.law = (law or ControlLaw()).for_frame_rate(self.spec.frame_rate_hz)
         self.kinematics = FingerKinematics(finger)
         self.backend = backend
@@ -123,10 +132,12 @@ class SlipPredictiveFinger:
         self.l_value = 0.0
         self.last_label = NO_CONTACT
 
-    def act(self, frame_counts: np.ndarray, joint_positions_rad: np.ndarray) -> np.ndarray:
+    def act(self, observation: np.ndarray) -> np.ndarray:
         """Joint velocities (rad/s) for this frame, within the joints' limits."""
         if self._inference is None:
             raise FingersMarlError("call reset(baseline_counts) before act(): the law grounds its frames")
+        frame_counts = self.layout.frame_counts(observation)
+        joint_positions_rad = self.layout.joint_positions_rad(observation)
         label = self._inference.step(frame_counts)
         self.last_label = label
         self.l_value = self.law.update(self.l_value, label)

@@ -3,7 +3,7 @@
 A driver speaks for one hand, finger by finger, in the terms a real hand's controller has: each
 finger's raw sensor frame and joint state in, each finger's joint velocity command out, one exchange
 per sensor frame. :class:`SimHandDriver` puts a simulated hand behind that interface (a
-:class:`~fingers_marl.env.FingersEnv`), :class:`ReplayHandDriver` plays a logged run back, and
+:class:`~fingers_marl.fingers_env.FingersEnv`), :class:`ReplayHandDriver` plays a logged run back, and
 :class:`~fingers_marl.bridge.remote.RemoteHandDriver` talks to a hand server on another process
 or machine. A real hand's driver implements :class:`HandDriver` the same way.
 """
@@ -18,8 +18,9 @@ from typing import Any
 import h5py
 import numpy as np
 
-from fingers_marl.env import EnvConfig, FingersEnv
 from fingers_marl.errors import FingersMarlError
+from fingers_marl.fingers_env import EnvConfig, FingersEnv
+from fingers_marl.layout import ObservationLayout
 from fingers_marl.sensors import get_sensor_spec
 
 
@@ -42,6 +43,10 @@ class HandInfo:
     fingers: tuple[str, ...]  # finger names, in the hand's order
     n_joints: dict[str, int]  # actuated joints per finger (the length of its command)
     frame_period_s: float  # one exchange per sensor frame
+
+    def layout(self, finger: str) -> ObservationLayout:
+        """How ``finger``'s reading reads as a finger agent's observation (raw counts, as the env's)."""
+        return ObservationLayout(get_sensor_spec(self.sensor), self.n_joints[finger])
 
 
 class HandDriver(ABC):
@@ -113,25 +118,24 @@ class SimHandDriver(HandDriver):
         self._started = False
 
     def _readings(self, observations: dict[str, np.ndarray]) -> dict[str, FingerReading]:
-        L = self.env.frame_len
-        readings = {}
-        for finger, agent in self._agent.items():
-            obs, n = observations[agent], self.info.n_joints[finger]
-            readings[finger] = FingerReading(
-                time_s=self._infos[agent]["time_s"], frame_counts=obs[:L].astype(self._dtype),
-                joint_positions_rad=obs[L:L + n].astype(float),
-                joint_velocities_rad_s=obs[L + n:L + 2 * n].astype(float))
-        return readings
+        lay = self.env.layout
+        return {finger: FingerReading(time_s=self._infos[agent]["time_s"],
+                                      frame_counts=lay.frame_counts(observations[agent]).astype(self._dtype),
+                                      joint_positions_rad=lay.joint_positions_rad(observations[agent]).astype(float),
+                                      joint_velocities_rad_s=lay.joint_velocities_rad_s(observations[agent])
+                                      .astype(float))
+                for finger, agent in self._agent.items()}
 
     def start(self, seed: int | None = None) -> dict[str, FingerReading]:
         observations, self._infos = self.env.reset(seed=seed)
+        self._baselines = {finger: self._infos[agent]["baseline_counts"].copy()
+                           for finger, agent in self._agent.items()}
         self._started = True
         return self._readings(observations)
 
     def baseline_counts(self) -> dict[str, np.ndarray]:
         self._require_started("baseline_counts")
-        baselines = self.env.sensor_grounding.baseline_counts
-        return {finger: baselines[i].copy() for i, finger in enumerate(self.info.fingers)}
+        return {finger: baseline.copy() for finger, baseline in self._baselines.items()}
 
     def _require_started(self, call: str) -> None:
         if not self._started:

@@ -227,8 +227,10 @@ class BridgeRunner:
 
         readings = {name: d.start(seed) for name, d in self.drivers.items()}
         baselines = {name: d.baseline_counts() for name, d in self.drivers.items()}
+        layouts = {}
         for agent, (name, finger) in self.finger_map.assignments.items():
             self.agents[agent].reset(baselines[name][finger])
+            layouts[agent] = self.drivers[name].info.layout(finger)
         log = (RunLog(log_path, self.drivers, self.finger_map, baselines, seed=seed, overwrite=overwrite)
                if log_path is not None else None)
         period = self.frame_period_s
@@ -246,7 +248,9 @@ class BridgeRunner:
                 commands: dict[str, dict[str, np.ndarray]] = {name: {} for name in self.drivers}
                 for agent, (name, finger) in self.finger_map.assignments.items():
                     r = readings[name][finger]
-                    commands[name][finger] = self.agents[agent].act(r.frame_counts, r.joint_positions_rad)
+                    observation = layouts[agent].compose(r.frame_counts, r.joint_positions_rad,
+                                                         r.joint_velocities_rad_s)
+                    commands[name][finger] = self.agents[agent].act(observation)
                 t1 = time.perf_counter()
                 truth = ({name: d.ground_truth() for name, d in self.drivers.items()}  # at this frame
                          if log is not None else {})

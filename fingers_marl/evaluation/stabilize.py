@@ -26,8 +26,8 @@ import numpy as np
 from fingers_marl.agents.baselines import CONTROLLERS, FingerAgent, HoldFinger
 from fingers_marl.agents.predictors import SlipPredictor, load_predictor
 from fingers_marl.agents.slip_control import ControlLaw, SlipPredictiveFinger
-from fingers_marl.env import EnvConfig, FingersEnv
 from fingers_marl.errors import FingersMarlError, check_choice, check_positive
+from fingers_marl.fingers_env import EnvConfig, FingersEnv
 from fingers_marl.scenes.hands import get_hand_spec
 from fingers_marl.scenes.tasks import GraspSettings
 
@@ -86,7 +86,6 @@ class TrialTrace:
 def run_trial(spec: TrialSpec, predictors: dict[str, SlipPredictor] | None = None,
               law: ControlLaw | None = None, *, trace: TrialTrace | None = None) -> dict[str, Any]:
     """Run one episode; returns the trial's figures (a JSON-able dict)."""
-    fingers_spec = get_hand_spec(spec.hand)
     grasp = GraspSettings(initial_force_ratio=spec.initial_force_ratio,
                           min_initial_force_n=spec.min_initial_force_n)
     env = FingersEnv(EnvConfig(task=spec.task, hand=spec.hand, fingers=spec.n_fingers,
@@ -94,20 +93,11 @@ def run_trial(spec: TrialSpec, predictors: dict[str, SlipPredictor] | None = Non
     try:
         observations, infos = env.reset(seed=spec.seed)
         agents = env.finger_agents
-        frame_len = env.sensor_spec.frame_len
-        pdc = env.sensor_spec.channel_slices["pdc"].start
-        baselines = env.sensor_grounding.baseline_counts
-        n_joints = {a: env.action_space(a).shape[0] for a in agents}
-        controllers: dict[str, FingerAgent] = {a: HoldFinger(n_joints[a]) for a in agents}
-        if spec.controller == "slip":
-            if predictors is None or env.sensor_spec.name not in predictors:
-                raise FingersMarlError(f"controller 'slip' needs a predictor for sensor "
-                                       f"{env.sensor_spec.name!r}; run `fingers-marl train`")
-            for agent in agents:
-                finger = fingers_spec.finger(env.agent_finger[agent])
-                controllers[agent] = SlipPredictiveFinger(finger, predictors[env.sensor_spec.name], law)
-        for i, agent in enumerate(agents):
-            controllers[agent].reset(baselines[i])
+        pdc = env.layout.channels["pdc"].start
+        controllers = _controllers(spec, env, predictors, law)
+        baselines = [infos[agent]["baseline_counts"] for agent in agents]
+        for agent, baseline in zip(agents, baselines, strict=True):
+            controllers[agent].reset(baseline)
         steps = int(round(spec.seconds / env.dt_s))
         window = max(1, int(round(spec.settle_window_s / env.dt_s)))
         forces = np.zeros((steps, len(agents)))
@@ -120,11 +110,7 @@ def run_trial(spec: TrialSpec, predictors: dict[str, SlipPredictor] | None = Non
         dropped_at = None
         done = 0
         for k in range(steps):
-            actions = {}
-            for agent in agents:
-                obs = observations[agent]
-                q = obs[frame_len:frame_len + n_joints[agent]]
-                actions[agent] = controllers[agent].act(obs[:frame_len], q)
+            actions = {agent: controllers[agent].act(observations[agent]) for agent in agents}
             observations, _, terminations, truncations, infos = env.step(actions)
             forces[k] = [infos[a]["mean_normal_force_n"] for a in agents]
             slips[k] = [infos[a]["slip"] for a in agents]
@@ -159,6 +145,21 @@ def run_trial(spec: TrialSpec, predictors: dict[str, SlipPredictor] | None = Non
         "max_displacement_mm": float(displacement[:done].max()) if done else 0.0,
         "fingers": list(agents),
     }
+
+
+def _controllers(spec: TrialSpec, env: FingersEnv, predictors: dict[str, SlipPredictor] | None,
+                 law: ControlLaw | None) -> dict[str, FingerAgent]:
+    """Each finger agent's controller, on its own observation only."""
+    sensor = env.sensor_spec.name
+    if spec.controller == "hold":
+        return {agent: HoldFinger(env.layout.n_joints) for agent in env.finger_agents}
+    if predictors is None or sensor not in predictors:
+        raise FingersMarlError(f"controller 'slip' needs a predictor for sensor {sensor!r}; "
+                               "run `fingers-marl train`")
+    hand = get_hand_spec(spec.hand)
+    return {agent: SlipPredictiveFinger(hand.finger(env.agent_finger[agent]), predictors[sensor], law,
+                                        layout=env.layout)
+            for agent in env.finger_agents}
 
 
 def load_predictors(models_dir: str | Path) -> dict[str, SlipPredictor]:

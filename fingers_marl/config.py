@@ -1,0 +1,144 @@
+"""What defines a fingers-marl environment: the configuration the env, its tasks and its users share.
+
+Everything is checked on construction, so a bad value fails before a scene is built, with a message
+that names the field, the value and what is allowed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from fingers_marl.agents.humans import DISTURBANCE_PROFILES
+from fingers_marl.errors import FingersMarlError, check_choice, check_positive
+from fingers_marl.scenes.grasps import GRASPS
+from fingers_marl.scenes.hands import HANDS, get_hand_spec
+from fingers_marl.scenes.objects import OBJECTS
+from fingers_marl.scenes.tasks import TASKS, GraspSettings, default_fingers
+from fingers_marl.world import Camera
+
+RENDER_MODES = ("human", "rgb_array")
+#: the drop rule: the object moved more than 20 mm from where it was held (assumption: beyond any
+#: creep of a held grasp, well short of a fall)
+DROP_DISTANCE_M = 0.02
+#: dropped when no link of the hand touched the object for longer than this: shorter than the 64 ms
+#: a free object takes to fall 20 mm, so a bounce or a regrasp does not end the episode
+RELEASE_GRACE_S = 0.05
+#: default episode length when ``max_cycles`` is None (assumption: long enough for a push
+#: disturbance and the grip's reaction, short enough for sweeps)
+DEFAULT_EPISODE_S = 5.0
+
+
+@dataclass(frozen=True)
+class RewardWeights:
+    """Weights of the local reward terms (every term is <= 0; see :mod:`fingers_marl.tasks.rewards`)."""
+
+    slip: float = 1.0  # times the fraction of the step's physics steps the finger slipped
+    excess_force: float = 0.1  # times the excess normal force in units of the least holding force
+    excess_cap: float = 10.0  # the excess is counted up to this many least holding forces
+    drop: float = 10.0  # once, to every finger, when the object drops
+
+    def __post_init__(self) -> None:
+        for name in ("slip", "excess_force", "drop"):
+            check_positive(f"reward.{name}", getattr(self, name), allow_zero=True)
+        check_positive("reward.excess_cap", self.excess_cap)
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Everything that defines a fingers-marl environment (also accepted as keywords).
+
+    ``fingers`` is normalised on construction to the tuple of finger names, in the hand's order.
+    """
+
+    task: str = "pin"
+    hand: str = "allegro"
+    fingers: int | tuple[str, ...] = 1
+    object: str = "box"
+    human: str = "none"  # the human hand's disturbance profile (fingers_marl.agents.humans)
+    max_cycles: int | None = None  # None: DEFAULT_EPISODE_S of env steps
+    render_mode: str | None = None
+    physics_steps_per_step: int | None = None  # None: one sensor frame (BioTac 10, BioTac SP 1)
+    ground_observations: bool = False  # subtract each sensor's rest baseline from its counts
+    object_mass_kg: float | None = None  # None: the object table's mass
+    randomize_object_mass: float = 0.0  # relative half-range: mass x U(1 - r, 1 + r)
+    randomize_friction: float = 0.0  # relative half-range, per active fingertip's skin friction
+    randomize_sensor_baselines: bool = True  # False: the same sensor instances every episode
+    drop_distance_m: float = DROP_DISTANCE_M
+    release_grace_s: float = RELEASE_GRACE_S
+    reward: RewardWeights = field(default_factory=RewardWeights)
+    render_width: int = 320
+    render_height: int = 240
+    camera: Camera = field(default_factory=Camera)
+    reuse_scenes: bool = True  # restore a saved simulator state instead of re-closing the grasp
+    #: how the grasp is established: how hard each finger presses when the episode starts
+    #: (``initial_force_ratio`` x the least holding force, at least ``min_initial_force_n``)
+    grasp: GraspSettings = field(default_factory=GraspSettings)
+
+    def __post_init__(self) -> None:
+        check_choice("task", self.task, TASKS)
+        check_choice("hand", self.hand, HANDS)
+        check_choice("object", self.object, OBJECTS)
+        check_choice("human", self.human, DISTURBANCE_PROFILES)
+        check_choice("render_mode", self.render_mode, (None, *RENDER_MODES))
+        if self.task == "joint_hold":
+            check_choice("hand (task 'joint_hold' needs the PA-10 arm)", self.hand, ("pa10",))
+        object.__setattr__(self, "fingers", _normalise_fingers(self.task, self.hand, self.fingers))
+        for name in ("max_cycles", "physics_steps_per_step"):
+            value = getattr(self, name)
+            if value is not None and (not isinstance(value, int | np.integer) or isinstance(value, bool)
+                                      or value < 1):
+                raise FingersMarlError(f"{name}={value!r} is not allowed; it must be None or an integer >= 1")
+        if self.object_mass_kg is not None:
+            check_positive("object_mass_kg", self.object_mass_kg)
+        for name in ("randomize_object_mass", "randomize_friction"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and 0.0 <= value < 1.0):
+                raise FingersMarlError(f"{name}={value!r} is not allowed; it must be a number in [0, 1)")
+        check_positive("drop_distance_m", self.drop_distance_m)
+        check_positive("release_grace_s", self.release_grace_s, allow_zero=True)
+        for name in ("render_width", "render_height"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or not 16 <= value <= 4096:
+                raise FingersMarlError(f"{name}={value!r} is not allowed; it must be an integer in 16..4096")
+        for name, kind in (("reward", RewardWeights), ("camera", Camera), ("grasp", GraspSettings)):
+            if not isinstance(getattr(self, name), kind):
+                raise FingersMarlError(f"{name}={getattr(self, name)!r} is not allowed; "
+                                       f"pass a {kind.__name__}")
+        for name in ("ground_observations", "randomize_sensor_baselines", "reuse_scenes"):
+            if not isinstance(getattr(self, name), bool):
+                raise FingersMarlError(f"{name}={getattr(self, name)!r} is not allowed; "
+                                       "it must be True or False")
+
+    @property
+    def sensor(self) -> str:
+        """The sensor on this hand's fingertips ("biotac" or "biotac_sp")."""
+        return get_hand_spec(self.hand).finger(self.fingers[0]).tip.sensor
+
+
+def _normalise_fingers(task: str, hand: str, fingers: Any) -> tuple[str, ...]:
+    """A count or finger names -> finger names in the hand's order, checked against the task."""
+    spec = get_hand_spec(hand)
+    if isinstance(fingers, int | np.integer) and not isinstance(fingers, bool):
+        count = int(fingers)
+        if task in ("pin", "joint_hold") and count != 1:
+            raise FingersMarlError(f"fingers={count!r} is not allowed for task {task!r}: it uses one finger")
+        return default_fingers(hand, count)
+    if isinstance(fingers, str) or not isinstance(fingers, Sequence) or not fingers:
+        raise FingersMarlError(f"fingers={fingers!r} is not allowed; give a count 1..{len(spec.fingers)} "
+                               f"or a list of finger names from {list(spec.finger_names)}")
+    names = tuple(fingers)
+    for name in names:
+        check_choice(f"finger of hand {hand!r}", name, spec.finger_names)
+    if len(set(names)) != len(names):
+        raise FingersMarlError(f"fingers={list(names)!r} is not allowed; the names must be distinct")
+    if task in ("pin", "joint_hold") and len(names) != 1:
+        raise FingersMarlError(f"fingers={list(names)!r} is not allowed for task {task!r}: "
+                               "it uses one finger")
+    if len(names) > 1 and len(names) not in GRASPS.get(hand, {}):
+        raise FingersMarlError(f"fingers={list(names)!r} is not allowed for hand {hand!r}: it has grasps for "
+                               f"{sorted(GRASPS.get(hand, {}))} fingers (one finger: the pin)")
+    return tuple(f for f in spec.finger_names if f in names)
