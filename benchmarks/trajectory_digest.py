@@ -4,7 +4,9 @@ Each case builds an env through the public API, resets it with a fixed seed, ste
 random actions (finger agents only: scripted humans act) and hashes, step by step, the observations,
 rewards, terminations, truncations and the infos' ground-truth fields. A second episode of the same
 env (a restored scene) and a second env after the first closed (a parked scene) are hashed too.
-Run it on two commits on one machine: equal digests mean bit-for-bit equal trajectories.
+The data collection is hashed too: one quick-protocol trial per hand (counts, labels, true slip,
+fingertip positions). Run it on two commits on one machine: equal digests mean bit-for-bit equal
+trajectories.
 
 ``--write FILE`` stores the digests; ``--compare FILE`` prints which cases differ. The last line is JSON.
 """
@@ -71,8 +73,24 @@ def _episode(env, seed: int, steps: int) -> str:
     return h.hexdigest()[:16]
 
 
-def digests() -> dict[str, dict[str, str]]:
+def collection_digests() -> dict[str, dict[str, str]]:
+    from fingers_marl.evaluation.collection import CollectionProtocol, run_trial, trial_plans
+
     out = {}
+    protocol = CollectionProtocol().quick()
+    for hand in ("allegro", "wessling"):
+        h = hashlib.sha256()
+        for trial in run_trial(trial_plans(hand, protocol, seed=0)[0], protocol):
+            for part in (trial.counts, trial.baseline_counts, trial.labels, trial.true_slip,
+                         trial.fingertip_pos_m):
+                h.update(np.ascontiguousarray(part).tobytes())
+        out[f"collect_{hand}"] = {"trial0": h.hexdigest()[:16]}
+        print(f"collect_{hand}", out[f"collect_{hand}"], file=sys.stderr, flush=True)
+    return out
+
+
+def digests() -> dict[str, dict[str, str]]:
+    out = collection_digests()
     for name, keywords, steps in CASES:
         env = fingers_marl.parallel_env(**keywords)
         first = _episode(env, 0, steps)

@@ -32,11 +32,12 @@ import numpy as np
 from fingers_marl.errors import FingersMarlError, check_choice
 from fingers_marl.evaluation.datasets import DatasetReader, DatasetWriter, Trial, TrialMeta
 from fingers_marl.evaluation.labels import LabelConfig, automatic_labels
+from fingers_marl.rig import SensorRig
 from fingers_marl.scenes.geometry import quaternion_from_matrix
 from fingers_marl.scenes.grasps import GRASP_BASE_ORIENTATION, GRASP_BASE_POSITION_M, GRASPS, plan_grasp
 from fingers_marl.scenes.hands import get_hand_spec
 from fingers_marl.scenes.objects import FIXTURES, get_object_spec
-from fingers_marl.sensors import BioTacArray, Grounding, get_sensor_spec
+from fingers_marl.sensors import BioTacArray, get_sensor_spec
 from fingers_marl.world import World
 
 
@@ -240,7 +241,7 @@ def run_trial(plan: TrialPlan, protocol: CollectionProtocol) -> Iterator[Trial]:
                            steps_per_frame, keep=False)
         for _ in range(max(1, round(protocol.rest_s / frame_s))):
             recorder.frame(still_joints, steps_per_frame)
-        grounding = Grounding.fit(sensor_spec, np.asarray(recorder.frames))
+        grounding = recorder.rig.tare(np.asarray(recorder.frames))
         pid = _PressurePid(protocol, len(fingers), frame_s)
 
         press = approach.copy()  # the direction the PID presses along: the contact normal once touched
@@ -318,10 +319,12 @@ def run_trial(plan: TrialPlan, protocol: CollectionProtocol) -> Iterator[Trial]:
 
 
 class _Recorder:
-    """Steps the world one sensor frame at a time and keeps what the trial records."""
+    """Steps the world one sensor frame at a time (a :class:`~fingers_marl.rig.SensorRig`) and keeps
+    what the trial records."""
 
     def __init__(self, world: World, sensors: BioTacArray, rows: list[int]) -> None:
-        self.world, self.sensors, self.rows = world, sensors, rows
+        self.world, self.rows = world, rows
+        self.rig = SensorRig(world, sensors, rows)
         self.frames: list[np.ndarray] = []
         self.positions: list[np.ndarray] = []
         self.slipped: list[np.ndarray] = []
@@ -329,18 +332,13 @@ class _Recorder:
     def frame(self, joint_velocities: np.ndarray, steps: int, keep: bool = True) -> None:
         """One sensor frame of physics; ``keep=False`` steps world and sensors but records nothing."""
         self.world.command_joint_velocities(joint_velocities)
-        slipped = np.zeros(len(self.rows), dtype=bool)
-        frame = None
-        for _ in range(steps):
-            contact = self.world.step().select(self.rows)
-            slipped |= contact.slip
-            frame = self.sensors.step(contact, self.world.settings.dt_s)
-        if frame is None:
+        step = self.rig.step(steps)
+        if step.frame is None:
             raise FingersMarlError("the sensor delivered no frame in one frame period")
         if keep:
-            self.frames.append(frame)
+            self.frames.append(step.frame)
             self.positions.append(self.world.tip_poses()[0][self.rows])
-            self.slipped.append(slipped)
+            self.slipped.append(step.slip_steps > 0)
 
 
 class _PressurePid:
