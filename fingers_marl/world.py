@@ -187,9 +187,14 @@ class World:
         self.time_s = 0.0
 
     def close(self) -> None:
-        if self._client >= 0 and p.isConnected(self._client):
+        if self.is_connected:
             p.disconnect(self._client)
         self._client = -1
+
+    @property
+    def is_connected(self) -> bool:
+        """False once closed."""
+        return self._client >= 0 and bool(p.isConnected(self._client))
 
     def __enter__(self) -> World:
         return self

@@ -270,6 +270,70 @@ def test_grounded_observations_subtract_the_rest_baseline():
     assert obs_g[agent][0] > 8  # the held contact shows on grounded Pdc (contact above 8..10 counts)
 
 
+def test_reset_infos_carry_each_fingers_baseline_so_any_client_can_ground_its_frames():
+    """A plain PettingZoo client grounds a raw frame with its reset info exactly as the env does."""
+    raw = FingersEnv(task="grip", hand="allegro", fingers=3, object="ball")
+    grounded = FingersEnv(task="grip", hand="allegro", fingers=3, object="ball", ground_observations=True)
+    obs_raw, infos = raw.reset(seed=4)
+    obs_g, _ = grounded.reset(seed=4)
+    lay = raw.layout
+    for i, agent in enumerate(raw.finger_agents):
+        baseline = infos[agent]["baseline_counts"]
+        np.testing.assert_array_equal(baseline, raw.sensor_grounding.baseline_counts[i])
+        np.testing.assert_array_equal(lay.frame_counts(obs_raw[agent]) - baseline.astype(np.float32),
+                                      grounded.layout.frame_counts(obs_g[agent]))
+    _, _, _, _, step_infos = raw.step(_still(raw))
+    assert all("baseline_counts" not in step_infos[a] for a in raw.finger_agents)  # reset infos only
+
+
+def test_the_observation_layout_names_every_part_of_an_observation():
+    env = FingersEnv(**PIN_SP)
+    obs, _ = env.reset(seed=0)
+    agent = env.finger_agents[0]
+    lay = env.layout
+    assert lay.size == env.observation_space(agent).shape[0] == 32 + 2 * 3
+    q, qd = env._world.joint_state()
+    own = env._scene.hand.finger_slice(env.agent_finger[agent])
+    space = env.observation_space(agent)
+    inside = np.clip(np.concatenate((q[own], qd[own])), space.low[lay.joints], space.high[lay.joints])
+    np.testing.assert_array_equal(np.concatenate((lay.joint_positions_rad(obs[agent]),
+                                                  lay.joint_velocities_rad_s(obs[agent]))),
+                                  inside.astype(np.float32))
+    parts = (lay.frame_counts(obs[agent]), lay.joint_positions_rad(obs[agent]),
+             lay.joint_velocities_rad_s(obs[agent]))
+    np.testing.assert_array_equal(lay.compose(*parts), obs[agent])
+    pdc, electrodes = lay.channels["pdc"], lay.channels["electrodes"]
+    assert (pdc.start, electrodes.stop - electrodes.start) == (0, env.sensor_spec.n_electrodes)
+    with pytest.raises(FingersMarlError, match=r"shape \(3,\).*\(38,\)"):
+        lay.check(np.zeros(3))
+
+
+def test_an_env_given_its_own_scene_cache_parks_there_and_nowhere_else():
+    from fingers_marl.scene_cache import DEFAULT_SCENE_CACHE, SceneCache
+
+    mine = SceneCache(max_idle_worlds=1)
+    before = len(DEFAULT_SCENE_CACHE)
+    first = FingersEnv(**PIN_SP, scene_cache=mine)
+    obs_first, _ = first.reset(seed=3)
+    world = first._world
+    first.close()
+    assert len(mine) == 1 and len(DEFAULT_SCENE_CACHE) == before
+    second = FingersEnv(**PIN_SP, scene_cache=mine)
+    obs_second, _ = second.reset(seed=3)
+    assert second._world is world and len(mine) == 0  # taken, and restored bit for bit
+    for agent in second.finger_agents:
+        np.testing.assert_array_equal(obs_second[agent], obs_first[agent])
+    other = FingersEnv(task="pin", hand="allegro", object="box", scene_cache=mine)
+    other.reset(seed=0)
+    second.close()
+    other.close()  # two idle worlds in a cache of one: the longest idle is closed
+    assert len(mine) == 1 and not world.is_connected
+    mine.clear()
+    assert len(mine) == 0
+    with pytest.raises(FingersMarlError, match="scene_cache"):
+        FingersEnv(**PIN_SP, scene_cache={})
+
+
 # -- determinism -----------------------------------------------------------------------------------
 def _trajectory(config: dict | EnvConfig, steps: int, *, disturb: bool, seed: int = 7) -> list:
     env = FingersEnv(config) if isinstance(config, EnvConfig) else FingersEnv(**config)

@@ -14,7 +14,7 @@ from fingers_marl.errors import FingersMarlError
 from fingers_marl.scenes.hands import get_hand_spec
 from fingers_marl.scenes.objects import FIXTURES, FixtureSpec, ObjectSpec, get_object_spec
 from fingers_marl.scenes.tasks import GRAVITY_MPS2, build_scene, default_fingers
-from fingers_marl.world import PhysicsSettings, World
+from fingers_marl.world import Camera, PhysicsSettings, World
 
 SEED = 7
 
@@ -325,3 +325,36 @@ def test_describe_prints_joints_and_reach(capsys):
     out = capsys.readouterr().out
     assert "thumb" in out and f"solver_iterations: {get_hand_spec('allegro').solver_iterations}" in out
     assert cli_main(["describe", "shadow"]) == 2
+
+
+def _contact_bits(contact) -> bytes:
+    return b"".join(np.ascontiguousarray(getattr(contact, f.name)).tobytes()
+                    for f in dataclasses.fields(contact))
+
+
+def test_a_snapshot_restores_the_simulator_and_the_worlds_own_bookkeeping_bit_for_bit():
+    world, scene = pin_world()
+    finger = scene.hand.fingers[scene.finger_rows()[0]]
+    mu = world.contact_state.friction_coefficient.copy()
+    snapshot = world.snapshot()
+    reference = [_contact_bits(world.step(1)) for _ in range(30)]
+    after_reference = world.joint_state()[0].copy(), world.time_s
+    world.restore(snapshot)
+    world.set_lateral_friction(finger.body, finger.tip_link, 0.1)  # changed after the snapshot...
+    world.set_external_wrench(scene.object_id, np.array([0.0, 0.0, 1.0]), np.zeros(3))
+    world.step(5)
+    world.restore(snapshot)  # ...and undone by the restore, as are the steps, forces and set-points
+    replay = [_contact_bits(world.step(1)) for _ in range(30)]
+    assert replay == reference
+    np.testing.assert_array_equal(world.joint_state()[0], after_reference[0])
+    assert world.time_s == after_reference[1]
+    np.testing.assert_array_equal(world.contact_state.friction_coefficient, mu)
+    world.close()
+
+
+def test_render_rgb_gives_an_image_of_the_scene_headless():
+    world, scene = pin_world()
+    image = world.render_rgb(64, 48, Camera(), scene.hold_position_m)
+    assert image.shape == (48, 64, 3) and image.dtype == np.uint8
+    assert image.std() > 1.0  # not a blank frame: the hand, the box and the wall show
+    world.close()
