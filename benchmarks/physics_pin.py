@@ -16,8 +16,8 @@ import json
 import numpy as np
 import pybullet as p
 
-from fingers_marl.scenes.objects import FIXTURES
 from fingers_marl.scenes.tasks import GRAVITY_MPS2, PIN_FINGER, build_scene
+from fingers_marl.spec.objects import FIXTURES
 from fingers_marl.world import World
 
 #: the box has slipped once it moved this far down from where it was held (FACTS.md 3: the lab's slip

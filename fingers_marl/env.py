@@ -76,7 +76,7 @@ for the Allegro hand at [0, 44), joint positions at [44, 51), joint velocities a
 (limits 1, 1, 2, 2, 2 pi, 2 pi, 2 pi rad/s).
 
 Sensor channels are sampled at their own rates and hold their last sample in between
-(`fingers_marl.sensors.specs`). Before an episode each sensor is tared on 0.1 s of rest frames,
+(`fingers_marl.spec.sensors`). Before an episode each sensor is tared on 0.1 s of rest frames,
 then runs 0.1 s on the held contact so its lags and Pac high-pass have settled (the world is not
 stepped meanwhile).
 
@@ -190,7 +190,7 @@ finger; the only hand for `joint_hold`).
 `fingers`: a count (1..5, up to what the hand has and its grasp table covers; `pin` and
 `joint_hold` take 1) or a list of finger names; stored as names in the hand's order.
 
-`object`: `ball`, `box`, `can` or `cup` (`fingers_marl.scenes.objects`).
+`object`: `ball`, `box`, `can` or `cup` (`fingers_marl.spec.objects`).
 
 `human`: the human hand's disturbance profile, `none`, `push`, `pulse` or `random`.
 
@@ -255,8 +255,6 @@ from fingers_marl.agents.humans import (
 from fingers_marl.contact import ContactState
 from fingers_marl.errors import FingersMarlError, check_choice, check_positive
 from fingers_marl.scenes.grasps import GRASPS, plan_grasp
-from fingers_marl.scenes.hands import HANDS, get_hand_spec
-from fingers_marl.scenes.objects import FIXTURES, OBJECTS, get_object_spec
 from fingers_marl.scenes.scene import Scene
 from fingers_marl.scenes.tasks import (
     GRAVITY_MPS2,
@@ -268,6 +266,8 @@ from fingers_marl.scenes.tasks import (
     least_holding_force_n,
 )
 from fingers_marl.sensors import COUNT_MAX, COUNT_MIN, BioTacArray, Grounding, get_sensor_spec
+from fingers_marl.spec.hands import HANDS, get_hand_spec
+from fingers_marl.spec.objects import FIXTURES, OBJECTS, get_object_spec
 from fingers_marl.world import FingerJoints, PhysicsSettings, World
 
 ENV_NAME = "fingers_marl_v0"

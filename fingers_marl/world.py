@@ -37,8 +37,8 @@ import pybullet as p
 
 from fingers_marl.contact import SLIP_SPEED_THRESHOLD_MPS, ContactState
 from fingers_marl.errors import FingersMarlError, check_choice
-from fingers_marl.scenes.objects import FixtureSpec, ObjectSpec
-from fingers_marl.scenes.spec import FingerSpec, HandSpec
+from fingers_marl.spec.hands import FingerSpec, HandSpec
+from fingers_marl.spec.objects import FixtureSpec, ObjectSpec
 
 #: outward normal of the pad in the tip frame, reported for tips that touch nothing
 _PAD_NORMAL_TIP = (0.0, 0.0, -1.0)

@@ -24,7 +24,7 @@ from fingers_marl.bridge import (
 from fingers_marl.env import FingersEnv
 from fingers_marl.errors import FingersMarlError
 from fingers_marl.evaluation.datasets import synthetic_trial
-from fingers_marl.scenes.hands import get_hand_spec
+from fingers_marl.spec.hands import get_hand_spec
 
 SCENE = {"task": "grip", "hand": "allegro", "fingers": 3, "object": "ball"}
 FRAMES = 60

@@ -26,8 +26,8 @@ from pettingzoo.test import api_test, max_cycles_test, parallel_api_test, render
 import fingers_marl
 from fingers_marl.env import EnvConfig, FingersEnv
 from fingers_marl.errors import FingersMarlError
-from fingers_marl.scenes.hands import HANDS
-from fingers_marl.scenes.objects import OBJECTS
+from fingers_marl.spec.hands import HANDS
+from fingers_marl.spec.objects import OBJECTS
 
 CYCLES = 6  # steps per PettingZoo test: enough to cross resets and terminations, cheap on BioTac scenes
 

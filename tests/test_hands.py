@@ -14,8 +14,6 @@ import pybullet as p
 import pytest
 
 from fingers_marl.errors import FingersMarlError
-from fingers_marl.scenes.hands import HANDS, get_hand_spec
-from fingers_marl.scenes.spec import HandSpec, matrix_rpy
 from fingers_marl.scenes.urdf import (
     add_coupling_constraints,
     coupled_joint_pairs,
@@ -26,6 +24,7 @@ from fingers_marl.scenes.urdf import (
     load_hand,
     urdf_text,
 )
+from fingers_marl.spec.hands import HANDS, HandSpec, get_hand_spec, matrix_rpy
 from fingers_marl.world import World
 
 EXPECTED_JOINTS = {"allegro": (16, 16), "wessling": (20, 15), "pa10": (7, 7)}  # (revolute, actuated)

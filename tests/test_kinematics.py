@@ -8,8 +8,7 @@ import pytest
 
 from fingers_marl.agents.kinematics import FingerKinematics
 from fingers_marl.errors import FingersMarlError
-from fingers_marl.scenes.hands import get_hand_spec
-from fingers_marl.scenes.spec import origin_transform
+from fingers_marl.spec.hands import get_hand_spec, origin_transform
 from fingers_marl.world import World
 
 

@@ -10,7 +10,7 @@ from fingers_marl.agents.slip_control import ControlLaw, SlipPredictiveFinger
 from fingers_marl.errors import FingersMarlError
 from fingers_marl.evaluation.datasets import synthetic_trial
 from fingers_marl.evaluation.labels import CONTACT, NO_CONTACT, SLIP
-from fingers_marl.scenes.hands import get_hand_spec
+from fingers_marl.spec.hands import get_hand_spec
 
 
 @pytest.fixture(scope="module")

@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from fingers_marl.errors import FingersMarlError, check_choice
+from fingers_marl.spec.sensors import get_sensor_spec
 
 FEATURE_KINDS: tuple[str, ...] = ("raw", "raw_delta", "window", "pac_band")
 #: default history per kind, frames (raw and raw_delta have a fixed history)
@@ -55,14 +56,10 @@ def resolve_spec(sensor: Any) -> Any:
     """A sensor spec from a name ("biotac", "biotac_sp") or a spec object (returned as is).
 
     A spec needs ``name``, ``frame_len``, ``channel_slices`` (pdc, pac, electrodes, tdc, tac),
-    ``frame_rate_hz`` and ``pac_rate_hz``, as ``fingers_marl.sensors`` provides.
+    ``frame_rate_hz`` and ``pac_rate_hz``, as ``fingers_marl.spec.sensors`` provides.
     """
     if not isinstance(sensor, str):
         return sensor
-    try:
-        from fingers_marl.sensors import get_sensor_spec
-    except ImportError:  # the package's __init__ may not export it yet
-        from fingers_marl.sensors.specs import get_sensor_spec
     return get_sensor_spec(sensor)
 
 

@@ -12,7 +12,7 @@ import math
 import numpy as np
 
 from fingers_marl.errors import FingersMarlError
-from fingers_marl.scenes.spec import FingerSpec, origin_transform
+from fingers_marl.spec.hands import FingerSpec, origin_transform
 
 
 def _cross_matrix(axis: np.ndarray) -> np.ndarray:

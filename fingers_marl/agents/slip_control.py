@@ -40,8 +40,8 @@ from fingers_marl.agents.kinematics import FingerKinematics
 from fingers_marl.agents.predictors import SlipPredictor
 from fingers_marl.errors import FingersMarlError
 from fingers_marl.evaluation.labels import CONTACT, NO_CONTACT, SLIP
-from fingers_marl.scenes.spec import FingerSpec
 from fingers_marl.sensors import estimate_contact_normal, get_sensor_spec
+from fingers_marl.spec.hands import FingerSpec
 
 #: the pad's outward normal in the tip frame: where a finger presses when it touches nothing
 PAD_NORMAL_TIP = np.array([0.0, 0.0, -1.0])

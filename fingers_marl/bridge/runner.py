@@ -25,7 +25,7 @@ from fingers_marl.agents.predictors import SlipPredictor
 from fingers_marl.agents.slip_control import SlipPredictiveFinger
 from fingers_marl.bridge.drivers import FingerReading, HandDriver, HandInfo
 from fingers_marl.errors import FingersMarlError, check_choice
-from fingers_marl.scenes.hands import get_hand_spec
+from fingers_marl.spec.hands import get_hand_spec
 
 #: frames kept in memory between writes to the log (1 s of BioTac SP frames)
 LOG_CHUNK_FRAMES = 1000

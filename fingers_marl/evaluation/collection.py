@@ -34,9 +34,9 @@ from fingers_marl.evaluation.datasets import DatasetReader, DatasetWriter, Trial
 from fingers_marl.evaluation.labels import LabelConfig, automatic_labels
 from fingers_marl.scenes.geometry import quaternion_from_matrix
 from fingers_marl.scenes.grasps import GRASP_BASE_ORIENTATION, GRASP_BASE_POSITION_M, GRASPS, plan_grasp
-from fingers_marl.scenes.hands import get_hand_spec
-from fingers_marl.scenes.objects import FIXTURES, get_object_spec
 from fingers_marl.sensors import BioTacArray, Grounding, get_sensor_spec
+from fingers_marl.spec.hands import get_hand_spec
+from fingers_marl.spec.objects import FIXTURES, get_object_spec
 from fingers_marl.world import World
 
 

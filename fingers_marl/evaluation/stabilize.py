@@ -28,8 +28,8 @@ from fingers_marl.agents.predictors import SlipPredictor, load_predictor
 from fingers_marl.agents.slip_control import ControlLaw, SlipPredictiveFinger
 from fingers_marl.env import EnvConfig, FingersEnv
 from fingers_marl.errors import FingersMarlError, check_choice, check_positive
-from fingers_marl.scenes.hands import get_hand_spec
 from fingers_marl.scenes.tasks import GraspSettings
+from fingers_marl.spec.hands import get_hand_spec
 
 
 @dataclass(frozen=True)

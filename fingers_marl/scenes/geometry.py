@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from fingers_marl.scenes.objects import ObjectSpec
+from fingers_marl.spec.objects import ObjectSpec
 
 
 def quaternion_from_matrix(rotation: np.ndarray) -> tuple[float, float, float, float]:

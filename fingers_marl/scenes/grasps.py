@@ -37,8 +37,8 @@ from scipy.spatial.transform import Rotation
 
 from fingers_marl.errors import FingersMarlError, check_choice
 from fingers_marl.scenes.geometry import frame_with_x_along, quaternion_from_matrix, thinnest_side_along_x
-from fingers_marl.scenes.hands import get_hand_spec
-from fingers_marl.scenes.objects import ObjectSpec, get_object_spec
+from fingers_marl.spec.hands import get_hand_spec
+from fingers_marl.spec.objects import ObjectSpec, get_object_spec
 from fingers_marl.world import PhysicsSettings, World
 
 

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fingers_marl.scenes.objects import ObjectSpec
+from fingers_marl.spec.objects import ObjectSpec
 from fingers_marl.world import HandInWorld, World
 
 

@@ -24,10 +24,9 @@ from fingers_marl.contact import SLIP_SPEED_THRESHOLD_MPS
 from fingers_marl.errors import FingersMarlError, check_choice
 from fingers_marl.scenes.geometry import quaternion_from_matrix
 from fingers_marl.scenes.grasps import GRASP_BASE_ORIENTATION, GRASP_BASE_POSITION_M, GRASPS, plan_grasp
-from fingers_marl.scenes.hands import get_hand_spec
-from fingers_marl.scenes.objects import FIXTURES, ObjectSpec, get_object_spec
 from fingers_marl.scenes.scene import Scene
-from fingers_marl.scenes.spec import HandSpec
+from fingers_marl.spec.hands import HandSpec, get_hand_spec
+from fingers_marl.spec.objects import FIXTURES, ObjectSpec, get_object_spec
 from fingers_marl.world import World
 
 GRAVITY_MPS2 = 9.81

@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from fingers_marl.scenes.spec import FingerSpec, HandSpec, JointSpec, Vec3, matrix_rpy, origin_transform
+from fingers_marl.spec.hands import FingerSpec, HandSpec, JointSpec, Vec3, matrix_rpy, origin_transform
 
 CACHE_ENV = "FINGERS_MARL_CACHE"
 HASH_CHARS = 16
@@ -52,7 +52,7 @@ def link_name(finger: str, joint: str) -> str:
 
 
 def joint_name(finger: str, joint: str) -> str:
-    """URDF name of joint ``joint`` of ``finger`` (the convention of ``spec.py``)."""
+    """URDF name of joint ``joint`` of ``finger`` (the convention of ``fingers_marl.spec.hands``)."""
     return f"{finger}_{joint}"
 
 

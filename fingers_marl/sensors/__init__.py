@@ -15,7 +15,7 @@ from fingers_marl.sensors.grounding import Grounding
 from fingers_marl.sensors.materials import MATERIALS, Material, get_material
 from fingers_marl.sensors.model import DEFAULT_PARAMETERS, BioTacArray, ModelParameters
 from fingers_marl.sensors.normal import estimate_contact_normal
-from fingers_marl.sensors.specs import (
+from fingers_marl.spec.sensors import (
     COUNT_DTYPE,
     COUNT_MAX,
     COUNT_MIN,

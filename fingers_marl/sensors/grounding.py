@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from fingers_marl.errors import FingersMarlError
-from fingers_marl.sensors.specs import CHANNELS, SensorSpec, get_sensor_spec
+from fingers_marl.spec.sensors import CHANNELS, SensorSpec, get_sensor_spec
 
 
 class Grounding:

@@ -1,6 +1,6 @@
 """What the touched surface does to a BioTac: texture for Pac, heat uptake for Tac/Tdc.
 
-Keys are the object and fixture names of ``fingers_marl.scenes.objects`` (ball: tennis ball
+Keys are the object and fixture names of ``fingers_marl.spec.objects`` (ball: tennis ball
 felt, box: cardboard, can: steel tuna can, cup: polypropylene, table / wall / support_plate:
 wood). Thermal effusivity e = sqrt(k rho c) (W s^0.5 m^-2 K^-1) sets how much of the skin's heat
 a contact draws (the contact temperature of two semi-infinite bodies is the effusivity-weighted
@@ -50,7 +50,7 @@ MATERIALS: dict[str, Material] = {
                      source="planed softwood (k~0.12, rho~500, c~1600), the reference texture; "
                      + _HANDBOOK),
 }
-# fixtures are wood (fingers_marl.scenes.objects.FIXTURES)
+# fixtures are wood (fingers_marl.spec.objects.FIXTURES)
 _wood = MATERIALS["wood"]
 for _fixture in ("table", "wall", "support_plate"):
     MATERIALS[_fixture] = Material(_fixture, _wood.texture_gain, _wood.stick_slip_gain,

@@ -5,7 +5,7 @@ vectorised across them). Call :meth:`BioTacArray.step` once per physics step (1 
 world's :class:`~fingers_marl.contact.ContactState`; it returns a frame array of shape
 ``(n_sensors, spec.frame_len)`` (dtype ``spec.dtype``) when the sensor delivers a frame (BioTac
 every 10 ms, BioTac SP every 1 ms) and ``None`` otherwise. Frame layouts are in
-:mod:`fingers_marl.sensors.specs`. Make a new array per episode: baselines are drawn at
+:mod:`fingers_marl.spec.sensors`. Make a new array per episode: baselines are drawn at
 construction.
 
 Model (per sensor; F normal force [N], Ft tangential force [N], mu friction coefficient,
@@ -61,7 +61,7 @@ Temperature (heated skin losing heat to a cooler object)::
 Counts are rounded, clipped to 0..4095 (saturation) and stored as ``spec.dtype``. Rest values
 (Pdc0, Pac0, E0_i, Tdc0, Tac0), rest noise levels (electrode noise scattered per electrode around
 a per-sensor median) and the time since power-on are drawn per sensor from the real ranges
-(:data:`fingers_marl.sensors.specs.REST_STATISTICS`). Channels are sampled at their own rates
+(:data:`fingers_marl.spec.sensors.REST_STATISTICS`). Channels are sampled at their own rates
 (``spec.*_rate_hz``; Pdc and the electrodes tick with the frame on both devices, Tdc/Tac at 100
 or 200 Hz) and hold their last sample in between; the internal states update every physics
 step. Rest noise is white except Pac's, whose successive samples are correlated as measured.
@@ -87,7 +87,7 @@ from scipy.signal import lfilter
 from fingers_marl.contact import ContactState
 from fingers_marl.errors import FingersMarlError, check_choice
 from fingers_marl.sensors.materials import SKIN_THERMAL_EFFUSIVITY, Material, resolve_materials
-from fingers_marl.sensors.specs import COUNT_MAX, COUNT_MIN, SENSOR_SPECS, SensorSpec, get_sensor_spec
+from fingers_marl.spec.sensors import COUNT_MAX, COUNT_MIN, SENSOR_SPECS, SensorSpec, get_sensor_spec
 
 _US_PER_S = 1_000_000
 

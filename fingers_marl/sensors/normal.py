@@ -18,9 +18,9 @@ import numpy as np
 
 from fingers_marl.errors import FingersMarlError
 from fingers_marl.sensors.model import DEFAULT_PARAMETERS, ModelParameters
-from fingers_marl.sensors.specs import SensorSpec, get_sensor_spec
+from fingers_marl.spec.sensors import SensorSpec, get_sensor_spec
 
-#: about 2.5 x the noisiest real rest electrode (12.2 counts std, specs.REST_STATISTICS)
+#: about 2.5 x the noisiest real rest electrode (12.2 counts std, spec.sensors.REST_STATISTICS)
 NO_CONTACT_DROP_COUNTS = 30.0
 #: surface sampling step of the template grid (assumption: finer than the 3.5 mm electrode pitch)
 GRID_STEP_M = 1.0e-3

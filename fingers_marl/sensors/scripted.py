@@ -12,7 +12,7 @@ from collections.abc import Iterator
 import numpy as np
 
 from fingers_marl.contact import SLIP_SPEED_THRESHOLD_MPS, ContactState
-from fingers_marl.sensors.specs import SensorSpec
+from fingers_marl.spec.sensors import SensorSpec
 
 STEP_S = 1e-3  # the world's physics step (DESIGN.md: physics at 1 kHz)
 
