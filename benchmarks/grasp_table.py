@@ -14,8 +14,8 @@ import time
 import numpy as np
 
 from fingers_marl.errors import FingersMarlError
+from fingers_marl.scenes.builders import build_scene, default_fingers
 from fingers_marl.scenes.grasps import plan_grasp
-from fingers_marl.scenes.tasks import build_scene, default_fingers
 from fingers_marl.world import World
 
 HANDS = (("allegro", (2, 3, 4)), ("wessling", (2, 3, 4, 5)))

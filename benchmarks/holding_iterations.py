@@ -22,7 +22,7 @@ import pybullet as p
 from grasp_table import HANDS, HOLD_STEPS, MAX_DISPLACEMENT_MM, OBJECTS, hold_state
 
 from fingers_marl.errors import FingersMarlError
-from fingers_marl.scenes.tasks import build_scene, default_fingers
+from fingers_marl.scenes.builders import build_scene, default_fingers
 from fingers_marl.world import World
 
 

@@ -16,7 +16,7 @@ import json
 import numpy as np
 import pybullet as p
 
-from fingers_marl.scenes.tasks import GRAVITY_MPS2, PIN_FINGER, build_scene
+from fingers_marl.scenes.builders import GRAVITY_MPS2, PIN_FINGER, build_scene
 from fingers_marl.spec.objects import FIXTURES
 from fingers_marl.world import World
 

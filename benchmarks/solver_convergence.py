@@ -20,7 +20,7 @@ import numpy as np
 import pybullet as p
 
 from fingers_marl.contact import SLIP_SPEED_THRESHOLD_MPS
-from fingers_marl.scenes.tasks import build_scene, default_fingers
+from fingers_marl.scenes.builders import build_scene, default_fingers
 from fingers_marl.scenes.urdf import add_coupling_constraints
 from fingers_marl.world import World
 

@@ -18,7 +18,7 @@ import time
 import numpy as np
 import pybullet as p
 
-from fingers_marl.scenes.tasks import build_scene, default_fingers
+from fingers_marl.scenes.builders import build_scene, default_fingers
 from fingers_marl.world import World
 
 #: the Wessling hand has no five-finger ball grasp (the ball is narrower than its finger span,

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fingers_marl.scenes.tasks import build_scene, default_fingers
+from fingers_marl.scenes.builders import build_scene, default_fingers
 from fingers_marl.world import World
 
 

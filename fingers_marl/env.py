@@ -32,7 +32,7 @@ it). A finger agent is named `f"{finger}_{its index in the hand}"`.
 * `joint_hold`: the PA-10 arm's BioTac finger and a scripted human fingertip (agent `human_0`)
   hold the object between them (the paper's human-robot joint stabilisation).
 
-Scenes come from `fingers_marl.scenes.tasks.build_scene`. A multi-finger grip the planner finds no
+Scenes come from `fingers_marl.scenes.builders.build_scene`. A multi-finger grip the planner finds no
 grasp for (the Wessling 4- and 5-finger ball) raises `FingersMarlError` when the env is made; one whose
 fingers fail to close on the object raises it at `reset()`; both with the builder's reason.
 
@@ -218,7 +218,7 @@ same sensor instances every episode (their noise sequence then repeats too).
 `render_width`, `render_height`, `camera`: the rgb_array image.
 
 `reuse_scenes`: restore saved scenes instead of rebuilding them.
-`grasp`: a `fingers_marl.scenes.tasks.GraspSettings`: how hard each finger presses when the
+`grasp`: a `fingers_marl.scenes.builders.GraspSettings`: how hard each finger presses when the
 episode starts (`initial_force_ratio` times the least holding force, at least `min_initial_force_n`;
 defaults 1.5 and 1 N). A light start (ratio below 1) makes the object slip until the fingers react.
 
@@ -254,9 +254,7 @@ from fingers_marl.agents.humans import (
 )
 from fingers_marl.contact import ContactState
 from fingers_marl.errors import FingersMarlError, check_choice, check_positive
-from fingers_marl.scenes.grasps import GRASPS, plan_grasp
-from fingers_marl.scenes.scene import Scene
-from fingers_marl.scenes.tasks import (
+from fingers_marl.scenes.builders import (
     GRAVITY_MPS2,
     HUMAN_FINGER,
     TASKS,
@@ -265,6 +263,8 @@ from fingers_marl.scenes.tasks import (
     default_fingers,
     least_holding_force_n,
 )
+from fingers_marl.scenes.grasps import GRASPS, plan_grasp
+from fingers_marl.scenes.scene import Scene
 from fingers_marl.sensors import COUNT_MAX, COUNT_MIN, BioTacArray, Grounding, get_sensor_spec
 from fingers_marl.spec.hands import HANDS, get_hand_spec
 from fingers_marl.spec.objects import FIXTURES, OBJECTS, get_object_spec
@@ -806,7 +806,7 @@ class FingersEnv(ParallelEnv):
         self._human_contact = (0.0, 0.0)
         self._wrench = np.zeros(6)
         if self._human_finger_agent is not None:
-            # the force the scene's builder pressed the human fingertip with (scenes.tasks)
+            # the force the scene's builder pressed the human fingertip with (scenes.builders)
             grasp = self.config.grasp
             self._human_force_n = max(grasp.initial_force_ratio * scene.least_holding_force_n,
                                       grasp.min_initial_force_n)

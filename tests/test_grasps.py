@@ -16,8 +16,8 @@ import pybullet as p
 import pytest
 
 from fingers_marl.errors import FingersMarlError
+from fingers_marl.scenes.builders import GraspSettings, build_scene, default_fingers
 from fingers_marl.scenes.grasps import plan_grasp
-from fingers_marl.scenes.tasks import GraspSettings, build_scene, default_fingers
 from fingers_marl.world import World
 
 HOLD_TIME_S = 1.0

@@ -28,7 +28,7 @@ from fingers_marl.agents.predictors import SlipPredictor, load_predictor
 from fingers_marl.agents.slip_control import ControlLaw, SlipPredictiveFinger
 from fingers_marl.env import EnvConfig, FingersEnv
 from fingers_marl.errors import FingersMarlError, check_choice, check_positive
-from fingers_marl.scenes.tasks import GraspSettings
+from fingers_marl.scenes.builders import GraspSettings
 from fingers_marl.spec.hands import get_hand_spec
 
 
@@ -50,7 +50,7 @@ class TrialSpec:
     #: beyond it makes the object slip unless the fingers react (assumption). The key below does not
     #: name these two: a results file holds one setting of them
     initial_force_ratio: float = 1.3
-    min_initial_force_n: float = 1.0  # the grasp builder closes reliably from 1 N (scenes.tasks)
+    min_initial_force_n: float = 1.0  # the grasp builder closes reliably from 1 N (scenes.builders)
 
     def __post_init__(self) -> None:
         check_choice("controller", self.controller, CONTROLLERS)

@@ -1,6 +1,7 @@
-"""Task scenes: place the hand, the object and the fixtures, then establish the pin or the grasp.
+"""Scene builders: place the hand, the object and the fixtures, then establish the pin or the grasp.
 
-Tasks (the paper's experiments):
+The episode logic of a task (its start, rewards, termination) is not here; these build the scene a
+task's episodes start from. Scenes (the paper's experiments):
 
 * ``pin``: one finger pins the object against a wall placed across from its pad (the single-finger
   stabilisation the paper builds on);
