@@ -4,9 +4,8 @@ Bullet's solver is iterative: after k iterations its contact forces are an appro
 step's answer. For each grip (built as the env builds it, seed 0, then held 0.3 s) this runs one step
 at each iteration count and at ``--reference`` iterations (the converged answer), all from one saved
 state, and prints the largest change of a contact's normal force (N), of its friction force (N) and
-of the object's velocity (mm/s; the slip threshold is 1 mm/s). Hands with coupled joints run twice:
-``servo`` is the world's coupling (each coupled joint servoed to its driver's command), ``gear`` the
-JOINT_GEAR constraint (``add_coupling_constraints``) on the same closed grip. The last line is JSON.
+of the object's velocity (mm/s; the slip threshold is 1 mm/s). Coupled joints (the Wessling DIPs)
+are the world's: each servoed to its driver's command. The last line is JSON.
 
     python benchmarks/solver_convergence.py [--iterations 50 100 150] [--reference 3000]
 """
@@ -21,7 +20,6 @@ import pybullet as p
 
 from fingers_marl.contact import SLIP_SPEED_THRESHOLD_MPS
 from fingers_marl.scenes.builders import build_scene, default_fingers
-from fingers_marl.scenes.urdf import add_coupling_constraints
 from fingers_marl.world import World
 
 GRIPS = (("wessling", 5, "cup"), ("wessling", 3, "can"), ("wessling", 2, "can"), ("wessling", 1, "box"),
@@ -40,15 +38,12 @@ def step_result(world: World, scene, saved: int, iterations: int) -> tuple[np.nd
     return forces, np.array(p.getBaseVelocity(scene.object_id, physicsClientId=c)[0])
 
 
-def measure(hand: str, count: int, obj: str, coupling: str, iterations: list[int], reference: int) -> dict:
-    row: dict = {"hand": hand, "count": count, "object": obj, "coupling": coupling}
+def measure(hand: str, count: int, obj: str, iterations: list[int], reference: int) -> dict:
+    row: dict = {"hand": hand, "count": count, "object": obj}
     with World() as world:
         scene = build_scene(world, "grip", hand, default_fingers(hand, count), obj, np.random.default_rng(0))
         c = world.client_id
         row["hand_iterations"] = world.solver_iterations
-        if coupling == "gear":
-            for finger in world.hand.fingers:
-                add_coupling_constraints(c, finger.body, world.hand.spec, fingers=(finger.name,))
         for _ in range(HOLD_STEPS):
             p.stepSimulation(physicsClientId=c)
         saved = p.saveState(physicsClientId=c)
@@ -75,15 +70,13 @@ def main() -> None:
           f"object velocity mm/s (slip threshold {SLIP_SPEED_THRESHOLD_MPS * 1e3:g} mm/s)")
     rows = []
     for hand, count, obj in GRIPS:
-        couplings = ("servo", "gear") if hand == "wessling" else ("none",)
-        for coupling in couplings:
-            row = measure(hand, count, obj, coupling, args.iterations, args.reference)
-            rows.append(row)
-            cells = [f"{k}: " + (f"{row[k]['normal_n']:.3f} / {row[k]['friction_n']:.3f} / "
-                                 f"{row[k]['velocity_mm_s']:.2f}" if isinstance(row[k], dict) else row[k])
-                     for k in args.iterations]
-            print(f"{hand:9s} {count} {obj:5s} {coupling:6s} (hand's {row['hand_iterations']}, sum N "
-                  f"{row['normal_n']:.2f})  " + "   ".join(cells), flush=True)
+        row = measure(hand, count, obj, args.iterations, args.reference)
+        rows.append(row)
+        cells = [f"{k}: " + (f"{row[k]['normal_n']:.3f} / {row[k]['friction_n']:.3f} / "
+                             f"{row[k]['velocity_mm_s']:.2f}" if isinstance(row[k], dict) else row[k])
+                 for k in args.iterations]
+        print(f"{hand:9s} {count} {obj:5s} (hand's {row['hand_iterations']}, sum N "
+              f"{row['normal_n']:.2f})  " + "   ".join(cells), flush=True)
     print(json.dumps({"grips": rows, "iterations": args.iterations, "reference": args.reference}))
 
 

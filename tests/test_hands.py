@@ -15,14 +15,11 @@ import pytest
 
 from fingers_marl.errors import FingersMarlError
 from fingers_marl.scenes.urdf import (
-    add_coupling_constraints,
     coupled_joint_pairs,
     describe_hand,
-    hand_urdf_path,
-    joint_indices,
-    link_indices,
-    load_hand,
-    urdf_text,
+    finger_urdf_text,
+    hand_part_urdf_paths,
+    palm_urdf_text,
 )
 from fingers_marl.spec.hands import HANDS, HandSpec, get_hand_spec, matrix_rpy
 from fingers_marl.world import World
@@ -30,7 +27,6 @@ from fingers_marl.world import World
 EXPECTED_JOINTS = {"allegro": (16, 16), "wessling": (20, 15), "pa10": (7, 7)}  # (revolute, actuated)
 REACH_TOLERANCE_M = 1e-4
 DT_S = 1e-3
-SOLVER_ITERATIONS = 150
 CREEP_RAD_PER_STEP = 1e-4  # 0.1 rad/s set-point creep: the force builds over ~100 ms, not in one step
 PRESS_FORCE_N = 5.0
 PRESS_HOLD_FRACTION = 0.9
@@ -56,34 +52,59 @@ def client() -> Iterator[int]:
     p.disconnect(cid)
 
 
-def load(client: int, spec: HandSpec) -> int:
-    return load_hand(client, spec)
+def load(client: int, spec: HandSpec, *, fixed_base: bool = True) -> tuple[int, dict[str, int]]:
+    """The hand's URDFs as the world loads them, at the origin: the palm's body and each finger's."""
+    palm_path, finger_paths = hand_part_urdf_paths(spec)
+
+    def body(path: object) -> int:
+        return p.loadURDF(str(path), useFixedBase=fixed_base, flags=p.URDF_USE_INERTIA_FROM_FILE,
+                          physicsClientId=client)
+
+    return body(palm_path), {finger: body(path) for finger, path in finger_paths.items()}
 
 
-def set_finger(client: int, body: int, spec: HandSpec, finger: str, angles: dict[str, float]) -> None:
+def joint_indices(client: int, body: int) -> dict[str, int]:
+    """URDF joint name -> PyBullet joint index of a loaded body."""
+    return {p.getJointInfo(body, i, physicsClientId=client)[1].decode(): i
+            for i in range(p.getNumJoints(body, physicsClientId=client))}
+
+
+def link_indices(client: int, body: int) -> dict[str, int]:
+    """URDF link name -> PyBullet link index (the base is -1)."""
+    names = {p.getBodyInfo(body, physicsClientId=client)[0].decode(): -1}
+    for i in range(p.getNumJoints(body, physicsClientId=client)):
+        names[p.getJointInfo(body, i, physicsClientId=client)[12].decode()] = i
+    return names
+
+
+def set_finger(client: int, bodies: dict[str, int], spec: HandSpec, finger: str,
+               angles: dict[str, float]) -> None:
     """Put the actuated joints of ``finger`` at ``angles`` (missing: 0) and coupled ones at their driver's."""
+    body = bodies[finger]
     index = joint_indices(client, body)
     for joint in spec.finger(finger).joints:
         angle = angles.get(joint.coupled_to or joint.name, 0.0)
         p.resetJointState(body, index[f"{finger}_{joint.name}"], angle, physicsClientId=client)
 
 
-def tip_pose(client: int, body: int, finger: str) -> tuple[np.ndarray, np.ndarray]:
+def tip_pose(client: int, bodies: dict[str, int], finger: str) -> tuple[np.ndarray, np.ndarray]:
     """World position and rotation matrix of a fingertip (sensor) frame."""
+    body = bodies[finger]
     state = p.getLinkState(body, link_indices(client, body)[f"{finger}_tip"], computeForwardKinematics=True,
                            physicsClientId=client)
     return np.array(state[4]), np.array(p.getMatrixFromQuaternion(state[5])).reshape(3, 3)
 
 
-def pad_samples(client: int, body: int, spec: HandSpec, finger: str, steps: int) -> tuple[np.ndarray, ...]:
+def pad_samples(client: int, bodies: dict[str, int], spec: HandSpec, finger: str,
+                steps: int) -> tuple[np.ndarray, ...]:
     """Pad centre points and outward pad normals (-z of the tip frame) over a grid of joint angles."""
     actuated = spec.finger(finger).actuated_joints
     grids = [np.linspace(j.lower_rad, j.upper_rad, steps) for j in actuated]
     radius = spec.finger(finger).tip.capsule_radius_m
     points, normals = [], []
     for angles in itertools.product(*grids):
-        set_finger(client, body, spec, finger, dict(zip([j.name for j in actuated], angles, strict=True)))
-        position, rotation = tip_pose(client, body, finger)
+        set_finger(client, bodies, spec, finger, dict(zip([j.name for j in actuated], angles, strict=True)))
+        position, rotation = tip_pose(client, bodies, finger)
         normals.append(-rotation[:, 2])
         points.append(position + radius * normals[-1])
     return np.array(points), np.array(normals)
@@ -172,73 +193,84 @@ def test_coupling_to_a_missing_joint_is_refused() -> None:
 def test_urdf_is_cached_by_content(tmp_path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("FINGERS_MARL_CACHE", str(tmp_path))
     spec = get_hand_spec("allegro")
-    first = hand_urdf_path(spec)
-    assert first.parent == tmp_path and first.read_text() == urdf_text(spec)
-    assert hand_urdf_path(spec) == first
+    palm, fingers = hand_part_urdf_paths(spec)
+    assert {path.parent for path in (palm, *fingers.values())} == {tmp_path}
+    assert palm.read_text() == palm_urdf_text(spec)
+    assert all(path.read_text() == finger_urdf_text(spec, f) for f, path in fingers.items())
+    assert hand_part_urdf_paths(spec) == (palm, fingers)
     heavier = dataclasses.replace(spec, palm=dataclasses.replace(spec.palm, mass_kg=1.0))
-    assert hand_urdf_path(heavier) != first
-    assert sorted(f.suffix for f in tmp_path.iterdir()) == [".urdf", ".urdf"]  # no temp files left
+    assert hand_part_urdf_paths(heavier)[0] != palm
+    assert sorted(f.suffix for f in tmp_path.iterdir()) == [".urdf"] * 6  # no temp files left
 
 
 @pytest.mark.parametrize("name", sorted(HANDS))
-def test_urdf_is_a_tree_rooted_at_the_palm(name: str) -> None:
-    root = ET.fromstring(urdf_text(get_hand_spec(name)))
-    links = [link.get("name") for link in root.iter("link")]
-    children = [joint.find("child").get("link") for joint in root.iter("joint")]
-    parent_of = {j.find("child").get("link"): j.find("parent").get("link") for j in root.iter("joint")}
-    assert len(set(links)) == len(links)
-    assert len(set(children)) == len(children), "a link with two parents"
-    assert set(links) - set(children) == {"palm"}
-    for link in links:  # every link reaches the palm without a cycle
-        seen = set()
-        while link != "palm":
-            assert link not in seen
-            seen.add(link)
-            link = parent_of[link]
+def test_each_finger_urdf_is_a_tree_rooted_at_its_mount(name: str) -> None:
+    spec = get_hand_spec(name)
+    for finger in spec.finger_names:
+        root = ET.fromstring(finger_urdf_text(spec, finger))
+        links = [link.get("name") for link in root.iter("link")]
+        children = [joint.find("child").get("link") for joint in root.iter("joint")]
+        parent_of = {j.find("child").get("link"): j.find("parent").get("link") for j in root.iter("joint")}
+        assert len(set(links)) == len(links)
+        assert len(set(children)) == len(children), "a link with two parents"
+        mount = f"{finger}_mount"
+        assert set(links) - set(children) == {mount}
+        for link in links:  # every link reaches the mount without a cycle
+            seen = set()
+            while link != mount:
+                assert link not in seen
+                seen.add(link)
+                link = parent_of[link]
 
 
 # --- loaded in PyBullet --------------------------------------------------------------------------
 @pytest.mark.parametrize("name", sorted(HANDS))
 def test_loads_as_a_tree_with_the_expected_joints(client: int, name: str) -> None:
     spec = get_hand_spec(name)
-    body = load(client, spec)
-    count = p.getNumJoints(body, physicsClientId=client)
-    infos = [p.getJointInfo(body, i, physicsClientId=client) for i in range(count)]
-    revolute = [info[1].decode() for info in infos if info[2] == p.JOINT_REVOLUTE]
+    palm, bodies = load(client, spec)
+    assert p.getNumJoints(palm, physicsClientId=client) == 0
+    revolute = []
+    for finger, body in bodies.items():
+        count = p.getNumJoints(body, physicsClientId=client)
+        infos = [p.getJointInfo(body, i, physicsClientId=client) for i in range(count)]
+        revolute += [info[1].decode() for info in infos if info[2] == p.JOINT_REVOLUTE]
+        assert all(info[16] < info[0] for info in infos), "each link's one parent comes before it"
+        assert {info[12].decode() for info in infos if info[2] == p.JOINT_FIXED} == {f"{finger}_tip"}
+        for info in infos:
+            if info[2] == p.JOINT_REVOLUTE:
+                joint = info[1].decode().removeprefix(f"{finger}_")
+                table = next(j for j in spec.finger(finger).joints if j.name == joint)
+                assert (info[8], info[9], info[10]) == pytest.approx((table.lower_rad, table.upper_rad,
+                                                                       table.max_torque_nm))
     assert (len(revolute), len(spec.actuated_joint_names)) == EXPECTED_JOINTS[name]
     assert tuple(revolute) == spec.joint_names
-    assert all(info[16] < info[0] for info in infos), "each link's one parent comes before it"
-    tips = {info[12].decode() for info in infos if info[2] == p.JOINT_FIXED}
-    assert tips == {f"{f}_tip" for f in spec.finger_names}
-    for info in infos:
-        if info[2] == p.JOINT_REVOLUTE:
-            finger, joint = info[1].decode().split("_", 1)
-            table = next(j for j in spec.finger(finger).joints if j.name == joint)
-            assert (info[8], info[9], info[10]) == pytest.approx((table.lower_rad, table.upper_rad,
-                                                                   table.max_torque_nm))
 
 
 @pytest.mark.parametrize("name", sorted(HANDS))
 def test_masses_positive_and_inertias_physically_possible(client: int, name: str) -> None:
-    # a fixed base reports mass 0, so load this one free (it is never stepped)
-    body = load_hand(client, get_hand_spec(name), fixed_base=False)
-    for link in range(-1, p.getNumJoints(body, physicsClientId=client)):
+    # a fixed base reports mass 0, so load these free (they are never stepped); a finger's base is
+    # its massless mount in the palm's place
+    palm, bodies = load(client, get_hand_spec(name), fixed_base=False)
+    links = [(palm, -1)] + [(body, link) for body in bodies.values()
+                            for link in range(p.getNumJoints(body, physicsClientId=client))]
+    for body, link in links:
         mass, _, moments = p.getDynamicsInfo(body, link, physicsClientId=client)[:3]
-        assert mass > 0, link
+        assert mass > 0, (body, link)
         a, b, c = moments
-        assert min(moments) > 0, (link, moments)
-        assert a + b >= c and b + c >= a and a + c >= b, (link, moments)
-    total = sum(p.getDynamicsInfo(body, link, physicsClientId=client)[0]
-                for link in range(-1, p.getNumJoints(body, physicsClientId=client)))
+        assert min(moments) > 0, (body, link, moments)
+        assert a + b >= c and b + c >= a and a + c >= b, (body, link, moments)
+    assert all(p.getDynamicsInfo(body, -1, physicsClientId=client)[0] == 0.0 for body in bodies.values())
+    total = sum(p.getDynamicsInfo(body, link, physicsClientId=client)[0] for body, link in links)
     assert total == pytest.approx(get_hand_spec(name).total_mass_kg)
 
 
 @pytest.mark.parametrize("name", sorted(HANDS))
 def test_fingertips_carry_the_compliant_skin(client: int, name: str) -> None:
     spec = get_hand_spec(name)
-    body = load(client, spec)
-    links = link_indices(client, body)
+    _, bodies = load(client, spec)
     for finger in spec.fingers:
+        body = bodies[finger.name]
+        links = link_indices(client, body)
         info = p.getDynamicsInfo(body, links[f"{finger.name}_tip"], physicsClientId=client)
         mass, lateral, spinning, damping, stiffness = info[0], info[1], info[7], info[8], info[9]
         tip = finger.tip
@@ -254,20 +286,21 @@ def test_fingertips_carry_the_compliant_skin(client: int, name: str) -> None:
 @pytest.mark.parametrize("name", sorted(HANDS))
 def test_fingertip_reach_at_zero_equals_link_sum(client: int, name: str) -> None:
     spec = get_hand_spec(name)
-    body = load(client, spec)
-    links = link_indices(client, body)
+    _, bodies = load(client, spec)
     for finger in spec.fingers:
-        base_link = links[f"{finger.name}_{finger.joints[0].name}_link"]  # its frame: the finger base frame
+        body = bodies[finger.name]
+        # the first joint's link: its frame at zero is the finger base frame
+        base_link = link_indices(client, body)[f"{finger.name}_{finger.joints[0].name}_link"]
         state = p.getLinkState(body, base_link, computeForwardKinematics=True, physicsClientId=client)
         base = np.array(state[4])
-        tip, _ = tip_pose(client, body, finger.name)
+        tip, _ = tip_pose(client, bodies, finger.name)
         assert np.linalg.norm(tip - base) == pytest.approx(finger.reach_at_zero_m, abs=REACH_TOLERANCE_M)
 
 
 def test_pa10_is_the_dh_chain_standing_on_the_origin(client: int) -> None:
     spec = get_hand_spec("pa10")
-    body = load(client, spec)
-    tip, _ = tip_pose(client, body, "finger")
+    _, bodies = load(client, spec)
+    tip, _ = tip_pose(client, bodies, "finger")
     d_sum = 0.315 + 0.45 + 0.50 + 0.08  # DH table of FACTS.md 1, straight up at zero angles
     assert tip[2] > d_sum and np.linalg.norm(tip[:2]) < 0.01
     assert spec.default_base_xyz_m == (0.0, 0.0, 0.0)
@@ -276,30 +309,30 @@ def test_pa10_is_the_dh_chain_standing_on_the_origin(client: int) -> None:
 def test_fingers_flex_toward_the_palm_side(client: int) -> None:
     for name in ("allegro", "wessling"):
         spec = get_hand_spec(name)
-        body = load(client, spec)
+        _, bodies = load(client, spec)
         for finger in spec.finger_names[1:]:
             flexion = [j.name for j in spec.finger(finger).actuated_joints[1:]]
-            set_finger(client, body, spec, finger, {})
-            straight, rotation = tip_pose(client, body, finger)
+            set_finger(client, bodies, spec, finger, {})
+            straight, rotation = tip_pose(client, bodies, finger)
             assert -rotation[:, 2] @ np.array([1.0, 0.0, 0.0]) > 0.9, "pad faces the palm side (+x)"
-            set_finger(client, body, spec, finger, dict.fromkeys(flexion, 0.5))
-            flexed, _ = tip_pose(client, body, finger)
+            set_finger(client, bodies, spec, finger, dict.fromkeys(flexion, 0.5))
+            flexed, _ = tip_pose(client, bodies, finger)
             assert flexed[0] - straight[0] > 0.03, (name, finger)
 
 
 def test_allegro_thumb_opposes_index_and_middle(client: int) -> None:
     spec = get_hand_spec("allegro")
-    body = load(client, spec)
-    thumb = pad_samples(client, body, spec, "thumb", steps=7)
+    _, bodies = load(client, spec)
+    thumb = pad_samples(client, bodies, spec, "thumb", steps=7)
     for finger in ("index", "middle"):
-        other = pad_samples(client, body, spec, finger, steps=6)
+        other = pad_samples(client, bodies, spec, finger, steps=6)
         assert facing_pad_distance(thumb, other, max_angle_deg=45) < 0.01, finger
 
 
 def test_wessling_thumb_opposes_little_and_ring_weakly(client: int) -> None:
     spec = get_hand_spec("wessling")
-    body = load(client, spec)
-    pads = {f: pad_samples(client, body, spec, f, steps=10) for f in spec.finger_names}
+    _, bodies = load(client, spec)
+    pads = {f: pad_samples(client, bodies, spec, f, steps=10) for f in spec.finger_names}
     distance = {f: facing_pad_distance(pads["thumb"], pads[f], max_angle_deg=30)
                 for f in spec.finger_names[1:]}
     best = min(distance["index"], distance["middle"])
@@ -315,43 +348,9 @@ def test_coupled_pairs() -> None:
         (f"{f}_pip", f"{f}_dip") for f in ("thumb", "index", "middle", "ring", "little"))
 
 
-def test_wessling_dip_follows_pip_while_pressing_5n(client: int) -> None:
-    """Press the middle fingertip into a fixed plate, raise the force to ~5 N, and hold it there."""
-    finger = "middle"
-    p.setTimeStep(DT_S, physicsClientId=client)
-    p.setPhysicsEngineParameter(numSolverIterations=SOLVER_ITERATIONS, physicsClientId=client)
-    spec = get_hand_spec("wessling")
-    body = load(client, spec)
-    add_coupling_constraints(client, body, spec)
-    index, links = joint_indices(client, body), link_indices(client, body)
-    targets = {"mcp": 0.5, "pip": 0.5}
-    torque = {j.name: j.max_torque_nm for j in spec.finger(finger).joints if j.name in targets}
-    set_finger(client, body, spec, finger, targets)
-    tip, rotation = tip_pose(client, body, finger)
-    # the plate lies across the pad normal, PLATE_GAP_M in front of the pad
-    normal = -rotation[:, 2]
-    offset = spec.finger(finger).tip.capsule_radius_m + PLATE_GAP_M + PLATE_HALF_EXTENTS_M[2]
-    shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=PLATE_HALF_EXTENTS_M, physicsClientId=client)
-    plate = p.createMultiBody(0.0, shape, basePosition=(tip + normal * offset).tolist(),
-                              baseOrientation=_matrix_to_quaternion(rotation), physicsClientId=client)
-
-    def step(force: float) -> float:
-        if force < PRESS_FORCE_N:  # creep the set-points into the plate until the force is reached
-            for name in targets:
-                targets[name] += CREEP_RAD_PER_STEP
-        for name, target in targets.items():
-            p.setJointMotorControl2(body, index[f"{finger}_{name}"], p.POSITION_CONTROL,
-                                    targetPosition=target, force=torque[name], physicsClientId=client)
-        p.stepSimulation(physicsClientId=client)
-        contacts = p.getContactPoints(body, plate, links[f"{finger}_tip"], -1, physicsClientId=client)
-        return sum(c[9] for c in contacts)
-
-    _press_and_hold(step, client, body, index, finger)
-
-
 def test_world_dip_follows_pip_while_pressing_5n() -> None:
-    """The same press through the world (its servos and its coupling of the DIP): the set-points
-    creep into the plate until ~5 N, then hold."""
+    """Press the middle fingertip into a fixed plate through the world (its servos and its coupling
+    of the DIP): the set-points creep into the plate until ~5 N, then hold; the DIP follows the PIP."""
     finger = "middle"
     spec = get_hand_spec("wessling")
     with World() as world:

@@ -1,21 +1,21 @@
-"""Turn a ``HandSpec`` into URDFs at run time, and the few PyBullet steps every loaded hand needs.
+"""Turn a ``HandSpec`` into the URDFs the world loads, generated at run time from the tables.
 
 Generated files live in a cache directory (``FINGERS_MARL_CACHE``, else ``$XDG_CACHE_HOME/fingers_marl``,
 else ``~/.cache/fingers_marl``) under a name holding a hash of the text, so a changed table gives a new
 file and concurrent processes never see a half-written one (temp file + ``os.replace``).
 
-Model layout: the palm box is the base link ``palm``; each joint ``f"{finger}_{joint}"`` moves the link
-``f"{finger}_{joint}_link"`` (a box; inertia from the box plus the joint's drive inertia); each finger
-ends in the fixed link ``f"{finger}_tip"``, a capsule along the tip x axis with the skin's contact
+Model layout: the palm box is the one link ``palm`` of the palm's body; each finger's body has the
+massless base link ``f"{finger}_mount"`` in the palm's place; each joint ``f"{finger}_{joint}"`` moves
+the link ``f"{finger}_{joint}_link"`` (a box; inertia from the box plus the joint's drive inertia); each
+finger ends in the fixed link ``f"{finger}_tip"``, a capsule along the tip x axis with the skin's contact
 parameters in its URDF ``<contact>`` block (PyBullet reads lateral_friction,
 spinning_friction, stiffness, damping there).
 
-Two forms of the same model: ``urdf_text`` is the whole hand as one tree (for other tools and the
-kinematics tests); the world loads ``palm_urdf_text`` and one ``finger_urdf_text`` per finger as
-separate fixed-base bodies. Bullet's multibody solver works on vectors the length of the whole
-body's degrees of freedom for every contact and motor row, so one 20-joint body costs far more per
-solver iteration than five 4-joint ones; with the palm fixed the fingers share no dynamics, so
-splitting them changes no physics (the numbers are in ``fingers_marl.world``).
+The world loads ``palm_urdf_text`` and one ``finger_urdf_text`` per finger as separate fixed-base
+bodies. Bullet's multibody solver works on vectors the length of the whole body's degrees of freedom
+for every contact and motor row, so one 20-joint body costs far more per solver iteration than five
+4-joint ones; with the palm fixed the fingers share no dynamics, so splitting them changes no physics
+(the numbers are in ``fingers_marl.world``).
 """
 
 from __future__ import annotations
@@ -34,15 +34,6 @@ from fingers_marl.spec.hands import FingerSpec, HandSpec, JointSpec, Vec3, matri
 CACHE_ENV = "FINGERS_MARL_CACHE"
 HASH_CHARS = 16
 PALM_LINK = "palm"
-# PyBullet JOINT_GEAR settings that keep a coupled joint 1:1 with its driver (FACTS.md section 5):
-# gearRatio -1 means q_passive = q_driver; without erp it drifts.
-GEAR_RATIO = -1.0
-GEAR_ERP = 0.8
-# The world does not use these gears: it servos each coupled joint to its driver's command
-# (fingers_marl.world.World._coupled_servos says why; benchmarks/solver_convergence.py compares the
-# two, building the gear variant with add_coupling_constraints). A servo coupling tried before the
-# closing halved its speed at each target crossing chattered in the Wessling 3-finger can's closing;
-# with that closing the can closes in 0.87 s, as with the gears (benchmarks/grasp_table.py).
 COLOURS = {"palm": "0.35 0.35 0.38 1", "link": "0.2 0.2 0.22 1", "tip": "0.93 0.85 0.62 1"}
 
 
@@ -178,14 +169,6 @@ def _palm_link(spec: HandSpec) -> str:
     return _box_link(PALM_LINK, palm.mass_kg, palm.box_m, palm.box_centre_m, COLOURS["palm"])
 
 
-def urdf_text(spec: HandSpec) -> str:
-    """The whole hand as one URDF tree (deterministic: same spec, same text, same cache file)."""
-    parts = [_palm_link(spec)]
-    for finger in spec.fingers:
-        parts += _finger_chain(finger, PALM_LINK)
-    return _robot(spec.name, spec.name, parts)
-
-
 def palm_urdf_text(spec: HandSpec) -> str:
     """The palm alone: the body the world loads beside one body per finger."""
     return _robot(f"{spec.name}_{PALM_LINK}", spec.name, [_palm_link(spec)])
@@ -193,10 +176,9 @@ def palm_urdf_text(spec: HandSpec) -> str:
 
 def finger_urdf_text(spec: HandSpec, finger: str) -> str:
     """One finger as its own body: a massless base link without geometry in the palm's place, then
-    the finger's chain exactly as in :func:`urdf_text`. The base's inertial origin is the palm's, so
-    PyBullet's base pose (the centre of mass frame) is the palm's and every link's world transform
-    is composed as in the one-body hand, to the last bit (the grasp planner's residuals compare
-    bitwise)."""
+    the finger's chain hanging off it. The base's inertial origin is the palm's, so PyBullet's base
+    pose (the centre of mass frame) is the palm's and the fingers' bases sit where the palm's
+    frame puts them (deterministic: same spec, same text, same cache file)."""
     mount = finger_mount_link_name(finger)
     base = (f'  <link name="{mount}">\n' + _inertial(0.0, spec.palm.box_centre_m, (0.0, 0.0, 0.0))
             + "  </link>\n")
@@ -230,11 +212,6 @@ def _cached_urdf(name: str, text: str) -> Path:
     return path
 
 
-def hand_urdf_path(spec: HandSpec) -> Path:
-    """Path of the whole-hand URDF generated from ``spec``."""
-    return _cached_urdf(spec.name, urdf_text(spec))
-
-
 def hand_part_urdf_paths(spec: HandSpec) -> tuple[Path, dict[str, Path]]:
     """Paths of the palm's URDF and of each finger's, as the world loads them."""
     fingers = {f.name: _cached_urdf(f"{spec.name}_{f.name}", finger_urdf_text(spec, f.name))
@@ -242,79 +219,11 @@ def hand_part_urdf_paths(spec: HandSpec) -> tuple[Path, dict[str, Path]]:
     return _cached_urdf(f"{spec.name}_{PALM_LINK}", palm_urdf_text(spec)), fingers
 
 
-def load_hand(client_id: int, spec: HandSpec, base_xyz_m: Vec3 | None = None,
-              base_rpy_rad: Vec3 | None = None, fixed_base: bool = True) -> int:
-    """Load ``spec`` into a PyBullet client and return its body id (the spec's default pose unless given).
-
-    Uses ``URDF_USE_INERTIA_FROM_FILE``: without it PyBullet replaces the URDF inertias by its own
-    estimate from the collision shapes, dropping the drive inertias. Coupled joints are not yet
-    coupled: call ``add_coupling_constraints`` next.
-    """
-    import pybullet as p
-
-    xyz = spec.default_base_xyz_m if base_xyz_m is None else base_xyz_m
-    rpy = spec.default_base_rpy_rad if base_rpy_rad is None else base_rpy_rad
-    return p.loadURDF(str(hand_urdf_path(spec)), list(xyz), p.getQuaternionFromEuler(list(rpy)),
-                      useFixedBase=fixed_base, flags=p.URDF_USE_INERTIA_FROM_FILE, physicsClientId=client_id)
-
-
-# --- coupling and description --------------------------------------------------------------------
+# --- description ---------------------------------------------------------------------------------
 def coupled_joint_pairs(spec: HandSpec) -> tuple[tuple[str, str], ...]:
     """(driving joint, passive joint) URDF names for every coupled joint of the hand."""
     return tuple((joint_name(f.name, j.coupled_to), joint_name(f.name, j.name))
                  for f in spec.fingers for j in f.joints if j.coupled_to is not None)
-
-
-def joint_indices(client_id: int, body_id: int) -> dict[str, int]:
-    """URDF joint name -> PyBullet joint index of a loaded body."""
-    import pybullet as p
-
-    return {p.getJointInfo(body_id, i, physicsClientId=client_id)[1].decode(): i
-            for i in range(p.getNumJoints(body_id, physicsClientId=client_id))}
-
-
-def link_indices(client_id: int, body_id: int) -> dict[str, int]:
-    """URDF link name -> PyBullet link index (the palm, the base, is -1)."""
-    import pybullet as p
-
-    names = {p.getBodyInfo(body_id, physicsClientId=client_id)[0].decode(): -1}
-    for i in range(p.getNumJoints(body_id, physicsClientId=client_id)):
-        names[p.getJointInfo(body_id, i, physicsClientId=client_id)[12].decode()] = i
-    return names
-
-
-def add_coupling_constraints(client_id: int, body_id: int, spec: HandSpec,
-                             fingers: tuple[str, ...] | None = None) -> tuple[int, ...]:
-    """Couple every passive joint 1:1 to its driver with a PyBullet JOINT_GEAR constraint (for a body
-    loaded with ``load_hand``; the world servo-couples instead, see the note at GEAR_ERP).
-
-    Also switches off the passive joint's default velocity motor (which would otherwise brake it).
-    The constraint force is bounded by the passive joint's ``max_torque_nm``. Settings per FACTS.md
-    section 5 (gearRatio -1, erp 0.8); it needs the default (non-MLCP) solver, reduced coordinates,
-    and ~150 solver iterations at dt 1 ms for ~1e-3 rad coupling error. ``fingers`` names the fingers
-    the body holds (all of the hand's unless given). Returns the constraint ids.
-    """
-    import pybullet as p
-
-    index = joint_indices(client_id, body_id)
-    constraints = []
-    for finger in spec.fingers:
-        if fingers is not None and finger.name not in fingers:
-            continue
-        for joint in finger.joints:
-            if joint.coupled_to is None:
-                continue
-            driver = index[joint_name(finger.name, joint.coupled_to)]
-            passive = index[joint_name(finger.name, joint.name)]
-            p.setJointMotorControl2(body_id, passive, p.VELOCITY_CONTROL, force=0.0,
-                                    physicsClientId=client_id)
-            cid = p.createConstraint(body_id, driver, body_id, passive, p.JOINT_GEAR,
-                                     jointAxis=list(joint.axis), parentFramePosition=[0, 0, 0],
-                                     childFramePosition=[0, 0, 0], physicsClientId=client_id)
-            p.changeConstraint(cid, gearRatio=GEAR_RATIO, maxForce=joint.max_torque_nm, erp=GEAR_ERP,
-                               physicsClientId=client_id)
-            constraints.append(cid)
-    return tuple(constraints)
 
 
 def describe_hand(spec: HandSpec) -> dict[str, Any]:
