@@ -1,6 +1,6 @@
 """Grasp table: every hand, finger count and object -- plan residual, settled displacement, forces.
 
-For each (hand, count, object) the grip is built with ``build_scene(World(), "grip", ...)`` (seed 0),
+For each (hand, count, object) the grip is built with ``build_scene(World(), "grip", ...)``,
 then simulated for 1 s with the fingers holding their set-points. Prints one row per grip and a
 final JSON line {"grips": [...], "held": n, "total": n}. A grip holds when the object moved less
 than 5 mm and every gripping tip still presses on it (tests/test_grasps.py checks the same).
@@ -42,7 +42,7 @@ def measure(hand: str, count: int, obj: str) -> dict:
         plan = plan_grasp(hand, fingers, obj)
         row.update(model=plan.model, residual_mm=round(plan.residual_m * 1e3, 2))
         with World() as world:
-            scene = build_scene(world, "grip", hand, fingers, obj, np.random.default_rng(0))
+            scene = build_scene(world, "grip", hand, fingers, obj)
             row["closing_s"] = round(world.time_s, 2)
             world.step(HOLD_STEPS)
             displacement, forces, _, touching = hold_state(world, scene)

@@ -39,8 +39,7 @@ def measure(hand: str, count: int, obj: str, iterations: list[int]) -> dict:
     row: dict = {"hand": hand, "count": count, "object": obj}
     try:
         with World() as world:
-            scene = build_scene(world, "grip", hand, default_fingers(hand, count), obj,
-                                np.random.default_rng(0))
+            scene = build_scene(world, "grip", hand, default_fingers(hand, count), obj)
             saved = p.saveState(physicsClientId=world.client_id)
             runs = {n: hold_at(world, scene, saved, n) for n in iterations}
     except FingersMarlError as error:

@@ -27,10 +27,10 @@ SLIP_DISPLACEMENT_M = 5e-5
 STICK_SPEED_MPS = 1e-4
 
 
-def slip_onset_ratio(hand: str, ramp_speed_mps: float, seed: int = 0) -> dict:
+def slip_onset_ratio(hand: str, ramp_speed_mps: float) -> dict:
     with World() as world:
         finger = PIN_FINGER[hand]
-        scene = build_scene(world, "pin", hand, (finger,), "box", np.random.default_rng(seed))
+        scene = build_scene(world, "pin", hand, (finger,), "box")
         row = scene.finger_rows()[0]
         mu_box = scene.object_spec.lateral_friction
         mu_wall = FIXTURES["wall"].lateral_friction * mu_box

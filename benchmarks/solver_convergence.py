@@ -1,7 +1,7 @@
 """How close one physics step of a held grip comes to the converged step, per solver iteration count.
 
 Bullet's solver is iterative: after k iterations its contact forces are an approximation of the
-step's answer. For each grip (built as the env builds it, seed 0, then held 0.3 s) this runs one step
+step's answer. For each grip (built as the env builds it, then held 0.3 s) this runs one step
 at each iteration count and at ``--reference`` iterations (the converged answer), all from one saved
 state, and prints the largest change of a contact's normal force (N), of its friction force (N) and
 of the object's velocity (mm/s; the slip threshold is 1 mm/s). Coupled joints (the Wessling DIPs)
@@ -41,7 +41,7 @@ def step_result(world: World, scene, saved: int, iterations: int) -> tuple[np.nd
 def measure(hand: str, count: int, obj: str, iterations: list[int], reference: int) -> dict:
     row: dict = {"hand": hand, "count": count, "object": obj}
     with World() as world:
-        scene = build_scene(world, "grip", hand, default_fingers(hand, count), obj, np.random.default_rng(0))
+        scene = build_scene(world, "grip", hand, default_fingers(hand, count), obj)
         c = world.client_id
         row["hand_iterations"] = world.solver_iterations
         for _ in range(HOLD_STEPS):

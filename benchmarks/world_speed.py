@@ -28,8 +28,7 @@ SCENES = {"wessling5": ("wessling", 5, "can"), "allegro2": ("allegro", 2, "can")
 
 def rates(hand: str, n_fingers: int, object_name: str, blocks: int, steps: int) -> dict:
     with World() as world:
-        scene = build_scene(world, "grip", hand, default_fingers(hand, n_fingers), object_name,
-                            np.random.default_rng(0))
+        scene = build_scene(world, "grip", hand, default_fingers(hand, n_fingers), object_name)
         world.step(200)  # settle the grasp
         client = world.client_id
         bare, full = [], []

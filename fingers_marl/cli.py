@@ -48,7 +48,6 @@ def _demo_configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fingers", type=int, default=3, help="finger count (default 3)")
     parser.add_argument("--object", default="ball", help="ball, box, can or cup (default ball)")
     parser.add_argument("--seconds", type=float, default=1.0, help="simulated time after the grasp")
-    parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default="runs/demo", help="directory for forces.png and summary.json")
 
 
@@ -56,7 +55,7 @@ def _demo_run(args: argparse.Namespace) -> int:
     from fingers_marl.demo import run_demo
 
     summary = run_demo(task=args.task, hand=args.hand, n_fingers=args.fingers, object_name=args.object,
-                       seconds=args.seconds, seed=args.seed, out_dir=args.out)
+                       seconds=args.seconds, out_dir=args.out)
     print(json.dumps(summary))
     return 0
 

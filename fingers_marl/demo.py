@@ -14,7 +14,7 @@ from fingers_marl.scenes.builders import build_scene, default_fingers
 from fingers_marl.world import World
 
 
-def run_demo(*, task: str, hand: str, n_fingers: int, object_name: str, seconds: float, seed: int,
+def run_demo(*, task: str, hand: str, n_fingers: int, object_name: str, seconds: float,
              out_dir: str | Path) -> dict:
     """Run the demo; writes ``forces.png`` and ``summary.json`` into ``out_dir`` and returns the summary."""
     import matplotlib
@@ -26,7 +26,7 @@ def run_demo(*, task: str, hand: str, n_fingers: int, object_name: str, seconds:
     out.mkdir(parents=True, exist_ok=True)
     with World() as world:
         fingers = default_fingers(hand, n_fingers)
-        scene = build_scene(world, task, hand, fingers, object_name, np.random.default_rng(seed))
+        scene = build_scene(world, task, hand, fingers, object_name)
         rows = scene.finger_rows()
         n_steps = int(round(seconds / world.settings.dt_s))
         normal = np.zeros((n_steps, len(rows)))
@@ -53,7 +53,7 @@ def run_demo(*, task: str, hand: str, n_fingers: int, object_name: str, seconds:
     plt.close(figure)
     summary = {
         "task": scene.task, "hand": hand, "fingers": list(scene.active_fingers), "object": object_name,
-        "seconds": seconds, "seed": seed, "object_moved_mm": moved_mm,
+        "seconds": seconds, "object_moved_mm": moved_mm,
         "least_holding_force_n": scene.least_holding_force_n,
         "final_normal_force_n": dict(zip(scene.active_fingers, normal[-1].round(4).tolist(), strict=True)),
         "plot": str(out / "forces.png"),

@@ -155,7 +155,7 @@ from children spawned from it per episode; global generators play no part. Same 
 give bitwise identical observations, rewards and infos.
 
 A reset builds the scene in a fresh world state (`World.reset()` then `build_scene`). Closing a
-grasp takes simulated seconds, so a build that draws nothing from its generator is saved
+grasp takes simulated seconds, and a build draws nothing at random, so a built scene is saved
 (PyBullet `saveState`, plus the world's servo set-points) and later resets of the same scene
 restore it, bitwise identical to a fresh build; closed envs leave their world for the next env of
 the same scene (`clear_scene_cache()` frees them; `reuse_scenes=False` always rebuilds). Reset
@@ -677,7 +677,9 @@ class FingersEnv(ParallelEnv):
         elif self._np_random is None:
             self._np_random = np.random.default_rng()
         cfg = self.config
-        build_rng, domain_rng, sensor_rng, human_rng = self._np_random.spawn(4)
+        # four children as before: the first (the scene build's, which draws nothing) stays unused so
+        # that the others keep the streams their seed gave them
+        _, domain_rng, sensor_rng, human_rng = self._np_random.spawn(4)
         mass = cfg.object_mass_kg if cfg.object_mass_kg is not None else self.object_spec.mass_kg
         if cfg.randomize_object_mass:
             r = cfg.randomize_object_mass
@@ -686,7 +688,7 @@ class FingersEnv(ParallelEnv):
         if cfg.randomize_friction:
             skin_mu = skin_mu * domain_rng.uniform(1.0 - cfg.randomize_friction, 1.0 + cfg.randomize_friction,
                                                    len(self.fingers))
-        scene = self._acquire_scene(mass, build_rng)
+        scene = self._acquire_scene(mass)
         world = self._world
         self._scene = scene
         for finger, mu in zip(self.fingers, skin_mu, strict=True):
@@ -716,7 +718,7 @@ class FingersEnv(ParallelEnv):
         task = "pin" if cfg.task == "grip" and len(self.fingers) == 1 else cfg.task  # the same scene
         return (task, cfg.hand, self.fingers, cfg.object, float(mass_kg), PhysicsSettings(), cfg.grasp)
 
-    def _acquire_scene(self, mass_kg: float, build_rng: np.random.Generator) -> Scene:
+    def _acquire_scene(self, mass_kg: float) -> Scene:
         """The scene, freshly built or restored from a saved state of the same build.
 
         Saved states serve only configurations whose scene repeats (no mass randomisation, no GUI);
@@ -742,11 +744,10 @@ class FingersEnv(ParallelEnv):
             self._world = World(gui=gui)
         world = self._world
         world.reset()
-        before = build_rng.bit_generator.state
-        scene = build_scene(world, cfg.task, cfg.hand, self.fingers, cfg.object, build_rng,
+        scene = build_scene(world, cfg.task, cfg.hand, self.fingers, cfg.object,
                             object_mass_kg=mass_kg, settings=cfg.grasp)
-        # Only a build that drew nothing from its generator is the same for every seed: save it.
-        if reuse and build_rng.bit_generator.state == before:
+        # A build draws nothing at random, so it is the same for every seed: save it.
+        if reuse:
             self._saved = _SavedScene(key, world, scene)
         return scene
 

@@ -1,6 +1,6 @@
 """Multi-finger grips: the planned grasps hold every object with every finger count of both hands.
 
-Each grip is built by ``build_scene(World(), "grip", ...)`` with a fixed seed, then simulated for 1 s
+Each grip is built by ``build_scene(World(), "grip", ...)``, then simulated for 1 s
 with the fingers holding their set-points: the object must stay within 5 mm and every gripping tip
 must still press on it. Also: in a two-finger grip, which statics alone determine, the tangential tip
 forces do not depend on the solver's iteration count (issue 2: they change by less than 5 % of the
@@ -22,7 +22,6 @@ from fingers_marl.world import World
 
 HOLD_TIME_S = 1.0
 MAX_DISPLACEMENT_M = 0.005
-SEED = 0
 TANGENTIAL_CHANGE_FRACTION = 0.05  # issue 2
 SETTLE_STEPS = 300
 
@@ -48,7 +47,7 @@ def hold(hand: str, count: int, obj: str) -> tuple[float, float, np.ndarray, np.
     settings = GraspSettings()
     with World() as world:
         fingers = default_fingers(hand, count)
-        scene = build_scene(world, "grip", hand, fingers, obj, np.random.default_rng(SEED))
+        scene = build_scene(world, "grip", hand, fingers, obj)
         closing_s = world.time_s - settings.release_time_s - settings.post_release_settle_s
         world.step(int(round(HOLD_TIME_S / world.settings.dt_s)))
         position, _ = world.body_pose(scene.object_id)
@@ -89,7 +88,7 @@ def test_a_pinning_finger_settles_at_its_target_force_and_holds_it(hand: str, ob
     not yet pressed into the wall and the Allegro dropped it in 0.11 s.)"""
     settings = GraspSettings()
     with World() as world:
-        scene = build_scene(world, "pin", hand, default_fingers(hand, 1), obj, np.random.default_rng(SEED))
+        scene = build_scene(world, "pin", hand, default_fingers(hand, 1), obj)
         target = max(settings.initial_force_ratio * scene.least_holding_force_n, settings.min_initial_force_n)
         (force,) = world.contact_state.normal_force_n[scene.finger_rows()]
         start, _ = world.body_pose(scene.object_id)
@@ -108,8 +107,7 @@ def test_a_grip_starts_at_rest() -> None:
     sensors read as a press and the slip predictors as slip)."""
     settings = GraspSettings()
     with World() as world:
-        scene = build_scene(world, "grip", "wessling", default_fingers("wessling", 5), "cup",
-                            np.random.default_rng(SEED))
+        scene = build_scene(world, "grip", "wessling", default_fingers("wessling", 5), "cup")
         speed = np.linalg.norm(world.body_velocity(scene.object_id)[0])
         forces = [world.contact_state.normal_force_n[scene.finger_rows()]]
         for _ in range(50):
@@ -125,7 +123,7 @@ def test_a_torque_limited_finger_does_not_hold_the_closing_to_its_timeout() -> N
     settings = GraspSettings()
     with World() as world:
         fingers = default_fingers("allegro", 4)
-        build_scene(world, "grip", "allegro", fingers, "box", np.random.default_rng(SEED))
+        build_scene(world, "grip", "allegro", fingers, "box")
         closing_s = world.time_s - settings.release_time_s - settings.post_release_settle_s
     assert closing_s < settings.close_timeout_s / 2, f"closing took {closing_s:.2f} s"
 
@@ -135,7 +133,7 @@ def tangential_by_iterations(hand: str, count: int, obj: str) -> dict[int, tuple
     iterations: the grasp is built once, then each setting starts from the saved state."""
     with World() as world:
         fingers = default_fingers(hand, count)
-        scene = build_scene(world, "grip", hand, fingers, obj, np.random.default_rng(SEED))
+        scene = build_scene(world, "grip", hand, fingers, obj)
         world.step(SETTLE_STEPS)
         saved = p.saveState(physicsClientId=world.client_id)
         rows = scene.finger_rows()
@@ -159,8 +157,7 @@ def test_a_held_wessling_step_at_the_hands_iterations_is_near_the_converged_step
     normal force) and half the slip threshold (the can's velocity) of the step after 3000. With
     JOINT_GEAR couplings after 100 it was 0.18 N and 1.26 mm/s off (benchmarks/solver_convergence.py)."""
     with World() as world:
-        scene = build_scene(world, "grip", "wessling", default_fingers("wessling", 3), "can",
-                            np.random.default_rng(SEED))
+        scene = build_scene(world, "grip", "wessling", default_fingers("wessling", 3), "can")
         assert world.solver_iterations == 100
         world.step(SETTLE_STEPS)
         c = world.client_id

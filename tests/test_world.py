@@ -16,12 +16,10 @@ from fingers_marl.spec.hands import get_hand_spec
 from fingers_marl.spec.objects import FIXTURES, FixtureSpec, ObjectSpec, get_object_spec
 from fingers_marl.world import PhysicsSettings, World
 
-SEED = 7
-
 
 def pin_world(hand: str = "allegro") -> tuple[World, object]:
     world = World()
-    scene = build_scene(world, "pin", hand, default_fingers(hand, 1), "box", np.random.default_rng(SEED))
+    scene = build_scene(world, "pin", hand, default_fingers(hand, 1), "box")
     world.step(200)
     return world, scene
 
@@ -286,9 +284,9 @@ def test_bad_names_and_counts_are_refused_with_what_is_allowed():
     with pytest.raises(FingersMarlError, match="fingers=5 .*allegro"):
         default_fingers("allegro", 5)
     with pytest.raises(FingersMarlError, match="finger='pinky'"):
-        build_scene(World(), "grip", "allegro", ("thumb", "pinky"), "ball", np.random.default_rng(0))
+        build_scene(World(), "grip", "allegro", ("thumb", "pinky"), "ball")
     with pytest.raises(FingersMarlError, match="task='lift'"):
-        build_scene(World(), "lift", "allegro", ("index",), "ball", np.random.default_rng(0))
+        build_scene(World(), "lift", "allegro", ("index",), "ball")
 
 
 def test_bad_table_values_are_refused():

@@ -102,7 +102,6 @@ def build_scene(
     hand: str,
     fingers: tuple[str, ...],
     object_name: str,
-    rng: np.random.Generator,
     *,
     object_mass_kg: float | None = None,
     settings: GraspSettings | None = None,
@@ -116,14 +115,14 @@ def build_scene(
     object_spec = get_object_spec(object_name)
     if task == "joint_hold":
         check_choice("hand (joint_hold needs the PA-10 arm)", hand, ("pa10",))
-        return _build_pin_like(world, hand_spec, fingers, object_spec, rng, object_mass_kg, settings,
+        return _build_pin_like(world, hand_spec, fingers, object_spec, object_mass_kg, settings,
                                human=True)
     if task == "pin" or len(fingers) == 1:
         if len(fingers) != 1:
             raise FingersMarlError(f"task 'pin' uses one finger; fingers={fingers!r} has {len(fingers)}")
-        return _build_pin_like(world, hand_spec, fingers, object_spec, rng, object_mass_kg, settings,
+        return _build_pin_like(world, hand_spec, fingers, object_spec, object_mass_kg, settings,
                                human=False)
-    return _build_grip(world, hand_spec, fingers, object_spec, rng, object_mass_kg, settings)
+    return _build_grip(world, hand_spec, fingers, object_spec, object_mass_kg, settings)
 
 
 # -- pin and joint hold -------------------------------------------------------------------------
@@ -175,8 +174,7 @@ def _extent_along(spec: ObjectSpec, axis_in_object: int) -> float:
 
 
 def _build_pin_like(world: World, hand_spec: HandSpec, fingers: tuple[str, ...], object_spec: ObjectSpec,
-                    rng: np.random.Generator, object_mass_kg: float | None, settings: GraspSettings,
-                    *, human: bool) -> Scene:
+                    object_mass_kg: float | None, settings: GraspSettings, *, human: bool) -> Scene:
     """One finger presses the object against a wall (pin) or against a scripted human fingertip."""
     (finger,) = fingers
     hand = world.add_hand(hand_spec)
@@ -293,7 +291,7 @@ def _add_human_finger(world: World, surface_m: np.ndarray, axis: np.ndarray) -> 
 
 # -- grip ---------------------------------------------------------------------------------------
 def _build_grip(world: World, hand_spec: HandSpec, fingers: tuple[str, ...], object_spec: ObjectSpec,
-                rng: np.random.Generator, object_mass_kg: float | None, settings: GraspSettings) -> Scene:
+                object_mass_kg: float | None, settings: GraspSettings) -> Scene:
     """Place the hand and object as planned, hold the object, close every finger to its own force
     (the plan's force weights balance the object), then hand the weight over gradually."""
     plan = plan_grasp(hand_spec.name, fingers, object_spec.name)

@@ -1,8 +1,8 @@
 """A built task scene: what the env needs to know about the world it runs.
 
-``build_scene(world, config, rng)`` in ``fingers_marl.scenes.builders`` fills one of these; the env keeps
-it and reads ground truth (object pose, least holding force) from it for ``infos`` and ``state()``,
-never for an observation.
+``fingers_marl.scenes.builders.build_scene`` fills one of these; the env keeps it and reads ground
+truth (object pose, least holding force) from it for ``infos`` and ``state()``, never for an
+observation.
 """
 
 from __future__ import annotations
