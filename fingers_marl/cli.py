@@ -16,8 +16,8 @@ def _describe_configure(parser: argparse.ArgumentParser) -> None:
 
 
 def _describe_run(args: argparse.Namespace) -> int:
-    from fingers_marl.scenes.urdf import describe_hand
     from fingers_marl.spec.hands import get_hand_spec
+    from fingers_marl.urdf import describe_hand
 
     info = describe_hand(get_hand_spec(args.hand))
     if args.json:

@@ -12,7 +12,7 @@ a contact builds force instead of jumping to the torque limit. A coupled joint (
 has such a servo too, on its driver's command (``World._coupled_servos`` says why not a gear).
 
 The hand is loaded as one fixed-base body per finger beside a fixed palm body (see
-``fingers_marl.scenes.urdf``); the hand's bodies do not collide with each other, as the links of one
+``fingers_marl.urdf``); the hand's bodies do not collide with each other, as the links of one
 body do not. Why: Bullet's multibody solver works, for every contact and motor row, on vectors of
 6 + the body's joints (10 for a 4-joint finger, 26 for the 20-joint Wessling hand as one body). On
 the Wessling five-finger cup grip (dt 1 ms, 150 iterations, the shared 2-core box, 2026-12-13) a
@@ -39,6 +39,7 @@ from fingers_marl.contact import SLIP_SPEED_THRESHOLD_MPS, ContactState
 from fingers_marl.errors import FingersMarlError, check_choice
 from fingers_marl.spec.hands import FingerSpec, HandSpec
 from fingers_marl.spec.objects import FixtureSpec, ObjectSpec
+from fingers_marl.urdf import hand_part_urdf_paths
 
 #: outward normal of the pad in the tip frame, reported for tips that touch nothing
 _PAD_NORMAL_TIP = (0.0, 0.0, -1.0)
@@ -201,8 +202,6 @@ class World:
     ) -> HandInWorld:
         """Load ``spec`` (URDFs generated from its tables: the palm and one body per finger, all
         with fixed bases at the palm's pose) and set up its servos."""
-        from fingers_marl.scenes.urdf import hand_part_urdf_paths
-
         if self.hand is not None:
             raise FingersMarlError("this world has a hand already; one hand per world")
         c = self._client

@@ -14,14 +14,14 @@ import pybullet as p
 import pytest
 
 from fingers_marl.errors import FingersMarlError
-from fingers_marl.scenes.urdf import (
+from fingers_marl.spec.hands import HANDS, HandSpec, get_hand_spec, matrix_rpy
+from fingers_marl.urdf import (
     coupled_joint_pairs,
     describe_hand,
     finger_urdf_text,
     hand_part_urdf_paths,
     palm_urdf_text,
 )
-from fingers_marl.spec.hands import HANDS, HandSpec, get_hand_spec, matrix_rpy
 from fingers_marl.world import World
 
 EXPECTED_JOINTS = {"allegro": (16, 16), "wessling": (20, 15), "pa10": (7, 7)}  # (revolute, actuated)

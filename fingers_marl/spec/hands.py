@@ -1,7 +1,7 @@
 """Hands as plain data: the spec dataclasses and the tables of Allegro, Wessling and the PA-10 arm.
 
 The tables (Allegro: 4 fingers, BioTac; Wessling: 5 fingers, BioTac SP; PA-10 arm: one BioTac
-finger) fill the dataclasses below; ``fingers_marl.scenes.urdf`` turns a spec into URDF at run time.
+finger) fill the dataclasses below; ``fingers_marl.urdf`` turns a spec into URDF at run time.
 Every number carries its source (``/work/shared/reference/FACTS.md`` section 1); a number we had to
 choose says "assumption" in its source string.
 
