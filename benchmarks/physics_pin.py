@@ -16,7 +16,8 @@ import json
 import numpy as np
 import pybullet as p
 
-from fingers_marl.scenes.builders import GRAVITY_MPS2, PIN_FINGER, build_scene
+from fingers_marl.constants import GRAVITY_MPS2, PAD_NORMAL_TIP
+from fingers_marl.scenes.builders import PIN_FINGER, build_scene
 from fingers_marl.spec.objects import FIXTURES
 from fingers_marl.world import World
 
@@ -43,7 +44,7 @@ def slip_onset_ratio(hand: str, ramp_speed_mps: float) -> dict:
         for _ in range(200_000):
             # Back the tip off along its pad normal at the ramp speed.
             _, orientations = world.tip_poses()
-            normal = np.reshape(p.getMatrixFromQuaternion(orientations[row]), (3, 3)) @ (0.0, 0.0, -1.0)
+            normal = np.reshape(p.getMatrixFromQuaternion(orientations[row]), (3, 3)) @ PAD_NORMAL_TIP
             qdot = np.zeros(n_joints)
             away = -normal * ramp_speed_mps
             qdot[scene.hand.finger_slice(finger)] = world.tip_velocity_to_joints(finger, away)

@@ -18,7 +18,7 @@ import json
 import numpy as np
 import pybullet as p
 
-from fingers_marl.contact import SLIP_SPEED_THRESHOLD_MPS
+from fingers_marl.constants import SLIP_SPEED_THRESHOLD_MPS
 from fingers_marl.scenes.builders import build_scene, default_fingers
 from fingers_marl.world import World
 

@@ -15,9 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-#: A fingertip slides when in contact and sliding faster than this (FACTS.md section 5:
-#: "relative tangential velocity at the contact above about 1 mm/s").
-SLIP_SPEED_THRESHOLD_MPS = 1e-3
+from fingers_marl.constants import PAD_NORMAL_TIP
 
 
 @dataclass(frozen=True)
@@ -40,7 +38,7 @@ class ContactState:
     friction_coefficient: np.ndarray
     #: True where the tip touches anything, shape (n,)
     in_contact: np.ndarray
-    #: ground truth: in contact and sliding faster than SLIP_SPEED_THRESHOLD_MPS, shape (n,)
+    #: ground truth: in contact and sliding faster than constants.SLIP_SPEED_THRESHOLD_MPS, shape (n,)
     slip: np.ndarray
 
     @property
@@ -81,7 +79,7 @@ class ContactState:
         """No tip touches anything."""
         zeros3 = np.zeros((n_tips, 3))
         normals = np.zeros((n_tips, 3))
-        normals[:, 2] = -1.0  # the pad's outward normal
+        normals[:] = PAD_NORMAL_TIP
         return ContactState(
             normal_force_n=np.zeros(n_tips),
             tangential_force_tip_n=zeros3.copy(),

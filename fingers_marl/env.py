@@ -252,12 +252,11 @@ from fingers_marl.agents.humans import (
     HumanFingerParameters,
     HumanFingerPolicy,
 )
+from fingers_marl.constants import GRAVITY_MPS2, TASKS
 from fingers_marl.contact import ContactState
 from fingers_marl.errors import FingersMarlError, check_choice, check_positive
 from fingers_marl.scenes.builders import (
-    GRAVITY_MPS2,
     HUMAN_FINGER,
-    TASKS,
     GraspSettings,
     build_scene,
     default_fingers,

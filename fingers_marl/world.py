@@ -35,16 +35,16 @@ from dataclasses import dataclass, replace
 import numpy as np
 import pybullet as p
 
-from fingers_marl.contact import SLIP_SPEED_THRESHOLD_MPS, ContactState
+from fingers_marl.constants import GRAVITY_MPS2, PAD_NORMAL_TIP, SLIP_SPEED_THRESHOLD_MPS
+from fingers_marl.contact import ContactState
 from fingers_marl.errors import FingersMarlError, check_choice
 from fingers_marl.spec.hands import FingerSpec, HandSpec
 from fingers_marl.spec.objects import FixtureSpec, ObjectSpec
 from fingers_marl.urdf import hand_part_urdf_paths
 
-#: outward normal of the pad in the tip frame, reported for tips that touch nothing
-_PAD_NORMAL_TIP = (0.0, 0.0, -1.0)
-#: a contact-state row of a tip that touches nothing: [N, friction, location, normal, sliding, mu]
-_NO_CONTACT_ROW = (0.0,) * 7 + _PAD_NORMAL_TIP + (0.0,) * 4
+#: a contact-state row of a tip that touches nothing: [N, friction, location, normal, sliding, mu],
+#: its normal the pad's
+_NO_CONTACT_ROW = (0.0,) * 7 + PAD_NORMAL_TIP + (0.0,) * 4
 
 
 #: 100-150 for hands; 10-20 drop the object (FACTS.md section 5)
@@ -59,7 +59,7 @@ class PhysicsSettings:
     #: solver iterations per physics step; None: the hand's own count (``HandSpec.solver_iterations``)
     #: once a hand is added, DEFAULT_SOLVER_ITERATIONS before; a number overrides every hand's
     solver_iterations: int | None = None
-    gravity_mps2: float = -9.81
+    gravity_mps2: float = -GRAVITY_MPS2  # along world z
     friction_anchor: bool = True  # removes creep above the Coulomb threshold (FACTS.md section 5)
     #: a contact point counts when its normal force exceeds this (assumption: far below BioTac's
     #: Pdc resolution of 0.0365 kPa per count, FACTS.md section 2)

@@ -15,6 +15,7 @@ import numpy as np
 import pybullet as p
 import pytest
 
+from fingers_marl.constants import SLIP_SPEED_THRESHOLD_MPS
 from fingers_marl.errors import FingersMarlError
 from fingers_marl.scenes.builders import GraspSettings, build_scene, default_fingers
 from fingers_marl.scenes.grasps import plan_grasp
@@ -148,7 +149,6 @@ def tangential_by_iterations(hand: str, count: int, obj: str) -> dict[int, tuple
 
 CONVERGED_ITERATIONS = 3000
 MAX_STEP_NORMAL_ERROR_N = 0.1  # assumption: a tenth of the ~1 N the grips' weakest tips press
-SLIP_SPEED_THRESHOLD_MPS = 1e-3  # fingers_marl.contact
 
 
 def test_a_held_wessling_step_at_the_hands_iterations_is_near_the_converged_step() -> None:

@@ -10,8 +10,9 @@ import pybullet as p
 import pytest
 
 from fingers_marl.cli import main as cli_main
+from fingers_marl.constants import GRAVITY_MPS2
 from fingers_marl.errors import FingersMarlError
-from fingers_marl.scenes.builders import GRAVITY_MPS2, build_scene, default_fingers
+from fingers_marl.scenes.builders import build_scene, default_fingers
 from fingers_marl.spec.hands import get_hand_spec
 from fingers_marl.spec.objects import FIXTURES, FixtureSpec, ObjectSpec, get_object_spec
 from fingers_marl.world import PhysicsSettings, World

@@ -49,10 +49,9 @@ from fingers_marl.agents.features import (
     resolve_spec,
     shift_for_horizon,
 )
+from fingers_marl.constants import CONTACT, CONTACT_THRESHOLD_COUNTS, NO_CONTACT, SLIP
 from fingers_marl.errors import FingersMarlError, check_choice
 
-#: label codes (the same as fingers_marl.evaluation.labels; repeated so agents need no evaluation import)
-NO_CONTACT, CONTACT, SLIP = 0, 1, 2
 CLASSES: tuple[int, ...] = (NO_CONTACT, CONTACT, SLIP)
 CLASSIFIERS: tuple[str, ...] = ("random_forest", "gradient_boosting", "logistic_regression", "spectral")
 #: FACTS.md section 3: the lab's random forest had 200 trees
@@ -64,9 +63,6 @@ RANDOM_FOREST_TREES = 200
 RANDOM_FOREST_DEFAULTS: dict = {
     "min_samples_leaf": 20, "max_features": 0.3, "class_weight": "balanced_subsample",
 }
-#: FACTS.md section 3: contact if grounded Pdc > 8 counts
-CONTACT_THRESHOLD_COUNTS = 8.0
-
 MODEL_MAGIC = b"FINGERS-MARL-SLIP-PREDICTOR\n"
 MODEL_FORMAT_VERSION = 1
 _MAX_HEADER_BYTES = 16 * 1024 * 1024

@@ -38,13 +38,10 @@ import numpy as np
 from fingers_marl.agents.inference import FastSlipInference
 from fingers_marl.agents.kinematics import FingerKinematics
 from fingers_marl.agents.predictors import SlipPredictor
+from fingers_marl.constants import CONTACT, CONTACT_THRESHOLD_COUNTS, NO_CONTACT, PAD_NORMAL_TIP, SLIP
 from fingers_marl.errors import FingersMarlError
-from fingers_marl.evaluation.labels import CONTACT, NO_CONTACT, SLIP
 from fingers_marl.sensors import estimate_contact_normal, get_sensor_spec
 from fingers_marl.spec.hands import FingerSpec
-
-#: the pad's outward normal in the tip frame: where a finger presses when it touches nothing
-PAD_NORMAL_TIP = np.array([0.0, 0.0, -1.0])
 
 
 @dataclass(frozen=True)
@@ -58,8 +55,8 @@ class ControlLaw:
     l_min: float = -5.0  # exp(-5) beta = 0.7 um/s: the "jitter around zero" of the paper
     l_max: float = 3.0  # exp(3) beta = 2 mm/s at most (see the module docstring)
     damping_m: float = 0.01  # damped least squares from tip to joint velocities
-    #: a grounded frame is a contact, for the normal estimate, above this Pdc (FACTS.md 3: 8 counts)
-    contact_pdc_counts: float = 8.0
+    #: a grounded frame is a contact, for the normal estimate, above this Pdc
+    contact_pdc_counts: float = CONTACT_THRESHOLD_COUNTS
     #: the frame rate s_slip and s_noslip are steps for (the BioTac's, FACTS.md section 2)
     frame_rate_hz: float = 100.0
 

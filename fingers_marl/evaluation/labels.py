@@ -19,17 +19,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fingers_marl.constants import CONTACT, CONTACT_THRESHOLD_COUNTS, NO_CONTACT, SLIP
 from fingers_marl.errors import FingersMarlError, check_positive
 
-NO_CONTACT: int = 0
-CONTACT: int = 1
-SLIP: int = 2
 #: label code -> name, in code order (the column order of every ``predict_proba``)
 LABEL_NAMES: tuple[str, ...] = ("no_contact", "contact", "slip")
 N_CLASSES: int = len(LABEL_NAMES)
 
-#: FACTS.md section 3 (lab code): contact if grounded Pdc > 8 counts (section 2: "about 8..10").
-DEFAULT_CONTACT_THRESHOLD_COUNTS: float = 8.0
 #: FACTS.md section 3: slip if the fingertip moved more than about 0.05 mm in one 10 ms frame.
 DEFAULT_SLIP_DISPLACEMENT_M: float = 0.05e-3
 #: the frame period the displacement threshold above was stated for (BioTac, 100 Hz).
@@ -45,7 +41,7 @@ class LabelConfig:
     (0.05 mm / 10 ms = 5 mm/s) separates slip from contact on both sensors.
     """
 
-    contact_threshold_counts: float = DEFAULT_CONTACT_THRESHOLD_COUNTS
+    contact_threshold_counts: float = CONTACT_THRESHOLD_COUNTS
     slip_displacement_m: float = DEFAULT_SLIP_DISPLACEMENT_M
 
     def __post_init__(self) -> None:

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 import pybullet as p
 
-from fingers_marl.contact import SLIP_SPEED_THRESHOLD_MPS
+from fingers_marl.constants import GRAVITY_MPS2, PAD_NORMAL_TIP, SLIP_SPEED_THRESHOLD_MPS, TASKS
 from fingers_marl.errors import FingersMarlError, check_choice
 from fingers_marl.scenes.geometry import quaternion_from_matrix
 from fingers_marl.scenes.grasps import GRASP_BASE_ORIENTATION, GRASP_BASE_POSITION_M, GRASPS, plan_grasp
@@ -30,8 +30,6 @@ from fingers_marl.spec.hands import HandSpec, get_hand_spec
 from fingers_marl.spec.objects import FIXTURES, ObjectSpec, get_object_spec
 from fingers_marl.world import World
 
-GRAVITY_MPS2 = 9.81
-TASKS = ("pin", "joint_hold", "grip")
 #: a set-point this close to a joint limit counts as on it while closing (assumption: a thousandth
 #: of a joint's range, far below one control period's motion)
 LIMIT_MARGIN_RAD = 1e-3
@@ -130,7 +128,7 @@ def _pad_frame(world: World, row: int) -> tuple[np.ndarray, np.ndarray, np.ndarr
     """World position, pad normal (outward) and long axis of fingertip ``row``."""
     positions, rotations = world.tip_frames()
     rotation = rotations[row]
-    return positions[row], rotation @ np.array([0.0, 0.0, -1.0]), rotation @ np.array([1.0, 0.0, 0.0])
+    return positions[row], rotation @ np.array(PAD_NORMAL_TIP), rotation @ np.array([1.0, 0.0, 0.0])
 
 
 #: pose of the fingers that do not pin, out of the object's way (assumption, checked by

@@ -35,6 +35,7 @@ import pybullet as p
 from scipy.optimize import least_squares, lsq_linear
 from scipy.spatial.transform import Rotation
 
+from fingers_marl.constants import PAD_NORMAL_TIP
 from fingers_marl.errors import FingersMarlError, check_choice
 from fingers_marl.scenes.geometry import frame_with_x_along, quaternion_from_matrix, thinnest_side_along_x
 from fingers_marl.spec.hands import get_hand_spec
@@ -193,7 +194,7 @@ class _Problem:
         points, normals = [], []
         for k, row in enumerate(self.rows):
             rotation = rotations[row]
-            normal = rotation @ (0.0, 0.0, -1.0)
+            normal = rotation @ PAD_NORMAL_TIP
             points.append(positions[row] + rotation[:, 0] * self.pad_offset[k] + normal * self.radius[k])
             normals.append(normal)
         return np.array(points), np.array(normals)

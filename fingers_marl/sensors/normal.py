@@ -16,6 +16,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from fingers_marl.constants import PAD_NORMAL_TIP
 from fingers_marl.errors import FingersMarlError
 from fingers_marl.sensors.model import DEFAULT_PARAMETERS, ModelParameters
 from fingers_marl.spec.sensors import SensorSpec, get_sensor_spec
@@ -26,7 +27,6 @@ NO_CONTACT_DROP_COUNTS = 30.0
 GRID_STEP_M = 1.0e-3
 #: how many best-matching surface points are averaged
 TOP_K = 6
-PAD_NORMAL = (0.0, 0.0, -1.0)
 
 
 def capsule_surface_grid(spec: SensorSpec, step_m: float = GRID_STEP_M) -> tuple[np.ndarray, np.ndarray]:
@@ -90,15 +90,15 @@ def estimate_contact_normal(grounded_frame: np.ndarray, spec: SensorSpec | str,
     est = (normals[top] * w[..., None]).sum(axis=1)
     norm = np.linalg.norm(est, axis=1, keepdims=True)
     no_signal = (drop.max(axis=1) < NO_CONTACT_DROP_COUNTS) | (norm[:, 0] <= 0)
-    return np.where(no_signal[:, None], np.array(PAD_NORMAL), est / np.where(norm > 0, norm, 1.0))
+    return np.where(no_signal[:, None], np.array(PAD_NORMAL_TIP), est / np.where(norm > 0, norm, 1.0))
 
 
 def _estimate_one(drop: np.ndarray, templates: np.ndarray, normals: np.ndarray) -> np.ndarray:
     """The same estimate for one frame (the control law's per-frame call: half the batch path's cost)."""
     if drop.max() < NO_CONTACT_DROP_COUNTS:
-        return np.array(PAD_NORMAL)
+        return np.array(PAD_NORMAL_TIP)
     scores = templates @ drop
     top = np.argpartition(scores, -TOP_K)[-TOP_K:]
     est = scores[top] @ normals[top]
     norm = math.sqrt(est @ est)
-    return est / norm if norm > 0 else np.array(PAD_NORMAL)
+    return est / norm if norm > 0 else np.array(PAD_NORMAL_TIP)

@@ -11,7 +11,8 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from fingers_marl.contact import SLIP_SPEED_THRESHOLD_MPS, ContactState
+from fingers_marl.constants import SLIP_SPEED_THRESHOLD_MPS
+from fingers_marl.contact import ContactState
 from fingers_marl.spec.sensors import SensorSpec
 
 STEP_S = 1e-3  # the world's physics step (DESIGN.md: physics at 1 kHz)
