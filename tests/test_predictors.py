@@ -12,12 +12,13 @@ import numpy as np
 import pytest
 
 from fingers_marl.agents.features import FeatureConfig
-from fingers_marl.agents.inference import FastSlipInference, classifier_to_onnx
+from fingers_marl.agents.inference import FastSlipInference
 from fingers_marl.agents.predictors import (
     CLASSIFIERS,
     SlipClassifier,
     SlipPredictor,
     build_training_set,
+    classifier_to_onnx,
     load_predictor,
     make_classifier,
     train_slip_predictor,

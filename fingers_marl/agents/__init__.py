@@ -10,13 +10,14 @@ Public names (the controller and baselines live beside these modules):
 """
 
 from fingers_marl.agents.features import FEATURE_KINDS, FeatureConfig, FeatureExtractor, shift_for_horizon
-from fingers_marl.agents.inference import FastSlipInference, classifier_to_onnx
+from fingers_marl.agents.inference import FastSlipInference
 from fingers_marl.agents.predictors import (
     CLASSIFIERS,
     SlipClassifier,
     SlipPredictor,
     SpectralBaseline,
     build_training_set,
+    classifier_to_onnx,
     load_predictor,
     make_classifier,
     train_slip_predictor,

@@ -3,7 +3,8 @@
 scikit-learn's ``predict`` on one sample costs milliseconds (FACTS.md section 7: 2.4 ms for a
 50-tree forest, the whole 1 kHz budget); the same forest through onnxruntime with one thread takes
 about 11 us median. So the feature window is updated in place (``IncrementalFeatures``) and the
-classifier runs as an ONNX graph (skl2onnx) in a single-threaded, sequential session.
+classifier runs as an ONNX graph (``predictors.classifier_to_onnx``, skl2onnx) in a single-threaded,
+sequential session.
 
 Labels equal scikit-learn's: features are multiples of 1/16 count, exact in float32, so the float32
 tree ensemble takes the same branches; linear models run in double precision.
@@ -11,91 +12,15 @@ tree ensemble takes the same branches; linear models run in double precision.
 
 from __future__ import annotations
 
-import contextlib
-import inspect
 import warnings
-from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
 
-from fingers_marl.agents.predictors import (
-    SklearnSlipClassifier,
-    SlipClassifier,
-    SlipPredictor,
-    SpectralBaseline,
-)
+from fingers_marl.agents.predictors import SlipPredictor, SpectralBaseline
 from fingers_marl.errors import FingersMarlError, check_choice
 
 BACKENDS: tuple[str, ...] = ("onnx", "sklearn", "auto")
-#: estimators whose ONNX graph runs in double precision (their arithmetic is not exact in float32)
-_DOUBLE_PRECISION = ("logistic_regression",)
-
-
-@contextlib.contextmanager
-def _hist_gradient_boosting_fix() -> Iterator[None]:
-    """skl2onnx 1.20 passes numpy ints and a Python bool into ONNX int attributes for
-    HistGradientBoosting trees (rejected by recent protobuf); cast them while converting."""
-    try:
-        import skl2onnx.common.tree_ensemble as te
-    except ImportError:
-        yield
-        return
-    original = te.add_node
-    sig = inspect.signature(original)
-    int_args = (
-        "tree_id",
-        "node_id",
-        "feature_id",
-        "true_child_id",
-        "false_child_id",
-        "nodes_missing_value_tracks_true",
-    )
-
-    def add_node(*args: Any, **kwargs: Any) -> Any:
-        bound = sig.bind(*args, **kwargs)
-        for key in int_args:
-            if key in bound.arguments:
-                bound.arguments[key] = int(bound.arguments[key])
-        return original(*bound.args, **bound.kwargs)
-
-    te.add_node = add_node
-    try:
-        yield
-    finally:
-        te.add_node = original
-
-
-def classifier_to_onnx(classifier: SlipClassifier, n_features: int) -> bytes:
-    """Convert a fitted scikit-learn classifier to ONNX bytes, or raise a FingersMarlError saying why."""
-    if not isinstance(classifier, SklearnSlipClassifier):
-        raise FingersMarlError(
-            f"classifier {classifier.name!r} ({type(classifier).__name__}) has no ONNX conversion; "
-            "use backend='sklearn' (or the classifier's own predict_one)"
-        )
-    try:
-        from skl2onnx import to_onnx
-        from skl2onnx.common.data_types import DoubleTensorType, FloatTensorType
-    except ImportError as e:
-        raise FingersMarlError(f"skl2onnx is not installed ({e}); use backend='sklearn'") from e
-    est = classifier.estimator
-    tensor = DoubleTensorType if classifier.name in _DOUBLE_PRECISION else FloatTensorType
-    final = est.steps[-1][1] if hasattr(est, "steps") else est
-    try:
-        with _hist_gradient_boosting_fix(), warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            onx = to_onnx(
-                est,
-                initial_types=[("features", tensor([None, int(n_features)]))],
-                options={id(final): {"zipmap": False}},
-                target_opset={"": 17, "ai.onnx.ml": 3},
-            )
-    except Exception as e:  # skl2onnx raises many types for unsupported models
-        raise FingersMarlError(
-            f"classifier {classifier.name!r} ({type(final).__name__}) cannot be converted to ONNX "
-            f"({type(e).__name__}: {str(e)[:300]}); use backend='sklearn'"
-        ) from e
-    return onx.SerializeToString()
 
 
 def session_options() -> Any:

@@ -28,11 +28,13 @@ from __future__ import annotations
 import contextlib
 import functools
 import hashlib
+import inspect
 import io
 import json
 import subprocess
+import warnings
 from abc import ABC, abstractmethod
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from importlib import metadata as importlib_metadata
 from pathlib import Path
@@ -306,6 +308,80 @@ def _jsonable(obj: Any) -> Any:
 
 
 # ----------------------------------------------------------------------------------------------
+# ONNX conversion: the fast inference path runs the graph, model files store it
+
+
+#: estimators whose ONNX graph runs in double precision (their arithmetic is not exact in float32)
+_DOUBLE_PRECISION = ("logistic_regression",)
+
+
+@contextlib.contextmanager
+def _hist_gradient_boosting_fix() -> Iterator[None]:
+    """skl2onnx 1.20 passes numpy ints and a Python bool into ONNX int attributes for
+    HistGradientBoosting trees (rejected by recent protobuf); cast them while converting."""
+    try:
+        import skl2onnx.common.tree_ensemble as te
+    except ImportError:
+        yield
+        return
+    original = te.add_node
+    sig = inspect.signature(original)
+    int_args = (
+        "tree_id",
+        "node_id",
+        "feature_id",
+        "true_child_id",
+        "false_child_id",
+        "nodes_missing_value_tracks_true",
+    )
+
+    def add_node(*args: Any, **kwargs: Any) -> Any:
+        bound = sig.bind(*args, **kwargs)
+        for key in int_args:
+            if key in bound.arguments:
+                bound.arguments[key] = int(bound.arguments[key])
+        return original(*bound.args, **bound.kwargs)
+
+    te.add_node = add_node
+    try:
+        yield
+    finally:
+        te.add_node = original
+
+
+def classifier_to_onnx(classifier: SlipClassifier, n_features: int) -> bytes:
+    """Convert a fitted scikit-learn classifier to ONNX bytes, or raise a FingersMarlError saying why."""
+    if not isinstance(classifier, SklearnSlipClassifier):
+        raise FingersMarlError(
+            f"classifier {classifier.name!r} ({type(classifier).__name__}) has no ONNX conversion; "
+            "use backend='sklearn' (or the classifier's own predict_one)"
+        )
+    try:
+        from skl2onnx import to_onnx
+        from skl2onnx.common.data_types import DoubleTensorType, FloatTensorType
+    except ImportError as e:
+        raise FingersMarlError(f"skl2onnx is not installed ({e}); use backend='sklearn'") from e
+    est = classifier.estimator
+    tensor = DoubleTensorType if classifier.name in _DOUBLE_PRECISION else FloatTensorType
+    final = est.steps[-1][1] if hasattr(est, "steps") else est
+    try:
+        with _hist_gradient_boosting_fix(), warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            onx = to_onnx(
+                est,
+                initial_types=[("features", tensor([None, int(n_features)]))],
+                options={id(final): {"zipmap": False}},
+                target_opset={"": 17, "ai.onnx.ml": 3},
+            )
+    except Exception as e:  # skl2onnx raises many types for unsupported models
+        raise FingersMarlError(
+            f"classifier {classifier.name!r} ({type(final).__name__}) cannot be converted to ONNX "
+            f"({type(e).__name__}: {str(e)[:300]}); use backend='sklearn'"
+        ) from e
+    return onx.SerializeToString()
+
+
+# ----------------------------------------------------------------------------------------------
 # Training sets
 
 
@@ -398,8 +474,6 @@ class SlipPredictor:
     def onnx_bytes(self) -> bytes:
         """The classifier as an ONNX model (converted once, cached; stored in saved model files)."""
         if self._onnx is None:
-            from fingers_marl.agents.inference import classifier_to_onnx
-
             self._onnx = classifier_to_onnx(self.classifier, self.extractor().dim)
         return self._onnx
 
