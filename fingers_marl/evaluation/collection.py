@@ -32,7 +32,7 @@ import numpy as np
 from fingers_marl.errors import FingersMarlError, check_choice
 from fingers_marl.evaluation.datasets import DatasetReader, DatasetWriter, Trial, TrialMeta
 from fingers_marl.evaluation.labels import LabelConfig, automatic_labels
-from fingers_marl.scenes.geometry import quaternion_from_matrix
+from fingers_marl.scenes.geometry import matrix_from_quaternion, quaternion_from_matrix
 from fingers_marl.scenes.grasps import GRASP_BASE_ORIENTATION, GRASP_BASE_POSITION_M, GRASPS, plan_grasp
 from fingers_marl.sensors import BioTacArray, Grounding, get_sensor_spec
 from fingers_marl.spec.hands import get_hand_spec
@@ -431,10 +431,8 @@ def _finger_joint_velocities(world: World, finger: str, velocity_mps: np.ndarray
 
 def _add_support_plates(world: World, object_spec, centre_m: np.ndarray, orientation_xyzw) -> None:
     """Two plates against the object's ends along its own z axis, where the fingers do not touch."""
-    import pybullet as p
-
     plate = FIXTURES["support_plate"]
-    rotation = np.reshape(p.getMatrixFromQuaternion(orientation_xyzw), (3, 3))
+    rotation = matrix_from_quaternion(orientation_xyzw)
     z_axis = rotation[:, 2]
     # The plate's thin side (its x) along the object's z axis.
     plate_rotation = np.column_stack((z_axis, rotation[:, 0], rotation[:, 1]))

@@ -1,4 +1,4 @@
-"""Small geometry helpers for placing objects (pure functions, no simulator)."""
+"""Small geometry helpers for placing objects and fixtures (pure functions, no simulator)."""
 
 from __future__ import annotations
 
@@ -23,6 +23,21 @@ def quaternion_from_matrix(rotation: np.ndarray) -> tuple[float, float, float, f
         q[j] = (m[j, i] + m[i, j]) / s
         q[k] = (m[k, i] + m[i, k]) / s
     return tuple(float(v) for v in q)
+
+
+def matrix_from_quaternion(quaternion_xyzw: tuple[float, ...]) -> np.ndarray:
+    """Rotation matrix of an xyzw quaternion, computed as Bullet's ``btMatrix3x3::setRotation`` does
+    (the quaternion scaled by 2 / |q|^2, term by term), so it equals PyBullet's
+    ``getMatrixFromQuaternion`` to the last bit without a simulator."""
+    x, y, z, w = (float(v) for v in quaternion_xyzw)
+    s = 2.0 / (x * x + y * y + z * z + w * w)
+    xs, ys, zs = x * s, y * s, z * s
+    wx, wy, wz = w * xs, w * ys, w * zs
+    xx, xy, xz = x * xs, x * ys, x * zs
+    yy, yz, zz = y * ys, y * zs, z * zs
+    return np.array([[1.0 - (yy + zz), xy - wz, xz + wy],
+                     [xy + wz, 1.0 - (xx + zz), yz - wx],
+                     [xz - wy, yz + wx, 1.0 - (xx + yy)]])
 
 
 def frame_with_x_along(x_direction: np.ndarray) -> np.ndarray:
