@@ -40,6 +40,7 @@ from fingers_marl.contact import ContactState
 from fingers_marl.errors import FingersMarlError, check_choice
 from fingers_marl.spec.hands import FingerSpec, HandSpec
 from fingers_marl.spec.objects import FixtureSpec, ObjectSpec
+from fingers_marl.tip_velocity import JointRange, damped_least_squares
 from fingers_marl.urdf import hand_part_urdf_paths
 
 #: a contact-state row of a tip that touches nothing: [N, friction, location, normal, sliding, mu],
@@ -567,35 +568,21 @@ class World:
 
     def tip_velocity_to_joints(self, finger: str, tip_velocity_mps: np.ndarray,
                                weight: np.ndarray | None = None) -> np.ndarray:
-        """Joint velocities of ``finger`` that move its tip at ``tip_velocity_mps`` (world frame).
-
-        Damped least squares (residual weighted by the 3x3 ``weight``, default identity), so that
-        near a singular pose the joints slow down instead of racing, over the joints that can move:
-        a joint whose set-point sits on a limit and would be driven past it is left out and the
-        rest solved again. (A plain pseudo-inverse of a planar finger whose sideways joint sits on
-        its limit asks tens of thousands of rad/s for a 10 mm/s tip motion.)
-        """
+        """Joint velocities of ``finger`` that move its tip at ``tip_velocity_mps`` (world frame):
+        :func:`~fingers_marl.tip_velocity.damped_least_squares` on this world's Jacobian, weighted by
+        the 3x3 ``weight``, a joint whose set-point sits on a limit it would be driven past left out."""
         linear, _ = self.tip_jacobian(finger)
-        weight = np.eye(3) if weight is None else weight
-        n = linear.shape[1]
-        damping = self.settings.tip_velocity_damping_m ** 2 * np.eye(n)
-        free = np.ones(n, dtype=bool)
-        while True:
-            jacobian = linear * free
-            qdot = np.linalg.solve(jacobian.T @ weight @ jacobian + damping,
-                                   jacobian.T @ weight @ tip_velocity_mps)
-            blocked = free & self.joints_driven_past_limits(finger, qdot)
-            if not blocked.any():
-                return qdot
-            free &= ~blocked
+        return damped_least_squares(linear, tip_velocity_mps, self.settings.tip_velocity_damping_m,
+                                    weight=weight, joints=self.joint_range(finger))
 
-    def joints_driven_past_limits(self, finger: str, qdot: np.ndarray, margin_rad: float = 0.0) -> np.ndarray:
-        """Which of ``finger``'s joints ``qdot`` would drive past a limit that their set-point sits on
-        (or within ``margin_rad`` of)."""
-        joints = self.hand.fingers[self.hand.spec.finger_names.index(finger)]
-        q = self._setpoints_rad[self.hand.finger_slice(finger)]
-        return (((q <= joints.lower_rad + margin_rad) & (qdot < 0))
-                | ((q >= joints.upper_rad - margin_rad) & (qdot > 0)))
+    def joint_range(self, finger: str) -> JointRange:
+        """``finger``'s actuated joints: their set-points, limits and speed limits, for the solver."""
+        hand = self._require_hand()
+        check_choice("finger", finger, self._finger_names)
+        joints = hand.fingers[self._finger_names.index(finger)]
+        return JointRange(position_rad=self._setpoints_rad[hand.finger_slice(finger)].copy(),
+                          lower_rad=joints.lower_rad, upper_rad=joints.upper_rad,
+                          max_velocity_rad_s=joints.max_velocity_rad_s)
 
     def hand_base_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """World position and xyzw orientation of the hand's (fixed) base: the palm body's pose as

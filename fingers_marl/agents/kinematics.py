@@ -13,6 +13,7 @@ import numpy as np
 
 from fingers_marl.errors import FingersMarlError
 from fingers_marl.spec.hands import FingerSpec, origin_transform
+from fingers_marl.tip_velocity import damped_least_squares
 
 
 def _cross_matrix(axis: np.ndarray) -> np.ndarray:
@@ -80,10 +81,12 @@ class FingerKinematics:
         # axis x r, row by row (np.cross costs several times this on a few rows)
         columns = axes[:, [1, 2, 0]] * r[:, [2, 0, 1]] - axes[:, [2, 0, 1]] * r[:, [1, 2, 0]]
         return columns.T @ self._to_actuated, rotation
+
     def joint_velocities_for(self, q_rad: np.ndarray, tip_direction_tip: np.ndarray, speed_mps: float,
                              damping_m: float) -> np.ndarray:
-        """Joint velocities moving the tip at ``speed_mps`` along a direction given in the tip frame
-        (damped least squares, so a stretched finger slows down rather than racing its joints)."""
+        """Joint velocities moving the tip at ``speed_mps`` along a direction given in the tip frame:
+        the shared :func:`~fingers_marl.tip_velocity.damped_least_squares` on this model's Jacobian,
+        so a stretched finger slows down rather than racing its joints."""
         linear, rotation = self.jacobian(q_rad)
         velocity = rotation @ (np.asarray(tip_direction_tip, dtype=float) * speed_mps)
-        return linear.T @ np.linalg.solve(linear @ linear.T + damping_m**2 * np.eye(3), velocity)
+        return damped_least_squares(linear, velocity, damping_m)

@@ -28,6 +28,7 @@ from fingers_marl.scenes.grasps import GRASP_BASE_ORIENTATION, GRASP_BASE_POSITI
 from fingers_marl.scenes.scene import Scene
 from fingers_marl.spec.hands import HandSpec, get_hand_spec
 from fingers_marl.spec.objects import FIXTURES, ObjectSpec, get_object_spec
+from fingers_marl.tip_velocity import exact_or_damped
 from fingers_marl.world import World
 
 #: a set-point this close to a joint limit counts as on it while closing (assumption: a thousandth
@@ -324,21 +325,16 @@ def grip_forces_n(plan, mass_kg: float, friction_coefficients: np.ndarray,
 
 
 def _tip_velocity_to_joints(world: World, finger: str, velocity_mps: np.ndarray) -> np.ndarray:
-    """Joint velocities that move ``finger``'s tip at ``velocity_mps``: the exact pseudo-inverse while
-    the joints can follow it (none driven past a limit its set-point sits on, within
-    ``LIMIT_MARGIN_RAD``, none above its speed limit), else the world's damped least squares over
-    the joints left free. With a joint left out, a finger's remaining joints may all turn in one
-    plane; a pseudo-inverse then asks tens of thousands of rad/s for the tip's small motion out of
-    that plane (the Allegro index on the box, its sideways joint on its limit), and near a
-    singular pose tens of rad/s (the Allegro thumb on the ball), which the servos clip into a
-    wandering approach; the damping turns either into a slower one the joints can follow."""
+    """Joint velocities that move ``finger``'s tip at ``velocity_mps``: exact while the joints can
+    follow (:func:`~fingers_marl.tip_velocity.exact_or_damped`, limits within ``LIMIT_MARGIN_RAD``),
+    damped where a pseudo-inverse races: with a joint left out, a finger's remaining joints may all
+    turn in one plane and a pseudo-inverse asks tens of thousands of rad/s for the tip's small motion
+    out of it (the Allegro index on the box, its sideways joint on its limit), and near a singular
+    pose tens of rad/s (the Allegro thumb on the ball), which the servos clip into a wandering
+    approach; the damping turns either into a slower one the joints can follow."""
     jacobian, _ = world.tip_jacobian(finger)
-    qdot = np.linalg.pinv(jacobian) @ velocity_mps
-    speed_limits = world.hand.fingers[world.hand.spec.finger_names.index(finger)].max_velocity_rad_s
-    if (world.joints_driven_past_limits(finger, qdot, LIMIT_MARGIN_RAD).any()
-            or np.any(np.abs(qdot) > speed_limits)):
-        return world.tip_velocity_to_joints(finger, velocity_mps)
-    return qdot
+    return exact_or_damped(jacobian, velocity_mps, world.settings.tip_velocity_damping_m,
+                           world.joint_range(finger), LIMIT_MARGIN_RAD)
 
 
 def _release_gradually(world: World, hold: int, settings: GraspSettings) -> None:
