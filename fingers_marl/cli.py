@@ -8,10 +8,25 @@ import sys
 from collections.abc import Callable, Sequence
 
 from fingers_marl.agents.baselines import CONTROLLERS
+from fingers_marl.agents.features import FEATURE_KINDS
+from fingers_marl.agents.humans import DISTURBANCE_PROFILES
+from fingers_marl.agents.predictors import CLASSIFIERS
+from fingers_marl.constants import TASKS
+from fingers_marl.spec.hands import HANDS
+from fingers_marl.spec.objects import OBJECTS
+
+#: finger counts a sweep runs by default: 1 up to the most fingers a hand has
+FINGER_COUNTS = tuple(range(1, max(len(spec.fingers) for spec in HANDS.values()) + 1))
+
+
+def _names(names: Sequence[str] | dict) -> str:
+    """A table's names as a help text lists them: "a, b or c"."""
+    names = list(names)
+    return names[0] if len(names) == 1 else ", ".join(names[:-1]) + " or " + names[-1]
 
 
 def _describe_configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("hand", help="allegro, wessling or pa10")
+    parser.add_argument("hand", help=_names(HANDS))
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
 
 
@@ -43,10 +58,10 @@ def _format_description(info: dict) -> str:
 
 
 def _demo_configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--task", default="grip", help="pin, grip or joint_hold (default grip)")
-    parser.add_argument("--hand", default="allegro", help="allegro, wessling or pa10 (default allegro)")
+    parser.add_argument("--task", default="grip", help=f"{_names(TASKS)} (default %(default)s)")
+    parser.add_argument("--hand", default="allegro", help=f"{_names(HANDS)} (default %(default)s)")
     parser.add_argument("--fingers", type=int, default=3, help="finger count (default 3)")
-    parser.add_argument("--object", default="ball", help="ball, box, can or cup (default ball)")
+    parser.add_argument("--object", default="ball", help=f"{_names(OBJECTS)} (default %(default)s)")
     parser.add_argument("--seconds", type=float, default=1.0, help="simulated time after the grasp")
     parser.add_argument("--out", default="runs/demo", help="directory for forces.png and summary.json")
 
@@ -62,6 +77,8 @@ def _demo_run(args: argparse.Namespace) -> int:
 
 #: where collect, train and evaluate-predictor read and write unless told otherwise
 DEFAULT_DATA_DIR = "runs"
+#: the hands with a grasp table (``fingers_marl.scenes.grasps.GRASPS``, which the protocol's three
+#: surveying fingers need); named here because the planner's module loads PyBullet and scipy
 COLLECTION_HANDS = ("allegro", "wessling")
 
 
@@ -109,12 +126,11 @@ DEFAULT_TAU_F_FRAMES = 2
 def _train_configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data-dir", default=DEFAULT_DATA_DIR,
                         help="reads DATA_DIR/collect/*.h5, writes DATA_DIR/models/SENSOR.model")
-    parser.add_argument("--features", default="raw_delta", help="raw, raw_delta, window or pac_band")
+    parser.add_argument("--features", default="raw_delta", help=_names(FEATURE_KINDS))
     parser.add_argument("--tau-h", type=int, default=None,
                         help="feature window in frames (default: the kind's)")
     parser.add_argument("--tau-f", type=int, default=DEFAULT_TAU_F_FRAMES, help="prediction horizon, frames")
-    parser.add_argument("--classifier", default="random_forest",
-                        help="random_forest, gradient_boosting, logistic_regression or spectral")
+    parser.add_argument("--classifier", default="random_forest", help=_names(CLASSIFIERS))
     parser.add_argument("--quick", action="store_true", help="a small forest")
     parser.add_argument("--seed", type=int, default=0)
 
@@ -168,14 +184,13 @@ def _evaluate_run(args: argparse.Namespace) -> int:
 
 
 def _stabilize_configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--hand", action="append", choices=("allegro", "wessling", "pa10"),
-                        help="repeatable; default all three")
+    parser.add_argument("--hand", action="append", choices=tuple(HANDS), help="repeatable; default all")
     parser.add_argument("--fingers", type=int, action="append",
-                        help="finger counts (repeatable; default 1..5)")
-    parser.add_argument("--object", action="append", choices=("ball", "box", "can", "cup"),
-                        help="repeatable; default all four")
+                        help=f"finger counts (repeatable; default {FINGER_COUNTS[0]}..{FINGER_COUNTS[-1]})")
+    parser.add_argument("--object", action="append", choices=tuple(OBJECTS), help="repeatable; default all")
     parser.add_argument("--human", action="append",
-                        help="disturbance profiles (repeatable; default none, push)")
+                        help=f"disturbance profiles, {_names(DISTURBANCE_PROFILES)} (repeatable; default "
+                        "none, push)")
     parser.add_argument("--controller", action="append", choices=CONTROLLERS,
                         help="repeatable; default slip and hold")
     parser.add_argument("--seeds", type=int, default=3, help="episodes per configuration")
@@ -192,9 +207,9 @@ def _stabilize_run(args: argparse.Namespace) -> int:
 
     controllers = args.controller or ["slip", "hold"]
     predictors = load_predictors(Path(args.data_dir) / "models") if "slip" in controllers else None
-    specs = sweep_specs(hands=args.hand or ["allegro", "wessling", "pa10"],
-                        finger_counts=args.fingers or [1, 2, 3, 4, 5],
-                        objects=args.object or ["ball", "box", "can", "cup"],
+    specs = sweep_specs(hands=args.hand or list(HANDS),
+                        finger_counts=args.fingers or list(FINGER_COUNTS),
+                        objects=args.object or list(OBJECTS),
                         humans=args.human or ["none", "push"],
                         seeds=range(1 if args.quick else args.seeds), controllers=controllers,
                         seconds=1.5 if args.quick else args.seconds)
@@ -235,11 +250,11 @@ def _reproduce_run(args: argparse.Namespace) -> int:
 
 
 def _env_configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--task", default="grip", help="pin, grip or joint_hold (default grip)")
-    parser.add_argument("--hand", default="allegro")
+    parser.add_argument("--task", default="grip", help=f"{_names(TASKS)} (default %(default)s)")
+    parser.add_argument("--hand", default="allegro", help=f"{_names(HANDS)} (default %(default)s)")
     parser.add_argument("--fingers", type=int, default=3)
-    parser.add_argument("--object", default="ball")
-    parser.add_argument("--human", default="none", help="none, push, pulse or random")
+    parser.add_argument("--object", default="ball", help=f"{_names(OBJECTS)} (default %(default)s)")
+    parser.add_argument("--human", default="none", help=_names(DISTURBANCE_PROFILES))
     parser.add_argument("--steps", type=int, default=100, help="env steps to run")
     parser.add_argument("--policy", choices=("still", "random"), default="still",
                         help="what the finger agents do: hold still or act at random")
@@ -310,11 +325,11 @@ def _trial_run(args: argparse.Namespace) -> int:
 
 
 def _scene_arguments(parser: argparse.ArgumentParser, what: str) -> None:
-    parser.add_argument("--task", default="grip", help=f"{what}: pin, grip or joint_hold (default grip)")
-    parser.add_argument("--hand", default="wessling", help="allegro, wessling or pa10 (default wessling)")
+    parser.add_argument("--task", default="grip", help=f"{what}: {_names(TASKS)} (default %(default)s)")
+    parser.add_argument("--hand", default="wessling", help=f"{_names(HANDS)} (default %(default)s)")
     parser.add_argument("--fingers", type=int, default=5, help="finger count (default 5)")
-    parser.add_argument("--object", default="cup", help="ball, box, can or cup (default cup)")
-    parser.add_argument("--human", default="none", help="none, push, pulse or random")
+    parser.add_argument("--object", default="cup", help=f"{_names(OBJECTS)} (default %(default)s)")
+    parser.add_argument("--human", default="none", help=_names(DISTURBANCE_PROFILES))
 
 
 def _sim_driver(args: argparse.Namespace):
