@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class JointRange:
     """Where a finger's actuated joints stand (their set-points) and how far and fast they may move."""
 

@@ -74,6 +74,8 @@ class GraspSettings:
 
 #: the finger each hand pins with when a task uses one finger (the index, as the paper's PA-10 did)
 PIN_FINGER = {"allegro": "index", "wessling": "index", "pa10": "finger"}
+
+
 def default_fingers(hand: str, count: int) -> tuple[str, ...]:
     """The fingers that grip with ``count`` fingers on ``hand`` (one finger: the pin finger)."""
     spec = get_hand_spec(hand)
