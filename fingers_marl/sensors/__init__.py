@@ -1,9 +1,10 @@
-"""BioTac and BioTac SP sensor models: specs as data, contact state -> raw counts, grounding.
+"""BioTac and BioTac SP sensor models: contact state -> raw counts, grounding, and their specs.
 
 Public names:
 
 - :data:`SENSOR_SPECS`, :func:`get_sensor_spec`, :class:`SensorSpec` (frame layout, rates,
-  electrode layout, count ranges), :func:`load_real_rest_frames` (the real SP recording);
+  electrode layout, count ranges), :func:`load_real_rest_frames` (the real SP recording): the data
+  of :mod:`fingers_marl.spec.sensors`, here beside the models that use them;
 - :class:`BioTacArray`: n simulated sensors, one ContactState per physics step in, frames out;
   :class:`ModelParameters` (every constant with its source);
 - :data:`MATERIALS`, :func:`get_material`, :class:`Material`;
