@@ -16,8 +16,9 @@ import json
 import numpy as np
 import pybullet as p
 
-from fingers_marl.scenes.objects import FIXTURES
-from fingers_marl.scenes.tasks import GRAVITY_MPS2, PIN_FINGER, build_scene
+from fingers_marl.constants import GRAVITY_MPS2, PAD_NORMAL_TIP
+from fingers_marl.scenes.builders import PIN_FINGER, build_scene
+from fingers_marl.spec.objects import FIXTURES
 from fingers_marl.world import World
 
 #: the box has slipped once it moved this far down from where it was held (FACTS.md 3: the lab's slip
@@ -27,10 +28,10 @@ SLIP_DISPLACEMENT_M = 5e-5
 STICK_SPEED_MPS = 1e-4
 
 
-def slip_onset_ratio(hand: str, ramp_speed_mps: float, seed: int = 0) -> dict:
+def slip_onset_ratio(hand: str, ramp_speed_mps: float) -> dict:
     with World() as world:
         finger = PIN_FINGER[hand]
-        scene = build_scene(world, "pin", hand, (finger,), "box", np.random.default_rng(seed))
+        scene = build_scene(world, "pin", hand, (finger,), "box")
         row = scene.finger_rows()[0]
         mu_box = scene.object_spec.lateral_friction
         mu_wall = FIXTURES["wall"].lateral_friction * mu_box
@@ -43,7 +44,7 @@ def slip_onset_ratio(hand: str, ramp_speed_mps: float, seed: int = 0) -> dict:
         for _ in range(200_000):
             # Back the tip off along its pad normal at the ramp speed.
             _, orientations = world.tip_poses()
-            normal = np.reshape(p.getMatrixFromQuaternion(orientations[row]), (3, 3)) @ (0.0, 0.0, -1.0)
+            normal = np.reshape(p.getMatrixFromQuaternion(orientations[row]), (3, 3)) @ PAD_NORMAL_TIP
             qdot = np.zeros(n_joints)
             away = -normal * ramp_speed_mps
             qdot[scene.hand.finger_slice(finger)] = world.tip_velocity_to_joints(finger, away)

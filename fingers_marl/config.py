@@ -13,11 +13,12 @@ from typing import Any
 import numpy as np
 
 from fingers_marl.agents.humans import DISTURBANCE_PROFILES
+from fingers_marl.constants import TASKS
 from fingers_marl.errors import FingersMarlError, check_choice, check_positive
+from fingers_marl.scenes.builders import GraspSettings, default_fingers
 from fingers_marl.scenes.grasps import GRASPS
-from fingers_marl.scenes.hands import HANDS, get_hand_spec
-from fingers_marl.scenes.objects import OBJECTS
-from fingers_marl.scenes.tasks import TASKS, GraspSettings, default_fingers
+from fingers_marl.spec.hands import HANDS, get_hand_spec
+from fingers_marl.spec.objects import OBJECTS
 from fingers_marl.world import Camera
 
 RENDER_MODES = ("human", "rgb_array")

@@ -33,7 +33,7 @@ it). A finger agent is named `f"{finger}_{its index in the hand}"`.
   hold the object between them (the paper's human-robot joint stabilisation).
 
 Each task is an object of `fingers_marl.tasks` (its episode start, rewards and termination);
-scenes come from `fingers_marl.scenes.tasks.build_scene`. A multi-finger grip the planner finds no
+scenes come from `fingers_marl.scenes.builders.build_scene`. A multi-finger grip the planner finds no
 grasp for (the Wessling 4- and 5-finger ball) raises `FingersMarlError` when the env is made; one whose
 fingers fail to close on the object raises it at `reset()`; both with the builder's reason.
 
@@ -79,7 +79,7 @@ for the Allegro hand at [0, 44), joint positions at [44, 51), joint velocities a
 (limits 1, 1, 2, 2, 2 pi, 2 pi, 2 pi rad/s).
 
 Sensor channels are sampled at their own rates and hold their last sample in between
-(`fingers_marl.sensors.specs`). Before an episode each sensor is tared on 0.1 s of rest frames,
+(`fingers_marl.spec.sensors`). Before an episode each sensor is tared on 0.1 s of rest frames,
 then runs 0.3 s on the held contact so its lags and Pac high-pass have settled (the world is not
 stepped meanwhile; `fingers_marl.rig.SensorRig`).
 
@@ -193,7 +193,7 @@ finger; the only hand for `joint_hold`).
 `fingers`: a count (1..5, up to what the hand has and its grasp table covers; `pin` and
 `joint_hold` take 1) or a list of finger names; stored as names in the hand's order.
 
-`object`: `ball`, `box`, `can` or `cup` (`fingers_marl.scenes.objects`).
+`object`: `ball`, `box`, `can` or `cup` (`fingers_marl.spec.objects`).
 
 `human`: the human hand's disturbance profile, `none`, `push`, `pulse` or `random`.
 
@@ -221,7 +221,7 @@ same sensor instances every episode (their noise sequence then repeats too).
 `render_width`, `render_height`, `camera`: the rgb_array image.
 
 `reuse_scenes`: restore saved scenes instead of rebuilding them.
-`grasp`: a `fingers_marl.scenes.tasks.GraspSettings`: how hard each finger presses when the
+`grasp`: a `fingers_marl.scenes.builders.GraspSettings`: how hard each finger presses when the
 episode starts (`initial_force_ratio` times the least holding force, at least `min_initial_force_n`;
 defaults 1.5 and 1 N). A light start (ratio below 1) makes the object slip until the fingers react.
 
@@ -247,10 +247,10 @@ from fingers_marl.layout import ObservationLayout
 from fingers_marl.rig import RigStep, SensorRig
 from fingers_marl.scene_cache import DEFAULT_SCENE_CACHE, SavedScene, SceneCache
 from fingers_marl.scenes.grasps import plan_grasp
-from fingers_marl.scenes.hands import get_hand_spec
-from fingers_marl.scenes.objects import get_object_spec
 from fingers_marl.scenes.scene import Scene
 from fingers_marl.sensors import COUNT_MAX, COUNT_MIN, BioTacArray, get_sensor_spec
+from fingers_marl.spec.hands import get_hand_spec
+from fingers_marl.spec.objects import get_object_spec
 from fingers_marl.tasks import make_task
 from fingers_marl.world import Camera, PhysicsSettings, World
 

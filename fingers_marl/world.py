@@ -12,7 +12,7 @@ a contact builds force instead of jumping to the torque limit. A coupled joint (
 has such a servo too, on its driver's command (``World._coupled_servos`` says why not a gear).
 
 The hand is loaded as one fixed-base body per finger beside a fixed palm body (see
-``fingers_marl.scenes.urdf``); the hand's bodies do not collide with each other, as the links of one
+``fingers_marl.urdf``); the hand's bodies do not collide with each other, as the links of one
 body do not. Why: Bullet's multibody solver works, for every contact and motor row, on vectors of
 6 + the body's joints (10 for a 4-joint finger, 26 for the 20-joint Wessling hand as one body). On
 the Wessling five-finger cup grip (dt 1 ms, 150 iterations, the shared 2-core box, 2026-12-13) a
@@ -35,15 +35,17 @@ from dataclasses import dataclass, replace
 import numpy as np
 import pybullet as p
 
-from fingers_marl.contact import SLIP_SPEED_THRESHOLD_MPS, ContactState
+from fingers_marl.constants import GRAVITY_MPS2, PAD_NORMAL_TIP, SLIP_SPEED_THRESHOLD_MPS
+from fingers_marl.contact import ContactState
 from fingers_marl.errors import FingersMarlError, check_choice
-from fingers_marl.scenes.objects import FixtureSpec, ObjectSpec
-from fingers_marl.scenes.spec import FingerSpec, HandSpec
+from fingers_marl.spec.hands import FingerSpec, HandSpec
+from fingers_marl.spec.objects import FixtureSpec, ObjectSpec
+from fingers_marl.tip_velocity import JointRange, damped_least_squares
+from fingers_marl.urdf import hand_part_urdf_paths
 
-#: outward normal of the pad in the tip frame, reported for tips that touch nothing
-_PAD_NORMAL_TIP = (0.0, 0.0, -1.0)
-#: a contact-state row of a tip that touches nothing: [N, friction, location, normal, sliding, mu]
-_NO_CONTACT_ROW = (0.0,) * 7 + _PAD_NORMAL_TIP + (0.0,) * 4
+#: a contact-state row of a tip that touches nothing: [N, friction, location, normal, sliding, mu],
+#: its normal the pad's
+_NO_CONTACT_ROW = (0.0,) * 7 + PAD_NORMAL_TIP + (0.0,) * 4
 
 
 #: 100-150 for hands; 10-20 drop the object (FACTS.md section 5)
@@ -58,7 +60,7 @@ class PhysicsSettings:
     #: solver iterations per physics step; None: the hand's own count (``HandSpec.solver_iterations``)
     #: once a hand is added, DEFAULT_SOLVER_ITERATIONS before; a number overrides every hand's
     solver_iterations: int | None = None
-    gravity_mps2: float = -9.81
+    gravity_mps2: float = -GRAVITY_MPS2  # along world z
     friction_anchor: bool = True  # removes creep above the Coulomb threshold (FACTS.md section 5)
     #: a contact point counts when its normal force exceeds this (assumption: far below BioTac's
     #: Pdc resolution of 0.0365 kPa per count, FACTS.md section 2)
@@ -269,8 +271,6 @@ class World:
     ) -> HandInWorld:
         """Load ``spec`` (URDFs generated from its tables: the palm and one body per finger, all
         with fixed bases at the palm's pose) and set up its servos."""
-        from fingers_marl.scenes.urdf import hand_part_urdf_paths
-
         if self.hand is not None:
             raise FingersMarlError("this world has a hand already; one hand per world")
         c = self._client
@@ -642,35 +642,21 @@ class World:
 
     def tip_velocity_to_joints(self, finger: str, tip_velocity_mps: np.ndarray,
                                weight: np.ndarray | None = None) -> np.ndarray:
-        """Joint velocities of ``finger`` that move its tip at ``tip_velocity_mps`` (world frame).
-
-        Damped least squares (residual weighted by the 3x3 ``weight``, default identity), so that
-        near a singular pose the joints slow down instead of racing, over the joints that can move:
-        a joint whose set-point sits on a limit and would be driven past it is left out and the
-        rest solved again. (A plain pseudo-inverse of a planar finger whose sideways joint sits on
-        its limit asks tens of thousands of rad/s for a 10 mm/s tip motion.)
-        """
+        """Joint velocities of ``finger`` that move its tip at ``tip_velocity_mps`` (world frame):
+        :func:`~fingers_marl.tip_velocity.damped_least_squares` on this world's Jacobian, weighted by
+        the 3x3 ``weight``, a joint whose set-point sits on a limit it would be driven past left out."""
         linear, _ = self.tip_jacobian(finger)
-        weight = np.eye(3) if weight is None else weight
-        n = linear.shape[1]
-        damping = self.settings.tip_velocity_damping_m ** 2 * np.eye(n)
-        free = np.ones(n, dtype=bool)
-        while True:
-            jacobian = linear * free
-            qdot = np.linalg.solve(jacobian.T @ weight @ jacobian + damping,
-                                   jacobian.T @ weight @ tip_velocity_mps)
-            blocked = free & self.joints_driven_past_limits(finger, qdot)
-            if not blocked.any():
-                return qdot
-            free &= ~blocked
+        return damped_least_squares(linear, tip_velocity_mps, self.settings.tip_velocity_damping_m,
+                                    weight=weight, joints=self.joint_range(finger))
 
-    def joints_driven_past_limits(self, finger: str, qdot: np.ndarray, margin_rad: float = 0.0) -> np.ndarray:
-        """Which of ``finger``'s joints ``qdot`` would drive past a limit that their set-point sits on
-        (or within ``margin_rad`` of)."""
-        joints = self.hand.fingers[self.hand.spec.finger_names.index(finger)]
-        q = self._setpoints_rad[self.hand.finger_slice(finger)]
-        return (((q <= joints.lower_rad + margin_rad) & (qdot < 0))
-                | ((q >= joints.upper_rad - margin_rad) & (qdot > 0)))
+    def joint_range(self, finger: str) -> JointRange:
+        """``finger``'s actuated joints: their set-points, limits and speed limits, for the solver."""
+        hand = self._require_hand()
+        check_choice("finger", finger, self._finger_names)
+        joints = hand.fingers[self._finger_names.index(finger)]
+        return JointRange(position_rad=self._setpoints_rad[hand.finger_slice(finger)].copy(),
+                          lower_rad=joints.lower_rad, upper_rad=joints.upper_rad,
+                          max_velocity_rad_s=joints.max_velocity_rad_s)
 
     def hand_base_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """World position and xyzw orientation of the hand's (fixed) base: the palm body's pose as

@@ -28,9 +28,9 @@ import numpy as np
 
 from fingers_marl.config import EnvConfig
 from fingers_marl.rig import RigStep
-from fingers_marl.scenes.objects import get_object_spec
+from fingers_marl.scenes.builders import build_scene, least_holding_force_n
 from fingers_marl.scenes.scene import Scene
-from fingers_marl.scenes.tasks import build_scene, least_holding_force_n
+from fingers_marl.spec.objects import get_object_spec
 from fingers_marl.tasks.humans import HumanHand, HumanRole
 from fingers_marl.world import World
 
@@ -63,7 +63,7 @@ class Task:
     # -- episode ------------------------------------------------------------------------------
     def build_scene(self, world: World, object_mass_kg: float) -> Scene:
         cfg = self.config
-        return build_scene(world, self.scene_name, cfg.hand, cfg.fingers, cfg.object, None,  # MERGE: rng gone
+        return build_scene(world, self.scene_name, cfg.hand, cfg.fingers, cfg.object,
                            object_mass_kg=object_mass_kg, settings=cfg.grasp)
 
     def scene_key(self, object_mass_kg: float) -> tuple:

@@ -21,8 +21,9 @@ from fingers_marl.agents.humans import (
     HumanFingerParameters,
     HumanFingerPolicy,
 )
+from fingers_marl.constants import GRAVITY_MPS2
+from fingers_marl.scenes.builders import HUMAN_FINGER, GraspSettings
 from fingers_marl.scenes.scene import Scene
-from fingers_marl.scenes.tasks import GRAVITY_MPS2, HUMAN_FINGER, GraspSettings
 from fingers_marl.world import World
 
 #: the human hand observes the time since reset clipped to this (an hour)

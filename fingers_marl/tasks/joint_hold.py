@@ -3,7 +3,7 @@ between them (the paper's human-robot joint stabilisation)."""
 
 from __future__ import annotations
 
-from fingers_marl.scenes.tasks import HUMAN_FINGER
+from fingers_marl.scenes.builders import HUMAN_FINGER
 from fingers_marl.tasks.base import Task
 from fingers_marl.tasks.humans import HumanFinger, HumanRole
 

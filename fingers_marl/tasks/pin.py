@@ -3,7 +3,7 @@ stabilisation the paper builds on (and ``grip`` with one finger)."""
 
 from __future__ import annotations
 
-from fingers_marl.scenes.objects import FIXTURES
+from fingers_marl.spec.objects import FIXTURES
 from fingers_marl.tasks.base import Task
 
 

@@ -1,6 +1,7 @@
-"""Task scenes: place the hand, the object and the fixtures, then establish the pin or the grasp.
+"""Scene builders: place the hand, the object and the fixtures, then establish the pin or the grasp.
 
-Tasks (the paper's experiments):
+The episode logic of a task (its start, rewards, termination) is not here; these build the scene a
+task's episodes start from. Scenes (the paper's experiments):
 
 * ``pin``: one finger pins the object against a wall placed across from its pad (the single-finger
   stabilisation the paper builds on);
@@ -20,18 +21,16 @@ from dataclasses import dataclass
 import numpy as np
 import pybullet as p
 
-from fingers_marl.contact import SLIP_SPEED_THRESHOLD_MPS
+from fingers_marl.constants import GRAVITY_MPS2, PAD_NORMAL_TIP, SLIP_SPEED_THRESHOLD_MPS, TASKS
 from fingers_marl.errors import FingersMarlError, check_choice
 from fingers_marl.scenes.geometry import quaternion_from_matrix
 from fingers_marl.scenes.grasps import GRASP_BASE_ORIENTATION, GRASP_BASE_POSITION_M, GRASPS, plan_grasp
-from fingers_marl.scenes.hands import get_hand_spec
-from fingers_marl.scenes.objects import FIXTURES, ObjectSpec, get_object_spec
 from fingers_marl.scenes.scene import Scene
-from fingers_marl.scenes.spec import HandSpec
+from fingers_marl.spec.hands import HandSpec, get_hand_spec
+from fingers_marl.spec.objects import FIXTURES, ObjectSpec, get_object_spec
+from fingers_marl.tip_velocity import exact_or_damped
 from fingers_marl.world import World
 
-GRAVITY_MPS2 = 9.81
-TASKS = ("pin", "joint_hold", "grip")
 #: a set-point this close to a joint limit counts as on it while closing (assumption: a thousandth
 #: of a joint's range, far below one control period's motion)
 LIMIT_MARGIN_RAD = 1e-3
@@ -75,6 +74,8 @@ class GraspSettings:
 
 #: the finger each hand pins with when a task uses one finger (the index, as the paper's PA-10 did)
 PIN_FINGER = {"allegro": "index", "wessling": "index", "pa10": "finger"}
+
+
 def default_fingers(hand: str, count: int) -> tuple[str, ...]:
     """The fingers that grip with ``count`` fingers on ``hand`` (one finger: the pin finger)."""
     spec = get_hand_spec(hand)
@@ -102,7 +103,6 @@ def build_scene(
     hand: str,
     fingers: tuple[str, ...],
     object_name: str,
-    rng: np.random.Generator,
     *,
     object_mass_kg: float | None = None,
     settings: GraspSettings | None = None,
@@ -116,14 +116,14 @@ def build_scene(
     object_spec = get_object_spec(object_name)
     if task == "joint_hold":
         check_choice("hand (joint_hold needs the PA-10 arm)", hand, ("pa10",))
-        return _build_pin_like(world, hand_spec, fingers, object_spec, rng, object_mass_kg, settings,
+        return _build_pin_like(world, hand_spec, fingers, object_spec, object_mass_kg, settings,
                                human=True)
     if task == "pin" or len(fingers) == 1:
         if len(fingers) != 1:
             raise FingersMarlError(f"task 'pin' uses one finger; fingers={fingers!r} has {len(fingers)}")
-        return _build_pin_like(world, hand_spec, fingers, object_spec, rng, object_mass_kg, settings,
+        return _build_pin_like(world, hand_spec, fingers, object_spec, object_mass_kg, settings,
                                human=False)
-    return _build_grip(world, hand_spec, fingers, object_spec, rng, object_mass_kg, settings)
+    return _build_grip(world, hand_spec, fingers, object_spec, object_mass_kg, settings)
 
 
 # -- pin and joint hold -------------------------------------------------------------------------
@@ -131,7 +131,7 @@ def _pad_frame(world: World, row: int) -> tuple[np.ndarray, np.ndarray, np.ndarr
     """World position, pad normal (outward) and long axis of fingertip ``row``."""
     positions, rotations = world.tip_frames()
     rotation = rotations[row]
-    return positions[row], rotation @ np.array([0.0, 0.0, -1.0]), rotation @ np.array([1.0, 0.0, 0.0])
+    return positions[row], rotation @ np.array(PAD_NORMAL_TIP), rotation @ np.array([1.0, 0.0, 0.0])
 
 
 #: pose of the fingers that do not pin, out of the object's way (assumption, checked by
@@ -175,8 +175,7 @@ def _extent_along(spec: ObjectSpec, axis_in_object: int) -> float:
 
 
 def _build_pin_like(world: World, hand_spec: HandSpec, fingers: tuple[str, ...], object_spec: ObjectSpec,
-                    rng: np.random.Generator, object_mass_kg: float | None, settings: GraspSettings,
-                    *, human: bool) -> Scene:
+                    object_mass_kg: float | None, settings: GraspSettings, *, human: bool) -> Scene:
     """One finger presses the object against a wall (pin) or against a scripted human fingertip."""
     (finger,) = fingers
     hand = world.add_hand(hand_spec)
@@ -293,7 +292,7 @@ def _add_human_finger(world: World, surface_m: np.ndarray, axis: np.ndarray) -> 
 
 # -- grip ---------------------------------------------------------------------------------------
 def _build_grip(world: World, hand_spec: HandSpec, fingers: tuple[str, ...], object_spec: ObjectSpec,
-                rng: np.random.Generator, object_mass_kg: float | None, settings: GraspSettings) -> Scene:
+                object_mass_kg: float | None, settings: GraspSettings) -> Scene:
     """Place the hand and object as planned, hold the object, close every finger to its own force
     (the plan's force weights balance the object), then hand the weight over gradually."""
     plan = plan_grasp(hand_spec.name, fingers, object_spec.name)
@@ -328,21 +327,16 @@ def grip_forces_n(plan, mass_kg: float, friction_coefficients: np.ndarray,
 
 
 def _tip_velocity_to_joints(world: World, finger: str, velocity_mps: np.ndarray) -> np.ndarray:
-    """Joint velocities that move ``finger``'s tip at ``velocity_mps``: the exact pseudo-inverse while
-    the joints can follow it (none driven past a limit its set-point sits on, within
-    ``LIMIT_MARGIN_RAD``, none above its speed limit), else the world's damped least squares over
-    the joints left free. With a joint left out, a finger's remaining joints may all turn in one
-    plane; a pseudo-inverse then asks tens of thousands of rad/s for the tip's small motion out of
-    that plane (the Allegro index on the box, its sideways joint on its limit), and near a
-    singular pose tens of rad/s (the Allegro thumb on the ball), which the servos clip into a
-    wandering approach; the damping turns either into a slower one the joints can follow."""
+    """Joint velocities that move ``finger``'s tip at ``velocity_mps``: exact while the joints can
+    follow (:func:`~fingers_marl.tip_velocity.exact_or_damped`, limits within ``LIMIT_MARGIN_RAD``),
+    damped where a pseudo-inverse races: with a joint left out, a finger's remaining joints may all
+    turn in one plane and a pseudo-inverse asks tens of thousands of rad/s for the tip's small motion
+    out of it (the Allegro index on the box, its sideways joint on its limit), and near a singular
+    pose tens of rad/s (the Allegro thumb on the ball), which the servos clip into a wandering
+    approach; the damping turns either into a slower one the joints can follow."""
     jacobian, _ = world.tip_jacobian(finger)
-    qdot = np.linalg.pinv(jacobian) @ velocity_mps
-    speed_limits = world.hand.fingers[world.hand.spec.finger_names.index(finger)].max_velocity_rad_s
-    if (world.joints_driven_past_limits(finger, qdot, LIMIT_MARGIN_RAD).any()
-            or np.any(np.abs(qdot) > speed_limits)):
-        return world.tip_velocity_to_joints(finger, velocity_mps)
-    return qdot
+    return exact_or_damped(jacobian, velocity_mps, world.settings.tip_velocity_damping_m,
+                           world.joint_range(finger), LIMIT_MARGIN_RAD)
 
 
 def _release_gradually(world: World, hold: int, settings: GraspSettings) -> None:
@@ -351,7 +345,7 @@ def _release_gradually(world: World, hold: int, settings: GraspSettings) -> None
     steps = max(1, int(round(settings.release_time_s / world.settings.dt_s)))
     for k in range(steps):
         force = settings.release_start_force_n * (1.0 - (k + 1) / steps)
-        p.changeConstraint(hold, maxForce=force, physicsClientId=world.client_id)
+        world.set_constraint_max_force(hold, force)
         world.step()
     world.release(hold)
 
