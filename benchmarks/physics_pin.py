@@ -2,7 +2,8 @@
 
 One fingertip pins the box against a wall; the finger backs off slowly, so the normal force ramps
 down, until the box slides. Coulomb: the box slips once m g > (mu_wall + mu_tip) N, with each mu the
-product of the two touching bodies' values (PyBullet's rule, FACTS.md section 5). Prints the onset force
+product of the two touching bodies' values (PyBullet's rule, docs/sources.md section 5). Prints the onset
+force
 over that threshold; target 0.97..1.03.
 
     python benchmarks/physics_pin.py [--hand allegro] [--ramp-mm-s 0.2]
@@ -21,10 +22,10 @@ from fingers_marl.scenes.builders import PIN_FINGER, build_scene
 from fingers_marl.spec.objects import FIXTURES
 from fingers_marl.world import World
 
-#: the box has slipped once it moved this far down from where it was held (FACTS.md 3: the lab's slip
+#: the box has slipped once it moved this far down from where it was held (docs/sources.md 3: the lab's slip
 #: labels use 0.05 mm); the onset is then the last step before that at which it still stuck
 SLIP_DISPLACEMENT_M = 5e-5
-#: sticking: the box moves slower than this (a tenth of the 1 mm/s slip speed of FACTS.md section 5)
+#: sticking: the box moves slower than this (a tenth of the 1 mm/s slip speed of docs/sources.md section 5)
 STICK_SPEED_MPS = 1e-4
 
 

@@ -1,7 +1,7 @@
 """Single-frame slip decision latency: incremental feature update + ONNX forest, beside scikit-learn.
 
 The control loop of a BioTac SP finger runs at 1 kHz (one frame per ms), so one decision must take
-a small part of a millisecond; FACTS.md section 7 measured scikit-learn's single-sample predict of
+a small part of a millisecond; docs/sources.md section 7 measured scikit-learn's single-sample predict of
 a 50-tree forest at 2.4 ms, onnxruntime at 11 us median. This benchmark trains a 50-tree random
 forest on synthetic BioTac SP trials (raw_delta features, 64 values), then times ~5000 frames of a
 held-out trial through ``FastSlipInference.step`` (the full decision) and, on the same frames and

@@ -4,7 +4,7 @@ Drives the sensor model with scripted contact states (fingers_marl.sensors.scrip
 slow tangential load ramp up to gross slip, slides at a few speeds); no physics world.
 
 Real figures: rest noise and per-frame Pac RMS at rest from the shipped BioTac SP recording
-(3 live sensors, 977 frames at 100 Hz); the others from FACTS.md section 2, which gives ranges,
+(3 live sensors, 977 frames at 100 Hz); the others from docs/sources.md section 2, which gives ranges,
 not recordings: press Pdc rise 150..480 counts (midpoint 315), electrodes from 2500..3300 to
 500..2000 on a press (midpoint drop 1650), sliding Pac per-frame RMS median about 110, Tac
 500..1000 counts on a cool object (midpoint 750). The force of the recorded presses is not
@@ -34,13 +34,13 @@ import matplotlib.pyplot as plt  # noqa: E402
 SEED = 20240601
 FIG_DIR = Path(__file__).resolve().parents[1] / "docs" / "figures"
 OBJECTS = ("ball", "box", "can", "cup")
-FIRM_PRESS_N = 6.0  # assumption: what "a press" in FACTS.md means
+FIRM_PRESS_N = 6.0  # assumption: what "a press" in docs/sources.md means
 SLIDE_FORCE_N = 1.0  # the model's reference force (ModelParameters.force_ref_n)
 SLIDE_SPEEDS_MPS = (0.005, 0.01, 0.02, 0.04)
-REAL_PRESS_PDC_RISE = (150 + 480) / 2  # FACTS.md section 2
-REAL_PRESS_ELECTRODE_DROP = (2500 + 3300) / 2 - (500 + 2000) / 2  # FACTS.md section 2
-REAL_SLIDE_PAC_RMS = 110.0  # FACTS.md section 2, BioTac, 20 materials
-REAL_COOL_TAC = (500 + 1000) / 2  # FACTS.md section 2
+REAL_PRESS_PDC_RISE = (150 + 480) / 2  # docs/sources.md section 2
+REAL_PRESS_ELECTRODE_DROP = (2500 + 3300) / 2 - (500 + 2000) / 2  # docs/sources.md section 2
+REAL_SLIDE_PAC_RMS = 110.0  # docs/sources.md section 2, BioTac, 20 materials
+REAL_COOL_TAC = (500 + 1000) / 2  # docs/sources.md section 2
 REAL_RECORDING_FRAME_STEPS = 10  # the real recording is 100 Hz: every 10th simulated SP frame
 
 

@@ -16,18 +16,18 @@ NO_CONTACT: int = 0
 CONTACT: int = 1
 SLIP: int = 2
 
-#: a grounded frame is a contact when its Pdc exceeds this (FACTS.md section 3, the lab's code:
+#: a grounded frame is a contact when its Pdc exceeds this (docs/sources.md section 3, the lab's code:
 #: "contact if grounded Pdc > 8"; section 2: about 8..10 counts)
 CONTACT_THRESHOLD_COUNTS: float = 8.0
 
 #: the pad's outward normal in the fingertip (sensor) frame of Lin et al. 2013 (x along the finger
-#: toward its end; the pad electrodes E17..E19 face (0, 0, -1), FACTS.md section 2)
+#: toward its end; the pad electrodes E17..E19 face (0, 0, -1), docs/sources.md section 2)
 PAD_NORMAL_TIP: tuple[float, float, float] = (0.0, 0.0, -1.0)
 
 #: gravity's magnitude, pointing down world -z (standard gravity 9.80665 m/s^2, CGPM 1901, to three
-#: figures; FACTS.md section 5 puts it in the pin's slip threshold m g / (mu_wall + mu_tip))
+#: figures; docs/sources.md section 5 puts it in the pin's slip threshold m g / (mu_wall + mu_tip))
 GRAVITY_MPS2: float = 9.81
 
-#: a fingertip slides when in contact and sliding faster than this (FACTS.md section 5: "relative
+#: a fingertip slides when in contact and sliding faster than this (docs/sources.md section 5: "relative
 #: tangential velocity at the contact above about 1 mm/s")
 SLIP_SPEED_THRESHOLD_MPS: float = 1e-3

@@ -32,7 +32,15 @@ from typing import Any
 
 import numpy as np
 
-from fingers_marl.spec.hands import FingerSpec, HandSpec, JointSpec, Vec3, matrix_rpy, origin_transform
+from fingers_marl.spec.hands import (
+    FingerSpec,
+    HandSpec,
+    JointSpec,
+    Vec3,
+    joint_name,
+    matrix_rpy,
+    origin_transform,
+)
 
 CACHE_ENV = "FINGERS_MARL_CACHE"
 HASH_CHARS = 16
@@ -43,11 +51,6 @@ COLOURS = {"palm": "0.35 0.35 0.38 1", "link": "0.2 0.2 0.22 1", "tip": "0.93 0.
 def link_name(finger: str, joint: str) -> str:
     """Name of the link that joint ``joint`` of ``finger`` moves."""
     return f"{finger}_{joint}_link"
-
-
-def joint_name(finger: str, joint: str) -> str:
-    """URDF name of joint ``joint`` of ``finger`` (the convention of ``fingers_marl.spec.hands``)."""
-    return f"{finger}_{joint}"
 
 
 def finger_mount_link_name(finger: str) -> str:

@@ -5,7 +5,7 @@ The world owns the only mutable simulator state. Everything else sees contact st
 in for this module. Several worlds can live in one process: each has its own client and nothing
 is kept at module level.
 
-Actuation follows FACTS.md section 5: a commanded joint velocity is integrated into a position
+Actuation follows docs/sources.md section 5: a commanded joint velocity is integrated into a position
 set-point held by PyBullet's torque-limited position servo; the compliant BioTac-like fingertip
 (contact stiffness about 1e4 N/m) turns the set-point's lead into force gradually, so pushing into
 a contact builds force instead of jumping to the torque limit. A coupled joint (a Wessling DIP)
@@ -22,7 +22,7 @@ contacts, normal forces within 0.03 N and the cup within 0.1 mm after 0.5 s
 paper's, then interact only through the object.
 
 Contact state comes from one ``getContactPoints`` query for the whole scene per physics step. Sign rule
-(FACTS.md section 5): ``contactNormalOnB`` points from B to A, and the reported lateral friction
+(docs/sources.md section 5): ``contactNormalOnB`` points from B to A, and the reported lateral friction
 acts on the body with the lower unique id, whatever the query order.
 """
 
@@ -38,7 +38,7 @@ import pybullet as p
 from fingers_marl.constants import GRAVITY_MPS2, PAD_NORMAL_TIP, SLIP_SPEED_THRESHOLD_MPS
 from fingers_marl.contact import ContactState
 from fingers_marl.errors import FingersMarlError, check_choice
-from fingers_marl.spec.hands import FingerSpec, HandSpec
+from fingers_marl.spec.hands import FingerSpec, HandSpec, joint_name
 from fingers_marl.spec.objects import FixtureSpec, ObjectSpec
 from fingers_marl.tip_velocity import JointRange, damped_least_squares
 from fingers_marl.urdf import hand_part_urdf_paths
@@ -48,22 +48,22 @@ from fingers_marl.urdf import hand_part_urdf_paths
 _NO_CONTACT_ROW = (0.0,) * 7 + PAD_NORMAL_TIP + (0.0,) * 4
 
 
-#: 100-150 for hands; 10-20 drop the object (FACTS.md section 5)
+#: 100-150 for hands; 10-20 drop the object (docs/sources.md section 5)
 DEFAULT_SOLVER_ITERATIONS = 150
 
 
 @dataclass(frozen=True)
 class PhysicsSettings:
-    """Solver settings; the defaults are the ones FACTS.md section 5 measured for hands."""
+    """Solver settings; the defaults are the ones docs/sources.md section 5 measured for hands."""
 
-    dt_s: float = 1e-3  # 1 kHz; 240 Hz grasps are unusable (FACTS.md section 5)
+    dt_s: float = 1e-3  # 1 kHz; 240 Hz grasps are unusable (docs/sources.md section 5)
     #: solver iterations per physics step; None: the hand's own count (``HandSpec.solver_iterations``)
     #: once a hand is added, DEFAULT_SOLVER_ITERATIONS before; a number overrides every hand's
     solver_iterations: int | None = None
     gravity_mps2: float = -GRAVITY_MPS2  # along world z
-    friction_anchor: bool = True  # removes creep above the Coulomb threshold (FACTS.md section 5)
+    friction_anchor: bool = True  # removes creep above the Coulomb threshold (docs/sources.md section 5)
     #: a contact point counts when its normal force exceeds this (assumption: far below BioTac's
-    #: Pdc resolution of 0.0365 kPa per count, FACTS.md section 2)
+    #: Pdc resolution of 0.0365 kPa per count, docs/sources.md section 2)
     contact_force_threshold_n: float = 1e-4
     #: the position set-point may lead the measured joint angle by at most this (assumption: keeps a
     #: blocked finger from winding up; with a 1e4 N/m tip on a 0.1 m lever 0.1 rad is 100 N, beyond
@@ -166,7 +166,7 @@ class World:
 
     # -- life cycle ---------------------------------------------------------------------------
     def reset(self) -> None:
-        """Empty the scene and apply the solver settings (deterministic: FACTS.md section 5)."""
+        """Empty the scene and apply the solver settings (deterministic: docs/sources.md section 5)."""
         c = self._client
         p.resetSimulation(physicsClientId=c)
         p.setPhysicsEngineParameter(
@@ -233,7 +233,7 @@ class World:
     def snapshot(self) -> WorldSnapshot:
         """The simulator's state and the world's own bookkeeping (servo set-points, held forces,
         friction cache, last contact state), for :meth:`restore`: closing a grasp takes simulated
-        seconds, restoring it milliseconds, with bitwise the same state (FACTS.md section 5)."""
+        seconds, restoring it milliseconds, with bitwise the same state (docs/sources.md section 5)."""
         state_id = p.saveState(physicsClientId=self._client)
         return WorldSnapshot(state_id, {name: _copy(getattr(self, name)) for name in _SNAPSHOT_FIELDS})
 
@@ -297,7 +297,7 @@ class World:
             fingers.append(FingerJoints(
                 name=finger.name,
                 body=body,
-                joint_indices=[self._joint_index[f"{finger.name}_{j.name}"][1] for j in actuated],
+                joint_indices=[self._joint_index[joint_name(finger.name, j.name)][1] for j in actuated],
                 lower_rad=np.array([j.lower_rad for j in actuated]),
                 upper_rad=np.array([j.upper_rad for j in actuated]),
                 max_torque_nm=np.array([j.max_torque_nm for j in actuated]),
@@ -492,7 +492,7 @@ class World:
         passive, drivers, torques = [], [], []
         for joint in finger.joints:
             if joint.coupled_to is not None:
-                passive.append(self._joint_index[f"{finger.name}_{joint.name}"][1])
+                passive.append(self._joint_index[joint_name(finger.name, joint.name)][1])
                 drivers.append(names.index(joint.coupled_to))
                 torques.append(joint.max_torque_nm)
         return passive, drivers, torques
@@ -503,9 +503,9 @@ class World:
         for finger in hand.spec.fingers:
             for joint in finger.joints:
                 if joint.coupled_to is not None:
-                    body, driver = self._joint_index[f"{finger.name}_{joint.coupled_to}"]
+                    body, driver = self._joint_index[joint_name(finger.name, joint.coupled_to)]
                     angle = p.getJointState(body, driver, physicsClientId=c)[0]
-                    p.resetJointState(*self._joint_index[f"{finger.name}_{joint.name}"], angle,
+                    p.resetJointState(*self._joint_index[joint_name(finger.name, joint.name)], angle,
                                       physicsClientId=c)
 
     def _send_setpoints(self) -> None:
@@ -625,7 +625,7 @@ class World:
         joints = next(f for f in hand.fingers if f.name == finger)
         spec = hand.spec.finger(finger)
         names = [j.name for j in spec.actuated_joints]
-        indices = [self._joint_index[f"{finger}_{j.name}"][1] for j in spec.joints]
+        indices = [self._joint_index[joint_name(finger, j.name)][1] for j in spec.joints]
         states = p.getLinkStates(joints.body, indices + [joints.tip_link], computeForwardKinematics=1,
                                  physicsClientId=c)
         tip = np.asarray(states[-1][4])

@@ -50,7 +50,7 @@ def test_label_codes_and_thresholds() -> None:
     step = np.array([0.0, 1e-3, 1e-3, 0.04e-3, 0.06e-3, 0.0])  # m moved during each frame
     pos = np.zeros((6, 3))
     pos[:, 1] = np.cumsum(step)
-    # BioTac, 10 ms frames: dx = 0.05 mm; Pdc must exceed 8 counts (FACTS.md section 3)
+    # BioTac, 10 ms frames: dx = 0.05 mm; Pdc must exceed 8 counts (docs/sources.md section 3)
     assert automatic_labels(pdc, pos, 0.010).tolist() == [0, 0, 2, 1, 2, 1]
     # SP, 1 ms frames: the same speed threshold, 0.005 mm per frame
     pos_sp = np.zeros((3, 3))

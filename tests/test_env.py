@@ -645,7 +645,7 @@ def test_package_level_env_functions():
 
 
 def test_returned_dicts_are_fresh_so_callers_may_write_into_them():
-    """RLlib writes an "__all__" key into the dicts it gets back (FACTS.md section 6)."""
+    """RLlib writes an "__all__" key into the dicts it gets back (docs/sources.md section 6)."""
     env = FingersEnv(**PIN_SP, max_cycles=5)
     obs, infos = env.reset(seed=0)
     for _ in range(5):

@@ -4,7 +4,7 @@ Sampled actions come from seeded action spaces, so every run takes the same path
 
 parallel_api_test, api_test on the AEC form, seed_test, max_cycles_test and render_test (rgb_array
 only: render_test asks for render_mode="human" first, which a headless machine cannot open, so its
-env_fn here always builds rgb_array envs that list only that mode; FACTS.md section 6).
+env_fn here always builds rgb_array envs that list only that mode; docs/sources.md section 6).
 
 A grip the planner has no grasp for is refused when the env is made, and its case checks that
 refusal. A configuration whose scene does not build (its fingers fail to close), or whose object

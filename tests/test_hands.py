@@ -301,7 +301,7 @@ def test_pa10_is_the_dh_chain_standing_on_the_origin(client: int) -> None:
     spec = get_hand_spec("pa10")
     _, bodies = load(client, spec)
     tip, _ = tip_pose(client, bodies, "finger")
-    d_sum = 0.315 + 0.45 + 0.50 + 0.08  # DH table of FACTS.md 1, straight up at zero angles
+    d_sum = 0.315 + 0.45 + 0.50 + 0.08  # DH table of docs/sources.md 1, straight up at zero angles
     assert tip[2] > d_sum and np.linalg.norm(tip[:2]) < 0.01
     assert spec.default_base_xyz_m == (0.0, 0.0, 0.0)
 

@@ -180,7 +180,7 @@ def test_pdc_rises_with_normal_force_and_saturates(name):
     assert np.all(np.diff(rise) > 0)
     per_newton = np.diff(rise) / np.diff(forces)
     assert np.all(np.diff(per_newton) < 0)  # concave: saturating
-    assert 150 <= np.interp(6.0, forces, rise) <= 480  # FACTS.md: presses raise Pdc by 150..480
+    assert 150 <= np.interp(6.0, forces, rise) <= 480  # docs/sources.md: presses raise Pdc by 150..480
 
 
 @pytest.mark.parametrize("name", SENSORS)
@@ -246,7 +246,7 @@ def test_tac_and_tdc_answer_heat_flow_by_material():
     tac_peak = g[..., spec.channel_slices["tac"].start].max(axis=0)
     tdc_end = g[-1, :, spec.channel_slices["tdc"].start]
     assert tac_peak[0] > tac_peak[1] > tac_peak[2] > tac_peak[3] > 20
-    assert 500 <= tac_peak[0] <= 1000  # FACTS.md: Tac moves 500..1000 counts on a cool object
+    assert 500 <= tac_peak[0] <= 1000  # docs/sources.md: Tac moves 500..1000 counts on a cool object
     assert tdc_end[0] < tdc_end[1] < 0
 
 

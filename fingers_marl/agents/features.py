@@ -1,7 +1,7 @@
 """Slip features phi(x_{t-tau_H+1..t}) from raw sensor frames, in batch (training) and per frame (control).
 
 The paper predicts the label at t + tau_f from features of the last tau_H frames (Veiga & Peters,
-"Slip Prediction"; FACTS.md section 3). Feature kinds:
+"Slip Prediction"; docs/sources.md section 3). Feature kinds:
 
 ============  ====================================================================  ===============
 kind          vector (g = grounded frame, g_t the newest)                            length
@@ -39,7 +39,7 @@ from fingers_marl.spec.sensors import get_sensor_spec
 FEATURE_KINDS: tuple[str, ...] = ("raw", "raw_delta", "window", "pac_band")
 #: default history per kind, frames (raw and raw_delta have a fixed history)
 DEFAULT_TAU_H: dict[str, int] = {"raw": 1, "raw_delta": 2, "window": 5, "pac_band": 5}
-#: the spectral baseline's band (FACTS.md section 3: "30..200 Hz band energy, after Fishel")
+#: the spectral baseline's band (docs/sources.md section 3: "30..200 Hz band energy, after Fishel")
 PAC_BAND_HZ: tuple[float, float] = (30.0, 200.0)
 #: sub-bands reported beside the whole band (assumption: three octave-ish slices of 30..200 Hz)
 PAC_SUB_BANDS_HZ: tuple[tuple[float, float], ...] = ((30.0, 60.0), (60.0, 100.0), (100.0, 200.0))

@@ -8,7 +8,7 @@ A policy sees only its agent's observation, as finger agents do.
 * :class:`HumanFingerPolicy`: the human fingertip presses against the object across from the robot
   finger. Observation ``[normal_force_n, tangential_force_n]`` of its own contact; action
   ``[fingertip_force_n]`` along its slider toward the object. Human grip-load coupling (Johansson &
-  Westling 1984; FACTS.md section 4): press at least a base force, and, after the reflex delay of
+  Westling 1984; docs/sources.md section 4): press at least a base force, and, after the reflex delay of
   60..80 ms, ``(1 + safety_margin) * load / friction`` with a safety margin of 10..40 % set per digit;
   slow physiological tremor on top.
 * :class:`DisturbancePolicy`: a human hand pushing the object. Observation
@@ -40,7 +40,7 @@ HUMAN_FINGER_MAX_OBSERVED_FORCE_N = 80.0
 
 @dataclass(frozen=True)
 class HumanFingerParameters:
-    """How the scripted human fingertip grips (FACTS.md section 4, Johansson & Westling; Edin et al.)."""
+    """How the scripted human fingertip grips (docs/sources.md section 4: Johansson & Westling, Edin)."""
 
     safety_margin: float = 0.25  # human safety margin 10..40 % above the slip force: mid-range
     reflex_delay_s: float = 0.07  # slip/load reflex 60..80 ms

@@ -1,6 +1,6 @@
 """The control loop's slip decision: one frame in, one label out, within a 1 kHz budget.
 
-scikit-learn's ``predict`` on one sample costs milliseconds (FACTS.md section 7: 2.4 ms for a
+scikit-learn's ``predict`` on one sample costs milliseconds (docs/sources.md section 7: 2.4 ms for a
 50-tree forest, the whole 1 kHz budget); the same forest through onnxruntime with one thread takes
 about 11 us median. So the feature window is updated in place (``IncrementalFeatures``) and the
 classifier runs as an ONNX graph (``predictors.classifier_to_onnx``, skl2onnx) in a single-threaded,

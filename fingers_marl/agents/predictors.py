@@ -1,6 +1,6 @@
 """Slip classifiers behind one interface, and the SlipPredictor model file a finger agent loads.
 
-Classifiers (FACTS.md section 3, the lab's slip_prediction_framework compared these and more):
+Classifiers (docs/sources.md section 3, the lab's slip_prediction_framework compared these and more):
 
 =====================  ===========================================================================
 name                   model
@@ -56,7 +56,7 @@ from fingers_marl.errors import FingersMarlError, check_choice
 
 CLASSES: tuple[int, ...] = (NO_CONTACT, CONTACT, SLIP)
 CLASSIFIERS: tuple[str, ...] = ("random_forest", "gradient_boosting", "logistic_regression", "spectral")
-#: FACTS.md section 3: the lab's random forest had 200 trees
+#: docs/sources.md section 3: the lab's random forest had 200 trees
 RANDOM_FOREST_TREES = 200
 #: forest settings for objects never seen in training (assumption, measured on the Allegro collection:
 #: held-out macro-F1 +0.01..0.03 at tau_f 0 and 10 against min_samples_leaf=2, all features per
@@ -180,7 +180,7 @@ class SklearnSlipClassifier(SlipClassifier):
 
 
 class SpectralBaseline(SlipClassifier):
-    """Fishel-style spectral slip detector (FACTS.md section 3): thresholded Pac 30..200 Hz amplitude.
+    """Fishel-style spectral slip detector (docs/sources.md section 3): thresholded Pac 30..200 Hz amplitude.
 
     Needs features with a grounded Pdc column and a Pac band column (kind "pac_band"). The slip
     threshold is the one that maximises slip-class F1 on the training frames in contact.

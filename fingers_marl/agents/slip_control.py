@@ -58,7 +58,7 @@ class ControlLaw:
     damping_m: float = 0.01  # damped least squares from tip to joint velocities
     #: a grounded frame is a contact, for the normal estimate, above this Pdc
     contact_pdc_counts: float = CONTACT_THRESHOLD_COUNTS
-    #: the frame rate s_slip and s_noslip are steps for (the BioTac's, FACTS.md section 2)
+    #: the frame rate s_slip and s_noslip are steps for (the BioTac's, docs/sources.md section 2)
     frame_rate_hz: float = 100.0
 
     def __post_init__(self) -> None:

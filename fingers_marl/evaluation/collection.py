@@ -70,7 +70,7 @@ class CollectionProtocol:
     #: let each motion reach its speed (the servo takes some 50 ms) and hold it for tens of frames
     segment_s: tuple[float, float] = (0.2, 0.6)
     #: assumption: random speed, 8..20 mm/s (the paper says only "random direction and velocity";
-    #: FACTS.md's Pac calibration puts typical exploration at 20 mm/s). The range lies clear of the
+    #: docs/sources.md's Pac calibration puts typical exploration at 20 mm/s). The range lies clear of the
     #: automatic label's 5 mm/s threshold (0.05 mm per 10 ms, labels.py) so that a moving segment is
     #: a slip segment and not half of one: a range straddling the threshold (the first cut's 0..15
     #: mm/s) made a third of the sliding frames "contact" by label while they slid

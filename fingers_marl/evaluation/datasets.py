@@ -510,7 +510,7 @@ def export_csv(trial: Trial, csv_path: str | Path) -> None:
 
 @dataclass(frozen=True)
 class SyntheticConfig:
-    """Shape of a synthetic single-finger trial (counts from FACTS.md section 2 where cited)."""
+    """Shape of a synthetic single-finger trial (counts from docs/sources.md section 2 where cited)."""
 
     duration_s: float = 4.0
     no_contact_s: float = 0.4  # before touching, sensor at rest
@@ -519,9 +519,9 @@ class SyntheticConfig:
     stick_s: tuple[float, float] = (0.15, 0.5)
     slip_s: tuple[float, float] = (0.08, 0.3)
     precursor_s: float = 0.12  # shear builds up before a slip starts (incipient slip)
-    pac_slide_rms_counts: float = 110.0  # FACTS.md section 2: median Pac RMS while sliding
-    pac_rest_std_counts: float = 10.0  # FACTS.md section 2: Pac rest noise 9..12
-    electrode_drop_counts: float = 600.0  # FACTS.md section 2: drops by several hundred counts
+    pac_slide_rms_counts: float = 110.0  # docs/sources.md section 2: median Pac RMS while sliding
+    pac_rest_std_counts: float = 10.0  # docs/sources.md section 2: Pac rest noise 9..12
+    electrode_drop_counts: float = 600.0  # docs/sources.md section 2: drops by several hundred counts
     texture_hz: float = 90.0  # dominant vibration frequency while sliding (per object)
 
 

@@ -26,7 +26,7 @@ from fingers_marl.errors import FingersMarlError, check_positive
 LABEL_NAMES: tuple[str, ...] = ("no_contact", "contact", "slip")
 N_CLASSES: int = len(LABEL_NAMES)
 
-#: FACTS.md section 3: slip if the fingertip moved more than about 0.05 mm in one 10 ms frame.
+#: docs/sources.md section 3: slip if the fingertip moved more than about 0.05 mm in one 10 ms frame.
 DEFAULT_SLIP_DISPLACEMENT_M: float = 0.05e-3
 #: the frame period the displacement threshold above was stated for (BioTac, 100 Hz).
 REFERENCE_FRAME_PERIOD_S: float = 0.010

@@ -1,6 +1,6 @@
 """Train and evaluate slip predictors on objects never seen in training, per prediction horizon.
 
-Protocol (paper, Tactile Training Data; FACTS.md section 3): train on the training objects (ball,
+Protocol (paper, Tactile Training Data; docs/sources.md section 3): train on the training objects (ball,
 box) and test on held-out objects: leave-one-object-out over the training objects ("loo:<obj>"),
 and all training objects against each test-only object (can, cup: "test:<obj>"). Every
 (classifier, feature set, tau_H) is scored per tau_f in {0, 1, 2, 5, 10} frames by per-class
@@ -89,7 +89,7 @@ def default_feature_sets(sensor: str) -> tuple[FeatureConfig, ...]:
 
 
 def _default_params() -> dict[str, dict[str, Any]]:
-    # fewer trees than the lab's 200 (FACTS.md section 3) to keep the grid affordable on 2 cores
+    # fewer trees than the lab's 200 (docs/sources.md section 3) to keep the grid affordable on 2 cores
     return {"random_forest": {"n_estimators": 100}, "gradient_boosting": {"max_iter": 100}}
 
 

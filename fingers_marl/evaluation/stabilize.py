@@ -2,7 +2,7 @@
 
 Every finger runs its own controller on its own observation; nothing is shared between fingers. A
 trial is one episode of the env: it succeeds when the object is still held at the end. Success alone
-says little (FACTS.md section 4), so each trial also reports the settled safety margin of every finger
+says little (docs/sources.md section 4), so each trial also reports the settled safety margin of every finger
 (its mean normal force over the last ``settle_window_s`` over the least force that holds the object),
 the fraction of time it slipped, and the object's largest displacement.
 
@@ -28,7 +28,7 @@ from fingers_marl.agents.predictors import SlipPredictor, load_predictor
 from fingers_marl.agents.slip_control import ControlLaw, SlipPredictiveFinger
 from fingers_marl.errors import FingersMarlError, check_choice, check_positive
 from fingers_marl.fingers_env import EnvConfig, FingersEnv
-from fingers_marl.scenes.builders import GraspSettings
+from fingers_marl.scenes.builders import GraspSettings, sweep_task
 from fingers_marl.spec.hands import get_hand_spec
 
 
@@ -46,7 +46,7 @@ class TrialSpec:
     seconds: float = 3.0
     settle_window_s: float = 0.5  # the safety margin is the mean force over this last stretch
     #: the episode starts from a light grasp, each finger pressing 1.3 times the least holding force
-    #: (at least ``min_initial_force_n``), a human-like 30 % margin (FACTS.md section 4): a push
+    #: (at least ``min_initial_force_n``), a human-like 30 % margin (docs/sources.md section 4): a push
     #: beyond it makes the object slip unless the fingers react (assumption). The key below does not
     #: name these two: a results file holds one setting of them
     initial_force_ratio: float = 1.3
@@ -202,20 +202,11 @@ def sweep_specs(*, hands: Iterable[str], finger_counts: Iterable[int], objects: 
                 seconds: float) -> list[TrialSpec]:
     """Every combination the hands allow: one finger pins (the PA-10 holds jointly with a human);
     counts a hand cannot grip with are left out."""
-    from fingers_marl.scenes.grasps import GRASPS
-
     specs = []
     for hand in hands:
         for n in finger_counts:
-            if hand == "pa10":
-                task = "joint_hold"
-                if n != 1:
-                    continue
-            elif n == 1:
-                task = "pin"
-            elif n in GRASPS.get(hand, {}):
-                task = "grip"
-            else:
+            task = sweep_task(hand, n)
+            if task is None:
                 continue
             for object_name in objects:
                 for human in humans:

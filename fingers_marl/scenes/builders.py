@@ -88,11 +88,27 @@ def default_fingers(hand: str, count: int) -> tuple[str, ...]:
     return GRASPS[hand][count].fingers
 
 
+def scene_task(task: str, n_fingers: int) -> str:
+    """The scene ``task`` builds with ``n_fingers``: a one-finger grip is the pin, so that an
+    agent-count sweep runs 1..5 fingers on one hand."""
+    return "pin" if task == "grip" and n_fingers == 1 else task
+
+
+def sweep_task(hand: str, n_fingers: int) -> str | None:
+    """The task a sweep runs on ``hand`` with ``n_fingers``: the PA-10's one finger holds jointly with
+    a human, one finger of a hand pins, more grip where the grasp table has a grasp; else None."""
+    if hand == "pa10":
+        return "joint_hold" if n_fingers == 1 else None
+    if n_fingers != 1 and n_fingers not in GRASPS.get(hand, {}):
+        return None
+    return scene_task("grip", n_fingers)
+
+
 def least_holding_force_n(mass_kg: float, friction_coefficients: np.ndarray) -> float:
     """Normal force per contact that just holds the weight when every contact presses equally.
 
     Gravity lies in the contact planes, so the friction limits add: N_min = m g / sum(mu_i)
-    (for the pin: m g / (mu_wall + mu_tip), FACTS.md section 5).
+    (for the pin: m g / (mu_wall + mu_tip), docs/sources.md section 5).
     """
     return float(mass_kg * GRAVITY_MPS2 / np.sum(friction_coefficients))
 
@@ -118,7 +134,7 @@ def build_scene(
         check_choice("hand (joint_hold needs the PA-10 arm)", hand, ("pa10",))
         return _build_pin_like(world, hand_spec, fingers, object_spec, object_mass_kg, settings,
                                human=True)
-    if task == "pin" or len(fingers) == 1:
+    if scene_task(task, len(fingers)) == "pin":
         if len(fingers) != 1:
             raise FingersMarlError(f"task 'pin' uses one finger; fingers={fingers!r} has {len(fingers)}")
         return _build_pin_like(world, hand_spec, fingers, object_spec, object_mass_kg, settings,
@@ -149,7 +165,7 @@ PIN_TIP_POSITION_M = (0.0, 0.0, 0.3)
 
 def _turn_pad_sideways(world: World, row: int) -> None:
     """Turn the hand's base so fingertip ``row`` has its pad facing world +x, its long axis up, and its
-    tip at PIN_TIP_POSITION_M: gravity then pulls the object along the pad (FACTS.md section 5)."""
+    tip at PIN_TIP_POSITION_M: gravity then pulls the object along the pad (docs/sources.md section 5)."""
     base_position, base_orientation = world.hand_base_pose()
     base = np.reshape(p.getMatrixFromQuaternion(base_orientation), (3, 3))
     tip, normal, long_axis = _pad_frame(world, row)

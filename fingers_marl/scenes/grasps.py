@@ -19,7 +19,7 @@ hand-placed poses on real hands. Here a small planner derives them from each han
   balance force and moment (bounded least squares on the unit contact wrenches) are stored with it.
 
 The Wessling hand keeps its real weakness: the thumb's reach opposes the index and middle fingers
-far better than the ring and little fingers (paper; FACTS.md section 1), and the planner does not
+far better than the ring and little fingers (paper; docs/sources.md section 1), and the planner does not
 hide it -- the little finger's contact normal stays further from anti-parallel to the thumb's.
 
 A plan depends only on (hand, fingers, object), so it is computed once per process.
@@ -38,7 +38,7 @@ from scipy.spatial.transform import Rotation
 from fingers_marl.constants import PAD_NORMAL_TIP
 from fingers_marl.errors import FingersMarlError, check_choice
 from fingers_marl.scenes.geometry import frame_with_x_along, quaternion_from_matrix, thinnest_side_along_x
-from fingers_marl.spec.hands import get_hand_spec
+from fingers_marl.spec.hands import get_hand_spec, joint_name
 from fingers_marl.spec.objects import ObjectSpec, get_object_spec
 from fingers_marl.world import PhysicsSettings, World
 
@@ -178,7 +178,7 @@ class _Problem:
             names = [j.name for j in hand.spec.finger(finger).actuated_joints]
             for joint in hand.spec.finger(finger).joints:
                 column = names.index(joint.coupled_to or joint.name)
-                self.joint_map.append((body, joint_index[f"{finger}_{joint.name}"], variable + column))
+                self.joint_map.append((body, joint_index[joint_name(finger, joint.name)], variable + column))
             variable += len(names)
 
     # -- kinematics ---------------------------------------------------------------------------

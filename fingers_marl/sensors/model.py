@@ -40,7 +40,7 @@ Pac (the same transducer, AC-coupled and 98.6x amplified: 36.5 Pa vs 0.37 Pa per
     Pac  = Pac0 + h + sqrt(s_rest^2 + A_sl^2 + A_pr^2 + B^2) z,   z unit AR(1) noise at the Pac
            rate with lag-1 correlation pac_lag1_correlation (measured on the real recording)
 
-Electrodes (impedance to the skin's ground; FACTS.md: Z = (4095/E - 1) 10 kOhm)::
+Electrodes (impedance to the skin's ground; docs/sources.md: Z = (4095/E - 1) 10 kOhm)::
 
     c    = location + Ft/|Ft| min(shear_compliance mu F (1 - (1-u)^(2/3)), shear_shift_max)
            contact centre dragged by shear: Mindlin's tangential displacement grows as the
@@ -96,21 +96,21 @@ _US_PER_S = 1_000_000
 class ModelParameters:
     """Every constant of the model, with its source. Override any by ``dataclasses.replace``."""
 
-    # --- transducer (FACTS.md section 2, SynTouch manual) ---
-    pdc_pa_per_count: float = 36.5  # FACTS.md: Pdc 0.0365 kPa per count
-    pac_pa_per_count: float = 0.37  # FACTS.md: Pac 0.37 Pa per count
-    pac_highpass_hz: float = 10.0  # FACTS.md: Pac band 10..1040 Hz
-    electrode_divider_ohm: float = 10e3  # FACTS.md: Z = (4095/E - 1) * 10 kOhm
+    # --- transducer (docs/sources.md section 2, SynTouch manual) ---
+    pdc_pa_per_count: float = 36.5  # docs/sources.md: Pdc 0.0365 kPa per count
+    pac_pa_per_count: float = 0.37  # docs/sources.md: Pac 0.37 Pa per count
+    pac_highpass_hz: float = 10.0  # docs/sources.md: Pac band 10..1040 Hz
+    electrode_divider_ohm: float = 10e3  # docs/sources.md: Z = (4095/E - 1) * 10 kOhm
     # --- Pdc against force ---
     # assumption: 600 counts at saturation and 8 N scale give +71 counts at 1 N and +317 at a firm
-    # 6 N press, inside the recorded 150..480 count press rises (FACTS.md); the paper's targets
+    # 6 N press, inside the recorded 150..480 count press rises (docs/sources.md); the paper's targets
     # 20/50/80 counts are then 0.3/0.7/1.2 N, and contact detection at 8..10 counts is ~0.12 N.
     pdc_rise_max_counts: float = 600.0
     pdc_force_scale_n: float = 8.0
     pdc_lag_s: float = 0.005  # assumption: skin and fluid settle within a few ms
-    pdc_per_tdc_count: float = 0.1  # assumption: FACTS.md "it drifts with temperature"
+    pdc_per_tdc_count: float = 0.1  # assumption: docs/sources.md "it drifts with temperature"
     # --- Pac vibration ---
-    # calibrated: FACTS.md per-frame RMS while sliding over 20 materials, median ~110 counts; we
+    # calibrated: docs/sources.md per-frame RMS while sliding over 20 materials, median ~110 counts; we
     # put that at the reference texture, 20 mm/s and 1 N (assumed typical exploration values)
     pac_slide_rms_counts: float = 110.0
     slide_ref_speed_mps: float = 0.02
@@ -140,7 +140,7 @@ class ModelParameters:
     skin_thickness_m: float = 2.5e-3  # assumption: 7.5 mm skin surface over a ~5 mm core (Lin 2013)
     electrode_spread_m: float = 3.0e-3  # assumption: about the electrode spacing (3.5 mm)
     # assumption: a firm 6 N press right over an electrode closes its gap to exp(-1.5): a drop of
-    # about 1000..1700 counts from 2500..3300 (FACTS.md: to 500..2000 in recorded presses)
+    # about 1000..1700 counts from 2500..3300 (docs/sources.md: to 500..2000 in recorded presses)
     electrode_force_scale_n: float = 4.0
     shear_compliance_m_per_n: float = 1.0e-3  # assumption: ~1 N/mm tangential skin stiffness, as a
     # human fingertip's; Mindlin's (1-(1-u)^(2/3)) makes the initial stiffness 1.5x that
@@ -150,9 +150,10 @@ class ModelParameters:
     contact_area_force_n: float = 1.0  # assumption: the heat-exchanging area saturates above ~1 N
     thermal_lag_s: float = 0.2  # assumption: skin and thermistor lag
     tac_highpass_s: float = 2.0  # assumption: Tac is Tdc AC-coupled
-    tac_counts_per_k: float = 90.0  # calibrated: a steel contact moves Tac ~700 counts (FACTS 500..1000)
+    #: calibrated: a steel contact moves Tac ~700 counts (docs/sources.md section 2: 500..1000)
+    tac_counts_per_k: float = 90.0
     tdc_counts_per_k: float = 25.0  # assumption
-    tdc_warmup_counts: float = 200.0  # FACTS.md: Tdc warms by about 200 counts over the first hour
+    tdc_warmup_counts: float = 200.0  # docs/sources.md: Tdc warms by about 200 counts over the first hour
     tdc_warmup_tau_s: float = 1200.0  # assumption: "over the first hour" = 3 time constants
     max_time_since_power_on_s: float = 3600.0  # assumption: each sensor starts 0..1 h after power-on
     # --- implementation ---

@@ -2,7 +2,7 @@
 
 The tables (Allegro: 4 fingers, BioTac; Wessling: 5 fingers, BioTac SP; PA-10 arm: one BioTac
 finger) fill the dataclasses below; ``fingers_marl.urdf`` turns a spec into URDF at run time.
-Every number carries its source (``/work/shared/reference/FACTS.md`` section 1); a number we had to
+Every number carries its source (``/work/shared/reference/docs/sources.md`` section 1); a number we had to
 choose says "assumption" in its source string.
 
 Conventions the rest of the code relies on (the world finds everything by name):
@@ -65,6 +65,11 @@ def origin_transform(xyz_m: Vec3, rpy_rad: Vec3) -> np.ndarray:
     pose[:3, 3] = xyz_m
     return pose
 
+
+
+def joint_name(finger: str, joint: str) -> str:
+    """The URDF name of joint ``joint`` of ``finger``: every table, URDF and world map uses this one."""
+    return f"{finger}_{joint}"
 
 @dataclass(frozen=True)
 class JointSpec:
@@ -166,7 +171,7 @@ class HandSpec:
     notes: tuple[str, ...] = field(default_factory=tuple)
     default_base_xyz_m: Vec3 = (0.0, 0.0, 0.0)  # where a scene puts the palm (base link) unless told
     default_base_rpy_rad: Vec3 = (0.0, 0.0, 0.0)
-    #: solver iterations per physics step this hand's grips need (FACTS.md section 5: 100-150 for hands)
+    #: solver iterations per physics step this hand's grips need (docs/sources.md section 5: 100-150)
     solver_iterations: int = 150
 
     def __post_init__(self) -> None:
@@ -239,12 +244,12 @@ class HandSpec:
     @property
     def joint_names(self) -> tuple[str, ...]:
         """URDF names of every joint, finger by finger (``f"{finger}_{joint}"``)."""
-        return tuple(f"{f.name}_{j.name}" for f in self.fingers for j in f.joints)
+        return tuple(joint_name(f.name, j.name) for f in self.fingers for j in f.joints)
 
     @property
     def actuated_joint_names(self) -> tuple[str, ...]:
         """URDF names of the motor-driven joints (coupled ones excluded), finger by finger."""
-        return tuple(f"{f.name}_{j.name}" for f in self.fingers for j in f.actuated_joints)
+        return tuple(joint_name(f.name, j.name) for f in self.fingers for j in f.actuated_joints)
 
     @property
     def total_mass_kg(self) -> float:
@@ -283,26 +288,27 @@ TIP_RPY_RAD: Vec3 = (0.0, -math.pi / 2, 0.0)  # last link frame -> sensor frame 
 
 # --- sources -------------------------------------------------------------------------------------
 SRC_ALLEGRO = ("allegro_hand_description URDF (simlabrobotics/allegro_hand_ros) = MuJoCo Menagerie "
-               "wonik_allegro right_hand.xml (BSD-2-Clause); FACTS.md 1")
-SRC_ALLEGRO_TORQUE = "Wonik allegro_hand_ros2 (v4) joint torque limits; FACTS.md 1"
-SRC_ALLEGRO_VELOCITY = "Allegro max joint velocity 7 rad/s; FACTS.md 1"
-SRC_DLR = "DLR/HIT hand II description eaa3/dlr_hit_hand_ii hit2_defs.urdf.xacro; FACTS.md 1"
-SRC_DLR_PAPER = "DLR/HIT II paper: 5 identical fingers, ~1.5 kg, ~10 N fingertip force; FACTS.md 1"
-SRC_PA10 = "PA-10 standard DH table, all a = 0 (FACTS.md 1)"
-SRC_PYBULLET = "PyBullet behaviour measured on this machine; FACTS.md 5"
+               "wonik_allegro right_hand.xml (BSD-2-Clause); docs/sources.md 1")
+SRC_ALLEGRO_TORQUE = "Wonik allegro_hand_ros2 (v4) joint torque limits; docs/sources.md 1"
+SRC_ALLEGRO_VELOCITY = "Allegro max joint velocity 7 rad/s; docs/sources.md 1"
+SRC_DLR = "DLR/HIT hand II description eaa3/dlr_hit_hand_ii hit2_defs.urdf.xacro; docs/sources.md 1"
+SRC_DLR_PAPER = "DLR/HIT II paper: 5 identical fingers, ~1.5 kg, ~10 N fingertip force; docs/sources.md 1"
+SRC_PA10 = "PA-10 standard DH table, all a = 0 (docs/sources.md 1)"
+SRC_PYBULLET = "PyBullet behaviour measured on this machine; docs/sources.md 5"
 
 # --- fingertip skins (shared) --------------------------------------------------------------------
-TIP_CONTACT_STIFFNESS_N_PER_M = 1.0e4  # FACTS 5: compliant tips make tangential forces solver-independent
-TIP_CONTACT_DAMPING_N_S_PER_M = 50.0  # FACTS 5
+#: docs/sources.md 5: compliant tips make tangential forces solver-independent
+TIP_CONTACT_STIFFNESS_N_PER_M = 1.0e4
+TIP_CONTACT_DAMPING_N_S_PER_M = 50.0  # docs/sources.md 5
 # Assumption: silicone elastomer skin on rigid surfaces has mu ~0.8..1.5. PyBullet multiplies the two
-# bodies' values (FACTS 5), so 1.0 on the skin makes an object's table value the pair's coefficient.
+# bodies' values (docs/sources.md 5), so 1.0 on the skin makes an object's table value the pair's coefficient.
 SKIN_LATERAL_FRICTION = 1.0
-TIP_CONTACT_RADIUS_M = 0.004  # FACTS 5: torsional friction ~ mu x contact radius, radius 3-5 mm
+TIP_CONTACT_RADIUS_M = 0.004  # docs/sources.md 5: torsional friction ~ mu x contact radius, radius 3-5 mm
 SKIN_SPINNING_FRICTION_M = SKIN_LATERAL_FRICTION * TIP_CONTACT_RADIUS_M
 SRC_SKIN = (f"contact stiffness/damping, spinning friction = mu x {TIP_CONTACT_RADIUS_M} m: {SRC_PYBULLET}; "
             "lateral friction 1.0: assumption (silicone skin mu ~0.8..1.5; PyBullet multiplies both values)")
 
-BIOTAC_MASS_KG = 0.021  # FACTS 1: "A BioTac weighs about 0.021 kg"
+BIOTAC_MASS_KG = 0.021  # docs/sources.md 1: "A BioTac weighs about 0.021 kg"
 # The capsule of each fingertip is the sensor's own surface model (fingers_marl.sensors TipGeometry),
 # so that contact locations the world reports lie on the surface the sensor model assumes.
 BIOTAC_SP_MASS_KG = BIOTAC_MASS_KG  # assumption: no published SP mass; taken equal to the BioTac's
@@ -314,7 +320,7 @@ def _tip(sensor: str, origin_xyz_m: Vec3, origin_rpy_rad: Vec3, source: str) -> 
     mass = BIOTAC_MASS_KG if sensor == "biotac" else BIOTAC_SP_MASS_KG
     length = surface.x_front_m - surface.x_back_m
     geometry = (f"capsule r {surface.radius_m} m, cylinder x {surface.x_back_m}..{surface.x_front_m} m: "
-                f"{surface.source}; mass {mass} kg, FACTS 1 (SP: assumption, equal to the BioTac's)")
+                f"{surface.source}; mass {mass} kg, docs/sources.md 1 (SP: assumed equal to the BioTac's)")
     return TipSpec(
         sensor=sensor,
         origin_xyz_m=origin_xyz_m,
@@ -363,7 +369,7 @@ ALLEGRO_THUMB_TABLE = (
 ALLEGRO_THUMB_BASE_BOX_MM = ((35.8, 34.0, 45.5), (-17.9, 9.0, 14.5))
 
 # The BioTac replaces the 12 mm sphere tip whose centre is 26.7 mm (fingers) / 42.3 mm (thumb) beyond
-# the last joint. FACTS 1: the BioTac frame sits about (8, 0, 40) mm from link 3, i.e. 13.3 mm past
+# the last joint. docs/sources.md 1: the BioTac frame sits about (8, 0, 40) mm from link 3, i.e. 13.3 mm past
 # the sphere centre along the finger and 8 mm toward the palm side (+x), where its pad bulges out.
 # Its capsule then starts 16.5 mm past joint 3, just clear of the 16 mm distal link box.
 ALLEGRO_SPHERE_TIP_MM = 26.7
@@ -411,7 +417,7 @@ def _allegro_finger(name: str) -> FingerSpec:
             source=f"{SRC_ALLEGRO}; torque {SRC_ALLEGRO_TORQUE}; {SRC_ALLEGRO_VELOCITY}",
         ))
     tip = _tip("biotac", _mm(sensor_mm), TIP_RPY_RAD,
-               f"BioTac replaces the Allegro sphere tip, frame {sensor_mm} mm from link 3 (FACTS 1)")
+               f"BioTac replaces the Allegro sphere tip, frame {sensor_mm} mm from link 3 (sources.md 1)")
     return FingerSpec(name=name, base_xyz_m=_mm(base_mm), base_rpy_rad=_deg(base_deg),
                       joints=tuple(joints), tip=tip, source=SRC_ALLEGRO)
 
@@ -423,7 +429,7 @@ ALLEGRO = HandSpec(
     description="Right Allegro hand v4, 4 fingers x 4 joints (16 actuated), a BioTac on every finger",
     source=SRC_ALLEGRO,
     notes=("Inertias are computed from the collision boxes: the published ones break the triangle "
-           "inequality (FACTS 1).",
+           "inequality (docs/sources.md 1).",
            "Thumb j0 (Allegro joint 12) has limits 0.263..1.396 rad: zero angles lie outside them."),
 )
 
@@ -447,7 +453,7 @@ DLR_ABD_LIMIT_RAD = math.radians(20.0)  # xacro abd_lb/abd_ub = -+20 deg
 DLR_FLEX_LIMITS_RAD = (0.0, math.radians(75.0))  # xacro inner/outer 0..75 deg
 DLR_PROXIMAL_M = 0.055  # xacro outer1 origin
 DLR_MEDIAL_M = 0.025  # xacro outer2 origin
-DLR_DISTAL_M = 0.025  # FACTS 1: tip +25 mm
+DLR_DISTAL_M = 0.025  # docs/sources.md 1: tip +25 mm
 DLR_MAX_VELOCITY_RAD_S = 5.0  # xacro "velocity" property (a placeholder of the description)
 DLR_PROXIMAL_MASS_KG = 0.044370598  # xacro proximal_link inertial (commented out there)
 DLR_MEDIAL_MASS_KG = 0.027110192  # xacro medial_link inertial (commented out there)
@@ -511,7 +517,7 @@ def _wessling_finger(name: str) -> FingerSpec:
                   max_velocity_rad_s=DLR_MAX_VELOCITY_RAD_S),
     )
     tip = _tip("biotac_sp", (0.0, 0.0, DLR_DISTAL_M), TIP_RPY_RAD,
-               "BioTac SP replaces the distal phalanx, sensor frame at the 25 mm tip (FACTS 1)")
+               "BioTac SP replaces the distal phalanx, sensor frame at the 25 mm tip (docs/sources.md 1)")
     return FingerSpec(name=name, base_xyz_m=position, base_rpy_rad=base_rpy, joints=joints, tip=tip,
                       source=f"{SRC_DLR} (base pose converted to the finger-frame convention)")
 
@@ -560,8 +566,9 @@ PA10_SECTION_M = (0.14, 0.14, 0.12, 0.12, 0.10, 0.08, 0.06)
 PA10_KNUCKLE_M = 0.10
 PA10_BASE_BOX_M = (0.16, 0.16, 0.05)
 PA10_BASE_MASS_KG = 5.0
-# Assumption: the finger is an Allegro-style distal link on the flange, the BioTac frame where FACTS 1
-# puts it on the Allegro link 3: (8, 0, 40) mm beyond the flange, pad toward the flange's +x.
+# Assumption: the finger is an Allegro-style distal link on the flange, the BioTac frame where
+# docs/sources.md 1 puts it on the Allegro link 3: (8, 0, 40) mm beyond the flange, pad toward the
+# flange's +x.
 PA10_BIOTAC_FROM_FLANGE_MM = ALLEGRO_BIOTAC_FROM_LINK3_MM
 SRC_PA10_ASSUMED = "assumption (no public source at hand): masses, torques, speeds, boxes"
 

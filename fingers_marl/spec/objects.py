@@ -3,10 +3,10 @@
 Ball and box are the training objects; the tuna can (the heaviest) and the plastic cup (the most
 deformable) are only for testing (paper, Tactile Training Data). The paper gives no sizes or masses,
 so each row states where its numbers come from; friction values are the object's own PyBullet
-lateral friction, which PyBullet multiplies with the fingertip's (FACTS.md section 5).
+lateral friction, which PyBullet multiplies with the fingertip's (docs/sources.md section 5).
 
 The cup's deformability is a compliant contact: a rigid thin-walled cylinder whose contacts have
-``contactStiffness`` 300 N/m, damping 5 N s/m, which indents by F/k exactly (FACTS.md section 5);
+``contactStiffness`` 300 N/m, damping 5 N s/m, which indents by F/k exactly (docs/sources.md section 5);
 the indentation is ``normal force / contact_stiffness_n_per_m``.
 """
 
@@ -77,7 +77,7 @@ OBJECTS: dict[str, ObjectSpec] = {
         name="cup", shape="cylinder", radius_m=0.037, height_m=0.095, mass_kg=0.012, lateral_friction=0.5,
         contact_stiffness_n_per_m=300.0, contact_damping_n_s_per_m=5.0, thin_walled=True,
         source="assumption: a 7.4 cm wide, 9.5 cm high disposable polypropylene cup of 12 g; contact "
-        "stiffness 300 N/m and damping 5 N s/m measured to indent F/k in PyBullet (FACTS.md section 5)",
+        "stiffness 300 N/m and damping 5 N s/m measured to indent F/k in PyBullet (docs/sources.md 5)",
     ),
 }
 

@@ -2,7 +2,7 @@
 
 A spec says what the device is and what one frame of it looks like; the physics that turns a
 contact into counts lives in :mod:`fingers_marl.sensors.model`. Numbers come from
-``reference/FACTS.md`` section 2 (SynTouch BioTac SP manual V2 2015, BioTac spec sheet,
+``reference/docs/sources.md`` section 2 (SynTouch BioTac SP manual V2 2015, BioTac spec sheet,
 Lin et al. 2013, the paper) and from the real rest recording of BioTac SP sensors shipped as
 ``fingers_marl/data/biotacsp_rest_5sensors.csv`` (only 3 of its 5 sensors are live; the other
 two read 0 on most channels, i.e. they were not connected).
@@ -22,7 +22,7 @@ BioTac SP Pac: at 4.545 kHz a 1 ms frame gets 4 or 5 new samples. The frame alwa
 5 newest samples, so when only 4 are new its first Pac slot repeats the last sample of the
 previous frame (``BioTacArray.pac_new_count`` says how many are new). The BioTac's 22 Pac slots
 are exactly the samples since the previous frame. The order (Pdc, Pac, electrodes, Tdc, Tac)
-is the lab's raw frame (FACTS.md section 3: "44 values: Pdc, 22 Pac, 19 electrodes, Tdc, Tac").
+is the lab's raw frame (docs/sources.md section 3: "44 values: Pdc, 22 Pac, 19 electrodes, Tdc, Tac").
 """
 
 from __future__ import annotations
@@ -39,17 +39,17 @@ from fingers_marl.errors import check_choice
 
 #: integer type of a frame: 12-bit counts fit, and deltas of two frames still fit
 COUNT_DTYPE = np.int16
-#: 12-bit ADC on every channel (FACTS.md section 2: "12-bit counts, 0..4095, on every channel")
+#: 12-bit ADC on every channel (docs/sources.md section 2: "12-bit counts, 0..4095, on every channel")
 COUNT_MIN = 0
 COUNT_MAX = 4095
 
-#: channel order in a frame (FACTS.md section 3, the lab's raw 44-value frame)
+#: channel order in a frame (docs/sources.md section 3, the lab's raw 44-value frame)
 CHANNELS = ("pdc", "pac", "electrodes", "tdc", "tac")
 
 _MM = 1e-3  # metres per millimetre
 
 #: BioTac electrodes: position (mm) and outward normal in the sensor frame, Lin et al. 2013
-#: (ICRA), as tabulated in FACTS.md section 2. x along the finger toward its end, pad at -z.
+#: (ICRA), as tabulated in docs/sources.md section 2. x along the finger toward its end, pad at -z.
 _BIOTAC_ELECTRODES_MM = (
     # (x, y, z), (nx, ny, nz)
     ((0.993, -4.855, -1.116), (0.196, -0.956, -0.220)),  # E1
@@ -76,7 +76,7 @@ _BIOTAC_ELECTRODES_MM = (
 #: BioTac SP layout: normalised coordinates (3D Perception Lab, tactile-gcn, MIT) -> mm.
 #: The file's note says its y column is the long axis, but the numbers say otherwise: electrodes
 #: 1-10 mirror 11-20 in z (so z is across the finger), x spans 0.78 units against 0.57 in z
-#: (the sensing surface is about 20 mm long and 14 mm wide, FACTS.md section 2), and y spans only
+#: (the sensing surface is about 20 mm long and 14 mm wide, docs/sources.md section 2), and y spans only
 #: -0.30..-0.10 with the centre row deepest, i.e. y is the depth toward the pad. So tip frame
 #: (x, y, z) = scale * (file x, file z, file y): pad at -z as on the BioTac.
 #: Scale: the electrodes sit on a core of radius 0.30 units; 17.5 mm per unit puts that core at
@@ -126,27 +126,27 @@ class RestStatistics:
 
 
 #: Measured from the CSV (the test ``test_rest_statistics_match_the_real_recording`` recomputes
-#: them) and FACTS.md section 2; ranges are the min..max over the live sensors, widened to the
-#: FACTS.md ranges where those are wider.
+#: them) and docs/sources.md section 2; ranges are the min..max over the live sensors, widened to the
+#: docs/sources.md ranges where those are wider.
 REST_STATISTICS = RestStatistics(
-    pdc_counts=CountRange(1676.0, 2812.0, _CSV_SOURCE + "; FACTS.md: 1676, 2779, 2812"),
-    pac_counts=CountRange(2037.0, 2051.0, _CSV_SOURCE + "; FACTS.md: rest about 2040"),
-    electrode_counts=CountRange(1760.0, 3476.0, _CSV_SOURCE + "; FACTS.md: 1760..3476"),
+    pdc_counts=CountRange(1676.0, 2812.0, _CSV_SOURCE + "; docs/sources.md: 1676, 2779, 2812"),
+    pac_counts=CountRange(2037.0, 2051.0, _CSV_SOURCE + "; docs/sources.md: rest about 2040"),
+    electrode_counts=CountRange(1760.0, 3476.0, _CSV_SOURCE + "; docs/sources.md: 1760..3476"),
     tdc_counts=CountRange(2250.0, 2316.0, _CSV_SOURCE),
     tac_counts=CountRange(1987.0, 2009.0, _CSV_SOURCE),
-    pdc_noise_std=CountRange(0.06, 2.08, _CSV_SOURCE + "; FACTS.md: 0.06..2"),
-    pac_noise_std=CountRange(9.4, 12.4, _CSV_SOURCE + "; FACTS.md: 9..12"),
-    electrode_noise_median_std=CountRange(4.26, 7.28, _CSV_SOURCE + "; FACTS.md: median 4..7"),
+    pdc_noise_std=CountRange(0.06, 2.08, _CSV_SOURCE + "; docs/sources.md: 0.06..2"),
+    pac_noise_std=CountRange(9.4, 12.4, _CSV_SOURCE + "; docs/sources.md: 9..12"),
+    electrode_noise_median_std=CountRange(4.26, 7.28, _CSV_SOURCE + "; docs/sources.md: median 4..7"),
     electrode_noise_max_std=12.2,
-    tdc_noise_std=CountRange(2.06, 3.38, _CSV_SOURCE + "; FACTS.md: 2..3.4"),
-    tac_noise_std=CountRange(1.12, 1.40, _CSV_SOURCE + "; FACTS.md: 1.1..1.4"),
+    tdc_noise_std=CountRange(2.06, 3.38, _CSV_SOURCE + "; docs/sources.md: 2..3.4"),
+    tac_noise_std=CountRange(1.12, 1.40, _CSV_SOURCE + "; docs/sources.md: 1.1..1.4"),
     pac_lag1_correlation=0.59,  # CSV: corr(pac0, pac1) = 0.66, 0.58, 0.54 on the 3 live sensors
 )
 
 
 @dataclass(frozen=True)
 class TipGeometry:
-    """The fingertip surface as a capsule along tip x (FACTS.md section 2: radius about 7-8 mm).
+    """The fingertip surface as a capsule along tip x (docs/sources.md section 2: radius about 7-8 mm).
 
     The cylinder part runs from ``x_back_m`` to ``x_front_m``; the front cap (the fingertip's
     end) is a hemisphere about ``x_front_m``. Assumption placed to cover the electrodes; the world
@@ -265,7 +265,7 @@ def load_real_rest_frames() -> dict[str, np.ndarray]:
 _BT_POS, _BT_NRM = _biotac_layout()
 _SP_POS, _SP_NRM = load_sp_electrode_layout()
 
-_RATES_SOURCE = "paper, section Tactile Sensors; FACTS.md section 2 rates table"
+_RATES_SOURCE = "paper, section Tactile Sensors; docs/sources.md section 2 rates table"
 
 SENSOR_SPECS: dict[str, SensorSpec] = {
     "biotac": SensorSpec(
@@ -280,10 +280,10 @@ SENSOR_SPECS: dict[str, SensorSpec] = {
         pac_slots=22,
         rest=REST_STATISTICS,
         tip=TipGeometry(7.5 * _MM, -15.0 * _MM, 2.0 * _MM,
-                        "assumption: radius 7.5 mm (FACTS.md 7-8 mm); cylinder spans the electrodes "
+                        "assumption: radius 7.5 mm (docs/sources.md 7-8 mm); cylinder spans the electrodes "
                         "E19 (x=-13.6 mm) .. E10 (x=1.3 mm), cap beyond"),
-        sources=("electrodes: Lin et al. 2013 ICRA (FACTS.md section 2)", _RATES_SOURCE,
-                 "rest values: BioTac SP recording (no BioTac recording shipped), FACTS.md section 2"),
+        sources=("electrodes: Lin et al. 2013 ICRA (docs/sources.md section 2)", _RATES_SOURCE,
+                 "rest values: BioTac SP recording (no BioTac recording shipped), docs/sources.md section 2"),
     ),
     "biotac_sp": SensorSpec(
         name="biotac_sp",
@@ -297,7 +297,7 @@ SENSOR_SPECS: dict[str, SensorSpec] = {
         pac_slots=5,
         rest=REST_STATISTICS,
         tip=TipGeometry(7.5 * _MM, -9.0 * _MM, 3.0 * _MM,
-                        "assumption: radius 7.5 mm (FACTS.md 7-8 mm); cylinder spans the electrodes "
+                        "assumption: radius 7.5 mm (docs/sources.md 7-8 mm); cylinder spans the electrodes "
                         "(x = -7..+6.8 mm), surface about 20 mm long"),
         sources=("electrodes: tactile-gcn approximate layout (MIT), mapped as documented above",
                  _RATES_SOURCE, "rest values: " + _CSV_SOURCE),

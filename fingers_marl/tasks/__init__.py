@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from fingers_marl.config import EnvConfig
+from fingers_marl.scenes.builders import scene_task
 from fingers_marl.tasks.base import Task
 from fingers_marl.tasks.grip import GripTask
 from fingers_marl.tasks.humans import HumanFinger, HumanHand, HumanRole
@@ -17,5 +18,4 @@ TASK_CLASSES: dict[str, type[Task]] = {"pin": PinTask, "grip": GripTask, "joint_
 
 def make_task(config: EnvConfig, step_s: float, physics_steps_per_step: int) -> Task:
     """The task of ``config``; a one-finger grip is the pin (so agent-count sweeps run 1..5 on a hand)."""
-    name = "pin" if config.task == "grip" and len(config.fingers) == 1 else config.task
-    return TASK_CLASSES[name](config, step_s, physics_steps_per_step)
+    return TASK_CLASSES[scene_task(config.task, len(config.fingers))](config, step_s, physics_steps_per_step)
