@@ -15,10 +15,10 @@ The hand is loaded as one fixed-base body per finger beside a fixed palm body (s
 ``fingers_marl.urdf``); the hand's bodies do not collide with each other, as the links of one
 body do not. Why: Bullet's multibody solver works, for every contact and motor row, on vectors of
 6 + the body's joints (10 for a 4-joint finger, 26 for the 20-joint Wessling hand as one body). On
-the Wessling five-finger cup grip (dt 1 ms, 150 iterations, the shared 2-core box, 2026-12-13) a
-bare physics step took 1.62 ms with the hand as one body and 0.87 ms split, with the same
-contacts, normal forces within 0.03 N and the cup within 0.1 mm after 0.5 s
-(benchmarks/world_speed.py and physics_iterations.py measure the rates). The fingers, like the
+the Wessling five-finger cup grip (dt 1 ms, 150 iterations) a bare physics step split took about
+half the time of one with the hand as one body, with the same contacts, normal forces within
+0.03 N and the cup within 0.1 mm after 0.5 s (benchmarks/world_speed.py and physics_iterations.py
+measure the rates; docs/results.md has the figures). The fingers, like the
 paper's, then interact only through the object.
 
 Contact state comes from one ``getContactPoints`` query for the whole scene per physics step. Sign rule
@@ -802,8 +802,8 @@ class World:
     def _hand_contact_points(self) -> tuple:
         """Every contact point of the hand, each seen from the hand (its body as A).
 
-        One query for the whole world costs a third of one per hand body (10 against 27 us for the
-        Wessling hand's six bodies). In every scene here PyBullet lists the hand's body first, even
+        One query for the whole world costs about a third of one per hand body (the Wessling hand has
+        six bodies). In every scene here PyBullet lists the hand's body first, even
         beside a plate loaded before the hand; should a point list it second, the per-body queries
         answer, in which PyBullet turns every point to the hand's view.
         """

@@ -42,7 +42,7 @@ class OnnxClassifier:
 
     The single-row path runs through an IO binding on a preallocated input row and label: against
     ``session.run`` with a feed dict it saves the output's allocation and conversion on every call
-    (about 4 us of 18 at the median, 9 of 40 at the 99th percentile, 5000 frames on this machine).
+    (about a fifth of a call's time at the median and at the 99th percentile).
     """
 
     def __init__(self, onnx_bytes: bytes, n_features: int) -> None:

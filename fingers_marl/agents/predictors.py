@@ -128,7 +128,7 @@ class SklearnSlipClassifier(SlipClassifier):
     """A scikit-learn estimator behind the common interface (3 probability columns always).
 
     Native thread pools (OpenMP in HistGradientBoosting, BLAS) are limited to ``n_threads``: on a
-    shared 2-core machine an unlimited OpenMP pool made a fit 8x slower, not faster.
+    2-core machine shared with other work an unlimited OpenMP pool made a fit several times slower.
     """
 
     def __init__(self, name: str, estimator: Any, params: dict[str, Any], n_threads: int = 1) -> None:

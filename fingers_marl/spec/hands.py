@@ -294,7 +294,7 @@ SRC_ALLEGRO_VELOCITY = "Allegro max joint velocity 7 rad/s; docs/sources.md 1"
 SRC_DLR = "DLR/HIT hand II description eaa3/dlr_hit_hand_ii hit2_defs.urdf.xacro; docs/sources.md 1"
 SRC_DLR_PAPER = "DLR/HIT II paper: 5 identical fingers, ~1.5 kg, ~10 N fingertip force; docs/sources.md 1"
 SRC_PA10 = "PA-10 standard DH table, all a = 0 (docs/sources.md 1)"
-SRC_PYBULLET = "PyBullet behaviour measured on this machine; docs/sources.md 5"
+SRC_PYBULLET = "PyBullet behaviour as measured; docs/sources.md 5"
 
 # --- fingertip skins (shared) --------------------------------------------------------------------
 #: docs/sources.md 5: compliant tips make tangential forces solver-independent
@@ -480,7 +480,7 @@ DLR_DRIVE_INERTIA_KG_M2 = 2.0e-5
 SRC_DLR_DRIVE = "drive inertia: assumption (reflected rotor inertia; keeps the DIP coupling converged)"
 # Solver iterations: with the DIPs servo-coupled (fingers_marl.world), one step of a held grip after 100
 # iterations is about as close to the converged step as it was after 150 with JOINT_GEAR couplings
-# (benchmarks/solver_convergence.py, 2026-12-14, grips with 1, 2, 3 and 5 fingers: the largest normal
+# (benchmarks/solver_convergence.py, grips with 1, 2, 3 and 5 fingers: the largest normal
 # force 0.04..0.20 N off against 0.10..0.24 N, the five-finger cup's 0.20 against 0.17; the object's
 # velocity 0.22..0.45 against 0.57..1.61 mm/s off), so 100 keep the accuracy the 150 gave.
 WESSLING_SOLVER_ITERATIONS = 100
