@@ -147,7 +147,7 @@ def partial_slip_figure(rng: np.random.Generator, path: Path) -> dict[str, float
     rest_rms = float(np.median(np.sqrt((grounding.apply(rest)[..., sl["pac"]] ** 2).mean(axis=-1))))
     settle_s = 0.3
     contacts = list(S.load_ramp(spec, n, 2.0, duration_s=3.0, settle_s=settle_s, slide_after_mps=0.005))
-    u = np.array([c.friction_utilisation[0] for c in contacts])
+    u = np.array([c.friction_utilization[0] for c in contacts])
     slip = np.array([c.slip[0] for c in contacts])
     g = grounding.apply(S.run(sim, contacts))
     rms = np.sqrt((g[..., sl["pac"]] ** 2).mean(axis=-1))

@@ -87,7 +87,7 @@ class EnvConfig:
         check_choice("render_mode", self.render_mode, (None, *RENDER_MODES))
         if self.task == "joint_hold":
             check_choice("hand (task 'joint_hold' needs the PA-10 arm)", self.hand, ("pa10",))
-        object.__setattr__(self, "fingers", _normalise_fingers(self.task, self.hand, self.fingers))
+        object.__setattr__(self, "fingers", _normalize_fingers(self.task, self.hand, self.fingers))
         for name in ("max_cycles", "physics_steps_per_step"):
             value = getattr(self, name)
             if value is not None and (not isinstance(value, int | np.integer) or isinstance(value, bool)
@@ -120,7 +120,7 @@ class EnvConfig:
         return get_hand_spec(self.hand).finger(self.fingers[0]).tip.sensor
 
 
-def _normalise_fingers(task: str, hand: str, fingers: Any) -> tuple[str, ...]:
+def _normalize_fingers(task: str, hand: str, fingers: Any) -> tuple[str, ...]:
     """A count or finger names -> finger names in the hand's order, checked against the task."""
     spec = get_hand_spec(hand)
     if isinstance(fingers, int | np.integer) and not isinstance(fingers, bool):

@@ -54,7 +54,7 @@ class ContactState:
         return np.linalg.norm(self.sliding_velocity_tip_mps, axis=1)
 
     @property
-    def friction_utilisation(self) -> np.ndarray:
+    def friction_utilization(self) -> np.ndarray:
         """|Ft| / (mu N): 0 when the tip sticks with no load, 1 at the Coulomb limit (0 off contact)."""
         limit = self.friction_coefficient * self.normal_force_n
         with np.errstate(divide="ignore", invalid="ignore"):

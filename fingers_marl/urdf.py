@@ -45,7 +45,7 @@ from fingers_marl.spec.hands import (
 CACHE_ENV = "FINGERS_MARL_CACHE"
 HASH_CHARS = 16
 PALM_LINK = "palm"
-COLOURS = {"palm": "0.35 0.35 0.38 1", "link": "0.2 0.2 0.22 1", "tip": "0.93 0.85 0.62 1"}
+COLORS = {"palm": "0.35 0.35 0.38 1", "link": "0.2 0.2 0.22 1", "tip": "0.93 0.85 0.62 1"}
 
 
 def link_name(finger: str, joint: str) -> str:
@@ -93,20 +93,20 @@ def _v(values: Vec3 | np.ndarray) -> str:
     return " ".join(_f(v) for v in values)
 
 
-def _inertial(mass_kg: float, centre_m: Vec3, moments: Vec3) -> str:
+def _inertial(mass_kg: float, center_m: Vec3, moments: Vec3) -> str:
     ixx, iyy, izz = moments
-    return (f'    <inertial><origin xyz="{_v(centre_m)}" rpy="0 0 0"/><mass value="{_f(mass_kg)}"/>'
+    return (f'    <inertial><origin xyz="{_v(center_m)}" rpy="0 0 0"/><mass value="{_f(mass_kg)}"/>'
             f'<inertia ixx="{_f(ixx)}" ixy="0" ixz="0" iyy="{_f(iyy)}" iyz="0" izz="{_f(izz)}"/>'
             "</inertial>\n")
 
 
-def _box_link(name: str, mass_kg: float, size_m: Vec3, centre_m: Vec3, colour: str,
+def _box_link(name: str, mass_kg: float, size_m: Vec3, center_m: Vec3, color: str,
               extra_inertia_kg_m2: float = 0.0) -> str:
-    geometry = f'<origin xyz="{_v(centre_m)}" rpy="0 0 0"/><geometry><box size="{_v(size_m)}"/></geometry>'
+    geometry = f'<origin xyz="{_v(center_m)}" rpy="0 0 0"/><geometry><box size="{_v(size_m)}"/></geometry>'
     moments = tuple(m + extra_inertia_kg_m2 for m in box_inertia(mass_kg, size_m))
     return (f'  <link name="{name}">\n'
-            + _inertial(mass_kg, centre_m, moments)
-            + f'    <visual>{geometry}<material name="{name}_m"><color rgba="{colour}"/></material>'
+            + _inertial(mass_kg, center_m, moments)
+            + f'    <visual>{geometry}<material name="{name}_m"><color rgba="{color}"/></material>'
             "</visual>\n"
             f"    <collision>{geometry}</collision>\n"
             "  </link>\n")
@@ -128,7 +128,7 @@ def _tip_link(finger: FingerSpec) -> str:
             f'<damping value="{_f(tip.contact_damping_n_s_per_m)}"/>'
             "</contact>\n"
             + _inertial(tip.mass_kg, centre, moments)
-            + f'    <visual>{geometry}<material name="{name}_m"><color rgba="{COLOURS["tip"]}"/></material>'
+            + f'    <visual>{geometry}<material name="{name}_m"><color rgba="{COLORS["tip"]}"/></material>'
             "</visual>\n"
             f"    <collision>{geometry}</collision>\n"
             "  </link>\n")
@@ -154,7 +154,7 @@ def _finger_chain(finger: FingerSpec, base: str) -> list[str]:
     for k, joint in enumerate(finger.joints):
         child = link_name(finger.name, joint.name)
         parts.append(_box_link(child, joint.link_mass_kg, joint.link_box_m, joint.link_box_offset_m,
-                               COLOURS["link"], joint.drive_inertia_kg_m2))
+                               COLORS["link"], joint.drive_inertia_kg_m2))
         parts.append(_joint(finger, k, joint, parent))
         parent = child
     tip = finger.tip
@@ -172,7 +172,7 @@ def _robot(name: str, table: str, parts: list[str]) -> str:
 
 def _palm_link(spec: HandSpec) -> str:
     palm = spec.palm
-    return _box_link(PALM_LINK, palm.mass_kg, palm.box_m, palm.box_centre_m, COLOURS["palm"])
+    return _box_link(PALM_LINK, palm.mass_kg, palm.box_m, palm.box_center_m, COLORS["palm"])
 
 
 def palm_urdf_text(spec: HandSpec) -> str:
@@ -186,7 +186,7 @@ def finger_urdf_text(spec: HandSpec, finger: str) -> str:
     pose (the centre of mass frame) is the palm's and the fingers' bases sit where the palm's
     frame puts them (deterministic: same spec, same text, same cache file)."""
     mount = finger_mount_link_name(finger)
-    base = (f'  <link name="{mount}">\n' + _inertial(0.0, spec.palm.box_centre_m, (0.0, 0.0, 0.0))
+    base = (f'  <link name="{mount}">\n' + _inertial(0.0, spec.palm.box_center_m, (0.0, 0.0, 0.0))
             + "  </link>\n")
     return _robot(f"{spec.name}_{finger}", spec.name, [base, *_finger_chain(spec.finger(finger), mount)])
 

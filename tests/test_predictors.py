@@ -342,7 +342,7 @@ def test_an_interrupted_evaluation_goes_on_from_its_finished_jobs(tmp_path: Path
 def test_the_selection_is_made_per_horizon_on_the_leave_one_object_out_folds():
     """Each horizon takes the configuration best at that horizon on the training objects' folds;
     the held-out scores of that configuration are the ones reported."""
-    from fingers_marl.evaluation.predictor_eval import summarise
+    from fingers_marl.evaluation.predictor_eval import summarize
 
     def row(clf, features, fold, tau_f, macro, slip=0.5):
         return {"sensor": "biotac", "classifier": clf, "features": features, "tau_h": 5, "fold": fold,
@@ -361,7 +361,7 @@ def test_the_selection_is_made_per_horizon_on_the_leave_one_object_out_folds():
         row("spectral", "pac_band", "held_out", 0, 0.85),
         row("spectral", "pac_band", "held_out", 10, 0.76),
     ]
-    summary, selected = summarise(rows, "biotac")
+    summary, selected = summarize(rows, "biotac")
     assert selected["per_horizon"][0]["features"] == "window"
     assert selected["per_horizon"][10]["features"] == "pac_band"
     assert summary["macro_f1_tau0"] == 0.90  # window's held-out score, not the better pac_band's
@@ -375,7 +375,7 @@ def test_the_one_standard_error_rule_takes_the_simpler_model_only_when_the_folds
     """Gradient boosting beats a random forest on the pooled training folds by 0.01; the forest is
     taken when the best one's two object folds spread wider than that (standard error 0.02), the
     boosting when they agree (0.005). The plain best is reported beside the rule's choice."""
-    from fingers_marl.evaluation.predictor_eval import summarise
+    from fingers_marl.evaluation.predictor_eval import summarize
 
     def rows_with_fold_spread(half_spread):
         out = []
@@ -391,7 +391,7 @@ def test_the_one_standard_error_rule_takes_the_simpler_model_only_when_the_folds
                     "f1_slip_vs_true_slip": 0.8})
         return out
 
-    summary, selected = summarise(rows_with_fold_spread(0.02), "biotac")
+    summary, selected = summarize(rows_with_fold_spread(0.02), "biotac")
     assert selected["per_horizon"][0]["classifier"] == "random_forest"
     assert selected["rule_per_horizon"][0]["standard_error"] == pytest.approx(0.02)
     assert summary["macro_f1_tau0"] == 0.87 and summary["beats_spectral_all_horizons"] is True
@@ -399,6 +399,6 @@ def test_the_one_standard_error_rule_takes_the_simpler_model_only_when_the_folds
     assert plain["per_horizon"][0]["classifier"] == "gradient_boosting"
     assert plain["held_out_macro_f1"] == {0: 0.84} and plain["beats_spectral_all_horizons"] is False
 
-    summary, selected = summarise(rows_with_fold_spread(0.005), "biotac")
+    summary, selected = summarize(rows_with_fold_spread(0.005), "biotac")
     assert selected["per_horizon"][0]["classifier"] == "gradient_boosting"
     assert summary["macro_f1_tau0"] == 0.84 and summary["beats_spectral_all_horizons"] is False

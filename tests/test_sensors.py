@@ -200,7 +200,7 @@ def test_partial_slip_precursors_rise_before_gross_slip(name):
     spec = get_sensor_spec(name)
     n = 6
     contacts = list(S.load_ramp(spec, n, 2.0, duration_s=2.0, settle_s=0.3))
-    u = np.array([c.friction_utilisation[0] for c in contacts])
+    u = np.array([c.friction_utilization[0] for c in contacts])
     slipping = np.array([c.slip[0] for c in contacts])
     spec, g = grounded_run(name, contacts, n, seed=7)
     per = 1000 // spec.frame_rate_hz

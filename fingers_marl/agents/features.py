@@ -63,7 +63,7 @@ def resolve_spec(sensor: Any) -> Any:
     return get_sensor_spec(sensor)
 
 
-def quantise_counts(values: np.ndarray) -> np.ndarray:
+def quantize_counts(values: np.ndarray) -> np.ndarray:
     """Round to the feature quantum (1/16 count), so grounded values are exact in float32."""
     return np.rint(np.asarray(values, dtype=np.float64) * _QUANTUM_INV) / _QUANTUM_INV
 
@@ -271,7 +271,7 @@ class FeatureExtractor:
         g = np.zeros(self.frame_len)
         for ch in self.config.grounded_channels:
             sl = self.spec.channel_slices[ch]
-            g[sl] = quantise_counts(base[sl])
+            g[sl] = quantize_counts(base[sl])
         return g
 
     def metadata(self) -> dict[str, Any]:

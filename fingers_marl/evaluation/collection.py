@@ -427,7 +427,7 @@ def _finger_joint_velocities(world: World, finger: str, velocity_mps: np.ndarray
     return world.tip_velocity_to_joints(finger, velocity_mps, weight)
 
 
-def _add_support_plates(world: World, object_spec, centre_m: np.ndarray, orientation_xyzw) -> None:
+def _add_support_plates(world: World, object_spec, center_m: np.ndarray, orientation_xyzw) -> None:
     """Two plates against the object's ends along its own z axis, where the fingers do not touch."""
     plate = FIXTURES["support_plate"]
     rotation = matrix_from_quaternion(orientation_xyzw)
@@ -435,5 +435,5 @@ def _add_support_plates(world: World, object_spec, centre_m: np.ndarray, orienta
     # The plate's thin side (its x) along the object's z axis.
     plate_rotation = np.column_stack((z_axis, rotation[:, 0], rotation[:, 1]))
     for side in (-1.0, 1.0):
-        position = centre_m + side * z_axis * (object_spec.half_height_m + plate.half_extents_m[0])
+        position = center_m + side * z_axis * (object_spec.half_height_m + plate.half_extents_m[0])
         world.add_fixture(plate, tuple(position), quaternion_from_matrix(plate_rotation))

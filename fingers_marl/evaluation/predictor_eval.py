@@ -264,7 +264,7 @@ def evaluate_predictors(
         rows += _evaluate_sensor(sd, config, checkpoint)
     summary, selected = {}, {}
     for sensor in data:
-        summary[sensor], selected[sensor] = summarise(rows, sensor)
+        summary[sensor], selected[sensor] = summarize(rows, sensor)
     _write_table(rows, out_dir)
     for sensor in data:
         plot_macro_f1(rows, sensor, selected[sensor], out_dir / f"macro_f1_vs_tau_f_{sensor}.png",
@@ -535,7 +535,7 @@ def _one_standard_error_choice(
     return choice, best, se
 
 
-def summarise(rows: list[dict[str, Any]], sensor: str) -> tuple[dict[str, Any], dict[str, Any]]:
+def summarize(rows: list[dict[str, Any]], sensor: str) -> tuple[dict[str, Any], dict[str, Any]]:
     """{"macro_f1_tau0", "slip_f1_tau10", "beats_spectral_all_horizons"} of a sensor, and the selection.
 
     Each horizon's predictor is a model of its own (``fingers-marl train --tau-f``), so the learned

@@ -230,8 +230,8 @@ def _build_pin_like(world: World, hand_spec: HandSpec, fingers: tuple[str, ...],
         wall = FIXTURES["wall"]
         # The wall's lower edge just below the object, so it stays clear of the hand beneath.
         lift = wall.half_extents_m[2] - object_spec.half_height_m - PIN_WALL_MARGIN_M
-        wall_centre = centre + x_axis * (thickness + wall.half_extents_m[0]) + up * lift
-        fixtures["wall"] = world.add_fixture(wall, tuple(wall_centre), orientation)
+        wall_center = centre + x_axis * (thickness + wall.half_extents_m[0]) + up * lift
+        fixtures["wall"] = world.add_fixture(wall, tuple(wall_center), orientation)
         counter_mu = wall.lateral_friction
     tip_mu = hand_spec.finger(finger).tip.lateral_friction
     mu = np.array([counter_mu, tip_mu]) * object_spec.lateral_friction

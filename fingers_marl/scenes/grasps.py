@@ -324,7 +324,7 @@ class _Problem:
         return jac
 
     # -- solving ------------------------------------------------------------------------------
-    def solve(self, model: str, centre0: np.ndarray, rotation0: np.ndarray,
+    def solve(self, model: str, center0: np.ndarray, rotation0: np.ndarray,
               q0: np.ndarray) -> tuple[float, np.ndarray]:
         """Bounded least squares from joint angles ``q0`` (also the posture reference)."""
         self.model = model
@@ -332,7 +332,7 @@ class _Problem:
         q0 = np.clip(q0, self.lower, self.upper)
         self.reference_q = q0
         free = 3 if model == "sphere" else 6  # a sphere's orientation does not matter
-        x0 = np.concatenate([q0, centre0, np.zeros(free - 3)])
+        x0 = np.concatenate([q0, center0, np.zeros(free - 3)])
         big = np.full(free, np.inf)
         lower = np.concatenate([self.lower, -big])
         upper = np.concatenate([self.upper, big])

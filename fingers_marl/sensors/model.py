@@ -254,7 +254,7 @@ class BioTacArray:
         neg_inv_2s2 = -1.0 / (2.0 * p.electrode_spread_m**2)
         kernel = np.vstack([-2.0 * e_pos.T, np.ones(n_e), (e_pos**2).sum(axis=1) - p.skin_thickness_m**2])
         self._e_kernel = np.vstack([kernel * neg_inv_2s2, np.ones(n_e)])
-        self._centre_aug = np.ones((n, 6))
+        self._center_aug = np.ones((n, 6))
         self._contact_shapes = ((n, 3), (n, 3), (n, 3), (n,), (n,), (n,))
         self._el_one = np.ones((n, n_e))
         self._el_full_scale = np.full((n, n_e), float(COUNT_MAX))
@@ -339,7 +339,7 @@ class BioTacArray:
         # -F / pdc_force_scale, -F / contact_area_force, F / electrode_force_scale
         ff = np.empty((5, n))
         floors = np.empty((2, n))  # max(mu F, tiny), max(|Ft|, tiny)
-        frame, lag, aug = self._frame_f, self._lag, self._centre_aug
+        frame, lag, aug = self._frame_f, self._lag, self._center_aug
         vibration = np.empty((2, n))  # rows: slide, g (see step)
         pac_tile = np.empty((self._max_new, n))
         return SimpleNamespace(
@@ -359,7 +359,7 @@ class BioTacArray:
             pac_tiles=[pac_tile[:m] for m in range(len(pac_tile) + 1)],  # m rows for m new samples
             vibration=vibration, slide=vibration[0], g=vibration[1],
             shift_col=lock[1][:, None], shift3=np.empty((n, 3)), centre=np.empty((n, 3)),
-            aug_centre=aug[:, :3], aug_centre_sq=aug[:, 3], aug_log_force=aug[:, 5],
+            aug_center=aug[:, :3], aug_center_sq=aug[:, 3], aug_log_force=aug[:, 5],
             el_arg=np.empty((n, self.spec.n_electrodes)),
         )
 
@@ -686,7 +686,7 @@ class BioTacArray:
         v.frame_pac[...] = v.pac_newest_t[w]
         v.pac_kept[...] = v.frame_pac_t  # from the frame: a copy within _pac_hist checks for overlap
         self._pac_w = spec.pac_slots
-        return self._quantise(self._frame_f, z, t1)
+        return self._quantize(self._frame_f, z, t1)
 
     def _electrodes(self) -> None:
         """Write the electrode values (float counts, noise-free) of the current contact into the frame."""
@@ -697,12 +697,12 @@ class BioTacArray:
         v.shift3[...] = v.shift_col
         centre = np.multiply(v.ft, v.shift3, v.centre)
         centre += v.location
-        v.aug_centre[...] = centre
-        v.aug_centre_sq[...] = np.dot(centre * centre, k.ones3)
+        v.aug_center[...] = centre
+        v.aug_center_sq[...] = np.dot(centre * centre, k.ones3)
         np.log(v.force_term, v.aug_log_force)
         # ln(k_i F / F_e) = -(|e_i - c|^2 - t^2) / (2 s^2) + ln(F / F_e): one product with the
         # precomputed rows (-2 e, 1, |e|^2 - t^2) / (-2 s^2) and 1
-        arg = np.dot(self._centre_aug, self._e_kernel, v.el_arg)
+        arg = np.dot(self._center_aug, self._e_kernel, v.el_arg)
         np.exp(arg, arg)  # k_i F / F_e
         arg += self._log_z0
         np.exp(arg, arg)  # Z_i / divider = Z0_i / divider exp(k_i F / F_e)
@@ -710,7 +710,7 @@ class BioTacArray:
         # E = 4095 / (1 + Z / divider)
         v.frame_electrodes[...] = np.divide(self._el_full_scale, arg, arg)
 
-    def _quantise(self, frame: np.ndarray, z: np.ndarray, t1_us: int) -> np.ndarray:
+    def _quantize(self, frame: np.ndarray, z: np.ndarray, t1_us: int) -> np.ndarray:
         """Add this step's noise row, round, saturate, apply faults; return a new array."""
         q = np.add(frame, z, out=self._qbuf)
         if self._faulty:

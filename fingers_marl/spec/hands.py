@@ -154,7 +154,7 @@ class FingerSpec:
 @dataclass(frozen=True)
 class PalmSpec:
     box_m: Vec3
-    box_centre_m: Vec3
+    box_center_m: Vec3
     mass_kg: float
     source: str = ""
 
@@ -345,7 +345,7 @@ ALLEGRO_MAX_VELOCITY_RAD_S = 7.0
 ALLEGRO_LINK_SECTION_M = (19.6 * MM, 27.5 * MM)  # link collision box cross-section (x, y)
 ALLEGRO_PALM = PalmSpec(
     box_m=(40.8 * MM, 113.0 * MM, 95.0 * MM),
-    box_centre_m=(-9.3 * MM, 0.0, -47.5 * MM),
+    box_center_m=(-9.3 * MM, 0.0, -47.5 * MM),
     mass_kg=0.4154,
     source=SRC_ALLEGRO,
 )
@@ -486,7 +486,7 @@ SRC_DLR_DRIVE = "drive inertia: assumption (reflected rotor inertia; keeps the D
 WESSLING_SOLVER_ITERATIONS = 100
 # Assumption: palm box spanning the finger bases below the MCP joints, 30 mm thick behind the palm face.
 WESSLING_PALM_BOX_M = (0.030, 0.100, 0.090)
-WESSLING_PALM_CENTRE_M = (-0.005, 0.0, 0.045)
+WESSLING_PALM_CENTER_M = (-0.005, 0.0, 0.045)
 
 
 def _wessling_finger(name: str) -> FingerSpec:
@@ -528,7 +528,7 @@ WESSLING_PALM_MASS_KG = DLR_HAND_MASS_KG - sum(
     sum(j.link_mass_kg for j in f.joints) + f.tip.mass_kg for f in WESSLING_FINGERS)
 WESSLING = HandSpec(
     name="wessling",
-    palm=PalmSpec(box_m=WESSLING_PALM_BOX_M, box_centre_m=WESSLING_PALM_CENTRE_M,
+    palm=PalmSpec(box_m=WESSLING_PALM_BOX_M, box_center_m=WESSLING_PALM_CENTER_M,
                   mass_kg=WESSLING_PALM_MASS_KG,
                   source=(f"box: assumption spanning the finger bases of {SRC_DLR}; mass: "
                           f"{DLR_HAND_MASS_KG} kg ({SRC_DLR_PAPER}) minus the fingers")),
@@ -610,7 +610,7 @@ def _pa10_finger() -> FingerSpec:
 
 PA10 = HandSpec(
     name="pa10",
-    palm=PalmSpec(box_m=PA10_BASE_BOX_M, box_centre_m=(0.0, 0.0, PA10_BASE_BOX_M[2] / 2),
+    palm=PalmSpec(box_m=PA10_BASE_BOX_M, box_center_m=(0.0, 0.0, PA10_BASE_BOX_M[2] / 2),
                   mass_kg=PA10_BASE_MASS_KG, source=SRC_PA10_ASSUMED),
     fingers=(_pa10_finger(),),
     description="PA-10 7-joint arm carrying one BioTac finger; all 7 joints belong to the one finger agent",
