@@ -31,6 +31,9 @@ class Scene:
     fixtures: dict[str, int] = field(default_factory=dict)  # name -> body id (wall, table, plates)
     human_finger_id: int | None = None  # joint_hold: the scripted human fingertip's body
     human_finger_joint: int | None = None  # its prismatic joint, force-driven along the hold axis
+    #: how the fingers' closings went (``fingers_marl.scenes.tasks.Closing``): a grip's one, a pin's
+    #: first and each later press on the released object
+    closings: tuple = ()
 
     def finger_rows(self) -> list[int]:
         """Rows of the active fingers in the world's per-fingertip arrays."""

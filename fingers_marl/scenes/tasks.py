@@ -44,7 +44,12 @@ class GraspSettings:
     close_speed_mps: float = 0.01  # fingertip speed while flexing toward the object: 10 mm/s
     initial_force_ratio: float = 1.5  # each finger presses this times the least holding force
     min_initial_force_n: float = 1.0  # but at least this, a light precision grip
-    close_timeout_s: float = 3.0
+    #: the closing gives up after this (and then still counts if every finger presses
+    #: min_close_fraction of its target). A closing takes the approach (up to 0.4 s at the closing
+    #: speed) plus the press, on a compliant object F / (k v): the Wessling thumb's 4 N on the 300 N/m
+    #: cup rises at 2.8 N/s at the full 10 mm/s, and its 5-finger closing takes 1.7 s. 5 s leaves
+    #: every closing of the grasp tables three times the time it takes (tests/test_grasps.py)
+    close_timeout_s: float = 5.0
     control_period_steps: int = 5  # the scripted closing re-plans every 5 ms
     force_tolerance: float = 0.15  # closing is done when every force is within 15 % of the target...
     #: a finger's closing speed is the full speed from a third of its target's force error down, and
@@ -53,6 +58,13 @@ class GraspSettings:
     force_error_gain: float = 3.0
     overshoot_speed_factor: float = 0.5  # each time a finger's force crosses its target, its speed halves
     min_speed_gain: float = 0.1  # ...down to this fraction of the closing speed
+    #: ...and doubles back (up to the full speed) each time the force stays this long outside the
+    #: tolerance without crossing: the cycle the halving ends crosses every period or two (10 ms),
+    #: a finger that stays on one side for 20 periods creeps instead. (Without it, a compliant
+    #: contact's jump, a third manifold point on the cup's wall raising the Allegro thumb from 1.92 to
+    #: 2.55 N, was worked off at an eighth of the closing speed: 1.5 s, and the closing ran to its
+    #: 3 s timeout)
+    gain_recovery_s: float = 0.1
     settle_time_s: float = 0.05  # ...for 50 ms
     gap_m: float = 0.002  # clearance between the pinning fingertip and the object at placement
     min_close_fraction: float = 0.5  # on timeout, closing still counts if every finger presses this
@@ -69,8 +81,23 @@ class GraspSettings:
     rest_speed_mps: float = SLIP_SPEED_THRESHOLD_MPS / 10
     rest_time_s: float = 0.02
     settle_timeout_s: float = 1.0
-    #: pin and joint hold: presses on the released object until its force at rest is within tolerance
-    pin_press_rounds: int = 3
+    #: pin and joint hold: presses on the released object until its force at rest is within
+    #: tolerance, at most this many times. On the compliant cup each settle after a press moves the
+    #: force at rest by a contact point gained or lost (PyBullet springs every manifold point: 1.02 ->
+    #: 1.27 N, 0.87 -> 0.53 N on the Wessling pin), so each press is a fresh draw at the tolerance
+    #: band; with 3 presses the Wessling and Allegro cup pins ended outside it in 3 of 5 runs whose
+    #: cup started 1e-9 m apart, with 8 in none of 10 (they needed up to 5)
+    pin_press_rounds: int = 8
+
+
+@dataclass(frozen=True)
+class Closing:
+    """How one closing of the fingers ended: its simulated duration, and whether every finger
+    settled at its target (else the timeout ended it, every finger pressing at least
+    ``min_close_fraction`` of its target)."""
+
+    duration_s: float
+    settled: bool
 
 
 #: the finger each hand pins with when a task uses one finger (the index, as the paper's PA-10 did)
@@ -225,7 +252,7 @@ def _build_pin_like(world: World, hand_spec: HandSpec, fingers: tuple[str, ...],
     target = max(settings.initial_force_ratio * least, settings.min_initial_force_n)
     if human_id is not None:
         world.set_joint_force(human_id, human_joint, target)
-    _close_fingers(world, (finger,), target, settings)
+    closings = [_close_fingers(world, (finger,), target, settings)]
     # The hold carried the counter-force while the finger closed; a compliant object (the cup,
     # 300 N/m) must first press into the wall or the human fingertip before either pushes back, so
     # a sudden release dropped it (the Allegro cup in 0.11 s). Hand the load over gradually, then
@@ -238,13 +265,13 @@ def _build_pin_like(world: World, hand_spec: HandSpec, fingers: tuple[str, ...],
         force = world.contact_state.normal_force_n[row]
         if abs(force - target) < settings.force_tolerance * target:
             break
-        _close_fingers(world, (finger,), target, settings)
+        closings.append(_close_fingers(world, (finger,), target, settings))
         _settle(world, object_id, settings)
     position, _ = world.body_pose(object_id)
     return Scene(task="joint_hold" if human else "pin", world=world, hand=hand, active_fingers=(finger,),
                  object_spec=object_spec, object_id=object_id, object_mass_kg=mass,
                  hold_position_m=position, least_holding_force_n=least, fixtures=fixtures,
-                 human_finger_id=human_id, human_finger_joint=human_joint)
+                 human_finger_id=human_id, human_finger_joint=human_joint, closings=tuple(closings))
 
 
 @dataclass(frozen=True)
@@ -306,13 +333,13 @@ def _build_grip(world: World, hand_spec: HandSpec, fingers: tuple[str, ...], obj
     least = least_holding_force_n(mass, mu)
     hold = world.fix_body(object_id)
     targets = grip_forces_n(plan, mass, mu, settings)
-    _close_fingers(world, fingers, targets, settings, plan.approach_directions)
+    closing = _close_fingers(world, fingers, targets, settings, plan.approach_directions)
     _release_gradually(world, hold, settings)
     _settle(world, object_id, settings)
     position, _ = world.body_pose(object_id)
     return Scene(task="grip", world=world, hand=hand, active_fingers=fingers, object_spec=object_spec,
                  object_id=object_id, object_mass_kg=mass, hold_position_m=position,
-                 least_holding_force_n=least)
+                 least_holding_force_n=least, closings=(closing,))
 
 
 def grip_forces_n(plan, mass_kg: float, friction_coefficients: np.ndarray,
@@ -379,7 +406,7 @@ def _torque_saturated(world: World, fingers: tuple[str, ...], settings: GraspSet
 
 
 def _close_fingers(world: World, fingers: tuple[str, ...], target_force_n: float | np.ndarray,
-                   settings: GraspSettings, approach: dict[str, np.ndarray] | None = None) -> None:
+                   settings: GraspSettings, approach: dict[str, np.ndarray] | None = None) -> Closing:
     """Force-servo every fingertip along its approach direction (default: its pad normal) until each
     presses its target (one value, or one per finger) within the tolerance, or presses what its
     torque limits allow, for the settle time; then hold the set-points."""
@@ -394,8 +421,13 @@ def _close_fingers(world: World, fingers: tuple[str, ...], target_force_n: float
     # A unilateral contact reads 0 N at any distance, so a stiff one can trap a fixed-gain servo in a
     # cycle of full-speed approach and overshoot (the Wessling index on the cup: 0 / 1.74 N from one
     # period to the next around 1 N); halving a finger's gain at each crossing of its target ends it.
+    # A force that stays on one side of its target, outside the tolerance, for gain_recovery_s is
+    # creeping, not cycling: its gain doubles back.
     speed_gain = np.ones(len(fingers))
     previous_sign = np.zeros(len(fingers))
+    recovery_periods = max(1, int(round(settings.gain_recovery_s / (period * world.settings.dt_s))))
+    creeping = np.zeros(len(fingers), dtype=int)
+    start_s = world.time_s
     for _ in range(int(settings.close_timeout_s / (period * world.settings.dt_s))):
         error = (targets - forces) / targets
         pressing_its_utmost = ((error > 0) & (forces >= settings.min_close_fraction * targets)
@@ -404,12 +436,16 @@ def _close_fingers(world: World, fingers: tuple[str, ...], target_force_n: float
         settled = settled + 1 if np.all(closed) else 0
         if settled >= settle_periods:
             world.command_joint_velocities(np.zeros(n_joints))
-            return
+            return Closing(world.time_s - start_s, settled=True)
         sign = np.sign(error)
         crossed = sign * previous_sign < 0
         speed_gain[crossed] = np.maximum(speed_gain[crossed] * settings.overshoot_speed_factor,
                                          settings.min_speed_gain)
         previous_sign = np.where(sign != 0, sign, previous_sign)
+        creeping = np.where(crossed | closed, 0, creeping + 1)
+        recover = creeping >= recovery_periods
+        speed_gain[recover] = np.minimum(speed_gain[recover] / settings.overshoot_speed_factor, 1.0)
+        creeping[recover] = 0
         qdot = np.zeros(n_joints)
         for finger, row, e, gain in zip(fingers, rows, error, speed_gain, strict=True):
             direction = approach[finger] if approach else _pad_frame(world, row)[1]
@@ -421,7 +457,8 @@ def _close_fingers(world: World, fingers: tuple[str, ...], target_force_n: float
             forces += world.step().normal_force_n[rows] / period
     world.command_joint_velocities(np.zeros(n_joints))
     if np.all(forces >= settings.min_close_fraction * targets):
-        return  # every finger presses firmly, if not exactly its target (a torque limit, say)
+        # every finger presses firmly, if not exactly its target (a torque limit, say)
+        return Closing(world.time_s - start_s, settled=False)
     raise FingersMarlError(
         f"closing on the object: forces {dict(zip(fingers, forces.round(2).tolist(), strict=True))} N did "
         f"not settle at {dict(zip(fingers, targets.round(2).tolist(), strict=True))} N within "
