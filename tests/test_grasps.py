@@ -1,133 +1,195 @@
-"""Multi-finger grips: the planned grasps hold every object with every finger count of both hands.
+"""Every scene of the grasp tables, built and held still; the planner; solver-independent forces.
 
-Each grip is built by ``build_scene(World(), "grip", ...)`` with a fixed seed, then simulated for 1 s
-with the fingers holding their set-points: the object must stay within 5 mm and every gripping tip
-must still press on it. Also: in a two-finger grip, which statics alone determine, the tangential tip
-forces do not depend on the solver's iteration count (issue 2: they change by less than 5 % of the
-normal force between 100 and 150); the planner is deterministic and cached. (The Wessling thumb's
-weak opposition to ring and little is a property of the hand model, tested in tests/test_hands.py;
-the planner leaves the hand as it is.)
+The conformance test (as MuJoCo Menagerie's, which steps every model and fails on any simulator
+warning): every grip the grasp tables list (each hand's finger counts x every object), every pin
+and the PA-10 joint hold is built by ``build_scene`` with a fixed seed and then held still for
+HOLD_S. It fails, never skips, on a build error, a closing that did not settle at its targets well
+before its timeout, an object that moves or drops, a tip that lets go, and any warning PyBullet
+prints (to the C stdout/stderr, so the file descriptors are captured) or Python raises. The grips
+that cannot be built are listed in IMPOSSIBLE with the reason, and checked to stay impossible.
+
+Also: in a two-finger grip, which statics alone determine, the tangential tip forces do not depend
+on the solver's iteration count (issue 2: they change by less than 5 % of the normal force between
+100 and 150); the planner is deterministic and cached. (The Wessling thumb's weak opposition to
+ring and little is a property of the hand model, tested in tests/test_hands.py; the planner leaves
+the hand as it is.)
 """
 
 from __future__ import annotations
+
+import re
+import warnings
+from dataclasses import dataclass
 
 import numpy as np
 import pybullet as p
 import pytest
 
+from fingers_marl.contact import SLIP_SPEED_THRESHOLD_MPS
 from fingers_marl.errors import FingersMarlError
-from fingers_marl.scenes.grasps import plan_grasp
-from fingers_marl.scenes.tasks import GraspSettings, build_scene, default_fingers
+from fingers_marl.scenes.grasps import GRASPS, plan_grasp
+from fingers_marl.scenes.objects import OBJECTS
+from fingers_marl.scenes.tasks import PIN_FINGER, GraspSettings, build_scene, default_fingers
 from fingers_marl.world import World
 
-HOLD_TIME_S = 1.0
-MAX_DISPLACEMENT_M = 0.005
 SEED = 0
 TANGENTIAL_CHANGE_FRACTION = 0.05  # issue 2
 SETTLE_STEPS = 300
+SETTINGS = GraspSettings()
 
-#: (hand, count, object) combinations with no grasp, and why (benchmarks/grasp_table.py)
-IMPOSSIBLE: dict[tuple[str, int, str], str] = {
-    ("wessling", 4, "ball"): "no plan: the Wessling finger column spans 80 mm (index to little base) but the "
-    "ball is 67 mm across; ring/little cannot put their pads on it with normals through its centre "
-    "(best residual ~10 mm); a 4-finger ball grip on this proxy hand needs a different grasp type",
-    ("wessling", 5, "ball"): "no plan, as for 4 fingers: the little finger sits below the 67 mm ball",
+
+@dataclass(frozen=True)
+class SceneCase:
+    """One scene of the grasp tables."""
+
+    task: str
+    hand: str
+    count: int
+    obj: str
+
+    @property
+    def id(self) -> str:
+        return f"{self.task}-{self.hand}-{self.count}-{self.obj}"
+
+    def build(self, world: World):
+        return build_scene(world, self.task, self.hand, default_fingers(self.hand, self.count), self.obj,
+                           np.random.default_rng(SEED))
+
+
+#: every scene of the tables: the grips GRASPS lists, a pin per hand, the PA-10 joint hold
+SCENES = ([SceneCase("grip", hand, n, obj) for hand in GRASPS for n in GRASPS[hand] for obj in OBJECTS]
+          + [SceneCase("pin", hand, 1, obj) for hand in PIN_FINGER for obj in OBJECTS]
+          + [SceneCase("joint_hold", "pa10", 1, obj) for obj in OBJECTS])
+
+#: grips with no grasp, and why (benchmarks/grasp_table.py): checked to stay impossible
+IMPOSSIBLE: dict[SceneCase, str] = {
+    SceneCase("grip", "wessling", 4, "ball"): "no plan: the Wessling finger column spans 80 mm (index to "
+    "little base) but the ball is 67 mm across; ring/little cannot put their pads on it with normals "
+    "through its centre (best residual ~10 mm); a 4-finger ball grip on this proxy hand needs a "
+    "different grasp type",
+    SceneCase("grip", "wessling", 5, "ball"): "no plan, as for 4 fingers: the little finger sits below the "
+    "67 mm ball",
 }
 
-#: the paper's own grips (Fig. grip stabilisation): these must hold
-PAPER_GRIPS = [("allegro", 2, "can"), ("wessling", 2, "can"), ("allegro", 3, "ball"), ("wessling", 3, "ball"),
-               ("allegro", 4, "box"), ("wessling", 4, "box"), ("wessling", 5, "cup")]
-ALL_GRIPS = [(h, n, o) for h, counts in (("allegro", (2, 3, 4)), ("wessling", (2, 3, 4, 5)))
-             for n in counts for o in ("ball", "box", "can", "cup")]
-OTHER_GRIPS = [g for g in ALL_GRIPS if g not in PAPER_GRIPS]
+#: the paper's own grips (Fig. grip stabilisation) and a pin per hand on the box: fast; the rest is slow
+FAST = {SceneCase("grip", *grip) for grip in [("allegro", 2, "can"), ("wessling", 2, "can"),
+                                              ("allegro", 3, "ball"), ("wessling", 3, "ball"),
+                                              ("allegro", 4, "box"), ("wessling", 4, "box")]}
+FAST |= {SceneCase("pin", hand, 1, "box") for hand in PIN_FINGER}
+FAST |= {SceneCase("joint_hold", "pa10", 1, "box")}
+
+#: the scenes are held still this long (0.5 s: a released object that is not held has fallen 1.2 m)
+HOLD_S = 0.5
+#: ...and the object may move at most this: the mean speed of slip (the contact state's threshold,
+#: 1 mm/s) over the hold. The grips and pins move 0.00..0.03 mm; a drop moves metres.
+MAX_DISPLACEMENT_M = SLIP_SPEED_THRESHOLD_MPS * HOLD_S
+#: a tip keeps at least this fraction of its force over the hold: the targets are initial_force_ratio
+#: times the least force that holds, so below 1 / initial_force_ratio the margin is gone (the
+#: scenes keep 97..100 %)
+MIN_FORCE_KEPT = 1.0 / SETTINGS.initial_force_ratio
+#: in the first steps of an episode no tip's force jumps by this fraction of its own from one step to
+#: the next: half of the smallest jump a contact point gained or lost makes (a quarter: one of at
+#: most four manifold points; the Wessling 5-finger cup's little finger went 1.05 -> 1.71 N when the
+#: release's last creep gave its contact a second point). The scenes change by 3 % at most.
+MAX_FORCE_STEP_FRACTION = 1.0 / 8
+FORCE_STEPS_CHECKED = 50
+#: a closing ends well inside its timeout: at most half of it, so a machine whose floating point
+#: takes another path still has as long again (the closings take 0.26..1.7 s of 5 s)
+MAX_CLOSING_FRACTION_OF_TIMEOUT = 0.5
+#: what PyBullet prints when something is wrong: its b3Warning / b3Error reports, and the words of
+#: its other messages (loading, solver, NaN)
+SIMULATOR_WARNING = re.compile(
+    r"b3Warning|b3Error|warn|error|invalid|fail|\bnan\b|not found|cannot|unsupported", re.IGNORECASE)
 
 
-def hold(hand: str, count: int, obj: str) -> tuple[float, float, np.ndarray, np.ndarray]:
-    """Build the grip, simulate HOLD_TIME_S; the closing's simulated time (s), displacement (m),
-    normal forces and contact flags."""
-    settings = GraspSettings()
+def simulator_warnings(text: str) -> list[str]:
+    """The messages of captured simulator output that look like warnings: each b3Warning / b3Error
+    report with its message (PyBullet prints the report's source line, a newline, then the message
+    without one), and every other line that matches."""
+    messages = []
+    for chunk in re.split(r"(?=b3Warning|b3Error)", text):
+        messages += [" ".join(chunk.split())] if chunk.startswith("b3") else chunk.splitlines()
+    return [message for message in messages if SIMULATOR_WARNING.search(message)]
+
+
+def test_the_warning_check_sees_what_pybullet_prints(capfd, tmp_path) -> None:
+    """PyBullet's C code prints to the process's file descriptors: the capture and the pattern
+    catch a warning it prints (a URDF link without inertia)."""
+    urdf = tmp_path / "bare.urdf"
+    urdf.write_text('<?xml version="1.0"?><robot name="bare"><link name="base"><collision><geometry>'
+                    '<box size="0.1 0.1 0.1"/></geometry></collision></link></robot>')
+    capfd.readouterr()
     with World() as world:
-        fingers = default_fingers(hand, count)
-        scene = build_scene(world, "grip", hand, fingers, obj, np.random.default_rng(SEED))
-        closing_s = world.time_s - settings.release_time_s - settings.post_release_settle_s
-        world.step(int(round(HOLD_TIME_S / world.settings.dt_s)))
-        position, _ = world.body_pose(scene.object_id)
-        rows = scene.finger_rows()
-        state = world.contact_state
-        return (closing_s, float(np.linalg.norm(position - scene.hold_position_m)),
-                state.normal_force_n[rows].copy(), state.in_contact[rows].copy())
+        p.loadURDF(str(urdf), physicsClientId=world.client_id)
+    out, err = capfd.readouterr()
+    assert any("No inertial data" in line for line in simulator_warnings(out + err))
+    assert simulator_warnings("pybullet build time: Jan 29 2025 23:17:20\n") == []
 
 
-def check_hold(hand: str, count: int, obj: str) -> None:
-    """The grip closes at its targets before the closing's timeout (not by its fallback, every
-    finger above half its target) and then holds."""
-    if (hand, count, obj) in IMPOSSIBLE:
-        pytest.skip(IMPOSSIBLE[(hand, count, obj)])
-    closing_s, displacement, forces, touching = hold(hand, count, obj)
-    assert closing_s < GraspSettings().close_timeout_s, "the closing ran to its timeout"
-    assert displacement < MAX_DISPLACEMENT_M, f"object moved {displacement * 1e3:.1f} mm"
-    assert np.all(forces > 0) and np.all(touching), f"normal forces {forces.round(3).tolist()} N"
+def _param(case: SceneCase):
+    return pytest.param(case, id=case.id, marks=[] if case in FAST else [pytest.mark.slow])
 
 
-@pytest.mark.parametrize(("hand", "count", "obj"), PAPER_GRIPS)
-def test_paper_grip_holds(hand: str, count: int, obj: str) -> None:
-    check_hold(hand, count, obj)
+@pytest.mark.parametrize("case", [_param(c) for c in SCENES if c not in IMPOSSIBLE])
+def test_every_scene_builds_settles_and_holds_still(case: SceneCase, capfd) -> None:
+    capfd.readouterr()
+    with warnings.catch_warnings(record=True) as python_warnings:
+        warnings.simplefilter("always")
+        with World() as world:
+            scene = case.build(world)
+            rows = scene.finger_rows()
+            start = world.contact_state.select(rows)
+            speed = float(np.linalg.norm(world.body_velocity(scene.object_id)[0]))
+            forces = [start.normal_force_n]
+            for _ in range(FORCE_STEPS_CHECKED):
+                forces.append(world.step().normal_force_n[rows])
+            world.step(int(round(HOLD_S / world.settings.dt_s)) - FORCE_STEPS_CHECKED)
+            end = world.contact_state.select(rows)
+            moved = float(np.linalg.norm(world.body_pose(scene.object_id)[0] - scene.hold_position_m))
+    out, err = capfd.readouterr()
+    assert not simulator_warnings(out + err), f"the simulator printed: {simulator_warnings(out + err)}"
+    assert not python_warnings, f"warnings: {[str(w.message) for w in python_warnings]}"
+
+    # every closing settled at its targets (not by the timeout's fallback), well inside the timeout
+    closings = [(round(c.duration_s, 3), c.settled) for c in scene.closings]
+    assert closings and all(settled for _, settled in closings), f"closings (s, settled): {closings}"
+    longest = max(duration for duration, _ in closings)
+    assert longest < MAX_CLOSING_FRACTION_OF_TIMEOUT * SETTINGS.close_timeout_s, f"closings (s): {closings}"
+    if case.task != "grip":  # a pin presses its target at rest
+        target = max(SETTINGS.initial_force_ratio * scene.least_holding_force_n, SETTINGS.min_initial_force_n)
+        (force,) = start.normal_force_n
+        assert abs(force - target) < SETTINGS.force_tolerance * target, f"{force:.3f} N, {target:.3f} N"
+
+    # it starts at rest, every tip pressing, no contact point coming or going
+    assert speed < SLIP_SPEED_THRESHOLD_MPS, f"the object moves at {speed * 1e3:.2f} mm/s at the start"
+    assert start.in_contact.all() and (start.normal_force_n > 0).all(), f"{start.normal_force_n} N"
+    jumps = np.abs(np.diff(forces, axis=0)).max(axis=0) / start.normal_force_n
+    assert (jumps < MAX_FORCE_STEP_FRACTION).all(), f"force steps / force {jumps.round(3).tolist()}"
+
+    # ...and holds still
+    assert moved < MAX_DISPLACEMENT_M, f"the object moved {moved * 1e3:.2f} mm in {HOLD_S} s"
+    kept = end.normal_force_n / start.normal_force_n
+    assert end.in_contact.all() and (kept > MIN_FORCE_KEPT).all(), f"forces kept {kept.round(3).tolist()}"
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize(("hand", "count", "obj"), OTHER_GRIPS)
-def test_grip_holds(hand: str, count: int, obj: str) -> None:
-    check_hold(hand, count, obj)
-
-
-@pytest.mark.parametrize("obj", ["ball", "box", "can", "cup"])
-@pytest.mark.parametrize("hand", ["allegro", "wessling", "pa10"])
-def test_a_pinning_finger_settles_at_its_target_force_and_holds_it(hand: str, obj: str) -> None:
-    """The closing servo brings a pinning tip to its target force on every object, and the released
-    object stays put at that force. (With a fixed gain the Wessling index on the cup cycled between
-    0 and 1.74 N around its 1 N target and never closed; released at once, the compliant cup had
-    not yet pressed into the wall and the Allegro dropped it in 0.11 s.)"""
-    settings = GraspSettings()
+@pytest.mark.parametrize("case", list(IMPOSSIBLE), ids=lambda c: c.id)
+def test_the_impossible_grips_stay_impossible(case: SceneCase) -> None:
+    """If one of them builds now, it belongs in the conformance test: take it off IMPOSSIBLE."""
     with World() as world:
-        scene = build_scene(world, "pin", hand, default_fingers(hand, 1), obj, np.random.default_rng(SEED))
-        target = max(settings.initial_force_ratio * scene.least_holding_force_n, settings.min_initial_force_n)
-        (force,) = world.contact_state.normal_force_n[scene.finger_rows()]
-        start, _ = world.body_pose(scene.object_id)
-        world.step(300)
-        (held,) = world.contact_state.normal_force_n[scene.finger_rows()]
-        moved_mm = np.linalg.norm(world.body_pose(scene.object_id)[0] - start) * 1e3
-    assert abs(force - target) < settings.force_tolerance * target, f"{force:.3f} N against {target:.3f} N"
-    assert abs(held - force) < 0.05 * force, f"{force:.3f} N at the start, {held:.3f} N 0.3 s on"
-    assert moved_mm < 0.5, f"the object moved {moved_mm:.2f} mm in 0.3 s"
+        try:
+            case.build(world)
+        except FingersMarlError as error:
+            assert "no collision-free grasp" in str(error), f"fails, but not for its reason: {error}"
+        else:
+            pytest.fail(f"{case.id} builds now; take it off IMPOSSIBLE ({IMPOSSIBLE[case]})")
 
 
-def test_a_grip_starts_at_rest() -> None:
-    """The released grasp settles until the object is still, so an episode does not start in the
-    release's last creep (the Wessling five-finger cup moved at 1.3 mm/s after 0.1 s, and 3 ms into
-    the episode its little finger's contact gained a second point: 1.05 -> 1.71 N, which the
-    sensors read as a press and the slip predictors as slip)."""
-    settings = GraspSettings()
-    with World() as world:
-        scene = build_scene(world, "grip", "wessling", default_fingers("wessling", 5), "cup",
-                            np.random.default_rng(SEED))
-        speed = np.linalg.norm(world.body_velocity(scene.object_id)[0])
-        forces = [world.contact_state.normal_force_n[scene.finger_rows()]]
-        for _ in range(50):
-            forces.append(world.step().normal_force_n[scene.finger_rows()])
-    assert speed < settings.rest_speed_mps
-    assert np.abs(np.diff(forces, axis=0)).max() < 0.05
-
-
-def test_a_torque_limited_finger_does_not_hold_the_closing_to_its_timeout() -> None:
-    """The Allegro thumb on the 4-finger box cannot press its 3.1 N target (its third joint's servo
-    saturates at 0.225 N m near 2.24 N): it counts as closed, so the closing settles well before
-    its timeout instead of running on to it while the other fingers drift off their targets."""
-    settings = GraspSettings()
-    with World() as world:
-        fingers = default_fingers("allegro", 4)
-        build_scene(world, "grip", "allegro", fingers, "box", np.random.default_rng(SEED))
-        closing_s = world.time_s - settings.release_time_s - settings.post_release_settle_s
-    assert closing_s < settings.close_timeout_s / 2, f"closing took {closing_s:.2f} s"
+def test_the_scene_list_is_the_grasp_tables() -> None:
+    """Every hand of the grasp tables with every finger count it lists, and every object."""
+    grips = {(c.hand, c.count, c.obj) for c in SCENES if c.task == "grip"}
+    assert grips == {(h, n, o) for h, counts in GRASPS.items() for n in counts for o in OBJECTS}
+    assert set(IMPOSSIBLE) < set(SCENES)
+    assert len(SCENES) == len(set(SCENES)) == len(grips) + 4 * len(OBJECTS)
 
 
 def tangential_by_iterations(hand: str, count: int, obj: str) -> dict[int, tuple[np.ndarray, np.ndarray]]:
