@@ -220,88 +220,132 @@ def run_trial(plan: TrialPlan, protocol: CollectionProtocol) -> Iterator[Trial]:
         frame_s = steps_per_frame * world.settings.dt_s
 
         approach = np.array([grasp.approach_directions[f] for f in fingers])
-        # 2. rest: baselines from frames that touch nothing. The grasp table puts some tips on the
-        #    object (the can's), so those first back off (unrecorded): a baseline taken while pressing
-        #    hides the press from the grounded Pdc and with it the contact from the labels.
+        # 2. rest: baselines from frames that touch nothing
         still_joints = np.zeros(hand.n_actuated)
-        recorder.frame(still_joints, steps_per_frame, keep=False)  # a first contact query
-        need = np.ceil(protocol.start_clearance_m / (protocol.lift_speed_mps * frame_s))
-        backing = np.zeros(len(fingers), dtype=bool)
-        clear = np.zeros(len(fingers))
-        for _ in range(round(protocol.press_timeout_s / frame_s)):
-            touching = world.contact_state.select(rows).in_contact
-            backing |= touching
-            clear = np.where(touching, 0.0, clear + 1.0)
-            moving = backing & (clear < need)
-            if not moving.any():
-                break
-            back = np.where(moving[:, None], -approach * protocol.lift_speed_mps, 0.0)
-            recorder.frame(_joint_velocities(world, fingers, back, approach, protocol.survey_normal_weight),
-                           steps_per_frame, keep=False)
-        for _ in range(max(1, round(protocol.rest_s / frame_s))):
-            recorder.frame(still_joints, steps_per_frame)
+        _back_off_and_rest(world, fingers, rows, recorder, approach, still_joints, steps_per_frame, protocol)
         grounding = Grounding.fit(sensor_spec, np.asarray(recorder.frames))
         pid = _PressurePid(protocol, len(fingers), frame_s)
-
-        press = approach.copy()  # the direction the PID presses along: the contact normal once touched
-
-        def command(tangential_mps: np.ndarray) -> np.ndarray:
-            """Flex at the approach speed while out of contact, hold P* by PID along the contact normal
-            while in it (pressing along the approach instead slid the tips over the curved can; a
-            finger that loses the surface flexes back to it as at the start)."""
-            press[:] = _press_directions(world, rows, press)
-            # the surface motion lies in the tangent plane of the contact as it is now: a segment's
-            # direction, drawn where it began, tilts into or off a curved surface as the tip moves
-            tangential_mps = tangential_mps - np.sum(tangential_mps * press, axis=1, keepdims=True) * press
-            grounded = grounding.apply(recorder.frames[-1])[:, pdc]
-            in_contact = grounded > LabelConfig().contact_threshold_counts
-            normal_speed = np.where(in_contact, pid.update(plan.pressure_counts - grounded, in_contact),
-                                    protocol.approach_speed_mps)
-            return _joint_velocities(world, fingers, press * normal_speed[:, None] + tangential_mps, press,
-                                     protocol.survey_normal_weight)
-
+        command = _PressCommand(world, fingers, rows, recorder, grounding, pid, plan.pressure_counts, pdc,
+                                approach.copy(), protocol)
         # 3. flex to contact and to the target pressure
         still = np.zeros((len(fingers), 3))
-        settled, limit = 0, round(protocol.press_timeout_s / frame_s)
-        for _ in range(limit):
-            recorder.frame(command(still), steps_per_frame)
-            error = plan.pressure_counts - grounding.apply(recorder.frames[-1])[:, pdc]
-            settled = settled + 1 if np.all(np.abs(error) < protocol.pressure_tolerance_counts) else 0
-            if settled * frame_s >= protocol.settle_s:
-                break
-        # 4. survey: random segments in each contact's tangent plane near the pressed point, the tip
-        #    tracking its path
-        velocity = still.copy()
-        remaining = np.zeros(len(fingers))
-        centre = np.array(recorder.positions[-1], dtype=float)
-        path = centre.copy()
-        cap = protocol.survey_tracking_max_factor * max(protocol.survey_speed_mps[1], 1e-6)
-        for _ in range(round(protocol.survey_s / frame_s)):
-            tip = recorder.positions[-1]
-            for i in range(len(fingers)):
-                offset = path[i] - centre[i]
-                offset -= (offset @ press[i]) * press[i]
-                outside = np.linalg.norm(offset) >= protocol.survey_radius_m
-                if remaining[i] <= 0 or (outside and velocity[i] @ offset > 0):
-                    velocity[i] = _segment_velocity(rng, world, fingers[i], press[i], protocol)
-                    if outside and velocity[i] @ offset > 0:  # mirrored to head back inside
-                        velocity[i] -= 2.0 * (velocity[i] @ offset) / (offset @ offset) * offset
-                    remaining[i] = rng.uniform(*protocol.segment_s)
-                    path[i] = tip[i]
-            remaining -= frame_s
-            path += velocity * frame_s
-            error = path - tip
-            error -= np.sum(error * press, axis=1, keepdims=True) * press  # tangential part only
-            tangential = velocity + protocol.survey_tracking_gain_per_s * error
-            speed = np.linalg.norm(tangential, axis=1, keepdims=True)
-            tangential *= np.minimum(1.0, cap / np.maximum(speed, 1e-12))
-            recorder.frame(command(tangential), steps_per_frame)
+        _press_to_target(recorder, command, still, steps_per_frame, frame_s, protocol)
+        # 4. survey: random segments in each contact's tangent plane near the pressed point
+        _survey(rng, world, fingers, recorder, command, still, steps_per_frame, frame_s, protocol)
         # 5. lift off
+        press = command.press
         lift = _joint_velocities(world, fingers, -press * protocol.lift_speed_mps, press,
                                  protocol.survey_normal_weight)
         for _ in range(round(protocol.lift_s / frame_s)):
             recorder.frame(lift, steps_per_frame)
+    yield from _finger_trials(plan, sensor_spec, fingers, recorder, grounding, pdc, frame_s)
 
+
+def _back_off_and_rest(world: World, fingers: tuple[str, ...], rows: list[int], recorder: _Recorder,
+                       approach: np.ndarray, still_joints: np.ndarray, steps_per_frame: int,
+                       protocol: CollectionProtocol) -> None:
+    """Step 2 of the protocol: the rest frames the grounding baselines are fitted on. The grasp table
+    puts some tips on the object (the can's), so those first back off (unrecorded): a baseline taken
+    while pressing hides the press from the grounded Pdc and with it the contact from the labels."""
+    frame_s = steps_per_frame * world.settings.dt_s
+    recorder.frame(still_joints, steps_per_frame, keep=False)  # a first contact query
+    need = np.ceil(protocol.start_clearance_m / (protocol.lift_speed_mps * frame_s))
+    backing = np.zeros(len(fingers), dtype=bool)
+    clear = np.zeros(len(fingers))
+    for _ in range(round(protocol.press_timeout_s / frame_s)):
+        touching = world.contact_state.select(rows).in_contact
+        backing |= touching
+        clear = np.where(touching, 0.0, clear + 1.0)
+        moving = backing & (clear < need)
+        if not moving.any():
+            break
+        back = np.where(moving[:, None], -approach * protocol.lift_speed_mps, 0.0)
+        recorder.frame(_joint_velocities(world, fingers, back, approach, protocol.survey_normal_weight),
+                       steps_per_frame, keep=False)
+    for _ in range(max(1, round(protocol.rest_s / frame_s))):
+        recorder.frame(still_joints, steps_per_frame)
+
+
+class _PressCommand:
+    """The fingers' joint velocities for a tangential tip motion: flex at the approach speed while out
+    of contact, hold P* by PID along the contact normal while in it (pressing along the approach
+    instead slid the tips over the curved can; a finger that loses the surface flexes back to it as
+    at the start). ``press`` is the direction pressed along: the contact normal once touched."""
+
+    def __init__(self, world: World, fingers: tuple[str, ...], rows: list[int], recorder: _Recorder,
+                 grounding: Grounding, pid: _PressurePid, pressure_counts: float, pdc: int,
+                 press: np.ndarray, protocol: CollectionProtocol) -> None:
+        self.world, self.fingers, self.rows, self.recorder = world, fingers, rows, recorder
+        self.grounding, self.pid, self.pressure_counts, self.pdc = grounding, pid, pressure_counts, pdc
+        self.press, self.protocol = press, protocol
+
+    def grounded_pdc(self) -> np.ndarray:
+        """Each finger's grounded Pdc in the last recorded frame."""
+        return self.grounding.apply(self.recorder.frames[-1])[:, self.pdc]
+
+    def __call__(self, tangential_mps: np.ndarray) -> np.ndarray:
+        press, protocol = self.press, self.protocol
+        press[:] = _press_directions(self.world, self.rows, press)
+        # the surface motion lies in the tangent plane of the contact as it is now: a segment's
+        # direction, drawn where it began, tilts into or off a curved surface as the tip moves
+        tangential_mps = tangential_mps - np.sum(tangential_mps * press, axis=1, keepdims=True) * press
+        grounded = self.grounded_pdc()
+        in_contact = grounded > LabelConfig().contact_threshold_counts
+        normal_speed = np.where(in_contact, self.pid.update(self.pressure_counts - grounded, in_contact),
+                                protocol.approach_speed_mps)
+        return _joint_velocities(self.world, self.fingers, press * normal_speed[:, None] + tangential_mps,
+                                 press, protocol.survey_normal_weight)
+
+
+def _press_to_target(recorder: _Recorder, command: _PressCommand, still: np.ndarray, steps_per_frame: int,
+                     frame_s: float, protocol: CollectionProtocol) -> None:
+    """Step 3: flex to contact and press until every finger holds P* within the tolerance for
+    ``settle_s`` (or the press timeout)."""
+    settled, limit = 0, round(protocol.press_timeout_s / frame_s)
+    for _ in range(limit):
+        recorder.frame(command(still), steps_per_frame)
+        error = command.pressure_counts - command.grounded_pdc()
+        settled = settled + 1 if np.all(np.abs(error) < protocol.pressure_tolerance_counts) else 0
+        if settled * frame_s >= protocol.settle_s:
+            break
+
+
+def _survey(rng: np.random.Generator, world: World, fingers: tuple[str, ...], recorder: _Recorder,
+            command: _PressCommand, still: np.ndarray, steps_per_frame: int, frame_s: float,
+            protocol: CollectionProtocol) -> None:
+    """Step 4: random segments in each contact's tangent plane within ``survey_radius_m`` of the
+    pressed point, the tip tracking its path while the PID holds the pressure."""
+    press = command.press
+    velocity = still.copy()
+    remaining = np.zeros(len(fingers))
+    centre = np.array(recorder.positions[-1], dtype=float)
+    path = centre.copy()
+    cap = protocol.survey_tracking_max_factor * max(protocol.survey_speed_mps[1], 1e-6)
+    for _ in range(round(protocol.survey_s / frame_s)):
+        tip = recorder.positions[-1]
+        for i in range(len(fingers)):
+            offset = path[i] - centre[i]
+            offset -= (offset @ press[i]) * press[i]
+            outside = np.linalg.norm(offset) >= protocol.survey_radius_m
+            if remaining[i] <= 0 or (outside and velocity[i] @ offset > 0):
+                velocity[i] = _segment_velocity(rng, world, fingers[i], press[i], protocol)
+                if outside and velocity[i] @ offset > 0:  # mirrored to head back inside
+                    velocity[i] -= 2.0 * (velocity[i] @ offset) / (offset @ offset) * offset
+                remaining[i] = rng.uniform(*protocol.segment_s)
+                path[i] = tip[i]
+        remaining -= frame_s
+        path += velocity * frame_s
+        error = path - tip
+        error -= np.sum(error * press, axis=1, keepdims=True) * press  # tangential part only
+        tangential = velocity + protocol.survey_tracking_gain_per_s * error
+        speed = np.linalg.norm(tangential, axis=1, keepdims=True)
+        tangential *= np.minimum(1.0, cap / np.maximum(speed, 1e-12))
+        recorder.frame(command(tangential), steps_per_frame)
+
+
+def _finger_trials(plan: TrialPlan, sensor_spec, fingers: tuple[str, ...], recorder: _Recorder,
+                   grounding: Grounding, pdc: int, frame_s: float) -> Iterator[Trial]:
+    """The recorded trial cut into one Trial per finger, with its automatic labels."""
     counts = np.asarray(recorder.frames)  # (T, n_fingers, frame_len)
     positions = np.asarray(recorder.positions)
     true_slip = np.asarray(recorder.slipped, dtype=np.int8)
