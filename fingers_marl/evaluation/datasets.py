@@ -551,16 +551,56 @@ def synthetic_trial(
     dt = 1.0 / fr
     n_t = int(round(config.duration_s * fr))
     n_e = sl["electrodes"].stop - sl["electrodes"].start
+    # the draws are made in this order: rest, timeline, motion, Pdc and electrodes, Pac, temperatures
+    rest = _synthetic_rest(spec, rng, n_e)
+    n0 = int(config.no_contact_s * fr)  # contact from here
+    n_press = max(1, int(0.1 * fr))
+    slip, contact, shear = _synthetic_timeline(rng, n_t, n0, n_press, fr, config)
+    speed, pos = _synthetic_motion(rng, slip, n_t, dt, config)
+    press = np.clip((np.arange(n_t) - n0) / n_press, 0.0, 1.0) * contact
+    pdc, elec = _synthetic_pressure_and_electrodes(rng, press, shear, slip, speed, dt, n_e, config)
+    pac = _synthetic_pac(rng, spec, shear, slip, n_t, n0, n_press, object_name, config)
+
+    counts = np.empty((n_t, spec.frame_len))
+    counts[:, sl["pdc"]] = rest[sl["pdc"]] + pdc[:, None]
+    counts[:, sl["pac"]] = rest[sl["pac"]][None, :] + pac
+    counts[:, sl["electrodes"]] = rest[sl["electrodes"]][None, :] + elec
+    counts[:, sl["tdc"]] = rest[sl["tdc"]] + np.linspace(0, 3, n_t)[:, None] + rng.normal(0, 2.5, (n_t, 1))
+    counts[:, sl["tac"]] = rest[sl["tac"]] - 40.0 * press[:, None] + rng.normal(0, 1.3, (n_t, 1))
+    counts = np.clip(np.rint(counts), 0, 4095).astype(np.int16)
+    baseline = counts[: max(1, n0 // 2)].mean(axis=0)
+    pdc_grounded = counts[:, sl["pdc"].start] - baseline[sl["pdc"].start]
+    labels = automatic_labels(pdc_grounded, pos, dt, label_config)
+    meta = TrialMeta(
+        hand=hand,
+        sensor=str(spec.name),
+        finger=finger,
+        object_name=object_name,
+        p_target_counts=config.p_target_counts,
+        seed=-1,
+        code_version="synthetic",
+        frame_rate_hz=fr,
+        source="synthetic",
+    )
+    return Trial(meta, counts, baseline, labels, slip.astype(np.int8), pos)
+
+
+def _synthetic_rest(spec: Any, rng: np.random.Generator, n_e: int) -> np.ndarray:
+    """Rest counts of every frame index, drawn from the real sensors' ranges."""
+    sl = spec.channel_slices
     rest = np.empty(spec.frame_len)
     rest[sl["pdc"]] = rng.uniform(1676, 2812)
     rest[sl["pac"]] = rng.uniform(2037, 2051)
     rest[sl["electrodes"]] = rng.uniform(1760, 3476, n_e)
     rest[sl["tdc"]] = rng.uniform(2250, 2316)
     rest[sl["tac"]] = rng.uniform(1987, 2009)
+    return rest
 
-    # timeline: contact from n0; stick / slip segments after the press
-    n0 = int(config.no_contact_s * fr)
-    n_press = max(1, int(0.1 * fr))
+
+def _synthetic_timeline(rng: np.random.Generator, n_t: int, n0: int, n_press: int, fr: int,
+                        config: SyntheticConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per frame: slipping, in contact, and the shear (0..1) that ramps up over the precursor window
+    before each slip and is held while slipping: stick / slip segments after the press."""
     slip = np.zeros(n_t, dtype=bool)
     t = n0 + n_press
     while t < n_t:
@@ -569,21 +609,32 @@ def synthetic_trial(
         slip[t : min(n_t, t + n_slip)] = True
         t += n_slip
     contact = np.arange(n_t) >= n0
-    # shear: ramps up over the precursor window, held while slipping
     n_pre = max(1, int(config.precursor_s * fr))
     onset = np.nonzero(slip & ~np.roll(slip, 1))[0]
     shear = slip.astype(float)
     for o in onset:
         a = max(0, o - n_pre)
         shear[a:o] = np.maximum(shear[a:o], np.linspace(0.0, 1.0, o - a, endpoint=False))
+    return slip, contact, shear
 
-    # fingertip motion: still when sticking (skin creep), surveying speed while slipping
+
+def _synthetic_motion(rng: np.random.Generator, slip: np.ndarray, n_t: int, dt: float,
+                      config: SyntheticConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Fingertip speed and position per frame: still when sticking (skin creep), surveying speed
+    while slipping, along one random direction."""
     speed = np.where(slip, rng.uniform(*config.slip_speed_mps), rng.uniform(0.0, 0.0015, n_t))
     direction = rng.normal(size=3)
     direction /= np.linalg.norm(direction)
     pos = np.cumsum(speed[:, None] * dt * direction[None, :], axis=0) + rng.normal(size=3) * 0.01
+    return speed, pos
 
-    press = np.clip((np.arange(n_t) - n0) / n_press, 0.0, 1.0) * contact
+
+def _synthetic_pressure_and_electrodes(rng: np.random.Generator, press: np.ndarray, shear: np.ndarray,
+                                       slip: np.ndarray, speed: np.ndarray, dt: float, n_e: int,
+                                       config: SyntheticConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Pdc above rest (the press, raised by shear) and the electrodes' change (the press pattern,
+    shifted by shear, rippled by the texture under a sliding tip)."""
+    n_t = len(press)
     pdc = press * config.p_target_counts * (1.0 + 0.15 * shear) + rng.normal(0, 1.0, n_t)
     pattern = rng.uniform(0.2, 1.0, n_e)
     shear_pattern = rng.normal(0.0, 1.0, n_e)
@@ -594,7 +645,16 @@ def synthetic_trial(
         + 25.0 * (slip * wobble)[:, None] * shear_pattern[None, ::-1]
         + rng.normal(0, 5.0, (n_t, n_e))
     )
-    # Pac: a continuous stream at the sensor's Pac rate; each frame carries its newest slots
+    return pdc, elec
+
+
+def _synthetic_pac(rng: np.random.Generator, spec: Any, shear: np.ndarray, slip: np.ndarray, n_t: int,
+                   n0: int, n_press: int, object_name: str, config: SyntheticConfig) -> np.ndarray:
+    """Each frame's Pac slots (zero-mean): a continuous stream at the sensor's Pac rate (texture
+    vibration while slipping and before a slip, a swing at the contact's make, rest noise), each
+    frame carrying its newest samples."""
+    sl = spec.channel_slices
+    fr = int(spec.frame_rate_hz)
     pac_rate = float(spec.pac_rate_hz)
     n_slots = sl["pac"].stop - sl["pac"].start
     n_pac = int(math.ceil(n_t * pac_rate / fr)) + n_slots
@@ -618,26 +678,4 @@ def synthetic_trial(
     )
     frame_end = ((np.arange(n_t) + 1) * pac_rate / fr).astype(int)  # samples taken before frame end
     idx = np.clip(frame_end[:, None] - n_slots + np.arange(n_slots)[None, :], 0, n_pac - 1)
-
-    counts = np.empty((n_t, spec.frame_len))
-    counts[:, sl["pdc"]] = rest[sl["pdc"]] + pdc[:, None]
-    counts[:, sl["pac"]] = rest[sl["pac"]][None, :] + pac_stream[idx]
-    counts[:, sl["electrodes"]] = rest[sl["electrodes"]][None, :] + elec
-    counts[:, sl["tdc"]] = rest[sl["tdc"]] + np.linspace(0, 3, n_t)[:, None] + rng.normal(0, 2.5, (n_t, 1))
-    counts[:, sl["tac"]] = rest[sl["tac"]] - 40.0 * press[:, None] + rng.normal(0, 1.3, (n_t, 1))
-    counts = np.clip(np.rint(counts), 0, 4095).astype(np.int16)
-    baseline = counts[: max(1, n0 // 2)].mean(axis=0)
-    pdc_grounded = counts[:, sl["pdc"].start] - baseline[sl["pdc"].start]
-    labels = automatic_labels(pdc_grounded, pos, dt, label_config)
-    meta = TrialMeta(
-        hand=hand,
-        sensor=str(spec.name),
-        finger=finger,
-        object_name=object_name,
-        p_target_counts=config.p_target_counts,
-        seed=-1,
-        code_version="synthetic",
-        frame_rate_hz=fr,
-        source="synthetic",
-    )
-    return Trial(meta, counts, baseline, labels, slip.astype(np.int8), pos)
+    return pac_stream[idx]
