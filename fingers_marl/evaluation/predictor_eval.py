@@ -550,79 +550,98 @@ def summarise(rows: list[dict[str, Any]], sensor: str) -> tuple[dict[str, Any], 
     if not learned:
         raise FingersMarlError(f"no learned classifier was evaluated for sensor {sensor!r}")
     select_fold = "loo_pooled" if any(r["fold"] == "loo_pooled" for r in learned) else "held_out"
+    held_out = {(*_config_of(r), r["tau_f"]): r for r in learned if r["fold"] == "held_out"}
+    choice, best_at, rule, per_cfg = _choose_per_horizon(sensor, learned, select_fold)
+    single = max(per_cfg, key=lambda k: float(np.nanmean(per_cfg[k])))
+    spectral = _best_spectral(mine)
+    held = _held_rows(held_out, choice)
+    best_held = _held_rows(held_out, best_at)
+    single_held = _held_rows(held_out, dict.fromkeys(choice, single))
+    summary = {
+        "macro_f1_tau0": float(held[0]["macro_f1"]) if 0 in held else float("nan"),
+        "slip_f1_tau10": float(held[10]["f1_slip"]) if 10 in held else float("nan"),
+        "beats_spectral_all_horizons": _beats_spectral(held, spectral),
+    }
+    selected = {
+        "selected_on": select_fold,
+        "rule": "one standard error",
+        "per_horizon": _named(choice),
+        "rule_per_horizon": rule,
+        **_scores(held),
+        "held_out_slip_f1_vs_true_slip": {t: held[t]["f1_slip_vs_true_slip"] for t in sorted(held)},
+        "spectral_macro_f1": {t: spectral[t] for t in sorted(spectral)},
+        "best_on_training_folds": {
+            "per_horizon": _named(best_at),
+            **_scores(best_held),
+            "beats_spectral_all_horizons": _beats_spectral(best_held, spectral),
+        },
+        "single_configuration": {
+            "classifier": single[0],
+            "features": single[1],
+            "tau_h": single[2],
+            **_scores(single_held),
+            "beats_spectral_all_horizons": _beats_spectral(single_held, spectral),
+        },
+    }
+    return summary, selected
 
-    def cfg(r: dict[str, Any]) -> Config:
-        return r["classifier"], r["features"], r["tau_h"]
 
-    held_out = {(*cfg(r), r["tau_f"]): r for r in learned if r["fold"] == "held_out"}
+def _config_of(r: dict[str, Any]) -> Config:
+    return r["classifier"], r["features"], r["tau_h"]
+
+
+def _choose_per_horizon(
+    sensor: str, learned: list[dict[str, Any]], select_fold: str
+) -> tuple[dict[int, Config], dict[int, Config], dict[int, dict[str, float]], dict[Config, list[float]]]:
+    """Per horizon tau_f: the one-standard-error rule's configuration, the best one on the selection
+    fold, the rule's figures; and per configuration its selection-fold scores over the horizons."""
     per_cfg: dict[Config, list[float]] = defaultdict(list)
     choice: dict[int, Config] = {}
     best_at: dict[int, Config] = {}
     rule: dict[int, dict[str, float]] = {}
     for tau_f in sorted({r["tau_f"] for r in learned if r["fold"] == select_fold}):
         at = [r for r in learned if r["tau_f"] == tau_f]
-        selecting = {cfg(r): r["macro_f1"] for r in at if r["fold"] == select_fold}
+        selecting = {_config_of(r): r["macro_f1"] for r in at if r["fold"] == select_fold}
         per_fold: dict[Config, list[float]] = defaultdict(list)
         for r in at:
             if select_fold == "loo_pooled" and r["fold"].startswith("loo:"):
-                per_fold[cfg(r)].append(r["macro_f1"])
+                per_fold[_config_of(r)].append(r["macro_f1"])
         for c, value in selecting.items():
             per_cfg[c].append(value)
         choice[tau_f], best_at[tau_f], se = _one_standard_error_choice(sensor, selecting, per_fold)
         rule[tau_f] = {"best_macro_f1": selecting[best_at[tau_f]], "standard_error": se,
                        "chosen_macro_f1": selecting[choice[tau_f]]}
-    single = max(per_cfg, key=lambda k: float(np.nanmean(per_cfg[k])))
+    return choice, best_at, rule, per_cfg
 
-    def held_rows(config_at: dict[int, Config]) -> dict[int, dict[str, Any]]:
-        return {t: held_out[(*c, t)] for t, c in config_at.items() if (*c, t) in held_out}
 
-    def scores(held: dict[int, dict[str, Any]]) -> dict[str, dict[int, float]]:
-        return {"held_out_macro_f1": {t: held[t]["macro_f1"] for t in sorted(held)},
-                "held_out_slip_f1": {t: held[t]["f1_slip"] for t in sorted(held)}}
-
-    def named(config_at: dict[int, Config]) -> dict[int, dict[str, Any]]:
-        return {t: {"classifier": c[0], "features": c[1], "tau_h": c[2]} for t, c in config_at.items()}
-
+def _best_spectral(rows: list[dict[str, Any]]) -> dict[int, float]:
+    """The best held-out macro-F1 of any spectral configuration, per horizon."""
     spectral: dict[int, float] = {}
-    for r in mine:
+    for r in rows:
         if r["classifier"] == "spectral" and r["fold"] == "held_out":
             spectral[r["tau_f"]] = max(spectral.get(r["tau_f"], -1.0), r["macro_f1"])
+    return spectral
 
-    def beats_spectral(held: dict[int, dict[str, Any]]) -> bool | None:
-        if not spectral:
-            return None
-        return all(held[t]["macro_f1"] > spectral[t] for t in held if t in spectral)
 
-    held = held_rows(choice)
-    best_held = held_rows(best_at)
-    single_held = held_rows(dict.fromkeys(choice, single))
-    summary = {
-        "macro_f1_tau0": float(held[0]["macro_f1"]) if 0 in held else float("nan"),
-        "slip_f1_tau10": float(held[10]["f1_slip"]) if 10 in held else float("nan"),
-        "beats_spectral_all_horizons": beats_spectral(held),
-    }
-    selected = {
-        "selected_on": select_fold,
-        "rule": "one standard error",
-        "per_horizon": named(choice),
-        "rule_per_horizon": rule,
-        **scores(held),
-        "held_out_slip_f1_vs_true_slip": {t: held[t]["f1_slip_vs_true_slip"] for t in sorted(held)},
-        "spectral_macro_f1": {t: spectral[t] for t in sorted(spectral)},
-        "best_on_training_folds": {
-            "per_horizon": named(best_at),
-            **scores(best_held),
-            "beats_spectral_all_horizons": beats_spectral(best_held),
-        },
-        "single_configuration": {
-            "classifier": single[0],
-            "features": single[1],
-            "tau_h": single[2],
-            **scores(single_held),
-            "beats_spectral_all_horizons": beats_spectral(single_held),
-        },
-    }
-    return summary, selected
+def _held_rows(held_out: dict[tuple, dict[str, Any]],
+               config_at: dict[int, Config]) -> dict[int, dict[str, Any]]:
+    """The held-out rows of each horizon's configuration."""
+    return {t: held_out[(*c, t)] for t, c in config_at.items() if (*c, t) in held_out}
+
+
+def _scores(held: dict[int, dict[str, Any]]) -> dict[str, dict[int, float]]:
+    return {"held_out_macro_f1": {t: held[t]["macro_f1"] for t in sorted(held)},
+            "held_out_slip_f1": {t: held[t]["f1_slip"] for t in sorted(held)}}
+
+
+def _named(config_at: dict[int, Config]) -> dict[int, dict[str, Any]]:
+    return {t: {"classifier": c[0], "features": c[1], "tau_h": c[2]} for t, c in config_at.items()}
+
+
+def _beats_spectral(held: dict[int, dict[str, Any]], spectral: dict[int, float]) -> bool | None:
+    if not spectral:
+        return None
+    return all(held[t]["macro_f1"] > spectral[t] for t in held if t in spectral)
 
 
 _TABLE_COLUMNS = (
