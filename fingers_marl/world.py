@@ -215,44 +215,13 @@ class World:
         palm = load(palm_path)
         self._joint_index: dict[str, tuple[int, int]] = {}  # URDF joint name -> (body, joint index)
         self._joint_axis: dict[tuple[int, int], tuple[float, ...]] = {}
-        fingers = []
-        for finger in spec.fingers:
-            body = load(finger_paths[finger.name])
-            tip_link = -1
-            for j in range(p.getNumJoints(body, physicsClientId=c)):
-                info = p.getJointInfo(body, j, physicsClientId=c)
-                self._joint_index[info[1].decode()] = (body, j)
-                self._joint_axis[(body, j)] = info[13]
-                if info[12].decode() == f"{finger.name}_tip":
-                    tip_link = j
-            actuated = finger.actuated_joints
-            fingers.append(FingerJoints(
-                name=finger.name,
-                body=body,
-                joint_indices=[self._joint_index[f"{finger.name}_{j.name}"][1] for j in actuated],
-                lower_rad=np.array([j.lower_rad for j in actuated]),
-                upper_rad=np.array([j.upper_rad for j in actuated]),
-                max_torque_nm=np.array([j.max_torque_nm for j in actuated]),
-                max_velocity_rad_s=np.array([j.max_velocity_rad_s for j in actuated]),
-                tip_link=tip_link,
-            ))
-            p.changeDynamics(body, tip_link, frictionAnchor=int(self.settings.friction_anchor),
-                             physicsClientId=c)
+        fingers = [self._finger_joints(finger, load(finger_paths[finger.name])) for finger in spec.fingers]
         self.hand = HandInWorld(spec=spec, palm_body=palm, fingers=fingers)
         if self.settings.solver_iterations is None:
             p.setPhysicsEngineParameter(numSolverIterations=self.solver_iterations, physicsClientId=c)
         self._hand_bodies = self.hand.bodies
         self._hand_body_set = frozenset(self._hand_bodies)
-        # No link of the hand touches another, as PyBullet collides no two links of one body: a
-        # pair filter for every pair of shaped links across the hand's bodies (a finger body's base
-        # has no shape). Collision groups would do it in fewer calls, but PyBullet does not apply
-        # them to a fixed base: the palm still met the fingers' first links.
-        shaped = [(palm, -1)] + [(f.body, link) for f in fingers
-                                 for link in range(p.getNumJoints(f.body, physicsClientId=c))]
-        for i, (body_a, link_a) in enumerate(shaped):
-            for body_b, link_b in shaped[i + 1:]:
-                if body_a != body_b:
-                    p.setCollisionFilterPair(body_a, body_b, link_a, link_b, 0, physicsClientId=c)
+        self._filter_hand_collisions(palm, fingers)
         for body in self._hand_bodies:
             self._cache_friction(body)
         self._finger_names = [f.name for f in fingers]
@@ -264,10 +233,56 @@ class World:
         self._upper = np.concatenate([f.upper_rad for f in fingers])
         self._max_torques = np.concatenate([f.max_torque_nm for f in fingers])
         self._speed_limits = np.concatenate([f.max_velocity_rad_s for f in fingers])
-        # The servo calls' fixed arguments per finger body, as the lists PyBullet takes: the actuated
-        # joints, then the coupled ones, each of which servos to its driver's command (see
-        # _coupled_servos for why not a gear constraint). _servo_command maps the servo vector (every
-        # body's servos in turn) to the actuated-joint vector; a group's slice is its part of it.
+        self._set_up_servos(spec, fingers)
+        self._setpoints_rad = np.zeros(n)
+        self._velocity_command_rad_s = np.zeros(n)
+        self._contact = ContactState.empty(len(fingers))
+        self.set_joint_positions(np.zeros(n))
+        return self.hand
+
+    def _finger_joints(self, finger: FingerSpec, body: int) -> FingerJoints:
+        """A loaded finger body: its joints recorded by URDF name and axis, its actuated joints with
+        their limits, its tip link (which gets the friction anchor)."""
+        c = self._client
+        tip_link = -1
+        for j in range(p.getNumJoints(body, physicsClientId=c)):
+            info = p.getJointInfo(body, j, physicsClientId=c)
+            self._joint_index[info[1].decode()] = (body, j)
+            self._joint_axis[(body, j)] = info[13]
+            if info[12].decode() == f"{finger.name}_tip":
+                tip_link = j
+        actuated = finger.actuated_joints
+        joints = FingerJoints(
+            name=finger.name,
+            body=body,
+            joint_indices=[self._joint_index[f"{finger.name}_{j.name}"][1] for j in actuated],
+            lower_rad=np.array([j.lower_rad for j in actuated]),
+            upper_rad=np.array([j.upper_rad for j in actuated]),
+            max_torque_nm=np.array([j.max_torque_nm for j in actuated]),
+            max_velocity_rad_s=np.array([j.max_velocity_rad_s for j in actuated]),
+            tip_link=tip_link,
+        )
+        p.changeDynamics(body, tip_link, frictionAnchor=int(self.settings.friction_anchor), physicsClientId=c)
+        return joints
+
+    def _filter_hand_collisions(self, palm: int, fingers: list[FingerJoints]) -> None:
+        """No link of the hand touches another, as PyBullet collides no two links of one body: a
+        pair filter for every pair of shaped links across the hand's bodies (a finger body's base
+        has no shape). Collision groups would do it in fewer calls, but PyBullet does not apply
+        them to a fixed base: the palm still met the fingers' first links."""
+        c = self._client
+        shaped = [(palm, -1)] + [(f.body, link) for f in fingers
+                                 for link in range(p.getNumJoints(f.body, physicsClientId=c))]
+        for i, (body_a, link_a) in enumerate(shaped):
+            for body_b, link_b in shaped[i + 1:]:
+                if body_a != body_b:
+                    p.setCollisionFilterPair(body_a, body_b, link_a, link_b, 0, physicsClientId=c)
+
+    def _set_up_servos(self, spec: HandSpec, fingers: list[FingerJoints]) -> None:
+        """The servo calls' fixed arguments per finger body, as the lists PyBullet takes: the actuated
+        joints, then the coupled ones, each of which servos to its driver's command (see
+        _coupled_servos for why not a gear constraint). _servo_command maps the servo vector (every
+        body's servos in turn) to the actuated-joint vector; a group's slice is its part of it."""
         self._servo_groups, commands = [], []
         for f, finger in zip(fingers, spec.fingers, strict=True):
             part = self.hand.finger_slice(f.name)
@@ -282,11 +297,6 @@ class World:
                                        [self.settings.servo_position_gain] * k,
                                        [self.settings.servo_velocity_gain] * k))
         self._servo_command = np.concatenate(commands)
-        self._setpoints_rad = np.zeros(n)
-        self._velocity_command_rad_s = np.zeros(n)
-        self._contact = ContactState.empty(len(fingers))
-        self.set_joint_positions(np.zeros(n))
-        return self.hand
 
     def add_object(
         self,
@@ -649,24 +659,26 @@ class World:
         # Plain Python over the few contact points and touched tips, numpy once at the end: on a
         # handful of values numpy's per-call overhead would cost more than the work itself
         # (benchmarks/world_speed.py measures this function's share of a step).
-        hand = self.hand
         c = self._client
         threshold = self.settings.contact_force_threshold_n
         tip_row = self._tip_row
         every = self._hand_contact_points()
         self._hand_points = every
         points = [pt for pt in every if pt[9] > threshold and (pt[1], pt[3]) in tip_row]
-        n = len(hand.fingers)
+        n = len(self.hand.fingers)
         if not points:
             return ContactState.empty(n)
         tips = sorted({(pt[1], pt[3]) for pt in points})
         states = {tip: p.getLinkState(*tip, computeLinkVelocity=1, computeForwardKinematics=1,
                                       physicsClientId=c) for tip in tips}
+        return self._tip_contact_state(self._sum_tip_points(points, tips, states), states, n)
+
+    def _sum_tip_points(self, points: list, tips: list, states: dict) -> dict:
+        """Per touched tip, world frame: [N, friction xyz, N*location xyz, N*normal xyz, N*sliding
+        xyz, N*mu], summed point by point in the order PyBullet reports them (a new list per point:
+        cheaper than adding into a list element by element)."""
         motion = {}
         friction_of = self._friction
-        # Per touched tip, world frame: [N, friction xyz, N*location xyz, N*normal xyz, N*sliding xyz, N*mu],
-        # summed point by point in the order PyBullet reports them (a new list per point: cheaper than
-        # adding into a list element by element)
         sums = dict.fromkeys(tips, (0.0,) * 14)
         for point in points:
             _, body, other, link, other_link, (px, py, pz), _, (bx, by, bz), _, force, f1, d1, f2, d2 = point
@@ -693,8 +705,13 @@ class World:
                      force * px, force * py, force * pz, force * nx, force * ny, force * nz,
                      force * (vx - vn * nx), force * (vy - vn * ny), force * (vz - vn * nz), force * mu)
             sums[tip] = [a + b for a, b in zip(sums[tip], terms, strict=True)]
-        # Into each tip's sensor frame (v_tip = R^T v_world), one row per tip:
-        # [N, friction xyz, location xyz, normal xyz, sliding xyz, mu]
+        return sums
+
+    def _tip_contact_state(self, sums: dict, states: dict, n: int) -> ContactState:
+        """The touched tips' sums into each tip's sensor frame (v_tip = R^T v_world), one row per
+        tip: [N, friction xyz, location xyz, normal xyz, sliding xyz, mu]; untouched tips read
+        nothing."""
+        tip_row = self._tip_row
         table = [_NO_CONTACT_ROW] * n
         in_contact = [False] * n
         slip = [False] * n
