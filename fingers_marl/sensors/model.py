@@ -205,13 +205,24 @@ class BioTacArray:
         self.spec, self.n_sensors, self.params = spec, int(n_sensors), params
         self._rng = rng
         self._fault_rng = rng.spawn(1)[0]
-        n, sl, p = self.n_sensors, spec.channel_slices, params
-        n_e = spec.n_electrodes
-        rest = spec.rest
+        sl = spec.channel_slices
         self._i_pdc, self._i_tdc, self._i_tac = sl["pdc"].start, sl["tdc"].start, sl["tac"].start
         self._sl_pac, self._sl_el = sl["pac"], sl["electrodes"]
+        pac_std, warm0 = self._draw_rest(rng)
+        self._precompute(pac_std, warm0)
+        self._k = self._constants()
+        self._init_state(warm0)
+        self._coeff_cache: dict[int, tuple] = {}
+        self._v = self._views()
+        self.set_material(material)
+        self.clear_faults()
 
-        # --- per-instance rest values and noise levels, drawn from the real ranges ---
+    def _draw_rest(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """Per-instance rest values (``_base``) and noise levels (``_std``), drawn from the real
+        ranges; returns Pac's rest noise and the Tdc warm-up at construction, per sensor."""
+        n, spec, sl, p = self.n_sensors, self.spec, self.spec.channel_slices, self.params
+        n_e = spec.n_electrodes
+        rest = spec.rest
         base = np.empty((n, spec.frame_len))
         base[:, sl["pdc"]] = rest.pdc_counts.draw(rng, (n, 1))
         base[:, sl["pac"]] = rest.pac_counts.draw(rng, (n, 1))
@@ -240,8 +251,13 @@ class BioTacArray:
         self._noise_offset[:, sl["pac"]] = base[:, sl["pac"]]  # Pac is kept zero-mean inside
         age_s = rng.uniform(0.0, p.max_time_since_power_on_s, n)
         warm0 = p.tdc_warmup_counts * -np.expm1(-age_s / p.tdc_warmup_tau_s)
+        return pac_std, warm0
 
-        # --- precomputed per-sensor offsets of the sampled channels ---
+    def _precompute(self, pac_std: np.ndarray, warm0: np.ndarray) -> None:
+        """Per-sensor offsets of the sampled channels and the electrode kernel."""
+        n, spec, sl, p = self.n_sensors, self.spec, self.spec.channel_slices, self.params
+        n_e = spec.n_electrodes
+        base = self._base
         self._pdc_offset = base[:, self._i_pdc] - p.pdc_per_tdc_count * warm0
         self._pdc_now = base[:, self._i_pdc].copy()  # offset plus drift, updated at the Tdc rate
         self._tdc_base = base[:, self._i_tdc] - warm0  # so that Tdc starts at its drawn rest value
@@ -257,8 +273,12 @@ class BioTacArray:
         self._contact_shapes = ((n, 3), (n, 3), (n, 3), (n,), (n,), (n,))
         self._el_one = np.ones((n, n_e))
         self._el_full_scale = np.full((n, n_e), float(COUNT_MAX))
+
+    def _constants(self) -> SimpleNamespace:
+        """The hot path's constant operands, each of the shape it is used at."""
+        n, p = self.n_sensors, self.params
         full = lambda v: np.full(n, float(v))  # noqa: E731 - same-shape operands for the hot path
-        self._k = SimpleNamespace(
+        return SimpleNamespace(
             one=full(1.0), tiny=full(p.tiny_force_n), tiny2=np.full((2, n), p.tiny_force_n), ones3=np.ones(3),
             vibration_exponents=np.repeat([[p.slide_speed_exponent], [p.force_exponent]], n, axis=1),
             a_pre=full(p.precursor_rms_counts), stick_slip_speed=full(p.stick_slip_max_speed_mps),
@@ -275,7 +295,11 @@ class BioTacArray:
             hp_in_scale=np.repeat([[p.pdc_pa_per_count / p.pac_pa_per_count], [1.0]], n, axis=1),
         )
 
-        # --- dynamic state: rows of one array so each update is one numpy call ---
+    def _init_state(self, warm0: np.ndarray) -> None:
+        """The dynamic state (rows of one array so each update is one numpy call), the Pac history
+        and the noise blocks, all empty or at rest."""
+        n, spec, sl, p = self.n_sensors, self.spec, self.spec.channel_slices, self.params
+        base = self._base
         # lag rows: 0 Pdc rise from force (counts), 1 interface cooling (K), 2 Tdc warm-up (counts)
         self._lag = np.stack([np.zeros(n), np.zeros(n), warm0])
         self._lag_target = np.empty((3, n))
@@ -303,7 +327,7 @@ class BioTacArray:
         self._all_delivered = np.ones(n, dtype=bool)
         self._delivered = np.zeros(n, dtype=bool)
         # noise, drawn in blocks (fixed order: Gaussian block, uniform block, Pac stream)
-        self._rho = rest.pac_lag1_correlation
+        self._rho = spec.rest.pac_lag1_correlation
         self._ar_zi = np.zeros((1, n))
         self._pac_stream = np.empty((0, n))  # unit AR(1) noise, time-major
         self._pac_ptr = 0
@@ -315,10 +339,6 @@ class BioTacArray:
         self._count_min = np.full((n, spec.frame_len), float(COUNT_MIN))
         self._unif = np.empty((0, n))
         self._block_ptr = 0
-        self._coeff_cache: dict[int, tuple] = {}
-        self._v = self._views()
-        self.set_material(material)
-        self.clear_faults()
 
     def _views(self) -> SimpleNamespace:
         """Scratch buffers of the hot path and fixed views into them and into the state arrays.
@@ -554,7 +574,8 @@ class BioTacArray:
         array each time, owned by the caller (:attr:`latest_frame` gives a copy of it).
         """
         # Hot path: every operand is a preallocated array of the same shape (numpy's broadcasting
-        # and Python-float operands each cost more than the arithmetic on 5 sensors).
+        # and Python-float operands each cost more than the arithmetic on 5 sensors). The stages
+        # write into the views of _views and read each other's results from there.
         dt_us, lag_gain, hp_gain, burst_decay, ss_prob, rate_gain = (self._coeff_cache.get(dt_s)
                                                                      or self._coeffs(dt_s))
         self._check_contact(contact)
@@ -571,7 +592,6 @@ class BioTacArray:
         if not math.isfinite(sum(v.squares.tolist()) + sum(v.limit.tolist())):
             raise self._not_finite(contact)
         np.sqrt(v.squares_ft_speed, v.ft_speed)
-        ft_mag, speed = v.ft_mag, v.speed
 
         t0 = self._t_us
         t1 = t0 + dt_us
@@ -583,15 +603,28 @@ class BioTacArray:
         z = self._gauss[block]
         unif = self._unif[block]
         self._block_ptr = block + 1
+        self._update_lags(k, v, lag_gain, hp_gain)
+        self._update_vibration(k, v, rate_gain)
+        sigma = self._pac_sigma(k, v, contact, burst_decay, ss_prob, unif, t0, t1)
+        if m:
+            self._add_pac_samples(v, m, sigma)
+        # sample the channels whose rate ticks in this step; the others hold (Pdc and electrodes
+        # tick with the frame, their noise is added with the frame's noise row)
+        if t1 * spec.frame_rate_hz // _US_PER_S <= t0 * spec.frame_rate_hz // _US_PER_S:
+            return None
+        return self._sample_frame(z, block, t0, t1)
 
+    def _update_lags(self, k: SimpleNamespace, v: SimpleNamespace, lag_gain: np.ndarray,
+                     hp_gain: np.ndarray) -> None:
+        """The first-order lags (Pdc rise, saturating in force; interface cooling; Tdc warm-up) and
+        the high-passes (Pac, 10 Hz, of the pressure in Pac counts; Tac of the cooling). ``k`` and
+        ``v`` are the constants and the views (passed: the hot path looks nothing up twice)."""
         np.multiply(v.speed_force, k.ff_scales, v.ff)  # the sliding speed and force terms (see _views)
-        # first-order lags: Pdc rise (saturating in force), interface cooling, Tdc warm-up
         lag, target = self._lag, self._lag_target
         np.multiply(np.expm1(v.ff_exp), self._target_scale, v.target_force)
         step = np.subtract(target, lag, out=self._lag_step)
         step *= lag_gain
         lag += step
-        # high-passes: Pac (10 Hz, of the pressure in Pac counts) and Tac (of the cooling)
         x = v.lag_hp_in * k.hp_in_scale
         hp = self._hp
         hp += x
@@ -599,15 +632,18 @@ class BioTacArray:
         hp *= hp_gain
         self._hp_prev = x
 
-        # friction utilisation u and Mindlin's q = (1-u)^(1/3)
+    def _update_vibration(self, k: SimpleNamespace, v: SimpleNamespace, rate_gain: np.ndarray) -> None:
+        """Friction utilisation u, Mindlin's q = (1-u)^(1/3), and from them the Pac vibration
+        amplitudes (sliding texture, partial-slip precursor), the shear shift of the contact centre
+        and the electrodes' force term, into the views."""
         np.maximum(v.limit_ft, k.tiny2, out=v.floors)
-        u = np.minimum(ft_mag / v.limit_floor, k.one)
+        u = np.minimum(v.ft_mag / v.limit_floor, k.one)
         q = np.cbrt(k.one - u, v.q)
         q2 = np.multiply(q, q, v.q2)
         # Pac vibration amplitudes at the reference force: sliding texture, partial-slip precursor;
         # both grow as powers: rows (v / slide_ref_speed)^slide_speed_exponent, g
         np.power(v.ff_vibration, k.vibration_exponents, v.vibration)
-        slide, g = v.slide, v.g
+        slide = v.slide
         slide *= self._slide_gain
         # Lockstep: two polynomials in q take the same sequence of operations, one call per step does
         # both rows (x - y is x + (-y) and x + (-0.0) is x, exactly):
@@ -630,6 +666,13 @@ class BioTacArray:
         np.add(v.ff_electrode, k.tiny, v.force_term)
         np.minimum(v.capped, k.caps, out=v.capped)  # shift, r and the electrodes' force term
         pre *= rate
+
+    def _pac_sigma(self, k: SimpleNamespace, v: SimpleNamespace, contact: ContactState,
+                   burst_decay: np.ndarray, ss_prob: np.ndarray, unif: np.ndarray, t0: int,
+                   t1: int) -> np.ndarray:
+        """The Pac noise level of this step: rest noise, texture and precursor vibration, and the
+        bursts of stick-slip events and slip onsets (decaying)."""
+        slide, g, pre = v.slide, v.g, v.pre
         slipping = contact.slip & contact.in_contact
         slip_list = slipping.tolist()
         if self._burst_live or any(slip_list):
@@ -639,7 +682,7 @@ class BioTacArray:
             # stick-slip events and slip onsets are rare: their bursts are added only when one occurs
             lucky = unif < ss_prob
             if any(lucky.tolist()):
-                burst += (lucky & (speed < k.stick_slip_speed) & slipping) * k.stick_slip_burst
+                burst += (lucky & (v.speed < k.stick_slip_speed) & slipping) * k.stick_slip_burst
             # an onset needs a contact that did not slide in the previous step (which set its
             # _last_slip_us to t0), so with the same sliding contacts as then there is none
             if slip_list != self._slip_list:
@@ -655,24 +698,25 @@ class BioTacArray:
         else:
             sigma = np.hypot(np.hypot(slide, pre) * g, self._pac_rest_std)
         self._slip_list = slip_list
+        return sigma
 
-        # Pac samples falling in this step (zero-order hold of the transient within the step)
-        if m:
-            w = self._pac_w
-            dst = self._pac_hist[w:w + m]
-            tile = v.pac_tiles[m]  # sigma and the transient copied to m rows: nothing is broadcast
-            tile[...] = sigma
-            np.multiply(self._pac_stream[self._pac_ptr:self._pac_ptr + m], tile, dst)
-            tile[...] = v.hp_pac
-            dst += tile
-            self._pac_w = w + m
-            self._pac_ptr += m
-            self._pac_new_count += m
+    def _add_pac_samples(self, v: SimpleNamespace, m: int, sigma: np.ndarray) -> None:
+        """The ``m`` Pac samples falling in this step (zero-order hold of the transient within the step)."""
+        w = self._pac_w
+        dst = self._pac_hist[w:w + m]
+        tile = v.pac_tiles[m]  # sigma and the transient copied to m rows: nothing is broadcast
+        tile[...] = sigma
+        np.multiply(self._pac_stream[self._pac_ptr:self._pac_ptr + m], tile, dst)
+        tile[...] = v.hp_pac
+        dst += tile
+        self._pac_w = w + m
+        self._pac_ptr += m
+        self._pac_new_count += m
 
-        # sample the channels whose rate ticks in this step; the others hold (Pdc and electrodes
-        # tick with the frame, their noise is added with the frame's noise row)
-        if t1 * spec.frame_rate_hz // _US_PER_S <= t0 * spec.frame_rate_hz // _US_PER_S:
-            return None
+    def _sample_frame(self, z: np.ndarray, block: int, t0: int, t1: int) -> np.ndarray:
+        """The frame due at ``t1``: Pdc and the electrodes sampled, Tdc/Tac if their rate ticks, the
+        newest Pac slots; then noise, quantisation and faults."""
+        spec, v = self.spec, self._v
         np.add(self._pdc_now, v.lag_pdc, v.frame_pdc)
         self._electrodes()
         if t1 * spec.temperature_rate_hz // _US_PER_S > t0 * spec.temperature_rate_hz // _US_PER_S:
