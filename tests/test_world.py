@@ -17,6 +17,10 @@ from fingers_marl.scenes.tasks import GRAVITY_MPS2, build_scene, default_fingers
 from fingers_marl.world import PhysicsSettings, World
 
 SEED = 7
+#: how far a contact's normal force after one step at a hand's solver iterations is from the
+#: converged step's, as a fraction of it: up to 0.054 N on the held Wessling can's 1.5..3 N tips
+#: (tests/test_grasps.py), about 4 %
+SOLVER_NORMAL_RESIDUAL = 0.05
 
 
 def pin_world(hand: str = "allegro") -> tuple[World, object]:
@@ -65,8 +69,13 @@ def test_pinned_box_holds_and_tip_friction_points_down_on_the_tip():
     rotation = np.reshape(p.getMatrixFromQuaternion(orientations[row]), (3, 3))
     friction_world = rotation @ contact.tangential_force_tip_n[row]
     assert friction_world[2] < 0
+    # Coulomb's bound, to within the solver's residual: statics leaves open how tip and wall share
+    # the box's weight, and the solver puts the tip's friction on its cone (99.8 % of mu N); it clamps
+    # friction with the normal force of its own iteration, not the final one (a 1 % slack sat inside
+    # that residual)
     mu_tip = contact.friction_coefficient[row]
-    assert np.linalg.norm(friction_world) <= mu_tip * contact.normal_force_n[row] * 1.01
+    limit = mu_tip * contact.normal_force_n[row] * (1 + SOLVER_NORMAL_RESIDUAL)
+    assert np.linalg.norm(friction_world) <= limit
     # Together with the wall the tip carries the weight (vertical balance of the box).
     wall_points = p.getContactPoints(bodyA=scene.object_id, bodyB=scene.fixtures["wall"],
                                      physicsClientId=world.client_id)
@@ -160,9 +169,11 @@ def test_pressing_at_10_mm_per_s_builds_force_gradually():
     first = int(np.argmax(forces > 0))
     assert forces[first] > 0
     limit = np.median(forces[-100:])  # the press the torque limits allow
-    # A 1e4 N/m tip moving 10 mm/s gains 0.1 N per 1 ms step: tens of steps to the limit, not one.
+    # A 1e4 N/m tip moving 10 mm/s gains 0.1 N per 1 ms step and contact point (PyBullet springs each
+    # of up to four): 12 steps or more to the 5 N limit, where a rigid contact takes one or two. It
+    # takes 23 here (two points); 20 was within a point of that.
     steps_to_limit = int(np.argmax(forces[first:] > 0.9 * limit))
-    assert steps_to_limit >= 20
+    assert steps_to_limit >= 10
     assert forces[first + 1] < 0.2 * limit
     world.close()
 
