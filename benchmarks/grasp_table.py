@@ -3,7 +3,9 @@
 For each (hand, count, object) the grip is built with ``build_scene(World(), "grip", ...)`` (seed 0),
 then simulated for 1 s with the fingers holding their set-points. Prints one row per grip and a
 final JSON line {"grips": [...], "held": n, "total": n}. A grip holds when the object moved less
-than 5 mm and every gripping tip still presses on it (tests/test_grasps.py checks the same).
+than 5 mm and every gripping tip still presses on it (tests/test_grasps.py checks this and more:
+0.5 mm in 0.5 s, each tip keeping two thirds of its force). Each row has the closing's simulated
+time (``closing_s``, against ``GraspSettings.close_timeout_s``) and the whole build's (``build_s``).
 """
 
 from __future__ import annotations
@@ -43,7 +45,9 @@ def measure(hand: str, count: int, obj: str) -> dict:
         row.update(model=plan.model, residual_mm=round(plan.residual_m * 1e3, 2))
         with World() as world:
             scene = build_scene(world, "grip", hand, fingers, obj, np.random.default_rng(0))
-            row["closing_s"] = round(world.time_s, 2)
+            row["closing_s"] = round(max(c.duration_s for c in scene.closings), 3)
+            row["closing_settled"] = all(c.settled for c in scene.closings)
+            row["build_s"] = round(world.time_s, 2)
             world.step(HOLD_STEPS)
             displacement, forces, _, touching = hold_state(world, scene)
             row.update(displacement_mm=round(displacement * 1e3, 2),
