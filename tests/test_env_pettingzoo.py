@@ -19,9 +19,9 @@ import functools
 import types
 import warnings
 
-import numpy as np
 import pytest
 from pettingzoo.test import api_test, max_cycles_test, parallel_api_test, render_test, seed_test
+from scene_cases import IMPOSSIBLE
 
 import fingers_marl
 from fingers_marl.errors import FingersMarlError
@@ -54,35 +54,9 @@ def _param(config: dict):
     return pytest.param(config, id=_id(config), marks=[pytest.mark.slow] if slow else [])
 
 
-#: grips the planner finds no grasp for (tests/test_grasps.py IMPOSSIBLE): the env refuses them when made
-UNPLANNABLE_GRIPS = {("wessling", 4, "ball"), ("wessling", 5, "ball")}
-
-#: scene key -> None (usable) or the reason to skip; filled once per session
-_READY: dict[tuple, str | None] = {}
-
-
-def _require_ready(config: dict) -> None:
-    """Skip unless this configuration's scene builds and holds its object for 4 still steps."""
-    probe = FingersEnv(**config, max_cycles=10)
-    key = probe.task.scene_key(probe.object_spec.mass_kg)
-    if key not in _READY:
-        try:
-            probe.reset(seed=0)
-            reason = None
-            for step in range(4):
-                _, _, terminations, _, infos = probe.step(
-                    {a: np.zeros(probe.action_space(a).shape, np.float32) for a in probe.finger_agents})
-                if any(terminations.values()):
-                    agent = probe.finger_agents[0]
-                    reason = (f"the object drops from a still hand at step {step + 1} (displacement "
-                              f"{1e3 * infos[agent]['object_displacement_m']:.1f} mm): scene not ready")
-                    break
-        except FingersMarlError as error:
-            reason = f"scene does not build yet: {error}"
-        _READY[key] = reason
-    probe.close()
-    if _READY[key] is not None:
-        pytest.skip(_READY[key])
+#: grips the planner finds no grasp for: the env refuses them when made (the scene conformance test,
+#: tests/test_grasps.py, checks that they stay impossible and that every other scene builds and holds)
+UNPLANNABLE_GRIPS = {(case.hand, case.count, case.obj) for case in IMPOSSIBLE}
 
 
 class _Closing:
@@ -120,7 +94,6 @@ def test_pettingzoo_suite(config):
         with pytest.raises(FingersMarlError, match="no collision-free grasp"):
             FingersEnv(**config)
         return  # the configuration is refused when the env is made, so there is nothing to test
-    _require_ready(config)
     maker = _Closing(config)
     with warnings.catch_warnings():
         # api_test's style hints that do not apply: heterogeneous human agents have other spaces,
