@@ -1,11 +1,12 @@
 """Grasp table: every hand, finger count and object -- plan residual, settled displacement, forces.
 
-For each (hand, count, object) the grip is built with ``build_scene(World(), "grip", ...)``,
-then simulated for 1 s with the fingers holding their set-points. Prints one row per grip and a
-final JSON line {"grips": [...], "held": n, "total": n}. A grip holds when the object moved less
-than 5 mm and every gripping tip still presses on it (tests/test_grasps.py checks this and more:
-0.5 mm in 0.5 s, each tip keeping two thirds of its force). Each row has the closing's simulated
-time (``closing_s``, against ``GraspSettings.close_timeout_s``) and the whole build's (``build_s``).
+For each (hand, count, object) the grip is built with ``build_scene(World(), "grip", ...)``, then
+simulated for 1 s with the fingers holding their set-points. Prints one row per grip and a final JSON
+line {"grips": [...], "held": n, "total": n, "closing_timeout_fraction_max": x}. A grip holds when
+the object moved less than 5 mm and every gripping tip still presses on it (tests/test_grasps.py
+checks this and more: 0.5 mm in 0.5 s, each tip keeping two thirds of its force). Each row has the
+closing's simulated time (``closing_s``, against ``GraspSettings.close_timeout_s``) and the whole
+build's (``build_s``).
 """
 
 from __future__ import annotations
@@ -16,12 +17,12 @@ import time
 import numpy as np
 
 from fingers_marl.errors import FingersMarlError
-from fingers_marl.scenes.builders import build_scene, default_fingers
-from fingers_marl.scenes.grasps import plan_grasp
+from fingers_marl.scenes.builders import GraspSettings, build_scene, default_fingers
+from fingers_marl.scenes.grasps import GRASPS, plan_grasp
+from fingers_marl.spec.objects import OBJECTS
 from fingers_marl.world import World
 
-HANDS = (("allegro", (2, 3, 4)), ("wessling", (2, 3, 4, 5)))
-OBJECTS = ("ball", "box", "can", "cup")
+HANDS = tuple((hand, tuple(sorted(counts))) for hand, counts in GRASPS.items())
 HOLD_STEPS = 1000
 MAX_DISPLACEMENT_MM = 5.0
 
@@ -72,7 +73,10 @@ def main() -> None:
                 print(f"{hand:9} {count:>2} {obj:6} {model:6} {residual:>8} "
                       f"{row.get('displacement_mm', '-'):>8} {row.get('min_normal_force_n', '-'):>6}  "
                       f"{row['held']}  {row.get('error', '')[:90]}", flush=True)
-    print(json.dumps({"grips": rows, "held": sum(r["held"] for r in rows), "total": len(rows)}))
+    closings = [r["closing_s"] for r in rows if "closing_s" in r]
+    slowest = max(closings) / GraspSettings().close_timeout_s
+    print(json.dumps({"grips": rows, "held": sum(r["held"] for r in rows), "total": len(rows),
+                      "closing_timeout_fraction_max": round(slowest, 3)}))
 
 
 if __name__ == "__main__":
