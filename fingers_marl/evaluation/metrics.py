@@ -1,0 +1,123 @@
+"""What a stabilisation trial measured, finger by finger, from its recorded ground truth.
+
+Success alone says little (docs/sources.md section 4), so beside held-or-dropped a trial reports,
+per finger: how far its contact slid, its settled safety margin, how long its force took to settle
+after each disturbance and how far it overshot, how soon it pressed after a true slip began, and,
+on a compliant object, how deep it pressed the object in. Every function takes plain arrays (one
+row per env step, one column per finger), so the figures can be recomputed from a stored trace.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from fingers_marl.errors import FingersMarlError
+
+
+@dataclass(frozen=True)
+class MetricSettings:
+    """Thresholds of the metrics (assumptions, each stated with its reason)."""
+
+    #: a force has settled once it stays within this fraction of its settled value (the 5 % band of
+    #: control engineering's settling time)
+    settle_band: float = 0.05
+    #: a finger has reacted to a slip once its force rose this far above its force at the slip's
+    #: onset: 5 % of a 1..3 N grip, well above the 1e-3 N jitter of a held contact
+    reaction_rise_fraction: float = 0.05
+    #: a true slip begins after at least this long without slip (a slip within it continues the
+    #: last one): one BioTac frame
+    slip_quiet_s: float = 0.01
+
+
+def _forces(normal_force_n: np.ndarray) -> np.ndarray:
+    forces = np.asarray(normal_force_n, dtype=float)
+    if forces.ndim != 2 or not len(forces):
+        raise FingersMarlError(f"normal_force_n has shape {forces.shape}; it needs (steps, fingers) "
+                               "with steps >= 1")
+    return forces
+
+
+def slip_distance_m(slip_speed_mps: np.ndarray, dt_s: float) -> np.ndarray:
+    """Per finger, how far its contact slid: the sliding speed integrated over the trial."""
+    return np.asarray(slip_speed_mps, dtype=float).sum(axis=0) * dt_s
+
+
+def settled_margin(normal_force_n: np.ndarray, least_holding_force_n: np.ndarray,
+                   window_steps: int) -> np.ndarray:
+    """Per finger, the mean over the last ``window_steps`` of its normal force over the least force
+    that holds the object at that step (with the disturbance's load): above 1 the grip holds."""
+    forces = _forces(normal_force_n)
+    least = np.broadcast_to(np.asarray(least_holding_force_n, dtype=float).reshape(len(forces), -1),
+                            forces.shape)
+    window = slice(max(0, len(forces) - window_steps), len(forces))
+    return (forces[window] / least[window]).mean(axis=0)
+
+
+def settling_after(normal_force_n: np.ndarray, time_s: np.ndarray, events: Sequence[tuple[float, float]],
+                   settings: MetricSettings = MetricSettings()) -> list[dict[str, list[float | None]]]:
+    """For each disturbance event (start, end) in seconds, per finger: the time after the event's end
+    until the force stays within the settle band of its value at the next event (or the trial's end),
+    and the overshoot, the peak force from the event's start over that value, minus 1. None where the
+    force never settles before the next event."""
+    forces, time_s = _forces(normal_force_n), np.asarray(time_s, dtype=float)
+    out = []
+    ends = [start for start, _ in events[1:]] + [float("inf")]
+    for (start, end), next_start in zip(events, ends, strict=True):
+        during = (time_s >= start) & (time_s < next_start)
+        after = during & (time_s >= end)
+        if not after.any():
+            out.append({"settling_s": [None] * forces.shape[1], "overshoot": [None] * forces.shape[1]})
+            continue
+        final = forces[after][-1]
+        outside = np.abs(forces[after] - final) > settings.settle_band * np.abs(final)
+        times = time_s[after]
+        settling = [float(times[np.flatnonzero(col)[-1]] - end) if col.any() else 0.0 for col in outside.T]
+        peak = forces[during].max(axis=0)
+        overshoot = np.where(final > 0, peak / np.where(final > 0, final, 1.0) - 1.0, np.nan)
+        out.append({"settling_s": settling,
+                    "overshoot": [None if np.isnan(v) else float(v) for v in overshoot]})
+    return out
+
+
+def slip_onsets(true_slip: np.ndarray, dt_s: float,
+                settings: MetricSettings = MetricSettings()) -> list[list[int]]:
+    """Per finger, the steps at which a true slip began (after at least ``slip_quiet_s`` without)."""
+    slip = np.asarray(true_slip, dtype=bool)
+    quiet = max(1, round(settings.slip_quiet_s / dt_s))
+    onsets = []
+    for column in slip.T:
+        steps, last = [], -quiet - 1
+        for k in np.flatnonzero(column):
+            if k - last > quiet:
+                steps.append(int(k))
+            last = k
+        onsets.append(steps)
+    return onsets
+
+
+def reaction_latency_s(true_slip: np.ndarray, normal_force_n: np.ndarray, dt_s: float,
+                       settings: MetricSettings = MetricSettings()) -> list[list[float]]:
+    """Per finger, for each true slip's onset, the time until its force first rose
+    ``reaction_rise_fraction`` above its force at the onset (slips it never reacted to are left out)."""
+    forces = _forces(normal_force_n)
+    latencies = []
+    for finger, onsets in enumerate(slip_onsets(true_slip, dt_s, settings)):
+        mine = []
+        for k in onsets:
+            base = forces[max(0, k - 1), finger]
+            rose = np.flatnonzero(forces[k:, finger] > base * (1.0 + settings.reaction_rise_fraction))
+            if rose.size:
+                mine.append(float(rose[0] * dt_s))
+        latencies.append(mine)
+    return latencies
+
+
+def indentation_m(normal_force_n: np.ndarray, contact_stiffness_n_per_m: float | None) -> np.ndarray | None:
+    """Per finger, the deepest a compliant object was pressed in (force over its contact stiffness);
+    None for a rigid object."""
+    if contact_stiffness_n_per_m is None:
+        return None
+    return _forces(normal_force_n).max(axis=0) / contact_stiffness_n_per_m
