@@ -19,7 +19,7 @@ from fingers_marl.scenes.builders import GraspSettings, default_fingers
 from fingers_marl.scenes.grasps import GRASPS
 from fingers_marl.spec.hands import HANDS, get_hand_spec
 from fingers_marl.spec.objects import OBJECTS
-from fingers_marl.world import Camera
+from fingers_marl.world import Camera, check_display
 
 RENDER_MODES = ("human", "rgb_array")
 #: the drop rule: the object moved more than 20 mm from where it was held (assumption: beyond any
@@ -85,6 +85,8 @@ class EnvConfig:
         check_choice("object", self.object, OBJECTS)
         check_choice("human", self.human, DISTURBANCE_PROFILES)
         check_choice("render_mode", self.render_mode, (None, *RENDER_MODES))
+        if self.render_mode == "human":
+            check_display("render_mode='human'")
         if self.task == "joint_hold":
             check_choice("hand (task 'joint_hold' needs the PA-10 arm)", self.hand, ("pa10",))
         object.__setattr__(self, "fingers", _normalize_fingers(self.task, self.hand, self.fingers))

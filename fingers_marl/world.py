@@ -30,6 +30,8 @@ from __future__ import annotations
 
 import math
 import numbers
+import os
+import sys
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -75,6 +77,15 @@ class PhysicsSettings:
     tip_velocity_damping_m: float = 0.01
     servo_position_gain: float = 0.3
     servo_velocity_gain: float = 1.0
+
+
+def check_display(argument: str) -> None:
+    """PyBullet's GUI on a machine without a display ends the process instead of raising: refuse it
+    first (Linux and other X11 systems; macOS and Windows always have a display)."""
+    if sys.platform.startswith(("linux", "freebsd")) and not (os.environ.get("DISPLAY")
+                                                             or os.environ.get("WAYLAND_DISPLAY")):
+        raise FingersMarlError(f"{argument} needs a display, and this machine has none ($DISPLAY is not "
+                               "set); use render_mode='rgb_array' (TinyRenderer works headless)")
 
 
 @dataclass(frozen=True)
@@ -159,6 +170,8 @@ class World:
 
     def __init__(self, settings: PhysicsSettings | None = None, *, gui: bool = False) -> None:
         self.settings = settings or PhysicsSettings()
+        if gui:
+            check_display("gui=True")
         self._client = p.connect(p.GUI if gui else p.DIRECT)
         if self._client < 0:
             raise FingersMarlError("could not connect to PyBullet (gui=True needs a display)")

@@ -667,3 +667,12 @@ def test_mass_randomisation_rebuilds_in_the_same_world():
         assert env._world is world and env._saved is None
     assert len(masses) == 2
     env.close()
+
+
+def test_a_human_render_mode_without_a_display_is_refused_before_anything_runs(monkeypatch):
+    """PyBullet's GUI without a display ends the process; the env says why instead."""
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    monkeypatch.setattr("sys.platform", "linux")
+    with pytest.raises(FingersMarlError, match=r"render_mode='human' needs a display.*rgb_array"):
+        FingersEnv(**PIN_SP, render_mode="human")
