@@ -1,4 +1,4 @@
-"""The paper's slip-predictive control law, one instance per finger (Force adjustment, Veiga & Peters).
+"""The paper's slip-predictive control law and its variants, one instance per finger (Force adjustment).
 
 Each finger keeps one number, a sufficient statistic of its past (predicted) slip:
 
@@ -8,25 +8,45 @@ Each finger keeps one number, a sufficient statistic of its past (predicted) sli
 
 and moves its tip along the contact normal it estimates from its own tactile frame:
 
-    qdot_t = beta N(x_t) exp(alpha l_t)     (here: a tip speed beta exp(alpha l_t) along N(x_t),
-                                             mapped to its own joints with its own kinematics)
+    qdot_t = beta N(x_t) exp(alpha l_t)
 
 exp() is never negative, so the law only presses: the force ratchets up while slip is predicted and
 the motion fades to a jitter about zero once it is not. The finger uses nothing but its own sensor
 frame, its own joint angles and its own kinematic model; the fingers interact only through the object.
-The paper gives no values for s_slip, s_noslip, alpha, beta: the defaults below are assumptions,
-chosen so that a finger that predicts no slip creeps at 0.1 mm/s or less (1 N/s on a 1e4 N/m
-fingertip, falling toward zero), and three predicted slips in a row raise that to the cap, 2 mm/s
-(20 N/s). Those steps are per BioTac frame (100 Hz); a sensor that frames faster takes
-proportionally smaller steps (the BioTac SP at 1 kHz a tenth), so l moves at the same rate per
-second on either hand. (With the same steps per frame at 1 kHz, l reached its cap 5 ms into a
-predicted slip, and on the Wessling five-finger cup the fingers' presses pushed the compliant cup
-along, which kept the prediction at slip until it fell.) The cap was 15 mm/s (l_max 5) until the
-paper's grips were swept under taps of 1 m g (``benchmarks/stabilization_paper_grips.py --human
-pulse``, 2 seeds): at 15 mm/s the pressing fingers pushed the Allegro 4-finger box off its ring
-finger (slip in 22.5 % of the frames; ``hold``: none) and success was 0.80 against ``hold``'s 0.85;
-at 2 mm/s no finger lost contact, success 0.85 and the weakest finger's median margin 4.16 against
-3.84 (``hold`` 2.27), the single-finger pins still pressing to 2.8..3.3 times their least force.
+
+Controllers here (``fingers_marl.agents.baselines.CONTROLLERS``):
+
+- :class:`SlipPredictiveFinger` (``slip``): the law on the predictor's labels;
+- :class:`ReleaseFinger` (``release``): the law, plus a slow back-off along N after a quiet spell
+  with no predicted slip, down to a floor of grounded Pdc (:class:`ReleaseParameters`);
+- :class:`OracleFinger` (``oracle``): the law on the simulator's true slip (ground truth: an upper
+  bound for prediction, never on a real hand).
+
+They share :class:`LawFinger` (the statistic and the speed) and, with the pressure baseline,
+:class:`~fingers_marl.agents.tip_control.TipSpeedFinger` (the motion along N).
+
+Deviations from the paper's equations (the paper gives the law's form, no constants; the defaults of
+:class:`ControlLaw` are assumptions, chosen so that a finger that predicts no slip creeps at 0.1 mm/s
+or less, 1 N/s on a 1e4 N/m fingertip, and three predicted slips in a row take it to the cap):
+
+1. ``qdot`` is a tip speed ``beta exp(alpha l)`` along ``N`` in the tip frame, mapped to the finger's
+   joints by damped least squares (``damping_m``), not a joint-space ``N``: the paper leaves the
+   mapping open, and ``N`` is estimated in the tip frame (the pad normal below the contact threshold).
+2. The cap ``l <= l_max = 3`` (tip speed at most 2 mm/s, 20 N/s): the cap was 15 mm/s (l_max 5)
+   until the paper's grips were swept under taps of 1 m g (``benchmarks/stabilization_paper_grips.py
+   --human pulse``, 2 seeds): at 15 mm/s the pressing fingers pushed the Allegro 4-finger box off its
+   ring finger (slip in 22.5 % of the frames; ``hold``: none) and success was 0.80 against
+   ``hold``'s 0.85; at 2 mm/s no finger lost contact, success 0.85 and the weakest finger's median
+   margin 4.16 against 3.84 (``hold`` 2.27).
+3. The floor ``l >= l_min = -5`` (0.7 um/s, the paper's "jitter around zero"): without it l falls by
+   s_noslip every quiet frame, and a slip after a quiet second (l = -10) would take 10 predicted
+   slips before the press reached even beta; with the floor it takes 5, 8 to the cap. Chosen by that
+   arithmetic, not by a sweep.
+4. s_slip and s_noslip are steps per BioTac frame (100 Hz); a sensor that frames faster takes
+   proportionally smaller steps (:meth:`ControlLaw.for_frame_rate`; the BioTac SP at 1 kHz a tenth),
+   so l moves at the same rate per second on either hand. With the same steps per frame at 1 kHz, l
+   reached its cap 5 ms into a predicted slip, and on the Wessling five-finger cup the fingers'
+   presses pushed the compliant cup along, which kept the prediction at slip until it fell.
 """
 
 from __future__ import annotations
@@ -36,12 +56,12 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from fingers_marl.agents.inference import FastSlipInference
-from fingers_marl.agents.kinematics import FingerKinematics
 from fingers_marl.agents.predictors import SlipPredictor
-from fingers_marl.constants import CONTACT, CONTACT_THRESHOLD_COUNTS, NO_CONTACT, PAD_NORMAL_TIP, SLIP
-from fingers_marl.errors import FingersMarlError
+from fingers_marl.agents.pressure import PID, PIDGains
+from fingers_marl.agents.tip_control import TipSpeedFinger
+from fingers_marl.constants import CONTACT, CONTACT_THRESHOLD_COUNTS, NO_CONTACT, SLIP
+from fingers_marl.errors import FingersMarlError, check_positive
 from fingers_marl.layout import ObservationLayout
-from fingers_marl.sensors import estimate_contact_normal, get_sensor_spec
 from fingers_marl.spec.hands import FingerSpec
 
 
@@ -88,10 +108,68 @@ class ControlLaw:
         return self.beta_mps * float(np.exp(self.alpha * l_value))
 
 
-class SlipPredictiveFinger:
-    """One finger's controller: its own observation (raw frame, own joint angles) in, its own joint
-    velocities out. ``layout`` is where those sit in the observation (by default the env's for this
-    finger, ungrounded: the law grounds frames itself, on the baseline :meth:`reset` gives)."""
+
+
+@dataclass(frozen=True)
+class ReleaseParameters:
+    """When and how a ``release`` finger backs off (assumptions unless a comment names a source)."""
+
+    #: no slip predicted for this long (contact predicted all along) starts the back-off: about four
+    #: human slip reflexes (60..80 ms, docs/sources.md section 4), long enough that the taps of one
+    #: disturbance (``pulse``: 50 ms taps) do not each start one
+    quiet_s: float = 0.3
+    #: the back-off lowers a grounded-Pdc target at this rate from where it starts: about 1 N/s at
+    #: light contact (agents.pressure.PDC_COUNTS_PER_N), so a margin of 1 N comes back in a second
+    rate_counts_per_s: float = 75.0
+    #: never back off below this grounded Pdc: twice the contact threshold (docs/sources.md section 3,
+    #: "contact if grounded Pdc > 8"), clear of the rest noise (Pdc std up to 2 counts, section 2), so
+    #: the finger never lets go
+    floor_pdc_counts: float = 2.0 * CONTACT_THRESHOLD_COUNTS
+    #: the loop that follows the falling target (the pressure baseline's PID): a finger that pressed
+    #: against its torque limit leads its servo's set-point by more than any force shows, which a
+    #: fixed back-off speed would take seconds to unwind before the force fell
+    gains: PIDGains = PIDGains()
+
+    def __post_init__(self) -> None:
+        check_positive("quiet_s", self.quiet_s)
+        check_positive("rate_counts_per_s", self.rate_counts_per_s)
+        if not self.floor_pdc_counts > CONTACT_THRESHOLD_COUNTS:
+            raise FingersMarlError(f"floor_pdc_counts={self.floor_pdc_counts!r} is not allowed; it must "
+                                   f"exceed the contact threshold, {CONTACT_THRESHOLD_COUNTS} counts, "
+                                   "or the finger could let go")
+
+
+class LawFinger(TipSpeedFinger):
+    """The law on one finger, on labels a subclass gives (:meth:`label`): l and the speed
+    ``beta exp(alpha l)`` along the estimated normal. ``law`` is scaled to the sensor's frame rate."""
+
+    def __init__(self, finger: FingerSpec, law: ControlLaw | None = None, *,
+                 layout: ObservationLayout | None = None) -> None:
+        law = law or ControlLaw()
+        super().__init__(finger, damping_m=law.damping_m, contact_pdc_counts=law.contact_pdc_counts,
+                         layout=layout)
+        self.law = law.for_frame_rate(self.spec.frame_rate_hz)
+        self.l_value = 0.0
+        self.last_label = NO_CONTACT
+
+    def start_episode(self, baseline_counts: np.ndarray) -> None:
+        self.l_value = 0.0
+        self.last_label = NO_CONTACT
+
+    def label(self, frame_counts: np.ndarray, grounded_counts: np.ndarray) -> int:
+        """This frame's label (NO_CONTACT, CONTACT or SLIP)."""
+        raise NotImplementedError
+
+    def tip_speed_mps(self, frame_counts: np.ndarray, grounded_counts: np.ndarray) -> float:
+        label = self.last_label = self.label(frame_counts, grounded_counts)
+        self.l_value = self.law.update(self.l_value, label)
+        return self.law.speed_mps(self.l_value)
+
+
+class SlipPredictiveFinger(LawFinger):
+    """One finger's controller (``slip``): its own observation (raw frame, own joint angles) in, its
+    own joint velocities out, the paper's law on its own predictor's labels. ``layout`` is where
+    those sit in the observation (by default the env's for this finger, ungrounded)."""
 
     def __init__(self, finger: FingerSpec, predictor: SlipPredictor, law: ControlLaw | None = None,
                  *, backend: str = "onnx", layout: ObservationLayout | None = None) -> None:
@@ -99,48 +177,94 @@ class SlipPredictiveFinger:
         if sensor != finger.tip.sensor:
             raise FingersMarlError(f"predictor for sensor {sensor!r} cannot drive finger {finger.name!r}, "
                                    f"which carries a {finger.tip.sensor!r}")
-        self.finger = finger
+        super().__init__(finger, law, layout=layout)
         self.predictor = predictor
-        self.spec = get_sensor_spec(sensor)
-        self.layout = layout or ObservationLayout(self.spec, len(finger.actuated_joints))
-        lay, n = self.layout, len(finger.actuated_joints)
-        if lay.grounded or lay.sensor.name != sensor or lay.n_joints != n:
-            raise FingersMarlError(f"layout (sensor {lay.sensor.name!r}, {lay.n_joints} joints, "
-                                   f"grounded={lay.grounded}) is not allowed for finger {finger.name!r}: the "
-                                   f"law needs raw {sensor!r} frames and {n} joints")
-        self.law = (law or ControlLaw()).for_frame_rate(self.spec.frame_rate_hz)
-        self.kinematics = FingerKinematics(finger)
         self.backend = backend
-        self._limits = np.array([j.max_velocity_rad_s for j in finger.actuated_joints])
-        self._pdc = self.spec.channel_slices["pdc"].start
         self._inference: FastSlipInference | None = None
-        self._baseline: np.ndarray | None = None
-        self.l_value = 0.0
-        self.last_label = NO_CONTACT
 
-    def reset(self, baseline_counts: np.ndarray) -> None:
-        """A new episode: this finger's own rest baseline (grounding), l back to 0."""
-        baseline = np.asarray(baseline_counts, dtype=float)
-        if baseline.shape != (self.spec.frame_len,):
-            raise FingersMarlError(f"baseline_counts has shape {baseline.shape}; {self.spec.name} frames "
-                                   f"have {self.spec.frame_len} values")
-        self._baseline = baseline
-        self._inference = FastSlipInference(self.predictor, baseline, backend=self.backend)
-        self.l_value = 0.0
-        self.last_label = NO_CONTACT
+    def start_episode(self, baseline_counts: np.ndarray) -> None:
+        super().start_episode(baseline_counts)
+        self._inference = FastSlipInference(self.predictor, baseline_counts, backend=self.backend)
 
-    def act(self, observation: np.ndarray) -> np.ndarray:
-        """Joint velocities (rad/s) for this frame, within the joints' limits."""
-        if self._inference is None:
-            raise FingersMarlError("call reset(baseline_counts) before act(): the law grounds its frames")
-        frame_counts = self.layout.frame_counts(observation)
-        joint_positions_rad = self.layout.joint_positions_rad(observation)
-        label = self._inference.step(frame_counts)
-        self.last_label = label
-        self.l_value = self.law.update(self.l_value, label)
-        grounded = np.asarray(frame_counts, dtype=float) - self._baseline
-        normal = (estimate_contact_normal(grounded, self.spec)
-                  if grounded[self._pdc] > self.law.contact_pdc_counts else PAD_NORMAL_TIP)
-        speed = self.law.speed_mps(self.l_value)
-        qdot = self.kinematics.joint_velocities_for(joint_positions_rad, normal, speed, self.law.damping_m)
-        return np.clip(qdot, -self._limits, self._limits)
+    def label(self, frame_counts: np.ndarray, grounded_counts: np.ndarray) -> int:
+        return self._inference.step(frame_counts)
+
+
+class ReleaseFinger(SlipPredictiveFinger):
+    """The law plus a release (``release``): once no slip has been predicted for
+    ``release.quiet_s`` (contact predicted throughout), the finger backs off: a grounded-Pdc target
+    falls from the pressure it had at ``release.rate_counts_per_s`` and a PID moves the tip along N
+    to follow it, so the grip's margin returns toward the least that holds after a disturbance ends
+    (the law alone can only press). Any other label stops the release at once (a predicted slip
+    also steps l up, and the law presses again). The target never falls below
+    ``release.floor_pdc_counts``, and at that grounded Pdc the finger backs off no further: it never
+    lets go."""
+
+    def __init__(self, finger: FingerSpec, predictor: SlipPredictor, law: ControlLaw | None = None,
+                 release: ReleaseParameters | None = None, *, backend: str = "onnx",
+                 layout: ObservationLayout | None = None) -> None:
+        super().__init__(finger, predictor, law, backend=backend, layout=layout)
+        self.release = release or ReleaseParameters()
+        self.pid = PID(self.release.gains, self.frame_period_s)
+        self.quiet_s = 0.0  # time since the last label other than CONTACT
+        self.releasing = False
+        self.target_pdc = 0.0  # the falling target while releasing (counts)
+
+    def start_episode(self, baseline_counts: np.ndarray) -> None:
+        super().start_episode(baseline_counts)
+        self.quiet_s = 0.0
+        self.releasing = False
+
+    def tip_speed_mps(self, frame_counts: np.ndarray, grounded_counts: np.ndarray) -> float:
+        press = super().tip_speed_mps(frame_counts, grounded_counts)
+        self.quiet_s = self.quiet_s + self.frame_period_s if self.last_label == CONTACT else 0.0
+        r = self.release
+        if self.quiet_s < r.quiet_s:
+            self.releasing = False
+            return press
+        if not self.releasing:
+            self.releasing = True
+            self.target_pdc = self.grounded_pdc
+            self.pid.reset()
+        self.target_pdc = max(self.target_pdc - r.rate_counts_per_s * self.frame_period_s, r.floor_pdc_counts)
+        speed = self.pid.step(self.target_pdc - self.grounded_pdc)
+        return max(speed, 0.0) if self.grounded_pdc <= r.floor_pdc_counts else speed
+
+
+class OracleFinger(LawFinger):
+    """GROUND TRUTH: the law fed the simulator's true slip instead of a prediction (``oracle``), an
+    upper bound for what a better predictor could give. Not a controller for a real hand: the
+    bridge refuses it.
+
+    Before each :meth:`act` the trial runner passes the step's true slip to :meth:`observe_truth`
+    (the env's ``infos[agent]["slip"]``). The label is then the paper's automatic label with the
+    truth for its motion: SLIP if the contact truly slid, else CONTACT if the finger's own grounded
+    Pdc exceeds ``law.contact_pdc_counts`` (the label's contact rule), else NO_CONTACT.
+    """
+
+    uses_ground_truth = True
+
+    def __init__(self, finger: FingerSpec, law: ControlLaw | None = None, *,
+                 layout: ObservationLayout | None = None) -> None:
+        super().__init__(finger, law, layout=layout)
+        self._true_slip: bool | None = None
+
+    def start_episode(self, baseline_counts: np.ndarray) -> None:
+        super().start_episode(baseline_counts)
+        self._true_slip = None
+
+    def observe_truth(self, slip: bool) -> None:
+        """The simulator's true slip of this finger's contact at the frame :meth:`act` gets next."""
+        if not isinstance(slip, bool | np.bool_):
+            raise FingersMarlError(f"slip={slip!r} is not allowed; pass the env's infos[agent]['slip'] "
+                                   "(True or False)")
+        self._true_slip = bool(slip)
+
+    def label(self, frame_counts: np.ndarray, grounded_counts: np.ndarray) -> int:
+        if self._true_slip is None:
+            raise FingersMarlError("the oracle needs the step's true slip: call observe_truth(slip) "
+                                   "before each act()")
+        slip, self._true_slip = self._true_slip, None
+        if self.grounded_pdc <= self.law.contact_pdc_counts:
+            return NO_CONTACT
+        return SLIP if slip else CONTACT
