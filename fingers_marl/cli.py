@@ -7,7 +7,7 @@ import json
 import sys
 from collections.abc import Callable, Sequence
 
-from fingers_marl.agents.baselines import CONTROLLERS
+from fingers_marl.agents.baselines import CONTROLLERS, PREDICTIVE_CONTROLLERS
 from fingers_marl.agents.features import FEATURE_KINDS
 from fingers_marl.agents.humans import DISTURBANCE_PROFILES
 from fingers_marl.agents.predictors import CLASSIFIERS
@@ -206,7 +206,8 @@ def _stabilize_run(args: argparse.Namespace) -> int:
     from fingers_marl.evaluation.stabilize import load_predictors, summarize, sweep, sweep_specs, write_report
 
     controllers = args.controller or ["slip", "hold"]
-    predictors = load_predictors(Path(args.data_dir) / "models") if "slip" in controllers else None
+    predictors = (load_predictors(Path(args.data_dir) / "models")
+                  if set(controllers) & set(PREDICTIVE_CONTROLLERS) else None)
     specs = sweep_specs(hands=args.hand or list(HANDS),
                         finger_counts=args.fingers or list(FINGER_COUNTS),
                         objects=args.object or list(OBJECTS),
@@ -317,7 +318,8 @@ def _trial_run(args: argparse.Namespace) -> int:
 
     spec = TrialSpec(args.task, args.hand, args.fingers, args.object, args.human, seed=args.seed,
                      controller=args.controller, seconds=args.seconds)
-    predictors = load_predictors(Path(args.data_dir) / "models") if args.controller == "slip" else None
+    predictors = (load_predictors(Path(args.data_dir) / "models")
+                  if args.controller in PREDICTIVE_CONTROLLERS else None)
     out = args.out or str(Path(args.data_dir) / "trial" / spec.key.replace("/", "_"))
     row = record_trial(spec, out, predictors, video=not args.no_video)
     print(json.dumps(row))
@@ -378,7 +380,8 @@ def _bridge_configure(parser: argparse.ArgumentParser) -> None:
     source.add_argument("--replay", help="play a bridge log (.h5) back to the agents")
     _scene_arguments(parser, "without --connect or --replay, a simulated hand in this process")
     parser.add_argument("--controller", choices=CONTROLLERS, default="slip",
-                        help="every finger's agent: the paper's law (default) or hold still")
+                        help="every finger's agent: the paper's law (default), release, pressure or hold "
+                        "(oracle and centralised use ground truth: refused)")
     parser.add_argument("--data-dir", default=DEFAULT_DATA_DIR,
                         help="reads the slip predictors in DATA_DIR/models")
     parser.add_argument("--frames", type=int, default=2000, help="sensor frames to run (default 2000)")
@@ -394,8 +397,10 @@ def _bridge_run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from fingers_marl.bridge import BridgeRunner, RemoteHandDriver, ReplayHandDriver, finger_agents
+    from fingers_marl.bridge.runner import check_bridge_controller
     from fingers_marl.evaluation.stabilize import load_predictors
 
+    check_bridge_controller(args.controller)  # before a simulated hand takes seconds to build
     if args.connect:
         driver = RemoteHandDriver(args.connect)
     elif args.replay:
@@ -404,7 +409,7 @@ def _bridge_run(args: argparse.Namespace) -> int:
         driver = _sim_driver(args)
     try:
         predictor = None
-        if args.controller == "slip":
+        if args.controller in PREDICTIVE_CONTROLLERS:
             predictor = load_predictors(Path(args.data_dir) / "models").get(driver.info.sensor)
         agents = finger_agents("hand", driver.info, args.controller, predictor)
         log = args.log or str(Path(args.data_dir) / "bridge" / f"run-{args.seed}.h5")

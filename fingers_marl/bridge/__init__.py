@@ -7,7 +7,8 @@
   another process or machine);
 - :mod:`~fingers_marl.bridge.runner`: :class:`FingerMap` (agent -> driver and finger, each finger one
   agent at most), :class:`BridgeRunner` (the frame loop, on the wall clock if asked, logged to HDF5),
-  :func:`finger_agents` (the paper's law or ``hold`` on every finger of a hand), :func:`read_log`.
+  :func:`finger_agents` (the paper's law, its release variant, the pressure PID or ``hold`` on every
+  finger of a hand; :func:`check_bridge_controller` refuses the ground-truth ones), :func:`read_log`.
 
 A real hand joins by implementing :class:`HandDriver` for its controller; served with
 :func:`serve_hand`, it is driven from anywhere by the same runner and agents.
@@ -15,7 +16,15 @@ A real hand joins by implementing :class:`HandDriver` for its controller; served
 
 from fingers_marl.bridge.drivers import FingerReading, HandDriver, HandInfo, ReplayHandDriver, SimHandDriver
 from fingers_marl.bridge.remote import DEFAULT_AUTHKEY, RemoteHandDriver, serve_hand
-from fingers_marl.bridge.runner import BridgeRunner, FingerMap, RunLog, RunReport, finger_agents, read_log
+from fingers_marl.bridge.runner import (
+    BridgeRunner,
+    FingerMap,
+    RunLog,
+    RunReport,
+    check_bridge_controller,
+    finger_agents,
+    read_log,
+)
 
 __all__ = [
     "DEFAULT_AUTHKEY",
@@ -29,6 +38,7 @@ __all__ = [
     "RunLog",
     "RunReport",
     "SimHandDriver",
+    "check_bridge_controller",
     "finger_agents",
     "read_log",
     "serve_hand",

@@ -20,9 +20,16 @@ from typing import Any
 import h5py
 import numpy as np
 
-from fingers_marl.agents.baselines import CONTROLLERS, FingerAgent, HoldFinger
+from fingers_marl.agents.baselines import (
+    BRIDGE_CONTROLLERS,
+    CONTROLLERS,
+    GROUND_TRUTH_CONTROLLERS,
+    FingerAgent,
+    HoldFinger,
+)
 from fingers_marl.agents.predictors import SlipPredictor
-from fingers_marl.agents.slip_control import SlipPredictiveFinger
+from fingers_marl.agents.pressure import PressureFinger
+from fingers_marl.agents.slip_control import ReleaseFinger, SlipPredictiveFinger
 from fingers_marl.bridge.drivers import FingerReading, HandDriver, HandInfo
 from fingers_marl.errors import FingersMarlError, check_choice
 from fingers_marl.spec.hands import get_hand_spec
@@ -179,18 +186,35 @@ def read_log(path: str | Path) -> dict[str, Any]:
     return out
 
 
+def check_bridge_controller(controller: str) -> str:
+    """``controller`` if the bridge can run it, else an error that says why: the ground-truth
+    controllers (``oracle``, ``centralised``) exist only in the simulator."""
+    check_choice("controller", controller, CONTROLLERS)
+    if controller in GROUND_TRUTH_CONTROLLERS:
+        raise FingersMarlError(f"controller={controller!r} is not allowed: {controller} uses the simulator's "
+                               "ground truth; it cannot drive a hand through the bridge (choose one of "
+                               f"{list(BRIDGE_CONTROLLERS)})")
+    return controller
+
+
 def finger_agents(driver_name: str, info: HandInfo, controller: str,
                   predictor: SlipPredictor | None = None) -> dict[str, FingerAgent]:
-    """One agent per finger of a driver, named ``driver/finger``: the paper's law (``slip``, with the
-    predictor of the hand's sensor) or ``hold``."""
-    check_choice("controller", controller, CONTROLLERS)
+    """One agent per finger of a driver, named ``driver/finger``: the paper's law (``slip``) or the
+    law with a release (``release``), each with the predictor of the hand's sensor, the pressure PID
+    (``pressure``) or ``hold``. The ground-truth controllers are refused."""
+    check_bridge_controller(controller)
+    names = [f"{driver_name}/{f}" for f in info.fingers]
     if controller == "hold":
-        return {f"{driver_name}/{f}": HoldFinger(info.n_joints[f]) for f in info.fingers}
-    if predictor is None:
-        raise FingersMarlError(f"controller 'slip' needs a predictor for sensor {info.sensor!r}; "
-                               "run `fingers-marl train`")
+        return {name: HoldFinger(info.n_joints[f]) for name, f in zip(names, info.fingers, strict=True)}
     hand = get_hand_spec(info.hand)
-    return {f"{driver_name}/{f}": SlipPredictiveFinger(hand.finger(f), predictor) for f in info.fingers}
+    fingers = [hand.finger(f) for f in info.fingers]
+    if controller == "pressure":
+        return {name: PressureFinger(f) for name, f in zip(names, fingers, strict=True)}
+    if predictor is None:
+        raise FingersMarlError(f"controller {controller!r} needs a predictor for sensor {info.sensor!r}; "
+                               "run `fingers-marl train`")
+    make = ReleaseFinger if controller == "release" else SlipPredictiveFinger
+    return {name: make(f, predictor) for name, f in zip(names, fingers, strict=True)}
 
 
 class BridgeRunner:

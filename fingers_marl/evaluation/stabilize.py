@@ -6,8 +6,12 @@ says little (docs/sources.md section 4), so each trial also reports the settled 
 (its mean normal force over the last ``settle_window_s`` over the least force that holds the object),
 the fraction of time it slipped, and the object's largest displacement.
 
-Controllers: ``slip`` (the paper's law, ``fingers_marl.agents.slip_control``) and ``hold`` (every
-finger keeps its initial grasp: the baseline the law has to beat when disturbances come).
+Controllers (``fingers_marl.agents.baselines.CONTROLLERS``): ``slip`` (the paper's law,
+``fingers_marl.agents.slip_control``), ``release`` (the law with a release), ``pressure`` (a PID per
+finger on a constant grounded Pdc, ``fingers_marl.agents.pressure``), ``hold`` (every finger keeps its
+initial grasp: the baseline the law has to beat when disturbances come), and two upper bounds on
+ground truth: ``oracle`` (the law told each step's true slip, from the env's infos) and
+``centralised`` (one controller for the hand on ``env.state()``, ``fingers_marl.agents.centralised``).
 
 A sweep appends one JSON line per finished trial, so an interrupted sweep keeps its results and a
 rerun skips the trials it has.
@@ -17,15 +21,23 @@ from __future__ import annotations
 
 import json
 from collections.abc import Iterable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from fingers_marl.agents.baselines import CONTROLLERS, FingerAgent, HoldFinger
+from fingers_marl.agents.centralised import CentralisedController, CentralisedParameters
 from fingers_marl.agents.predictors import SlipPredictor, load_predictor
-from fingers_marl.agents.slip_control import ControlLaw, SlipPredictiveFinger
+from fingers_marl.agents.pressure import PressureFinger, PressureParameters
+from fingers_marl.agents.slip_control import (
+    ControlLaw,
+    OracleFinger,
+    ReleaseFinger,
+    ReleaseParameters,
+    SlipPredictiveFinger,
+)
 from fingers_marl.errors import FingersMarlError, check_choice, check_positive
 from fingers_marl.fingers_env import EnvConfig, FingersEnv
 from fingers_marl.scenes.builders import GraspSettings, sweep_task
@@ -83,9 +95,28 @@ class TrialTrace:
             check_positive("video_fps", self.video_fps)
 
 
+@dataclass(frozen=True)
+class ControllerParameters:
+    """Every controller's parameters for a trial (each field's defaults are its class's)."""
+
+    law: ControlLaw = ControlLaw()  # slip, release, oracle
+    release: ReleaseParameters = ReleaseParameters()
+    pressure: PressureParameters = PressureParameters()
+    centralised: CentralisedParameters = CentralisedParameters()
+
+
+#: a trial's controllers: one agent per finger, or one controller for the hand
+Controllers = dict[str, FingerAgent] | CentralisedController
+
+
 def run_trial(spec: TrialSpec, predictors: dict[str, SlipPredictor] | None = None,
-              law: ControlLaw | None = None, *, trace: TrialTrace | None = None) -> dict[str, Any]:
-    """Run one episode; returns the trial's figures (a JSON-able dict)."""
+              law: ControlLaw | None = None, *, trace: TrialTrace | None = None,
+              params: ControllerParameters | None = None) -> dict[str, Any]:
+    """Run one episode; returns the trial's figures (a JSON-able dict). ``law``, if given, replaces
+    ``params.law``."""
+    params = params or ControllerParameters()
+    if law is not None:
+        params = replace(params, law=law)
     grasp = GraspSettings(initial_force_ratio=spec.initial_force_ratio,
                           min_initial_force_n=spec.min_initial_force_n)
     env = FingersEnv(EnvConfig(task=spec.task, hand=spec.hand, fingers=spec.n_fingers,
@@ -94,10 +125,9 @@ def run_trial(spec: TrialSpec, predictors: dict[str, SlipPredictor] | None = Non
         observations, infos = env.reset(seed=spec.seed)
         agents = env.finger_agents
         pdc = env.layout.channels["pdc"].start
-        controllers = _controllers(spec, env, predictors, law)
-        baselines = [infos[agent]["baseline_counts"] for agent in agents]
-        for agent, baseline in zip(agents, baselines, strict=True):
-            controllers[agent].reset(baseline)
+        controllers = _controllers(spec, env, predictors, params)
+        baselines = {agent: infos[agent]["baseline_counts"] for agent in agents}
+        _reset(controllers, baselines)
         steps = int(round(spec.seconds / env.dt_s))
         window = max(1, int(round(spec.settle_window_s / env.dt_s)))
         forces = np.zeros((steps, len(agents)))
@@ -110,7 +140,7 @@ def run_trial(spec: TrialSpec, predictors: dict[str, SlipPredictor] | None = Non
         dropped_at = None
         done = 0
         for k in range(steps):
-            actions = {agent: controllers[agent].act(observations[agent]) for agent in agents}
+            actions = _act(controllers, observations, infos, env)
             observations, _, terminations, truncations, infos = env.step(actions)
             forces[k] = [infos[a]["mean_normal_force_n"] for a in agents]
             slips[k] = [infos[a]["slip"] for a in agents]
@@ -118,8 +148,7 @@ def run_trial(spec: TrialSpec, predictors: dict[str, SlipPredictor] | None = Non
             displacement[k] = first["object_displacement_m"] * 1e3
             if trace is not None:
                 trace.time_s.append(first["time_s"])
-                trace.grounded_pdc.append([float(observations[a][pdc] - baselines[j][pdc])
-                                           for j, a in enumerate(agents)])
+                trace.grounded_pdc.append([float(observations[a][pdc] - baselines[a][pdc]) for a in agents])
                 trace.normal_force_n.append(forces[k].tolist())
                 trace.slip.append(slips[k].tolist())
                 trace.displacement_mm.append(float(displacement[k]))
@@ -147,19 +176,55 @@ def run_trial(spec: TrialSpec, predictors: dict[str, SlipPredictor] | None = Non
     }
 
 
+def _reset(controllers: Controllers, baselines: dict[str, np.ndarray]) -> None:
+    if isinstance(controllers, CentralisedController):
+        controllers.reset(baselines)
+    else:
+        for agent, baseline in baselines.items():
+            controllers[agent].reset(baseline)
+
+
+def _act(controllers: Controllers, observations: dict[str, np.ndarray], infos: dict[str, dict[str, Any]],
+         env: FingersEnv) -> dict[str, np.ndarray]:
+    """This step's actions: the centralised controller on every observation and the global state,
+    or each finger's agent on its own observation (the oracle told its finger's true slip first,
+    from the infos of the step that made the observation)."""
+    if isinstance(controllers, CentralisedController):
+        return controllers.act(observations, env.state())
+    actions = {}
+    for agent, controller in controllers.items():
+        if isinstance(controller, OracleFinger):
+            controller.observe_truth(infos[agent]["slip"])
+        actions[agent] = controller.act(observations[agent])
+    return actions
+
+
 def _controllers(spec: TrialSpec, env: FingersEnv, predictors: dict[str, SlipPredictor] | None,
-                 law: ControlLaw | None) -> dict[str, FingerAgent]:
-    """Each finger agent's controller, on its own observation only."""
-    sensor = env.sensor_spec.name
-    if spec.controller == "hold":
-        return {agent: HoldFinger(env.layout.n_joints) for agent in env.finger_agents}
-    if predictors is None or sensor not in predictors:
-        raise FingersMarlError(f"controller 'slip' needs a predictor for sensor {sensor!r}; "
-                               "run `fingers-marl train`")
+                 params: ControllerParameters) -> Controllers:
+    """Each finger agent's controller, on its own observation only; or, for ``centralised``, the
+    one controller of the hand."""
     hand = get_hand_spec(spec.hand)
-    return {agent: SlipPredictiveFinger(hand.finger(env.agent_finger[agent]), predictors[sensor], law,
-                                        layout=env.layout)
-            for agent in env.finger_agents}
+    fingers = {agent: hand.finger(env.agent_finger[agent]) for agent in env.finger_agents}
+    name, layout = spec.controller, env.layout
+    if name == "hold":
+        return {agent: HoldFinger(layout.n_joints) for agent in fingers}
+    if name == "pressure":
+        return {agent: PressureFinger(f, params.pressure, layout=layout) for agent, f in fingers.items()}
+    if name == "oracle":
+        return {agent: OracleFinger(f, params.law, layout=layout) for agent, f in fingers.items()}
+    if name == "centralised":
+        return CentralisedController(fingers, env.object_spec, env.task.scene.object_mass_kg,
+                                     env.state_layout, params.centralised, layout=layout)
+    sensor = env.sensor_spec.name
+    if predictors is None or sensor not in predictors:
+        raise FingersMarlError(f"controller {name!r} needs a predictor for sensor {sensor!r}; "
+                               "run `fingers-marl train`")
+    predictor = predictors[sensor]
+    if name == "release":
+        return {agent: ReleaseFinger(f, predictor, params.law, params.release, layout=layout)
+                for agent, f in fingers.items()}
+    return {agent: SlipPredictiveFinger(f, predictor, params.law, layout=layout)
+            for agent, f in fingers.items()}
 
 
 def load_predictors(models_dir: str | Path) -> dict[str, SlipPredictor]:
