@@ -1,0 +1,178 @@
+"""The controllers beside the paper's law: release, pressure, oracle, centralised; every name in a trial."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fingers_marl.agents.baselines import CONTROLLERS, GROUND_TRUTH_CONTROLLERS
+from fingers_marl.agents.predictors import train_slip_predictor
+from fingers_marl.agents.pressure import PID, PIDGains, PressureFinger, PressureParameters
+from fingers_marl.agents.slip_control import OracleFinger, ReleaseFinger, ReleaseParameters
+from fingers_marl.bridge import HandInfo, check_bridge_controller, finger_agents
+from fingers_marl.cli import main
+from fingers_marl.constants import CONTACT, CONTACT_THRESHOLD_COUNTS, SLIP
+from fingers_marl.errors import FingersMarlError
+from fingers_marl.evaluation.datasets import synthetic_trial
+from fingers_marl.evaluation.stabilize import TrialSpec, TrialTrace, run_trial
+from fingers_marl.spec.hands import get_hand_spec
+
+#: a synthetic plant for the loops: grounded Pdc rises G counts per metre the tip presses in
+#: (75 counts/N at light contact on a 1e4 N/m tip, agents.pressure)
+PLANT_COUNTS_PER_M = 7.5e5
+INDEX = get_hand_spec("allegro").finger("index")
+Q = np.array([0.0, 0.5, 0.5, 0.5])  # a bent Allegro index finger
+
+
+@pytest.fixture(scope="module")
+def predictors():
+    rng = np.random.default_rng(9)
+    trials = [synthetic_trial("biotac", rng, object_name=o) for o in ("ball", "box")]
+    return {"biotac": train_slip_predictor(trials, "biotac", classifier_params={"n_estimators": 10})}
+
+
+def _frame(finger, baseline: np.ndarray, grounded_pdc: float) -> np.ndarray:
+    """An observation whose grounded Pdc is ``grounded_pdc`` (no electrode drop: the pad normal)."""
+    frame = baseline.copy()
+    frame[finger.spec.channel_slices["pdc"].start] += grounded_pdc
+    return finger.layout.compose(frame, Q, np.zeros(len(Q)))
+
+
+def _pressing_speed(finger, qdot: np.ndarray) -> float:
+    """The tip's speed along its pad normal (0, 0, -1) from joint velocities: > 0 presses."""
+    linear, rotation = finger.kinematics.jacobian(Q)
+    return -float((rotation.T @ (linear @ qdot))[2])
+
+
+def _run_plant(finger, baseline: np.ndarray, pdc: float, seconds: float, labels=None) -> list[float]:
+    """The finger on the synthetic plant for ``seconds``; its grounded Pdc each frame."""
+    trace = []
+    for k in range(int(round(seconds / finger.frame_period_s))):
+        if labels is not None:
+            finger.label = lambda *_, k=k: labels(k)  # the predictor's place: scripted labels
+        qdot = finger.act(_frame(finger, baseline, pdc))
+        pdc += PLANT_COUNTS_PER_M * _pressing_speed(finger, qdot) * finger.frame_period_s
+        trace.append(pdc)
+    return trace
+
+
+def test_release_backs_off_after_a_quiet_spell_stops_on_predicted_slip_and_never_below_the_floor(predictors):
+    release = ReleaseParameters()
+    finger = ReleaseFinger(INDEX, predictors["biotac"], backend="sklearn")
+    baseline = np.full(finger.spec.frame_len, 2000.0)
+    finger.reset(baseline)
+    frames_quiet = int(round(release.quiet_s / finger.frame_period_s))
+    start = 200.0
+    quiet = release.quiet_s - finger.frame_period_s  # a frame short of the quiet spell
+    trace = _run_plant(finger, baseline, start, quiet, labels=lambda k: CONTACT)
+    assert not finger.releasing and min(trace) >= start - 1.0  # the quiet spell: no back-off yet
+    trace = _run_plant(finger, baseline, trace[-1], 1.0, labels=lambda k: CONTACT)
+    assert finger.releasing and trace[-1] < start - 30.0  # then it backs off
+    # a predicted slip stops the release at once: the very frame presses
+    qdot = _plant_step(finger, baseline, trace[-1], SLIP)
+    assert not finger.releasing and _pressing_speed(finger, qdot) > 0
+    # a long quiet spell: down to the floor, never below it (the finger never lets go)
+    finger.reset(baseline)
+    trace = _run_plant(finger, baseline, 60.0, 6.0, labels=lambda k: CONTACT)
+    assert len(trace) > frames_quiet
+    assert min(trace) >= release.floor_pdc_counts - 1.0 > CONTACT_THRESHOLD_COUNTS
+    assert trace[-1] == pytest.approx(release.floor_pdc_counts, abs=2.0)
+    with pytest.raises(FingersMarlError, match="floor_pdc_counts=8.0 is not allowed"):
+        ReleaseParameters(floor_pdc_counts=CONTACT_THRESHOLD_COUNTS)
+
+
+def _plant_step(finger, baseline: np.ndarray, pdc: float, label: int) -> np.ndarray:
+    finger.label = lambda *_: label
+    return finger.act(_frame(finger, baseline, pdc))
+
+
+def test_the_pid_converges_on_an_integrating_plant_and_does_not_wind_up():
+    gains = PIDGains()
+    dt = 0.01
+    pid, y, target = PID(gains, dt), 50.0, 150.0
+    for _ in range(300):  # 3 s
+        y += PLANT_COUNTS_PER_M * pid.step(target - y) * dt
+    assert y == pytest.approx(target, abs=0.5)
+    # blocked for 2 s against an unreachable target: the output saturates, the integral stays bounded
+    pid = PID(gains, dt)
+    for _ in range(200):
+        assert abs(pid.step(1e4)) <= gains.max_speed_mps
+    assert abs(pid.integral) <= gains.max_speed_mps
+    y = 100.0  # then the plant follows again, the target 20 counts away: a small overshoot only
+    peak = y
+    for _ in range(300):
+        y += PLANT_COUNTS_PER_M * pid.step(120.0 - y) * dt
+        peak = max(peak, y)
+    assert peak < 120.0 + 20.0 and y == pytest.approx(120.0, abs=1.0)
+
+
+def test_the_pressure_finger_holds_its_start_pressure_or_a_given_target():
+    finger = PressureFinger(INDEX)
+    baseline = np.full(finger.spec.frame_len, 2000.0)
+    finger.reset(baseline)
+    trace = _run_plant(finger, baseline, 120.0, 0.3)
+    assert finger.target_pdc == pytest.approx(120.0) and trace[-1] == pytest.approx(120.0, abs=0.5)
+    finger = PressureFinger(INDEX, PressureParameters(target_pdc_counts=80.0))
+    finger.reset(baseline)
+    assert _run_plant(finger, baseline, 120.0, 2.0)[-1] == pytest.approx(80.0, abs=1.0)
+    with pytest.raises(FingersMarlError, match="target_pdc_counts=5"):
+        PressureParameters(target_pdc_counts=5)
+
+
+@pytest.mark.slow
+def test_the_pressure_finger_holds_its_target_in_the_env():
+    trace = TrialTrace()
+    row = run_trial(TrialSpec("pin", "allegro", 1, "box", "none", seed=0, controller="pressure", seconds=1.0,
+                              settle_window_s=0.2), trace=trace)
+    pdc = np.array(trace.grounded_pdc)[:, 0]
+    assert row["success"]
+    start = pdc[:5].mean()  # the start window, 50 ms of BioTac frames
+    assert abs(pdc[-20:].mean() - start) < 5.0  # within a few counts of Pdc's noise
+
+
+def test_the_oracle_acts_on_the_truth_only():
+    baseline = np.full(OracleFinger(INDEX).spec.frame_len, 2000.0)
+    actions = {}
+    for truth in (False, True):
+        finger = OracleFinger(INDEX)
+        finger.reset(baseline)
+        for _ in range(3):  # the same frames, a different truth
+            finger.observe_truth(truth)
+            actions[truth] = finger.act(_frame(finger, baseline, 100.0))
+    assert _pressing_speed(finger, actions[True]) > 10 * _pressing_speed(finger, actions[False]) > 0
+    assert OracleFinger.uses_ground_truth
+    with pytest.raises(FingersMarlError, match="observe_truth"):
+        finger.act(_frame(finger, baseline, 100.0))  # no truth given for this frame
+
+
+def test_the_bridge_refuses_the_ground_truth_controllers(tmp_path, capsys):
+    info = HandInfo("allegro", "biotac", ("index",), {"index": 4}, 0.01)
+    for name in GROUND_TRUTH_CONTROLLERS:
+        with pytest.raises(FingersMarlError, match=f"{name} uses the simulator's ground truth; it cannot "
+                                                   "drive a hand through the bridge"):
+            finger_agents("hand", info, name)
+    assert check_bridge_controller("pressure") == "pressure"
+    assert isinstance(finger_agents("hand", info, "pressure")["hand/index"], PressureFinger)
+    # the command line refuses it at once, before a simulated hand is built
+    assert main(["bridge", "--controller", "oracle", "--data-dir", str(tmp_path)]) == 2
+    assert "oracle uses the simulator's ground truth" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_every_controller_runs_a_trial(predictors):
+    for controller in CONTROLLERS:
+        row = run_trial(TrialSpec("pin", "allegro", 1, "box", "push", seed=0, controller=controller,
+                                  seconds=0.3, settle_window_s=0.1), predictors)
+        assert row["success"] and row["controller"] == controller and row["steps"] == 30
+
+
+@pytest.mark.slow
+def test_the_centralised_controller_holds_a_pin_under_taps_where_hold_slips():
+    rows = {c: run_trial(TrialSpec("pin", "allegro", 1, "box", "pulse", seed=0, controller=c, seconds=2.0,
+                                   settle_window_s=0.5))
+            for c in ("hold", "centralised")}
+    hold, centralised = rows["hold"], rows["centralised"]
+    assert centralised["success"] >= hold["success"] and centralised["success"]
+    assert centralised["slip_fraction"][0] < hold["slip_fraction"][0]
+    # settled at its target, (1 + margin) x the least force under the weight alone once the taps end
+    assert centralised["safety_margin"][0] >= 1.0
