@@ -9,6 +9,7 @@ from fingers_marl.agents.baselines import CONTROLLERS, GROUND_TRUTH_CONTROLLERS
 from fingers_marl.agents.predictors import train_slip_predictor
 from fingers_marl.agents.pressure import PID, PIDGains, PressureFinger, PressureParameters
 from fingers_marl.agents.slip_control import OracleFinger, ReleaseFinger, ReleaseParameters
+from fingers_marl.agents.tip_control import MAX_SERVO_LEAD_RAD
 from fingers_marl.bridge import HandInfo, check_bridge_controller, finger_agents
 from fingers_marl.cli import main
 from fingers_marl.constants import CONTACT, CONTACT_THRESHOLD_COUNTS, SLIP
@@ -31,11 +32,11 @@ def predictors():
     return {"biotac": train_slip_predictor(trials, "biotac", classifier_params={"n_estimators": 10})}
 
 
-def _frame(finger, baseline: np.ndarray, grounded_pdc: float) -> np.ndarray:
+def _frame(finger, baseline: np.ndarray, grounded_pdc: float, q: np.ndarray = Q) -> np.ndarray:
     """An observation whose grounded Pdc is ``grounded_pdc`` (no electrode drop: the pad normal)."""
     frame = baseline.copy()
     frame[finger.spec.channel_slices["pdc"].start] += grounded_pdc
-    return finger.layout.compose(frame, Q, np.zeros(len(Q)))
+    return finger.layout.compose(frame, q, np.zeros(len(q)))
 
 
 def _pressing_speed(finger, qdot: np.ndarray) -> float:
@@ -45,12 +46,16 @@ def _pressing_speed(finger, qdot: np.ndarray) -> float:
 
 
 def _run_plant(finger, baseline: np.ndarray, pdc: float, seconds: float, labels=None) -> list[float]:
-    """The finger on the synthetic plant for ``seconds``; its grounded Pdc each frame."""
+    """The finger on the synthetic plant for ``seconds``, its joints following its commands (the
+    motion is microns: the Jacobian stays Q's; the joints are kept in ``finger.test_q``); its
+    grounded Pdc each frame."""
     trace = []
-    for k in range(int(round(seconds / finger.frame_period_s))):
+    q = finger.__dict__.setdefault("test_q", Q.copy())
+    for _ in range(int(round(seconds / finger.frame_period_s))):
         if labels is not None:
-            finger.label = lambda *_, k=k: labels(k)  # the predictor's place: scripted labels
-        qdot = finger.act(_frame(finger, baseline, pdc))
+            finger.label = lambda *_: labels()  # the predictor's place: scripted labels
+        qdot = finger.act(_frame(finger, baseline, pdc, q))
+        q += qdot * finger.frame_period_s
         pdc += PLANT_COUNTS_PER_M * _pressing_speed(finger, qdot) * finger.frame_period_s
         trace.append(pdc)
     return trace
@@ -64,16 +69,17 @@ def test_release_backs_off_after_a_quiet_spell_stops_on_predicted_slip_and_never
     frames_quiet = int(round(release.quiet_s / finger.frame_period_s))
     start = 200.0
     quiet = release.quiet_s - finger.frame_period_s  # a frame short of the quiet spell
-    trace = _run_plant(finger, baseline, start, quiet, labels=lambda k: CONTACT)
+    trace = _run_plant(finger, baseline, start, quiet, labels=lambda: CONTACT)
     assert not finger.releasing and min(trace) >= start - 1.0  # the quiet spell: no back-off yet
-    trace = _run_plant(finger, baseline, trace[-1], 1.0, labels=lambda k: CONTACT)
+    trace = _run_plant(finger, baseline, trace[-1], 1.0, labels=lambda: CONTACT)
     assert finger.releasing and trace[-1] < start - 30.0  # then it backs off
     # a predicted slip stops the release at once: the very frame presses
     qdot = _plant_step(finger, baseline, trace[-1], SLIP)
     assert not finger.releasing and _pressing_speed(finger, qdot) > 0
     # a long quiet spell: down to the floor, never below it (the finger never lets go)
     finger.reset(baseline)
-    trace = _run_plant(finger, baseline, 60.0, 6.0, labels=lambda k: CONTACT)
+    finger.test_q = Q.copy()
+    trace = _run_plant(finger, baseline, 60.0, 6.0, labels=lambda: CONTACT)
     assert len(trace) > frames_quiet
     assert min(trace) >= release.floor_pdc_counts - 1.0 > CONTACT_THRESHOLD_COUNTS
     assert trace[-1] == pytest.approx(release.floor_pdc_counts, abs=2.0)
@@ -83,7 +89,7 @@ def test_release_backs_off_after_a_quiet_spell_stops_on_predicted_slip_and_never
 
 def _plant_step(finger, baseline: np.ndarray, pdc: float, label: int) -> np.ndarray:
     finger.label = lambda *_: label
-    return finger.act(_frame(finger, baseline, pdc))
+    return finger.act(_frame(finger, baseline, pdc, finger.test_q))
 
 
 def test_the_pid_converges_on_an_integrating_plant_and_does_not_wind_up():
@@ -136,9 +142,11 @@ def test_the_oracle_acts_on_the_truth_only():
     for truth in (False, True):
         finger = OracleFinger(INDEX)
         finger.reset(baseline)
+        q = Q.copy()
         for _ in range(3):  # the same frames, a different truth
             finger.observe_truth(truth)
-            actions[truth] = finger.act(_frame(finger, baseline, 100.0))
+            actions[truth] = finger.act(_frame(finger, baseline, 100.0, q))
+            q = q + actions[truth] * finger.frame_period_s
     assert _pressing_speed(finger, actions[True]) > 10 * _pressing_speed(finger, actions[False]) > 0
     assert OracleFinger.uses_ground_truth
     with pytest.raises(FingersMarlError, match="observe_truth"):
@@ -176,3 +184,18 @@ def test_the_centralised_controller_holds_a_pin_under_taps_where_hold_slips():
     assert centralised["slip_fraction"][0] < hold["slip_fraction"][0]
     # settled at its target, (1 + margin) x the least force under the weight alone once the taps end
     assert centralised["safety_margin"][0] >= 1.0
+
+
+def test_a_blocked_finger_stops_pressing_instead_of_winding_up_its_servos():
+    """Joints that do not follow (a finger at its torque limit): the set-point's lead stays bounded,
+    so a back-off acts at once rather than after unwinding a lead the presses ran up."""
+    finger = OracleFinger(INDEX)
+    baseline = np.full(finger.spec.frame_len, 2000.0)
+    finger.reset(baseline)
+    speeds = []
+    for _ in range(20):  # true slip throughout: the law presses at its cap
+        finger.observe_truth(True)
+        speeds.append(_pressing_speed(finger, finger.act(_frame(finger, baseline, 100.0))))
+    assert speeds[0] > 0 and max(speeds[-5:]) <= 0  # pressing stopped once the lead reached the bound
+    assert np.abs(finger.lead_rad).max() <= MAX_SERVO_LEAD_RAD + 1e-9
+    assert finger.tip_speed > 0  # the law still asks for a press; the servos get none

@@ -58,6 +58,7 @@ def test_the_finger_presses_along_its_pad_and_harder_after_predicted_slip(biotac
         qdot = controller.act(lay.compose(frame, q, np.zeros(4)))
         linear, rotation = controller.kinematics.jacobian(q)
         tip_velocity = rotation.T @ (linear @ qdot)
+        q = q + qdot * controller.frame_period_s  # the joints follow (a finger its servos keep up with)
         speeds.append(np.linalg.norm(tip_velocity))
         labels.append(controller.last_label)
         assert tip_velocity[2] <= 1e-9  # toward the pad side: the law only presses

@@ -47,6 +47,10 @@ or less, 1 N/s on a 1e4 N/m fingertip, and three predicted slips in a row take i
    so l moves at the same rate per second on either hand. With the same steps per frame at 1 kHz, l
    reached its cap 5 ms into a predicted slip, and on the Wessling five-finger cup the fingers'
    presses pushed the compliant cup along, which kept the prediction at slip until it fell.
+5. A finger whose joint stalls at its torque limit presses no further
+   (:mod:`~fingers_marl.agents.tip_control`, servo anti-windup): the paper's law has no such stop,
+   and on a velocity-commanded hand its presses ran the stalled joint's set-point ahead (0.0055 rad
+   on the Allegro pin), which a later back-off had to unwind before the force fell.
 """
 
 from __future__ import annotations

@@ -7,6 +7,18 @@ negative backs off), mapped to the finger's own joints with its own kinematics. 
 how they choose that speed, so :class:`TipSpeedFinger` holds the rest once: the observation layout,
 the grounding on the baseline :meth:`~TipSpeedFinger.reset` gives, the normal estimate, the
 kinematics and the joints' speed limits. A subclass implements :meth:`TipSpeedFinger.tip_speed_mps`.
+
+Servo anti-windup. A velocity-commanded joint integrates its command into a position set-point
+(:mod:`fingers_marl.world`, and any real velocity-controlled hand); a joint held at its torque limit
+by the object does not follow, and its set-point runs ahead. That lead is no force (the motor is
+already at its limit), but every later back-off must first unwind it: after the law had pressed an
+Allegro index finger against a pinned box for 0.3 s, its proximal joint led by 0.0055 rad, and a
+release backing off at 0.1..0.8 mm/s along the normal left the force at 4.5 N for over a second.
+The lead grows even with the stalled joint commanded still: the finger's other joints, pressing on,
+back-drive it. So each finger keeps its own estimate of the lead (its commands integrated, less the
+motion its joint angles show); once a joint leads by more than :data:`MAX_SERVO_LEAD_RAD` the finger
+draws that joint's set-point back to the bound and presses no further until its joints follow again
+(backing off is never held back).
 """
 
 from __future__ import annotations
@@ -20,6 +32,13 @@ from fingers_marl.layout import ObservationLayout
 from fingers_marl.sensors import SensorSpec, estimate_contact_normal, get_sensor_spec
 from fingers_marl.spec.hands import FingerSpec
 
+#: a joint whose own estimated set-point lead exceeds this is stalled (at its torque limit): it is
+#: commanded no further that way. World's servo is stiff: the Allegro index finger pressing a pinned
+#: box from 1 to 4 N led by 1e-4 rad at most while its joints followed, and its proximal joint by
+#: 7e-4 rad 50 ms after it reached its torque limit; a stalled joint's lead beyond the bound is travel
+#: a back-off must make before the force falls (assumption from that measurement: twice the first)
+MAX_SERVO_LEAD_RAD = 2e-4
+
 
 class TipSpeedFinger:
     """One finger's controller: its own observation in, its own joint velocities (rad/s) out.
@@ -31,7 +50,7 @@ class TipSpeedFinger:
     """
 
     def __init__(self, finger: FingerSpec, *, damping_m: float, contact_pdc_counts: float,
-                 layout: ObservationLayout | None = None) -> None:
+                 layout: ObservationLayout | None = None, max_lead_rad: float = MAX_SERVO_LEAD_RAD) -> None:
         self.finger = finger
         self.spec: SensorSpec = get_sensor_spec(finger.tip.sensor)
         n = len(finger.actuated_joints)
@@ -47,7 +66,14 @@ class TipSpeedFinger:
         self.frame_period_s = 1.0 / self.spec.frame_rate_hz
         self._limits = np.array([j.max_velocity_rad_s for j in finger.actuated_joints])
         self._pdc = self.spec.channel_slices["pdc"].start
+        self.max_lead_rad = max_lead_rad
         self._baseline: np.ndarray | None = None
+        #: per joint: the set-point's estimated lead over the measured angle (rad), the last command
+        #: and the angles it was given at
+        self.lead_rad = np.zeros(n)
+        self.stalled = False  # a joint ran past the lead bound: no pressing until they all follow
+        self._command = np.zeros(n)
+        self._q: np.ndarray | None = None
         #: the last frame's grounded Pdc (counts) and commanded tip speed (m/s, > 0 presses)
         self.grounded_pdc = 0.0
         self.tip_speed = 0.0
@@ -59,6 +85,10 @@ class TipSpeedFinger:
             raise FingersMarlError(f"baseline_counts has shape {baseline.shape}; {self.spec.name} frames "
                                    f"have {self.spec.frame_len} values")
         self._baseline = baseline
+        self.lead_rad[:] = 0.0
+        self.stalled = False
+        self._command[:] = 0.0
+        self._q = None
         self.grounded_pdc = 0.0
         self.tip_speed = 0.0
         self.start_episode(baseline)
@@ -82,9 +112,27 @@ class TipSpeedFinger:
         normal = (estimate_contact_normal(grounded, self.spec)
                   if self.grounded_pdc > self.contact_pdc_counts else PAD_NORMAL_TIP)
         qdot = self.kinematics.joint_velocities_for(joint_positions_rad, normal, speed, self.damping_m)
-        return np.clip(qdot, -self._limits, self._limits)
+        return self._without_windup(np.clip(qdot, -self._limits, self._limits), joint_positions_rad, speed)
 
-    def tip_speed_mps(self, frame_counts: np.ndarray, grounded_counts: np.ndarray) -> float:
-        """This frame's tip speed along the contact normal (m/s; > 0 presses, < 0 backs off), from
-        the raw frame and the same frame grounded."""
-        raise NotImplementedError
+    def _without_windup(self, qdot: np.ndarray, q: np.ndarray, speed_mps: float) -> np.ndarray:
+        """``qdot`` without servo windup. The lead estimate advances by the last command and the
+        motion since; a joint past ``max_lead_rad`` has its set-point drawn back to the bound, and
+        stalls the finger: it presses no further (its other joints would only back-drive the stalled
+        one) until every joint leads by less than half the bound again (it follows once more)."""
+        q = np.asarray(q, dtype=float)
+        if self._q is not None:
+            self.lead_rad += self._command * self.frame_period_s - (q - self._q)
+        self._q = q.copy()
+        bound = self.max_lead_rad
+        excess = self.lead_rad - np.clip(self.lead_rad, -bound, bound)
+        if excess.any():
+            self.stalled = True
+        elif self.stalled and np.abs(self.lead_rad).max() < bound / 2:
+            self.stalled = False
+        if self.stalled and speed_mps > 0:
+            qdot = np.zeros_like(qdot)
+        if excess.any():
+            unwind = np.clip(-excess / self.frame_period_s, -self._limits, self._limits)
+            qdot = np.where(excess != 0, unwind, qdot)
+        self._command = qdot
+        return qdot
