@@ -115,24 +115,32 @@ class TipSpeedFinger:
         return self._without_windup(np.clip(qdot, -self._limits, self._limits), joint_positions_rad, speed)
 
     def _without_windup(self, qdot: np.ndarray, q: np.ndarray, speed_mps: float) -> np.ndarray:
-        """``qdot`` without servo windup. The lead estimate advances by the last command and the
-        motion since; a joint past ``max_lead_rad`` has its set-point drawn back to the bound, and
-        stalls the finger: it presses no further (its other joints would only back-drive the stalled
-        one) until every joint leads by less than half the bound again (it follows once more)."""
+        """``qdot`` without servo windup. The lead estimate advances by the last command and the motion
+        since, and is read in each joint's pressing direction (the sign its command takes for a press).
+        A joint past ``max_lead_rad`` ahead has its set-point drawn back to the bound and stalls the
+        finger: it presses no further (its other joints would only back-drive the stalled one) until
+        every joint leads by less than half the bound again. A joint that lags more than the bound
+        behind (a back-off unwinding a lead the finger did not know of, such as the grasp's own
+        closing left) is left to go on; its estimate is clipped to the bound."""
         q = np.asarray(q, dtype=float)
         if self._q is not None:
             self.lead_rad += self._command * self.frame_period_s - (q - self._q)
         self._q = q.copy()
         bound = self.max_lead_rad
-        excess = self.lead_rad - np.clip(self.lead_rad, -bound, bound)
-        if excess.any():
+        pressing = np.sign(qdot) * np.sign(speed_mps)  # +1 where the joint's command presses
+        ahead = self.lead_rad * pressing
+        over = ahead > bound
+        if over.any():
             self.stalled = True
-        elif self.stalled and np.abs(self.lead_rad).max() < bound / 2:
+        elif self.stalled and ahead.max() < bound / 2:
             self.stalled = False
         if self.stalled and speed_mps > 0:
             qdot = np.zeros_like(qdot)
-        if excess.any():
-            unwind = np.clip(-excess / self.frame_period_s, -self._limits, self._limits)
-            qdot = np.where(excess != 0, unwind, qdot)
+        if over.any():
+            unwind = np.clip(-(self.lead_rad - pressing * bound) / self.frame_period_s, -self._limits,
+                             self._limits)
+            qdot = np.where(over, unwind, qdot)
+        behind = ahead < -bound
+        self.lead_rad = np.where(behind, -pressing * bound, self.lead_rad)
         self._command = qdot
         return qdot
