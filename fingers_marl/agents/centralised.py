@@ -14,7 +14,11 @@ Design (each number in :class:`CentralisedParameters`):
    ``F_min`` the env's least holding force per contact under the weight alone.
 2. The target for the weakest finger: ``(1 + margin)`` times that, plus ``slip_gain_s_per_m`` times
    the object's speed (``|v| + |omega| r``) times ``F_min``, so a slipping object is squeezed
-   harder until it stops; at most ``max_force_ratio x F_min``.
+   harder until it stops; at most ``max_force_ratio x F_min``; and (``keep_start_grip``) never less
+   than the weakest finger's force at the episode's start, so it squeezes harder than ``hold``
+   where the load asks for it and never lets a grip go slacker than ``hold`` keeps it. A tap comes
+   faster than any squeeze: relaxed to 1.3 times the least force, the Allegro tripod lost the ball
+   to a 50 ms tap of 4 m g within 20 ms, which ``hold``, at its start grip of 4.7 times, kept.
 3. Every finger moves its tip along its own estimated contact normal at one common speed,
    ``(target - weakest force) / (k tau)`` (``k`` the contact's stiffness, the fingertip's in series
    with a compliant object's; ``tau`` the loop's time constant), pressing or backing off. One
@@ -64,6 +68,8 @@ class CentralisedParameters:
     max_speed_mps: float = 5e-3
     #: the target never exceeds this x F_min (the env's excess-force penalty caps there, RewardWeights)
     max_force_ratio: float = 10.0
+    #: never relax the weakest finger below its force at the episode's start (the grasp ``hold`` keeps)
+    keep_start_grip: bool = True
     #: a finger with less true normal force than this is out of contact and not the weakest
     contact_force_n: float = 0.05
     damping_m: float = 0.01  # damped least squares from tip to joint velocities (as ControlLaw's)
@@ -131,6 +137,7 @@ class CentralisedController:
         #: the last step's target for the weakest finger, and that finger's force (N)
         self.target_n = 0.0
         self.weakest_n = 0.0
+        self.start_weakest_n: float | None = None  # the weakest finger's force at the first step
 
     def reset(self, baselines: Mapping[str, np.ndarray]) -> None:
         """A new episode: every finger's rest baseline (the env's reset infos' ``baseline_counts``)."""
@@ -140,6 +147,7 @@ class CentralisedController:
         for agent, finger in self.fingers.items():
             finger.reset(baselines[agent])
         self.target_n = self.weakest_n = 0.0
+        self.start_weakest_n = None
 
     def load_ratio(self, state: np.ndarray) -> float:
         """The present load over the weight alone (1 with no human hand)."""
@@ -166,7 +174,11 @@ class CentralisedController:
         forces = np.asarray(state[self.state_layout["normal_force_n"]], dtype=float)
         touching = forces[forces > p.contact_force_n]
         self.weakest_n = float(touching.min()) if touching.size else 0.0
+        if self.start_weakest_n is None:
+            self.start_weakest_n = self.weakest_n
         self.target_n = self.target_force_n(state)
+        if p.keep_start_grip:
+            self.target_n = max(self.target_n, self.start_weakest_n)
         speed = (self.target_n - self.weakest_n) / (self.contact_stiffness_n_per_m * p.time_constant_s)
         speed = math.copysign(min(abs(speed), p.max_speed_mps), speed)
         actions = {}
