@@ -8,7 +8,7 @@ import pytest
 from fingers_marl.agents.baselines import CONTROLLERS, GROUND_TRUTH_CONTROLLERS
 from fingers_marl.agents.predictors import train_slip_predictor
 from fingers_marl.agents.pressure import PID, PIDGains, PressureFinger, PressureParameters
-from fingers_marl.agents.slip_control import OracleFinger, ReleaseFinger, ReleaseParameters
+from fingers_marl.agents.slip_control import ControlLaw, OracleFinger, ReleaseFinger, ReleaseParameters
 from fingers_marl.agents.tip_control import MAX_SERVO_LEAD_RAD
 from fingers_marl.bridge import HandInfo, check_bridge_controller, finger_agents
 from fingers_marl.cli import main
@@ -199,3 +199,8 @@ def test_a_blocked_finger_stops_pressing_instead_of_winding_up_its_servos():
     assert speeds[0] > 0 and max(speeds[-5:]) <= 0  # pressing stopped once the lead reached the bound
     assert np.abs(finger.lead_rad).max() <= MAX_SERVO_LEAD_RAD + 1e-9
     assert finger.tip_speed > 0  # the law still asks for a press; the servos get none
+
+
+def test_the_pressure_baseline_moves_no_faster_than_the_law():
+    law = ControlLaw()
+    assert PIDGains().max_speed_mps == pytest.approx(law.speed_mps(law.l_max))

@@ -61,7 +61,7 @@ import numpy as np
 
 from fingers_marl.agents.inference import FastSlipInference
 from fingers_marl.agents.predictors import SlipPredictor
-from fingers_marl.agents.pressure import PID, PIDGains
+from fingers_marl.agents.pressure import PDC_COUNTS_PER_N, PID, PIDGains
 from fingers_marl.agents.tip_control import TipSpeedFinger
 from fingers_marl.constants import CONTACT, CONTACT_THRESHOLD_COUNTS, NO_CONTACT, SLIP
 from fingers_marl.errors import FingersMarlError, check_positive
@@ -122,9 +122,9 @@ class ReleaseParameters:
     #: human slip reflexes (60..80 ms, docs/sources.md section 4), long enough that the taps of one
     #: disturbance (``pulse``: 50 ms taps) do not each start one
     quiet_s: float = 0.3
-    #: the back-off lowers a grounded-Pdc target at this rate from where it starts: about 1 N/s at
-    #: light contact (agents.pressure.PDC_COUNTS_PER_N), so a margin of 1 N comes back in a second
-    rate_counts_per_s: float = 75.0
+    #: the back-off lowers a grounded-Pdc target at this rate from where it starts: 1 N/s at light
+    #: contact (PDC_COUNTS_PER_N counts per newton), so a margin of 1 N comes back in a second
+    rate_counts_per_s: float = PDC_COUNTS_PER_N
     #: never back off below this grounded Pdc: twice the contact threshold (docs/sources.md section 3,
     #: "contact if grounded Pdc > 8"), clear of the rest noise (Pdc std up to 2 counts, section 2), so
     #: the finger never lets go
