@@ -27,8 +27,10 @@ Design (each number in :class:`CentralisedParameters`):
    carries about twice their normal force) and push the object along; and the weakest finger at
    its target is enough, since the friction limits add (``sum mu_i N_i >= m g``).
 
-It holds wherever the grip can hold at all, as far as squeezing harder helps (a grip that pivots
-about the line through two tips is not fixed by squeezing).
+It is meant to hold wherever squeezing harder can (a grip that pivots about the line through two
+tips is not fixed by squeezing), and is bounded by how fast a finger can squeeze: measured
+(docs/results.md, "Controllers"), it is never below ``hold`` in a cell but loses a pin to a 50 ms
+tap of 4 m g that asks for nearly the finger's torque limit at once.
 """
 
 from __future__ import annotations
