@@ -7,7 +7,7 @@ ball (tripod), four on the box, five on the plastic cup (Wessling only). Predict
 the success rate and median settled safety margin (least finger) per controller.
 
     python benchmarks/stabilization_paper_grips.py --data-dir runs [--seeds 2] [--seconds 2]
-        [--human push] [--l-max 5]
+        [--human push] [--l-max 5] [--workers N]
 """
 
 from __future__ import annotations
@@ -19,7 +19,9 @@ from pathlib import Path
 import numpy as np
 
 from fingers_marl.agents.slip_control import ControlLaw
-from fingers_marl.evaluation.stabilize import TrialSpec, load_predictors, summarize, sweep, write_report
+from fingers_marl.evaluation.report import summarize, write_report
+from fingers_marl.evaluation.stabilize import TrialSpec
+from fingers_marl.evaluation.sweep import settle_window_for, sweep
 
 PAPER_GRIPS = [("joint_hold", "pa10", 1, "box"), ("pin", "allegro", 1, "box"),
                ("pin", "wessling", 1, "box"),
@@ -35,16 +37,17 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=2)
     parser.add_argument("--seconds", type=float, default=2.0)
     parser.add_argument("--human", default="push")
+    parser.add_argument("--workers", type=int, default=None, help="processes (default: every core)")
     parser.add_argument("--l-max", type=float, default=None,
                         help=f"the law's cap on l (default {ControlLaw().l_max}); own results folder")
     args = parser.parse_args()
     law = None if args.l_max is None else ControlLaw(l_max=args.l_max)
     specs = [TrialSpec(task, hand, n, obj, args.human, seed, controller, args.seconds,
-                       settle_window_s=min(0.5, args.seconds / 2))
+                       settle_window_s=settle_window_for(args.seconds))
              for task, hand, n, obj in PAPER_GRIPS for controller in ("slip", "hold")
              for seed in range(args.seeds)]
     out = Path(args.data_dir) / ("paper_grips" if law is None else f"paper_grips_l_max_{args.l_max:g}")
-    rows = sweep(specs, out / "results.jsonl", load_predictors(Path(args.data_dir) / "models"), law)
+    rows = sweep(specs, out / "results.jsonl", Path(args.data_dir) / "models", law, workers=args.workers)
     print(write_report(rows, out).read_text())
     result = {}
     for controller in ("slip", "hold"):

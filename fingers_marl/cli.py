@@ -11,7 +11,7 @@ from fingers_marl.agents.baselines import CONTROLLERS
 from fingers_marl.agents.features import FEATURE_KINDS
 from fingers_marl.agents.humans import DISTURBANCE_PROFILES
 from fingers_marl.agents.predictors import CLASSIFIERS
-from fingers_marl.constants import TASKS
+from fingers_marl.constants import SWEEP_BACKENDS, TASKS
 from fingers_marl.spec.hands import HANDS
 from fingers_marl.spec.objects import OBJECTS
 
@@ -198,15 +198,22 @@ def _stabilize_configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data-dir", default=DEFAULT_DATA_DIR,
                         help="reads DATA_DIR/models, writes DATA_DIR/stabilize/")
     parser.add_argument("--quick", action="store_true", help="one seed, 1.5 s episodes")
+    parser.add_argument("--workers", type=int, default=None,
+                        help="processes running trials (default: every core; with Ray the cluster's CPUs)")
+    parser.add_argument("--backend", choices=SWEEP_BACKENDS, default="pool",
+                        help="pool: processes on this machine (default); ray: a Ray cluster")
+    parser.add_argument("--address", default=None,
+                        help="with --backend ray: the cluster, auto or HOST:PORT "
+                        "(default: a Ray started here)")
 
 
 def _stabilize_run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from fingers_marl.evaluation.stabilize import load_predictors, summarize, sweep, sweep_specs, write_report
+    from fingers_marl.evaluation.report import summarize, write_report
+    from fingers_marl.evaluation.sweep import sweep, sweep_specs
 
     controllers = args.controller or ["slip", "hold"]
-    predictors = load_predictors(Path(args.data_dir) / "models") if "slip" in controllers else None
     specs = sweep_specs(hands=args.hand or list(HANDS),
                         finger_counts=args.fingers or list(FINGER_COUNTS),
                         objects=args.object or list(OBJECTS),
@@ -214,7 +221,8 @@ def _stabilize_run(args: argparse.Namespace) -> int:
                         seeds=range(1 if args.quick else args.seeds), controllers=controllers,
                         seconds=1.5 if args.quick else args.seconds)
     out = Path(args.data_dir) / "stabilize"
-    rows = sweep(specs, out / "results.jsonl", predictors)
+    rows = sweep(specs, out / "results.jsonl", Path(args.data_dir) / "models", workers=args.workers,
+                 backend=args.backend, address=args.address)
     report = write_report(rows, out)
     print(report.read_text())
     print(json.dumps({"results": str(out / "results.jsonl"), "report": str(report),
@@ -239,7 +247,8 @@ def _reproduce_run(args: argparse.Namespace) -> int:
                                                  classifier="random_forest", seed=args.seed, **common)),
         ("evaluate-predictor", _evaluate_run, argparse.Namespace(json=True, **common)),
         ("stabilize", _stabilize_run, argparse.Namespace(hand=None, fingers=None, object=None, human=None,
-                                                         controller=None, seeds=3, seconds=3.0, **common)),
+                                                         controller=None, seeds=3, seconds=3.0, workers=None,
+                                                         backend="pool", address=None, **common)),
     ]
     for name, run, step_args in steps:
         if name == "evaluate-predictor" and args.skip_evaluation:

@@ -31,3 +31,7 @@ GRAVITY_MPS2: float = 9.81
 #: a fingertip slides when in contact and sliding faster than this (docs/sources.md section 5: "relative
 #: tangential velocity at the contact above about 1 mm/s")
 SLIP_SPEED_THRESHOLD_MPS: float = 1e-3
+
+#: where a sweep's trials run (``fingers_marl.evaluation.sweep``): a process pool on this machine, or
+#: a Ray cluster
+SWEEP_BACKENDS: tuple[str, ...] = ("pool", "ray")

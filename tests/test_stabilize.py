@@ -1,4 +1,4 @@
-"""Stabilisation trials: figures per trial, the slip controller on every finger, sweeps that resume."""
+"""Stabilisation trials: figures per trial, the slip controller on every finger, a trial to look at."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import pytest
 from fingers_marl.agents.predictors import train_slip_predictor
 from fingers_marl.errors import FingersMarlError
 from fingers_marl.evaluation.datasets import synthetic_trial
-from fingers_marl.evaluation.stabilize import TrialSpec, TrialTrace, run_trial, summarize, sweep, sweep_specs
+from fingers_marl.evaluation.stabilize import TrialSpec, TrialTrace, run_trial
 
 
 @pytest.fixture(scope="module")
@@ -44,18 +44,6 @@ def test_slip_control_without_a_predictor_says_what_to_run():
         run_trial(TrialSpec("pin", "allegro", 1, "box", "none", seed=0, seconds=0.3, settle_window_s=0.1))
 
 
-def test_a_sweep_appends_and_skips_what_it_has(tmp_path):
-    specs = sweep_specs(hands=["allegro"], finger_counts=[1, 5], objects=["box"], humans=["none"],
-                        seeds=[0, 1], controllers=["hold"], seconds=0.3)
-    assert [s.n_fingers for s in specs] == [1, 1]  # the Allegro hand has no five-finger grip
-    results = tmp_path / "results.jsonl"
-    sweep(specs[:1], results, None, progress=False)
-    rows = sweep(specs, results, None, progress=False)
-    assert len(results.read_text().splitlines()) == 2 and len(rows) == 2
-    (summary,) = summarize(rows)
-    assert summary["trials"] == 2 and summary["success_rate"] == 1.0
-
-
 def test_a_recorded_trial_has_its_traces_and_a_real_time_video(tmp_path):
     from PIL import Image
 
@@ -71,3 +59,4 @@ def test_a_recorded_trial_has_its_traces_and_a_real_time_video(tmp_path):
     assert video.size == (320, 240)
     with pytest.raises(FingersMarlError, match="video_fps=0 is not allowed"):
         TrialTrace(video_fps=0)
+

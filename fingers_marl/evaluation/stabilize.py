@@ -1,4 +1,4 @@
-"""Grip stabilisation trials and sweeps (the paper's Grip Stabilization Evaluation).
+"""Grip stabilisation trials (the paper's Grip Stabilization Evaluation).
 
 Every finger runs its own controller on its own observation; nothing is shared between fingers. A
 trial is one episode of the env: it succeeds when the object is still held at the end. Success alone
@@ -9,14 +9,12 @@ the fraction of time it slipped, and the object's largest displacement.
 Controllers: ``slip`` (the paper's law, ``fingers_marl.agents.slip_control``) and ``hold`` (every
 finger keeps its initial grasp: the baseline the law has to beat when disturbances come).
 
-A sweep appends one JSON line per finished trial, so an interrupted sweep keeps its results and a
-rerun skips the trials it has.
+Sweeps of many trials (on every core, or a Ray cluster) are :mod:`fingers_marl.evaluation.sweep`'s;
+their tables and figures :mod:`fingers_marl.evaluation.report`'s.
 """
 
 from __future__ import annotations
 
-import json
-from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -28,7 +26,7 @@ from fingers_marl.agents.predictors import SlipPredictor, load_predictor
 from fingers_marl.agents.slip_control import ControlLaw, SlipPredictiveFinger
 from fingers_marl.errors import FingersMarlError, check_choice, check_positive
 from fingers_marl.fingers_env import EnvConfig, FingersEnv
-from fingers_marl.scenes.builders import GraspSettings, sweep_task
+from fingers_marl.scenes.builders import GraspSettings
 from fingers_marl.spec.hands import get_hand_spec
 
 
@@ -47,8 +45,8 @@ class TrialSpec:
     settle_window_s: float = 0.5  # the safety margin is the mean force over this last stretch
     #: the episode starts from a light grasp, each finger pressing 1.3 times the least holding force
     #: (at least ``min_initial_force_n``), a human-like 30 % margin (docs/sources.md section 4): a push
-    #: beyond it makes the object slip unless the fingers react (assumption). The key below does not
-    #: name these two: a results file holds one setting of them
+    #: beyond it makes the object slip unless the fingers react (assumption). A sweep's key
+    #: (``evaluation.sweep.trial_key``) names every field; the readable ``key`` below does not
     initial_force_ratio: float = 1.3
     min_initial_force_n: float = 1.0  # the grasp builder closes reliably from 1 N (scenes.builders)
 
@@ -168,117 +166,3 @@ def load_predictors(models_dir: str | Path) -> dict[str, SlipPredictor]:
     for path in sorted(Path(models_dir).glob("*.model")):
         found[path.stem] = load_predictor(path, sensor=path.stem)
     return found
-
-
-def sweep(specs: Iterable[TrialSpec], results_path: str | Path, predictors: dict[str, SlipPredictor] | None,
-          law: ControlLaw | None = None, *, progress: bool = True) -> list[dict[str, Any]]:
-    """Run every trial not yet in ``results_path`` (JSON lines, appended as each trial ends)."""
-    from tqdm import tqdm
-
-    results_path = Path(results_path)
-    results_path.parent.mkdir(parents=True, exist_ok=True)
-    done = {}
-    if results_path.exists():
-        for line in results_path.read_text().splitlines():
-            if line.strip():
-                row = json.loads(line)
-                done[row["key"]] = row
-    todo = [s for s in specs if s.key not in done]
-    rows = list(done.values())
-    with results_path.open("a") as out:
-        for spec in tqdm(todo, desc="stabilize", unit="trial", disable=not progress):
-            try:
-                row = run_trial(spec, predictors, law)
-            except FingersMarlError as error:  # a grasp that cannot be built is a result too
-                row = {"key": spec.key, **asdict(spec), "success": None, "error": str(error)}
-            out.write(json.dumps(row) + "\n")
-            out.flush()
-            rows.append(row)
-    return rows
-
-
-def sweep_specs(*, hands: Iterable[str], finger_counts: Iterable[int], objects: Iterable[str],
-                humans: Iterable[str], seeds: Iterable[int], controllers: Iterable[str],
-                seconds: float) -> list[TrialSpec]:
-    """Every combination the hands allow: one finger pins (the PA-10 holds jointly with a human);
-    counts a hand cannot grip with are left out."""
-    specs = []
-    for hand in hands:
-        for n in finger_counts:
-            task = sweep_task(hand, n)
-            if task is None:
-                continue
-            for object_name in objects:
-                for human in humans:
-                    for controller in controllers:
-                        for seed in seeds:
-                            specs.append(TrialSpec(task, hand, n, object_name, human, seed, controller,
-                                                   seconds, settle_window_s=min(0.5, seconds / 2)))
-    return specs
-
-
-def summarize(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Per (hand, finger count, object, human, controller): success rate, median safety margin."""
-    groups: dict[tuple, list[dict[str, Any]]] = {}
-    for row in rows:
-        key = (row["hand"], row["n_fingers"], row["object_name"], row["human"], row["controller"])
-        groups.setdefault(key, []).append(row)
-    table = []
-    for (hand, n, object_name, human, controller), members in sorted(groups.items()):
-        ran = [m for m in members if m.get("success") is not None]
-        margins = [min(m["safety_margin"]) for m in ran if m["success"] and m["safety_margin"]]
-        table.append({
-            "hand": hand, "fingers": n, "object": object_name, "human": human, "controller": controller,
-            "trials": len(members), "not_built": len(members) - len(ran),
-            "success_rate": float(np.mean([m["success"] for m in ran])) if ran else float("nan"),
-            "median_min_safety_margin": float(np.median(margins)) if margins else float("nan"),
-            "median_slip_fraction": float(np.median([np.mean(m["slip_fraction"]) for m in ran]))
-            if ran else float("nan"),
-        })
-    return table
-
-
-def write_report(rows: list[dict[str, Any]], out_dir: str | Path) -> Path:
-    """A markdown table and a success matrix per hand (finger count x object) into ``out_dir``."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    out_dir = Path(out_dir)
-    table = summarize(rows)
-    lines = ["| hand | fingers | object | human | controller | trials | success | median min margin | "
-             "median slip fraction |", "|---|---|---|---|---|---|---|---|---|"]
-    for t in table:
-        lines.append(f"| {t['hand']} | {t['fingers']} | {t['object']} | {t['human']} | {t['controller']} | "
-                     f"{t['trials']} ({t['not_built']} not built) | {t['success_rate']:.2f} | "
-                     f"{t['median_min_safety_margin']:.2f} | {t['median_slip_fraction']:.3f} |")
-    (out_dir / "summary.md").write_text("\n".join(lines) + "\n")
-    hands = sorted({t["hand"] for t in table})
-    controllers = sorted({t["controller"] for t in table})
-    size = (4.5 * len(hands), 3.5 * len(controllers))
-    figure, axes = plt.subplots(len(controllers), len(hands), figsize=size, squeeze=False)
-    for row, controller in enumerate(controllers):
-        for ax, hand in zip(axes[row], hands, strict=True):
-            # success over every trial of the cell (all disturbance profiles and seeds pooled)
-            mine = [r for r in rows if r["hand"] == hand and r["controller"] == controller
-                    and r.get("success") is not None]
-            counts = sorted({r["n_fingers"] for r in mine}) or [0]
-            objects = sorted({r["object_name"] for r in mine}) or ["-"]
-            grid = np.full((len(counts), len(objects)), np.nan)
-            for i, n in enumerate(counts):
-                for j, name in enumerate(objects):
-                    cell = [r["success"] for r in mine if r["n_fingers"] == n and r["object_name"] == name]
-                    if cell:
-                        grid[i, j] = np.mean(cell)
-            image = ax.imshow(grid, vmin=0, vmax=1, cmap="RdYlGn")
-            ax.set_xticks(range(len(objects)), objects)
-            ax.set_yticks(range(len(counts)), counts)
-            ax.set_xlabel("object")
-            ax.set_ylabel("fingers")
-            ax.set_title(f"{hand}, {controller}: success")
-            figure.colorbar(image, ax=ax, shrink=0.8)
-    figure.tight_layout()
-    figure.savefig(out_dir / "success_matrix.png", dpi=120)
-    plt.close(figure)
-    return out_dir / "summary.md"
