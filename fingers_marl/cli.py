@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from collections.abc import Callable, Sequence
 
 from fingers_marl.agents.baselines import CONTROLLERS
@@ -152,7 +153,8 @@ def _train_run(args: argparse.Namespace) -> int:
         out = Path(args.data_dir) / "models" / f"{sensor}.model"
         out.parent.mkdir(parents=True, exist_ok=True)
         predictor = train_from_datasets([path], sensor, out, features=features, tau_f_frames=args.tau_f,
-                                        classifier=args.classifier, classifier_params=params, seed=args.seed)
+                                        classifier=args.classifier, classifier_params=params, seed=args.seed,
+                                        progress=True)
         trained[sensor] = {"model": str(out), "dataset": str(path), **predictor.extra}
     print(json.dumps(trained))
     return 0
@@ -239,7 +241,8 @@ def _reproduce_configure(parser: argparse.ArgumentParser) -> None:
 
 
 def _reproduce_run(args: argparse.Namespace) -> int:
-    """collect -> train -> evaluate-predictor -> stabilize, each resuming what it finds done."""
+    """collect -> train -> evaluate-predictor -> stabilize, each resuming what it finds done; each
+    step shows its own progress bars, and the step's number and time are printed around it."""
     common = {"data_dir": args.data_dir, "quick": args.quick}
     steps = [
         ("collect", _collect_run, argparse.Namespace(hand=None, seed=args.seed, restart=False, **common)),
@@ -250,11 +253,14 @@ def _reproduce_run(args: argparse.Namespace) -> int:
                                                          controller=None, seeds=3, seconds=3.0, workers=None,
                                                          backend="pool", address=None, **common)),
     ]
-    for name, run, step_args in steps:
-        if name == "evaluate-predictor" and args.skip_evaluation:
-            continue
-        print(f"== fingers-marl {name}", flush=True)
+    steps = [step for step in steps if not (step[0] == "evaluate-predictor" and args.skip_evaluation)]
+    started = time.monotonic()
+    for number, (name, run, step_args) in enumerate(steps, start=1):
+        print(f"== fingers-marl {name} (step {number} of {len(steps)})", flush=True)
+        step_started = time.monotonic()
         run(step_args)
+        print(f"== {name} done in {time.monotonic() - step_started:.0f} s "
+              f"({time.monotonic() - started:.0f} s in all)", flush=True)
     return 0
 
 
@@ -328,7 +334,7 @@ def _trial_run(args: argparse.Namespace) -> int:
                      controller=args.controller, seconds=args.seconds)
     predictors = load_predictors(Path(args.data_dir) / "models") if args.controller == "slip" else None
     out = args.out or str(Path(args.data_dir) / "trial" / spec.key.replace("/", "_"))
-    row = record_trial(spec, out, predictors, video=not args.no_video)
+    row = record_trial(spec, out, predictors, video=not args.no_video, progress=True)
     print(json.dumps(row))
     return 0
 

@@ -51,7 +51,7 @@ def test_a_recorded_trial_has_its_traces_and_a_real_time_video(tmp_path):
 
     spec = TrialSpec("pin", "allegro", 1, "box", "push", seed=0, controller="hold", seconds=0.4,
                      settle_window_s=0.1)
-    row = record_trial(spec, tmp_path)
+    row = record_trial(spec, tmp_path, progress=True)  # the bar reads the trace's times as they come
     assert row["success"] and json.loads((tmp_path / "trial.json").read_text())["key"] == spec.key
     assert Image.open(row["traces"]).size[0] > 0
     video = Image.open(row["video"])

@@ -26,11 +26,12 @@ the horizons are reported beside it (``summarise``).
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import hashlib
 import json
 from collections import defaultdict
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -45,7 +46,13 @@ from fingers_marl.agents.features import (
     resolve_spec,
     shift_for_horizon,
 )
-from fingers_marl.agents.predictors import SlipPredictor, code_version, make_classifier, train_slip_predictor
+from fingers_marl.agents.predictors import (
+    RANDOM_FOREST_TREES,
+    SlipPredictor,
+    code_version,
+    make_classifier,
+    train_slip_predictor,
+)
 from fingers_marl.errors import FingersMarlError, check_choice
 from fingers_marl.evaluation.datasets import DatasetReader, Trial, iter_trials
 from fingers_marl.evaluation.labels import LABEL_NAMES, SLIP, label_agreement
@@ -770,23 +777,60 @@ def train_from_datasets(
     max_rows: int | None = 200000,
     seed: int = 0,
     grounding: Any = None,
+    progress: bool = False,
 ) -> SlipPredictor:
-    """Train the finger agents' predictor for one sensor on the training objects and save it."""
+    """Train the finger agents' predictor for one sensor on the training objects and save it.
+
+    ``progress``: a bar per trial read and, for a random forest (the fit that takes minutes), one
+    per tree fitted, each with the time left.
+    """
     name = str(resolve_spec(sensor).name)
-    trials = list(iter_trials(dataset_paths, sensor=name, objects=objects))
+    trials = list(tqdm(iter_trials(dataset_paths, sensor=name, objects=objects), desc=f"train {name}: read",
+                       unit="trial", disable=not progress))
     if not trials:
         raise FingersMarlError(f"dataset_paths hold no trials of sensor {name!r} on objects {list(objects)}")
-    predictor = train_slip_predictor(
-        trials,
-        name,
-        features=features,
-        tau_f_frames=tau_f_frames,
-        classifier=classifier,
-        classifier_params=classifier_params,
-        seed=seed,
-        grounding=grounding,
-        max_rows=max_rows,
-        extra={"objects": list(objects), "datasets": [str(p) for p in dataset_paths]},
-    )
+    trees = (classifier_params or {}).get("n_estimators", RANDOM_FOREST_TREES)
+    with _forest_progress(trees, f"train {name}: fit", progress and classifier == "random_forest"):
+        predictor = train_slip_predictor(
+            trials,
+            name,
+            features=features,
+            tau_f_frames=tau_f_frames,
+            classifier=classifier,
+            classifier_params=classifier_params,
+            seed=seed,
+            grounding=grounding,
+            max_rows=max_rows,
+            extra={"objects": list(objects), "datasets": [str(p) for p in dataset_paths]},
+        )
     predictor.save(out_path)
     return predictor
+
+
+@contextlib.contextmanager
+def _forest_progress(trees: int, desc: str, enabled: bool) -> Iterator[None]:
+    """A bar that moves on as scikit-learn's forest fits each tree.
+
+    scikit-learn has no callback for this: its forest builds every tree through the module function
+    ``sklearn.ensemble._forest._parallel_build_trees``, which is wrapped here for the ``with``
+    block. A scikit-learn without that function gets no bar (the fit is unchanged either way).
+    """
+    from sklearn.ensemble import _forest
+
+    build = getattr(_forest, "_parallel_build_trees", None)
+    if not enabled or build is None:
+        yield
+        return
+    bar = tqdm(total=trees, desc=desc, unit="tree")
+
+    def counted(*args: Any, **kwargs: Any) -> Any:
+        tree = build(*args, **kwargs)
+        bar.update()
+        return tree
+
+    _forest._parallel_build_trees = counted
+    try:
+        yield
+    finally:
+        _forest._parallel_build_trees = build
+        bar.close()

@@ -77,14 +77,38 @@ def write_video(frames: list[tuple[float, np.ndarray]], path: str | Path, captio
     return path
 
 
+class _TickingTimes(list):
+    """A trace's ``time_s`` that moves a progress bar to each step's time as the trial appends it (the
+    trial loop has no callback of its own)."""
+
+    def __init__(self, bar: Any) -> None:
+        super().__init__()
+        self._bar = bar
+
+    def append(self, time_s: float) -> None:
+        super().append(time_s)
+        if len(self) == 1:
+            self._bar.set_description("trial")
+        self._bar.update(max(0.0, float(time_s) - self._bar.n))
+
+
 def record_trial(spec: TrialSpec, out_dir: str | Path, predictors: dict[str, SlipPredictor] | None = None,
-                 *, video: bool = True) -> dict[str, Any]:
+                 *, video: bool = True, progress: bool = False) -> dict[str, Any]:
     """Run one trial with its traces (and video) recorded; writes ``traces.png``, ``trial.gif`` and
-    ``trial.json`` into ``out_dir``; returns the trial's row with the files' paths."""
+    ``trial.json`` into ``out_dir``; returns the trial's row with the files' paths.
+
+    ``progress``: a bar of the simulated seconds done, with the time left (it waits at 0 while the
+    scene is built)."""
+    from tqdm.auto import tqdm
+
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     trace = TrialTrace(video_fps=VIDEO_FPS if video else None)
-    row = run_trial(spec, predictors, trace=trace)
+    with tqdm(total=spec.seconds, desc="trial (building the scene)", disable=not progress,
+              bar_format="{desc}{percentage:3.0f}%|{bar}| {n:.2f}/{total:.2f} s simulated "
+                         "[{elapsed}<{remaining}]") as bar:
+        trace.time_s = _TickingTimes(bar)
+        row = run_trial(spec, predictors, trace=trace)
     row["traces"] = str(plot_traces(trace, row, out / "traces.png"))
     if video:
         caption = f"{spec.hand} {spec.n_fingers} {spec.object_name}, {spec.controller}"
