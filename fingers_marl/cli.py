@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -13,11 +14,127 @@ from fingers_marl.agents.features import FEATURE_KINDS
 from fingers_marl.agents.humans import DISTURBANCE_PROFILES
 from fingers_marl.agents.predictors import CLASSIFIERS
 from fingers_marl.constants import SWEEP_BACKENDS, TASKS
+from fingers_marl.errors import FingersMarlError
 from fingers_marl.spec.hands import HANDS
 from fingers_marl.spec.objects import OBJECTS
 
 #: finger counts a sweep runs by default: 1 up to the most fingers a hand has
 FINGER_COUNTS = tuple(range(1, max(len(spec.fingers) for spec in HANDS.values()) + 1))
+#: the highest TCP port
+PORT_MAX = 65535
+#: how a Ray client address may start (``ray://HOST:PORT``); ``auto`` is the cluster this machine is in
+RAY_CLIENT_PREFIX = "ray://"
+RAY_AUTO_ADDRESS = "auto"
+
+
+# ------------------------------------------------------------------------------------------------
+# Argument checks: argparse types name the flag and the value in their message; the checks that need
+# several flags (``_check_*``) raise a FingersMarlError naming them. Both run before any work.
+
+
+def _finite_positive(text: str) -> float:
+    """A finite number > 0 (seconds): not 0, -1, nan or inf."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"{text!r} is not allowed; it must be a finite number > 0")
+    return value
+
+
+def _integer_at_least(minimum: int) -> Callable[[str], int]:
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = minimum - 1
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"{text!r} is not allowed; it must be an integer >= {minimum}")
+        return value
+
+    parse.__name__ = f"integer >= {minimum}"
+    return parse
+
+
+_count = _integer_at_least(1)  # steps, frames, seeds, workers, clients, tau_h
+_non_negative = _integer_at_least(0)  # seeds (numpy's generators take none below 0), tau_f
+
+
+def _host_port(text: str, lowest_port: int) -> tuple[str, int]:
+    host, _, port = text.rpartition(":")
+    if not host or not port.isdigit() or not lowest_port <= int(port) <= PORT_MAX:
+        raise argparse.ArgumentTypeError(f"{text!r} is not allowed; it must be HOST:PORT with a port in "
+                                         f"{lowest_port}..{PORT_MAX}")
+    return host, int(port)
+
+
+def _serve_address(text: str) -> tuple[str, int]:
+    """HOST:PORT to serve on; port 0 takes a free one."""
+    return _host_port(text, 0)
+
+
+def _server_address(text: str) -> tuple[str, int]:
+    """HOST:PORT of a server to connect to."""
+    return _host_port(text, 1)
+
+
+def _ray_address(text: str) -> str:
+    """A Ray cluster: ``auto``, HOST:PORT or ray://HOST:PORT."""
+    if text != RAY_AUTO_ADDRESS:
+        try:
+            _server_address(text.removeprefix(RAY_CLIENT_PREFIX))
+        except argparse.ArgumentTypeError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not allowed; it must be {RAY_AUTO_ADDRESS}, "
+                                             f"HOST:PORT or {RAY_CLIENT_PREFIX}HOST:PORT with a port in "
+                                             f"1..{PORT_MAX}") from None
+    return text
+
+
+def _check_scene(args: argparse.Namespace):
+    """The scene's configuration (no scene built), or an error naming the flags that do not fit."""
+    from fingers_marl.config import EnvConfig
+
+    human = getattr(args, "human", "none")
+    try:
+        return EnvConfig(task=args.task, hand=args.hand, fingers=args.fingers, object=args.object,
+                         human=human)
+    except FingersMarlError as error:
+        raise FingersMarlError(f"arguments --task {args.task} --hand {args.hand} --fingers {args.fingers} "
+                               f"--object {args.object}: {error}") from None
+
+
+def _check_model(controller: str, sensor: str, data_dir: str) -> None:
+    """A controller that runs a slip predictor finds its trained model (read once to check it)."""
+    from pathlib import Path
+
+    from fingers_marl.evaluation.sweep import PREDICTOR_CONTROLLERS, ModelError, check_model
+
+    if controller in PREDICTOR_CONTROLLERS:
+        try:
+            check_model(sensor, controller, Path(data_dir) / "models")
+        except ModelError as error:
+            raise _model_usage(error, data_dir) from None
+
+
+def _model_usage(error, data_dir: str) -> FingersMarlError:
+    """A missing model as the command line's fault: the flags that chose the controller and the models."""
+    return FingersMarlError(f"argument --controller {error.controller} (with --data-dir {data_dir}): {error}")
+
+
+def _check_can_serve(address: tuple[str, int]) -> None:
+    """The address can be bound (a free port on this host), tried as the server will bind it."""
+    import socket
+
+    probe = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    try:
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        probe.bind(address)
+    except OSError as error:
+        raise FingersMarlError(f"argument --address: cannot serve on {address[0]}:{address[1]} "
+                               f"({error.strerror or error}); give a free port (0 takes any)") from None
+    finally:
+        probe.close()
 
 
 def _names(names: Sequence[str] | dict) -> str:
@@ -27,7 +144,7 @@ def _names(names: Sequence[str] | dict) -> str:
 
 
 def _describe_configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("hand", help=_names(HANDS))
+    parser.add_argument("hand", choices=tuple(HANDS), help=_names(HANDS))
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
 
 
@@ -59,17 +176,23 @@ def _format_description(info: dict) -> str:
 
 
 def _demo_configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--task", default="grip", help=f"{_names(TASKS)} (default %(default)s)")
-    parser.add_argument("--hand", default="allegro", help=f"{_names(HANDS)} (default %(default)s)")
-    parser.add_argument("--fingers", type=int, default=3, help="finger count (default 3)")
-    parser.add_argument("--object", default="ball", help=f"{_names(OBJECTS)} (default %(default)s)")
-    parser.add_argument("--seconds", type=float, default=1.0, help="simulated time after the grasp")
+    parser.add_argument("--task", default="grip", choices=TASKS,
+                        help=f"{_names(TASKS)} (default %(default)s)")
+    parser.add_argument("--hand", default="allegro", choices=tuple(HANDS),
+                        help=f"{_names(HANDS)} (default %(default)s)")
+    parser.add_argument("--fingers", type=int, default=3, choices=FINGER_COUNTS,
+                        help="finger count (default 3)")
+    parser.add_argument("--object", default="ball", choices=tuple(OBJECTS),
+                        help=f"{_names(OBJECTS)} (default %(default)s)")
+    parser.add_argument("--seconds", type=_finite_positive, default=1.0,
+                        help="simulated time after the grasp")
     parser.add_argument("--out", default="runs/demo", help="directory for forces.png and summary.json")
 
 
 def _demo_run(args: argparse.Namespace) -> int:
     from fingers_marl.demo import run_demo
 
+    _check_scene(args)
     summary = run_demo(task=args.task, hand=args.hand, n_fingers=args.fingers, object_name=args.object,
                        seconds=args.seconds, out_dir=args.out)
     print(json.dumps(summary))
@@ -88,7 +211,7 @@ def _collect_configure(parser: argparse.ArgumentParser) -> None:
                         help="a hand to collect with (repeatable; default both)")
     parser.add_argument("--data-dir", default=DEFAULT_DATA_DIR, help="writes DATA_DIR/collect/HAND.h5")
     parser.add_argument("--quick", action="store_true", help="one trial per pressure, short surveys")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=_non_negative, default=0)
     parser.add_argument("--restart", action="store_true", help="start the files anew instead of resuming")
 
 
@@ -110,8 +233,6 @@ def _collect_run(args: argparse.Namespace) -> int:
 def _collection_files(data_dir: str) -> list:
     from pathlib import Path
 
-    from fingers_marl.errors import FingersMarlError
-
     files = sorted((Path(data_dir) / "collect").glob("*.h5"))
     if not files:
         raise FingersMarlError(f"no collections in {Path(data_dir) / 'collect'}; "
@@ -122,18 +243,24 @@ def _collection_files(data_dir: str) -> list:
 #: the control loop's default predictor: the paper's online features (raw plus deltas) and the lab's
 #: best classifier (random forest), predicting two frames ahead
 DEFAULT_TAU_F_FRAMES = 2
+#: ``train --quick``: a forest this small
+QUICK_FOREST_TREES = 30
+#: the spectral baseline reads the Pac band energy, so only the ``pac_band`` features
+SPECTRAL_CLASSIFIER, SPECTRAL_FEATURES = "spectral", "pac_band"
 
 
 def _train_configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data-dir", default=DEFAULT_DATA_DIR,
                         help="reads DATA_DIR/collect/*.h5, writes DATA_DIR/models/SENSOR.model")
-    parser.add_argument("--features", default="raw_delta", help=_names(FEATURE_KINDS))
-    parser.add_argument("--tau-h", type=int, default=None,
+    parser.add_argument("--features", default="raw_delta", choices=FEATURE_KINDS, help=_names(FEATURE_KINDS))
+    parser.add_argument("--tau-h", type=_count, default=None,
                         help="feature window in frames (default: the kind's)")
-    parser.add_argument("--tau-f", type=int, default=DEFAULT_TAU_F_FRAMES, help="prediction horizon, frames")
-    parser.add_argument("--classifier", default="random_forest", help=_names(CLASSIFIERS))
+    parser.add_argument("--tau-f", type=_non_negative, default=DEFAULT_TAU_F_FRAMES,
+                        help="prediction horizon, frames")
+    parser.add_argument("--classifier", default="random_forest", choices=CLASSIFIERS,
+                        help=_names(CLASSIFIERS))
     parser.add_argument("--quick", action="store_true", help="a small forest")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=_non_negative, default=0)
 
 
 def _train_run(args: argparse.Namespace) -> int:
@@ -143,9 +270,16 @@ def _train_run(args: argparse.Namespace) -> int:
     from fingers_marl.evaluation.datasets import DatasetReader
     from fingers_marl.evaluation.predictor_eval import train_from_datasets
 
-    features = FeatureConfig(args.features) if args.tau_h is None else FeatureConfig(args.features,
-                                                                                      args.tau_h)
-    params = {"n_estimators": 30} if args.quick and args.classifier == "random_forest" else None
+    try:
+        features = FeatureConfig(args.features, args.tau_h)
+    except FingersMarlError as error:
+        raise FingersMarlError(f"arguments --features {args.features} --tau-h {args.tau_h}: "
+                               f"{error}") from None
+    if args.classifier == SPECTRAL_CLASSIFIER and args.features != SPECTRAL_FEATURES:
+        raise FingersMarlError(f"argument --classifier: {SPECTRAL_CLASSIFIER!r} needs --features "
+                               f"{SPECTRAL_FEATURES}, not {args.features!r}")
+    quick_forest = args.quick and args.classifier == "random_forest"
+    params = {"n_estimators": QUICK_FOREST_TREES} if quick_forest else None
     trained = {}
     for path in _collection_files(args.data_dir):
         with DatasetReader(path) as reader:
@@ -185,48 +319,93 @@ def _evaluate_run(args: argparse.Namespace) -> int:
     return 0
 
 
+#: what ``stabilize`` sweeps unless told: the paper's law beside holding still, no hand and a push
+DEFAULT_SWEEP_CONTROLLERS = ("slip", "hold")
+DEFAULT_SWEEP_HUMANS = ("none", "push")
+DEFAULT_SWEEP_SEEDS = 3
+DEFAULT_SWEEP_SECONDS = 3.0
+#: ``stabilize --quick``: one seed, short episodes
+QUICK_SWEEP_SEEDS = 1
+QUICK_SWEEP_SECONDS = 1.5
+
+
 def _stabilize_configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--hand", action="append", choices=tuple(HANDS), help="repeatable; default all")
-    parser.add_argument("--fingers", type=int, action="append",
+    parser.add_argument("--fingers", type=int, action="append", choices=FINGER_COUNTS,
                         help=f"finger counts (repeatable; default {FINGER_COUNTS[0]}..{FINGER_COUNTS[-1]})")
     parser.add_argument("--object", action="append", choices=tuple(OBJECTS), help="repeatable; default all")
-    parser.add_argument("--human", action="append",
+    parser.add_argument("--human", action="append", choices=tuple(DISTURBANCE_PROFILES),
                         help=f"disturbance profiles, {_names(DISTURBANCE_PROFILES)} (repeatable; default "
-                        "none, push)")
+                        f"{', '.join(DEFAULT_SWEEP_HUMANS)})")
     parser.add_argument("--controller", action="append", choices=CONTROLLERS,
-                        help="repeatable; default slip and hold")
-    parser.add_argument("--seeds", type=int, default=3, help="episodes per configuration")
-    parser.add_argument("--seconds", type=float, default=3.0, help="episode length")
+                        help=f"repeatable; default {', '.join(DEFAULT_SWEEP_CONTROLLERS)}")
+    parser.add_argument("--seeds", type=_count, default=DEFAULT_SWEEP_SEEDS,
+                        help="episodes per configuration")
+    parser.add_argument("--seconds", type=_finite_positive, default=DEFAULT_SWEEP_SECONDS,
+                        help="episode length")
     parser.add_argument("--data-dir", default=DEFAULT_DATA_DIR,
                         help="reads DATA_DIR/models, writes DATA_DIR/stabilize/")
-    parser.add_argument("--quick", action="store_true", help="one seed, 1.5 s episodes")
-    parser.add_argument("--workers", type=int, default=None,
+    parser.add_argument("--quick", action="store_true",
+                        help=f"{QUICK_SWEEP_SEEDS} seed, {QUICK_SWEEP_SECONDS:g} s episodes")
+    parser.add_argument("--workers", type=_count, default=None,
                         help="processes running trials (default: every core; with Ray the cluster's CPUs)")
     parser.add_argument("--backend", choices=SWEEP_BACKENDS, default="pool",
                         help="pool: processes on this machine (default); ray: a Ray cluster")
-    parser.add_argument("--address", default=None,
+    parser.add_argument("--address", type=_ray_address, default=None,
                         help="with --backend ray: the cluster, auto or HOST:PORT "
                         "(default: a Ray started here)")
+
+
+def _check_backend(args: argparse.Namespace) -> None:
+    import importlib.util
+
+    if args.address is not None and args.backend != "ray":
+        raise FingersMarlError(f"argument --address: {args.address!r} is not allowed with --backend "
+                               f"{args.backend}; a Ray cluster's address needs --backend ray")
+    if args.backend == "ray" and importlib.util.find_spec("ray") is None:
+        raise FingersMarlError("argument --backend: 'ray' needs Ray, which is not installed; "
+                               "pip install 'fingers-marl[ray]'")
+
+
+def _stabilize_specs(args: argparse.Namespace) -> list:
+    """The sweep's trials; an error naming the flags if no hand of --hand grips with --fingers."""
+    from fingers_marl.evaluation.sweep import sweep_specs
+    from fingers_marl.scenes.builders import sweep_task
+
+    hands, counts = args.hand or list(HANDS), args.fingers or list(FINGER_COUNTS)
+    specs = sweep_specs(hands=hands, finger_counts=counts, objects=args.object or list(OBJECTS),
+                        humans=args.human or list(DEFAULT_SWEEP_HUMANS),
+                        seeds=range(QUICK_SWEEP_SEEDS if args.quick else args.seeds),
+                        controllers=args.controller or list(DEFAULT_SWEEP_CONTROLLERS),
+                        seconds=QUICK_SWEEP_SECONDS if args.quick else args.seconds)
+    if not specs:
+        grips = "; ".join(f"{hand}: {', '.join(str(n) for n in FINGER_COUNTS if sweep_task(hand, n))}"
+                          for hand in hands)
+        raise FingersMarlError(f"arguments --hand {' '.join(hands)} --fingers {' '.join(map(str, counts))}: "
+                               f"no trial to run; the finger counts each hand sweeps are {grips}")
+    return specs
 
 
 def _stabilize_run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from fingers_marl.evaluation.report import summarize, write_report
-    from fingers_marl.evaluation.sweep import sweep, sweep_specs
+    from fingers_marl.evaluation.sweep import NOT_BUILT, ModelError, sweep
 
-    controllers = args.controller or ["slip", "hold"]
-    specs = sweep_specs(hands=args.hand or list(HANDS),
-                        finger_counts=args.fingers or list(FINGER_COUNTS),
-                        objects=args.object or list(OBJECTS),
-                        humans=args.human or ["none", "push"],
-                        seeds=range(1 if args.quick else args.seeds), controllers=controllers,
-                        seconds=1.5 if args.quick else args.seconds)
+    _check_backend(args)
+    specs = _stabilize_specs(args)
     out = Path(args.data_dir) / "stabilize"
-    rows = sweep(specs, out / "results.jsonl", Path(args.data_dir) / "models", workers=args.workers,
-                 backend=args.backend, address=args.address)
+    try:  # the models are checked before any trial runs
+        rows = sweep(specs, out / "results.jsonl", Path(args.data_dir) / "models", workers=args.workers,
+                     backend=args.backend, address=args.address)
+    except ModelError as error:
+        raise _model_usage(error, args.data_dir) from None
     report = write_report(rows, out)
     print(report.read_text())
+    not_built = sum(row["status"] == NOT_BUILT for row in rows)
+    if not_built:
+        print(f"{not_built} of {len(rows)} trials could not be built (their errors are in "
+              f"{out / 'results.jsonl'}); a rerun tries them again", file=sys.stderr)
     print(json.dumps({"results": str(out / "results.jsonl"), "report": str(report),
                       "success_matrix": str(out / "success_matrix.png"), "summary": summarize(rows)}))
     return 0
@@ -235,7 +414,7 @@ def _stabilize_run(args: argparse.Namespace) -> int:
 def _reproduce_configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data-dir", default=DEFAULT_DATA_DIR, help="everything goes below DATA_DIR")
     parser.add_argument("--quick", action="store_true", help="every step in its quick form")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=_non_negative, default=0)
     parser.add_argument("--skip-evaluation", action="store_true",
                         help="leave out the predictor evaluation (the longest step)")
 
@@ -250,7 +429,8 @@ def _reproduce_run(args: argparse.Namespace) -> int:
                                                  classifier="random_forest", seed=args.seed, **common)),
         ("evaluate-predictor", _evaluate_run, argparse.Namespace(json=True, **common)),
         ("stabilize", _stabilize_run, argparse.Namespace(hand=None, fingers=None, object=None, human=None,
-                                                         controller=None, seeds=3, seconds=3.0, workers=None,
+                                                         controller=None, seeds=DEFAULT_SWEEP_SEEDS,
+                                                         seconds=DEFAULT_SWEEP_SECONDS, workers=None,
                                                          backend="pool", address=None, **common)),
     ]
     steps = [step for step in steps if not (step[0] == "evaluate-predictor" and args.skip_evaluation)]
@@ -265,15 +445,19 @@ def _reproduce_run(args: argparse.Namespace) -> int:
 
 
 def _env_configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--task", default="grip", help=f"{_names(TASKS)} (default %(default)s)")
-    parser.add_argument("--hand", default="allegro", help=f"{_names(HANDS)} (default %(default)s)")
-    parser.add_argument("--fingers", type=int, default=3)
-    parser.add_argument("--object", default="ball", help=f"{_names(OBJECTS)} (default %(default)s)")
-    parser.add_argument("--human", default="none", help=_names(DISTURBANCE_PROFILES))
-    parser.add_argument("--steps", type=int, default=100, help="env steps to run")
+    parser.add_argument("--task", default="grip", choices=TASKS,
+                        help=f"{_names(TASKS)} (default %(default)s)")
+    parser.add_argument("--hand", default="allegro", choices=tuple(HANDS),
+                        help=f"{_names(HANDS)} (default %(default)s)")
+    parser.add_argument("--fingers", type=int, default=3, choices=FINGER_COUNTS)
+    parser.add_argument("--object", default="ball", choices=tuple(OBJECTS),
+                        help=f"{_names(OBJECTS)} (default %(default)s)")
+    parser.add_argument("--human", default="none", choices=tuple(DISTURBANCE_PROFILES),
+                        help=_names(DISTURBANCE_PROFILES))
+    parser.add_argument("--steps", type=_count, default=100, help="env steps to run")
     parser.add_argument("--policy", choices=("still", "random"), default="still",
                         help="what the finger agents do: hold still or act at random")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=_non_negative, default=0)
 
 
 def _env_run(args: argparse.Namespace) -> int:
@@ -282,8 +466,7 @@ def _env_run(args: argparse.Namespace) -> int:
 
     from fingers_marl.fingers_env import FingersEnv
 
-    env = FingersEnv(task=args.task, hand=args.hand, fingers=args.fingers, object=args.object,
-                     human=args.human)
+    env = FingersEnv(_check_scene(args))
     try:
         observations, infos = env.reset(seed=args.seed)
         summary = {"agents": {a: {"observation": list(env.observation_space(a).shape),
@@ -315,8 +498,8 @@ def _env_run(args: argparse.Namespace) -> int:
 def _trial_configure(parser: argparse.ArgumentParser) -> None:
     _scene_arguments(parser, "the trial's scene")
     parser.add_argument("--controller", choices=CONTROLLERS, default="slip")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--seconds", type=float, default=2.0, help="episode length (default 2)")
+    parser.add_argument("--seed", type=_non_negative, default=0)
+    parser.add_argument("--seconds", type=_finite_positive, default=2.0, help="episode length (default 2)")
     parser.add_argument("--data-dir", default=DEFAULT_DATA_DIR,
                         help="reads DATA_DIR/models; writes DATA_DIR/trial/ unless --out")
     parser.add_argument("--out", default=None, help="output folder")
@@ -328,11 +511,15 @@ def _trial_run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from fingers_marl.evaluation.stabilize import TrialSpec, load_predictors
+    from fingers_marl.evaluation.sweep import PREDICTOR_CONTROLLERS, settle_window_for
     from fingers_marl.evaluation.trial_media import record_trial
 
+    _check_model(args.controller, _check_scene(args).sensor, args.data_dir)
     spec = TrialSpec(args.task, args.hand, args.fingers, args.object, args.human, seed=args.seed,
-                     controller=args.controller, seconds=args.seconds)
-    predictors = load_predictors(Path(args.data_dir) / "models") if args.controller == "slip" else None
+                     controller=args.controller, seconds=args.seconds,
+                     settle_window_s=settle_window_for(args.seconds))
+    predictors = (load_predictors(Path(args.data_dir) / "models") if args.controller in PREDICTOR_CONTROLLERS
+                  else None)
     out = args.out or str(Path(args.data_dir) / "trial" / spec.key.replace("/", "_"))
     row = record_trial(spec, out, predictors, video=not args.no_video, progress=True)
     print(json.dumps(row))
@@ -340,11 +527,16 @@ def _trial_run(args: argparse.Namespace) -> int:
 
 
 def _scene_arguments(parser: argparse.ArgumentParser, what: str) -> None:
-    parser.add_argument("--task", default="grip", help=f"{what}: {_names(TASKS)} (default %(default)s)")
-    parser.add_argument("--hand", default="wessling", help=f"{_names(HANDS)} (default %(default)s)")
-    parser.add_argument("--fingers", type=int, default=5, help="finger count (default 5)")
-    parser.add_argument("--object", default="cup", help=f"{_names(OBJECTS)} (default %(default)s)")
-    parser.add_argument("--human", default="none", help=_names(DISTURBANCE_PROFILES))
+    parser.add_argument("--task", default="grip", choices=TASKS,
+                        help=f"{what}: {_names(TASKS)} (default %(default)s)")
+    parser.add_argument("--hand", default="wessling", choices=tuple(HANDS),
+                        help=f"{_names(HANDS)} (default %(default)s)")
+    parser.add_argument("--fingers", type=int, default=5, choices=FINGER_COUNTS,
+                        help="finger count (default 5)")
+    parser.add_argument("--object", default="cup", choices=tuple(OBJECTS),
+                        help=f"{_names(OBJECTS)} (default %(default)s)")
+    parser.add_argument("--human", default="none", choices=tuple(DISTURBANCE_PROFILES),
+                        help=_names(DISTURBANCE_PROFILES))
 
 
 def _sim_driver(args: argparse.Namespace):
@@ -354,26 +546,21 @@ def _sim_driver(args: argparse.Namespace):
                          human=args.human)
 
 
-def _address(text: str) -> tuple[str, int]:
-    host, _, port = text.rpartition(":")
-    if not host or not port.isdigit():
-        raise argparse.ArgumentTypeError(f"{text!r} is not HOST:PORT")
-    return host, int(port)
-
-
 def _serve_hand_configure(parser: argparse.ArgumentParser) -> None:
     _scene_arguments(parser, "the simulated hand's scene")
-    parser.add_argument("--address", type=_address, default=("127.0.0.1", 6000), help="HOST:PORT to serve on "
-                        "(default 127.0.0.1:6000; port 0 takes a free one)")
+    parser.add_argument("--address", type=_serve_address, default=("127.0.0.1", 6000),
+                        help="HOST:PORT to serve on (default 127.0.0.1:6000; port 0 takes a free one)")
     parser.add_argument("--realtime", action="store_true",
                         help="run the hand on its own frame clock, stepping with the newest commands")
-    parser.add_argument("--clients", type=int, default=None, help="stop after this many clients "
+    parser.add_argument("--clients", type=_count, default=None, help="stop after this many clients "
                         "(default: serve until killed)")
 
 
 def _serve_hand_run(args: argparse.Namespace) -> int:
     from fingers_marl.bridge import serve_hand
 
+    _check_scene(args)
+    _check_can_serve(args.address)
     driver = _sim_driver(args)
     fingers = ", ".join(driver.info.fingers)
 
@@ -389,19 +576,33 @@ def _serve_hand_run(args: argparse.Namespace) -> int:
 
 def _bridge_configure(parser: argparse.ArgumentParser) -> None:
     source = parser.add_mutually_exclusive_group()
-    source.add_argument("--connect", type=_address, help="drive the hand a `serve-hand` serves at HOST:PORT")
+    source.add_argument("--connect", type=_server_address,
+                        help="drive the hand a `serve-hand` serves at HOST:PORT")
     source.add_argument("--replay", help="play a bridge log (.h5) back to the agents")
     _scene_arguments(parser, "without --connect or --replay, a simulated hand in this process")
     parser.add_argument("--controller", choices=CONTROLLERS, default="slip",
                         help="every finger's agent: the paper's law (default) or hold still")
     parser.add_argument("--data-dir", default=DEFAULT_DATA_DIR,
                         help="reads the slip predictors in DATA_DIR/models")
-    parser.add_argument("--frames", type=int, default=2000, help="sensor frames to run (default 2000)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--frames", type=_count, default=2000, help="sensor frames to run (default 2000)")
+    parser.add_argument("--seed", type=_non_negative, default=0)
     parser.add_argument("--realtime", action="store_true", help="keep the frames on the wall clock")
     parser.add_argument("--log", default=None,
                         help="the run's HDF5 log (default DATA_DIR/bridge/run-SEED.h5)")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing log")
+
+
+def _check_bridge(args: argparse.Namespace, log: str) -> None:
+    """The log, the replayed file and, for a hand simulated here, its scene and model."""
+    from pathlib import Path
+
+    if Path(log).exists() and not args.overwrite:
+        raise FingersMarlError(f"argument --log: {log!r} exists; give another --log or pass --overwrite")
+    if args.replay and not Path(args.replay).is_file():
+        raise FingersMarlError(f"argument --replay: {args.replay!r} is not a file; it must be a bridge "
+                               "log (.h5) that `fingers-marl bridge --log` wrote")
+    if not args.connect and not args.replay:
+        _check_model(args.controller, _check_scene(args).sensor, args.data_dir)
 
 
 def _bridge_run(args: argparse.Namespace) -> int:
@@ -411,6 +612,8 @@ def _bridge_run(args: argparse.Namespace) -> int:
     from fingers_marl.bridge import BridgeRunner, RemoteHandDriver, ReplayHandDriver, finger_agents
     from fingers_marl.evaluation.stabilize import load_predictors
 
+    log = args.log or str(Path(args.data_dir) / "bridge" / f"run-{args.seed}.h5")
+    _check_bridge(args, log)
     if args.connect:
         driver = RemoteHandDriver(args.connect)
     elif args.replay:
@@ -422,7 +625,6 @@ def _bridge_run(args: argparse.Namespace) -> int:
         if args.controller == "slip":
             predictor = load_predictors(Path(args.data_dir) / "models").get(driver.info.sensor)
         agents = finger_agents("hand", driver.info, args.controller, predictor)
-        log = args.log or str(Path(args.data_dir) / "bridge" / f"run-{args.seed}.h5")
         report = BridgeRunner({"hand": driver}, agents).run(
             args.frames, seed=args.seed, realtime=args.realtime, log_path=log, overwrite=args.overwrite,
             progress=True)
@@ -467,9 +669,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from fingers_marl.errors import FingersMarlError
-
-    args = build_parser().parse_args(argv)
+    """Run one command; returns its exit code: 2 for bad input (the message on stderr names the
+    flag, the value and what is allowed), checked before any work."""
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as done:  # argparse: --help (0) or a bad argument (2, its message printed)
+        return done.code if isinstance(done.code, int) else 0 if done.code is None else 2
     try:
         return COMMANDS[args.command][2](args)
     except FingersMarlError as error:

@@ -60,3 +60,16 @@ def test_a_recorded_trial_has_its_traces_and_a_real_time_video(tmp_path):
     with pytest.raises(FingersMarlError, match="video_fps=0 is not allowed"):
         TrialTrace(video_fps=0)
 
+
+@pytest.mark.parametrize(("changes", "message"), [
+    ({"seconds": float("inf")}, "seconds=inf is not allowed"),
+    ({"seconds": float("nan")}, "seconds=nan is not allowed"),
+    ({"human": "stampede"}, "human='stampede' is not allowed"),
+    ({"controller": "telepathy"}, "controller='telepathy' is not allowed"),
+])
+def test_a_trial_spec_refuses_what_no_trial_can_run(changes, message):
+    """Before any scene is built: an endless episode, an unknown disturbance or controller."""
+    fields = {"task": "pin", "hand": "allegro", "n_fingers": 1, "object_name": "box", "human": "none",
+              "seed": 0, "controller": "hold"} | changes
+    with pytest.raises(FingersMarlError, match=message):
+        TrialSpec(**fields)

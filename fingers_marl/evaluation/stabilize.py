@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from fingers_marl.agents.baselines import CONTROLLERS, FingerAgent, HoldFinger
+from fingers_marl.agents.humans import DISTURBANCE_PROFILES
 from fingers_marl.agents.predictors import SlipPredictor, load_predictor
 from fingers_marl.agents.slip_control import ControlLaw, SlipPredictiveFinger
 from fingers_marl.errors import FingersMarlError, check_choice, check_positive
@@ -52,6 +53,8 @@ class TrialSpec:
 
     def __post_init__(self) -> None:
         check_choice("controller", self.controller, CONTROLLERS)
+        check_choice("human", self.human, DISTURBANCE_PROFILES)
+        check_positive("seconds", self.seconds)
         if not self.seconds > self.settle_window_s > 0:
             raise FingersMarlError(f"seconds={self.seconds!r} must exceed settle_window_s="
                                    f"{self.settle_window_s!r} > 0")
