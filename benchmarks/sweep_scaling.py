@@ -1,0 +1,91 @@
+"""How a sweep scales with processes: the same sweep on 1 process and on N (default 2), in one run.
+
+The workload: ``--trials`` trials of one finger of the Allegro hand pinning the box under a human
+push, holding still (``hold``: no predictor to load), each ``--seconds`` of simulated time. Each run
+writes its own results file and starts from an empty scene cache (its first trial closes the grasp,
+the others restore it). The 1-process run is ``sweep(workers=1)``: the trials in this process, whose
+imports are done. The N-process run is ``sweep(workers=N)``: it pays for starting its workers (spawn
+and imports, reported alone as ``pool_start_s``) as every sweep does. The machine's load average is
+reported beside: other work on the cores lowers the speedup, so the two runs take turns
+``--rounds`` times and the best wall time of each counts.
+
+    python benchmarks/sweep_scaling.py [--trials 8] [--seconds 5] [--workers 2] [--rounds 2]
+
+Prints each run's wall time and a final JSON line with ``speedup_2_cores`` (the best 1-process wall
+time over the best N-process one; named for N = 2), ``wall_1_process_s``, ``wall_n_processes_s``,
+every run's ``walls_s``, ``pool_start_s`` and the load averages.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing
+import os
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+from fingers_marl.evaluation.stabilize import TrialSpec
+from fingers_marl.evaluation.sweep import DONE, settle_window_for, sweep
+from fingers_marl.fingers_env import clear_scene_cache
+
+#: the cheap scene: one finger pins the box (the smallest scene that still has a human push)
+SCENE = {"task": "pin", "hand": "allegro", "n_fingers": 1, "object_name": "box", "human": "push"}
+
+
+def _timed_sweep(specs: list[TrialSpec], path: Path, workers: int) -> float:
+    clear_scene_cache()
+    started = time.perf_counter()
+    rows = sweep(specs, path, workers=workers, progress=False)
+    wall = time.perf_counter() - started
+    if len(rows) != len(specs) or any(row["status"] != DONE for row in rows):
+        raise SystemExit(f"the sweep on {workers} process(es) did not run every trial: {rows}")
+    return wall
+
+
+def _pool_start_s(workers: int) -> float:
+    """Spawning ``workers`` processes that import the sweep module, and one trivial task each."""
+    started = time.perf_counter()
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
+                             initializer=_import_sweep) as pool:
+        list(pool.map(abs, range(workers)))
+    return time.perf_counter() - started
+
+
+def _import_sweep() -> None:
+    import fingers_marl.evaluation.sweep  # noqa: F401  (what a sweep's worker imports)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--trials", type=int, default=8)
+    parser.add_argument("--seconds", type=float, default=5.0, help="simulated time per trial")
+    parser.add_argument("--workers", type=int, default=2, help="processes of the parallel run")
+    parser.add_argument("--rounds", type=int, default=2,
+                        help="1-process and N-process runs taken in turn this often; the best of each counts")
+    args = parser.parse_args()
+    specs = [TrialSpec(**SCENE, seed=seed, controller="hold", seconds=args.seconds,
+                       settle_window_s=settle_window_for(args.seconds)) for seed in range(args.trials)]
+    load_before = os.getloadavg()[0]
+    walls: dict[int, list[float]] = {1: [], args.workers: []}
+    with tempfile.TemporaryDirectory() as scratch:
+        for round_ in range(args.rounds):
+            for workers in walls:
+                path = Path(scratch) / f"{round_}-{workers}.jsonl"
+                walls[workers].append(_timed_sweep(specs, path, workers))
+                print(f"round {round_ + 1}: {workers} process(es) {walls[workers][-1]:.2f} s for "
+                      f"{args.trials} trials", flush=True)
+    start = _pool_start_s(args.workers)
+    serial, parallel = min(walls[1]), min(walls[args.workers])
+    print(json.dumps({"speedup_2_cores": round(serial / parallel, 3), "wall_1_process_s": round(serial, 2),
+                      "wall_n_processes_s": round(parallel, 2), "workers": args.workers,
+                      "walls_s": {str(k): [round(w, 2) for w in v] for k, v in walls.items()},
+                      "pool_start_s": round(start, 2), "trials": args.trials, "seconds": args.seconds,
+                      "cores": os.cpu_count(), "load_average_before": round(load_before, 2),
+                      "load_average_after": round(os.getloadavg()[0], 2)}))
+
+
+if __name__ == "__main__":
+    main()
