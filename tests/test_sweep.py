@@ -69,6 +69,7 @@ def test_a_sweep_appends_and_skips_what_it_has(tmp_path):
     assert [r["name"] for r in rows] == [s.key for s in specs] and {r["status"] for r in rows} == {DONE}
     (summary,) = summarize(rows)
     assert summary["trials"] == 2 and summary["success_rate"] == 1.0
+    assert sweep(specs, results, workers=1, progress=False) == rows  # as the file has them
 
 
 def _changed(value):
@@ -163,6 +164,7 @@ def test_one_sweep_at_a_time_writes_a_results_file(tmp_path):
     ({"workers": 0}, "workers=0 is not allowed"),
     ({"backend": "slurm"}, "backend='slurm' is not allowed"),
     ({"address": "head:6379"}, "address='head:6379' is not allowed with backend='pool'"),
+    ({"models_dir": {"biotac": None}}, "models_dir=dict is not allowed"),  # loaded predictors: not sent
 ])
 def test_bad_sweep_arguments_are_named(tmp_path, arguments, message):
     with pytest.raises(FingersMarlError, match=message):

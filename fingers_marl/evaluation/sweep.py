@@ -70,6 +70,8 @@ KEY_VERSION = 1
 MODEL_SUFFIX = ".model"
 #: an episode shorter than twice TrialSpec's settle window settles over this fraction of itself
 SHORT_EPISODE_SETTLE_FRACTION = 0.5
+#: a new results file is readable by all, writable by its owner
+RESULTS_FILE_MODE = 0o644
 _DIGEST_CHUNK_BYTES = 1 << 20
 
 
@@ -185,7 +187,7 @@ class ResultsFile:
 
     def __enter__(self) -> ResultsFile:
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_APPEND, 0o644)
+        self._fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_APPEND, RESULTS_FILE_MODE)
         try:
             if fcntl is not None:
                 try:
@@ -203,14 +205,16 @@ class ResultsFile:
     def done(self, key: str) -> bool:
         return self.rows.get(key, {}).get("status") == DONE
 
-    def append(self, row: dict[str, Any]) -> None:
-        """One JSON line, on disk when this returns."""
-        data = memoryview((json.dumps(row) + "\n").encode())
+    def append(self, line: str) -> dict[str, Any]:
+        """One row's JSON line (no newline in it), on disk when this returns; returns the row."""
+        row = json.loads(line)
+        data = memoryview((line + "\n").encode())
         while data:
             data = data[os.write(self._fd, data):]
         os.fsync(self._fd)
         if not self.done(row["key"]):
             self.rows[row["key"]] = row
+        return row
 
     def close(self) -> None:
         if self._fd is not None:
@@ -254,8 +258,8 @@ def _start_worker(models: dict[str, tuple[str, str]], law: ControlLaw | None, ve
         _WORKER["error"] = str(error)
 
 
-def _run_job(job: _Job) -> dict[str, Any]:
-    """One trial's row: its figures, or, if it cannot be built, its error."""
+def _run_job(job: _Job) -> str:
+    """One trial's row as its JSON line: its figures, or, if it cannot be built, its error."""
     spec = job.spec
     try:
         if "error" in _WORKER:
@@ -264,11 +268,11 @@ def _run_job(job: _Job) -> dict[str, Any]:
         row = {**run_trial(spec, predictors, _WORKER["law"]), "status": DONE}
     except FingersMarlError as error:
         row = {**asdict(spec), "success": None, "status": NOT_BUILT, "error": str(error)}
-    return {**row, "key": job.key, "name": spec.key, "predictor": job.predictor,
-            "law": asdict(_WORKER.get("law") or ControlLaw()), "code_version": code_version()}
+    return json.dumps({**row, "key": job.key, "name": spec.key, "predictor": job.predictor,
+                       "law": asdict(_WORKER.get("law") or ControlLaw()), "code_version": code_version()})
 
 
-def _local_rows(jobs: list[_Job], init: tuple, workers: int) -> Iterator[dict[str, Any]]:
+def _local_rows(jobs: list[_Job], init: tuple, workers: int) -> Iterator[str]:
     if not jobs:
         return
     if workers == 1 or len(jobs) == 1:
@@ -286,7 +290,7 @@ def _local_rows(jobs: list[_Job], init: tuple, workers: int) -> Iterator[dict[st
 
 
 def _ray_rows(jobs: list[_Job], init: tuple, workers: int | None,
-              address: str | None) -> Iterator[dict[str, Any]]:
+              address: str | None) -> Iterator[str]:
     from ray.util.multiprocessing import Pool
 
     pool = Pool(processes=workers, initializer=_start_worker, initargs=init, ray_address=address)
@@ -331,22 +335,27 @@ def sweep(specs: Iterable[TrialSpec], results_path: str | Path, models_dir: str 
     trial of ``specs``, in their order (rows of other trials in the file stay there, untouched).
 
     ``models_dir`` holds ``SENSOR.model`` for the controllers that need one (``PREDICTOR_CONTROLLERS``);
-    ``workers``, ``backend`` and ``address`` say where the trials run (the module docstring).
+    ``workers``, ``backend`` and ``address`` say where the trials run (the module docstring). A
+    trial's FingersMarlError makes a not-built row; any other exception (a bug) stops the sweep, the
+    rows written so far kept.
     """
     from tqdm.auto import tqdm
 
     check_run(workers, backend, address)
+    if models_dir is not None and not isinstance(models_dir, str | os.PathLike):
+        raise FingersMarlError(f"models_dir={type(models_dir).__name__} is not allowed; it must be the "
+                               "directory of the SENSOR.model files (each worker loads them itself)")
     jobs, models = plan(specs, models_dir, law)
     with ResultsFile(results_path) as results:
         todo = [job for job in jobs if not results.done(job.key)]
         init = (models, law, code_version())
-        rows = (_ray_rows(todo, init, workers, address) if backend == "ray"
-                else _local_rows(todo, init, workers or default_workers()))
+        lines = (_ray_rows(todo, init, workers, address) if backend == "ray"
+                 else _local_rows(todo, init, workers or default_workers()))
         counts = {"skipped": len(jobs) - len(todo), "not_built": 0}
         with tqdm(total=len(todo), desc="sweep", unit="trial", disable=not progress or not todo,
                   postfix=counts) as bar:
-            for row in rows:
-                results.append(row)
+            for line in lines:
+                row = results.append(line)
                 counts["not_built"] += row["status"] == NOT_BUILT
                 bar.set_postfix(counts, refresh=False)
                 bar.update()
