@@ -615,7 +615,11 @@ def _bridge_run(args: argparse.Namespace) -> int:
     log = args.log or str(Path(args.data_dir) / "bridge" / f"run-{args.seed}.h5")
     _check_bridge(args, log)
     if args.connect:
-        driver = RemoteHandDriver(args.connect)
+        try:
+            driver = RemoteHandDriver(args.connect)
+        except FingersMarlError as error:
+            raise FingersMarlError(f"argument --connect: {error}; start `fingers-marl serve-hand` there "
+                                   "first") from None
     elif args.replay:
         driver = ReplayHandDriver(args.replay)
     else:

@@ -14,7 +14,7 @@ from fingers_marl.cli import main
 
 #: what a message says is allowed, in one of these words
 ALLOWED = ("must be", "choose from", "choose one of", "choose a count", "needs", "give ", "the finger counts",
-           "uses exactly")
+           "uses exactly", "start ")
 
 
 @pytest.fixture(autouse=True)
@@ -137,6 +137,15 @@ def test_serve_hand_refuses_a_busy_port_before_building_the_hand(capsys):
         port = busy.getsockname()[1]
         refused(["serve-hand", "--address", f"127.0.0.1:{port}"], capsys, "--address",
                 f"127.0.0.1:{port}", "cannot serve")
+
+
+def test_bridge_names_the_address_where_no_hand_server_answers(capsys, tmp_path):
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as free:
+        free.bind(("127.0.0.1", 0))
+        port = free.getsockname()[1]  # closed again below: nobody listens there
+    refused(["bridge", "--connect", f"127.0.0.1:{port}", "--controller", "hold", "--data-dir", str(tmp_path)],
+            capsys, "--connect",
+            "no hand server answers", "serve-hand")
 
 
 def test_help_still_exits_zero(capsys):
