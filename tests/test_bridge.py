@@ -225,7 +225,9 @@ def test_the_bridge_command_runs_a_simulated_hand_and_replays_its_log(tmp_path, 
     again = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert again["frames"] == 20 and again["stopped_by"] == "driver"
     assert main(["bridge", *scene, "--frames", "5", "--data-dir", str(tmp_path / "empty")]) == 2
-    assert "needs a predictor for sensor 'biotac'; run `fingers-marl train`" in capsys.readouterr().err
+    err = capsys.readouterr().err  # refused before the hand is built, naming the flag
+    assert "--controller slip" in err and "needs a trained model for sensor 'biotac'" in err
+    assert "fingers-marl train" in err
 
 
 def test_a_clocked_hand_keeps_stepping_while_a_slow_agent_misses_frames():
