@@ -19,7 +19,8 @@ def test_demo_pins_a_box_and_writes_plot_and_summary(tmp_path, capsys):
 
 def test_demo_names_a_bad_object(capsys):
     assert main(["demo", "--object", "mug"]) == 2
-    assert "object='mug'" in capsys.readouterr().err
+    err = capsys.readouterr().err  # by the flag, before any scene is built
+    assert "argument --object" in err and "'mug'" in err and "'ball', 'box', 'can', 'cup'" in err
 
 
 def test_env_command_prints_agents_and_runs_steps(capsys):
