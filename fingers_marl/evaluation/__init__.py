@@ -3,7 +3,9 @@
 Public names: label codes and :func:`automatic_labels`, :func:`label_agreement`;
 :class:`DatasetWriter`, :class:`DatasetReader`, :func:`iter_trials`, :func:`import_csv`,
 :class:`Trial`, :class:`TrialMeta`; :func:`evaluate_predictors`, :class:`EvaluationConfig`,
-:func:`train_from_datasets`. Data collection with the simulator lives in ``collection``.
+:func:`train_from_datasets`. Data collection with the simulator lives in ``collection``; stabilisation
+trials in ``stabilize``, sweeps of them (process pool or Ray, resumable) in ``sweep``, their tables and
+figures in ``report``.
 """
 
 from fingers_marl.evaluation.datasets import (

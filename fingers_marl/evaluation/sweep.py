@@ -20,8 +20,9 @@ Backends (the results file is the same either way):
 The key of a trial (:func:`trial_key`) is the SHA-256 of its full specification: every field of its
 TrialSpec (controller, start force, duration, ...), the SHA-256 of the model file its controller runs
 (None for controllers that run none), the control law's parameters and the code version
-(:func:`fingers_marl.agents.predictors.code_version`). A rerun skips exactly the trials whose key has
-a finished row. A trial that cannot be built (a grasp that does not close, say) gets a row with
+(:func:`fingers_marl.agents.predictors.code_version`: the package version and the git commit, so
+edits not yet committed do not change it). A rerun skips exactly the trials whose key has a finished
+row. A trial that cannot be built (a grasp that does not close, say) gets a row with
 ``status`` ``"not_built"`` and its error, which a rerun runs again; a sweep whose controllers need a
 trained model that is missing or damaged refuses to start.
 
