@@ -246,3 +246,16 @@ def test_rows_carry_their_provenance(tmp_path):
     (row,) = sweep([cheap(0)], tmp_path / "results.jsonl", workers=1, progress=False)
     assert row["code_version"] == sweep_module.code_version() and row["predictor"] is None
     assert row["law"] == asdict(ControlLaw()) and row["name"] == cheap(0).key
+
+
+def test_a_worker_on_another_node_refuses_other_code_and_a_local_one_trusts_its_imports(monkeypatch):
+    """On Ray a node may run other code than the sweep's key names: its trials are not built (and so
+    run again). A local worker imported the sweep's own files when it started; a commit made since
+    changes the version string only."""
+    monkeypatch.setattr(sweep_module, "_WORKER", {})
+    sweep_module._start_worker({}, None, "0.0.0+gother", True)
+    row = json.loads(sweep_module._run_job(sweep_module._Job("k", cheap(0), None)))
+    assert row["status"] == NOT_BUILT and "install the same code on every node" in row["error"]
+    assert row["code_version"] == "0.0.0+gother"  # the key's version, whoever ran it
+    sweep_module._start_worker({}, None, "0.0.0+gother", False)
+    assert "error" not in sweep_module._WORKER

@@ -241,11 +241,15 @@ class _Job:
 _WORKER: dict[str, Any] = {}
 
 
-def _start_worker(models: dict[str, tuple[str, str]], law: ControlLaw | None, version: str) -> None:
-    """Load each model once, after checking it is the file the keys name and this is the same code."""
+def _start_worker(models: dict[str, tuple[str, str]], law: ControlLaw | None, version: str,
+                  remote: bool) -> None:
+    """Load each model once, after checking it is the file the keys name; on another node (``remote``),
+    check first that it runs the sweep's code version. (A local worker imports the code the sweep
+    does when it starts: a commit made meanwhile changes the version, not the code.)"""
     _WORKER.clear()
+    _WORKER["version"] = version
     try:
-        if code_version() != version:
+        if remote and code_version() != version:
             raise FingersMarlError(f"this worker runs fingers-marl {code_version()}, the sweep "
                                    f"{version}; install the same code on every node")
         predictors = {}
@@ -270,12 +274,13 @@ def _run_job(job: _Job) -> str:
     except FingersMarlError as error:
         row = {**asdict(spec), "success": None, "status": NOT_BUILT, "error": str(error)}
     return json.dumps({**row, "key": job.key, "name": spec.key, "predictor": job.predictor,
-                       "law": asdict(_WORKER.get("law") or ControlLaw()), "code_version": code_version()})
+                       "law": asdict(_WORKER.get("law") or ControlLaw()), "code_version": _WORKER["version"]})
 
 
 def _local_rows(jobs: list[_Job], init: tuple, workers: int) -> Iterator[str]:
     if not jobs:
         return
+    init = (*init, False)
     if workers == 1 or len(jobs) == 1:
         _start_worker(*init)
         for job in jobs:
@@ -294,7 +299,7 @@ def _ray_rows(jobs: list[_Job], init: tuple, workers: int | None,
               address: str | None) -> Iterator[str]:
     from ray.util.multiprocessing import Pool
 
-    pool = Pool(processes=workers, initializer=_start_worker, initargs=init, ray_address=address)
+    pool = Pool(processes=workers, initializer=_start_worker, initargs=(*init, True), ray_address=address)
     try:
         yield from pool.imap_unordered(_run_job, jobs)
     finally:
