@@ -32,10 +32,10 @@ CASES = [
                                     "ground_observations": True}, 30),
     ("grip_wessling2_can_random", {"task": "grip", "hand": "wessling", "fingers": 2, "object": "can",
                                    "human": "random"}, 200),
-    ("pin_wessling_cup_pulse", {"task": "pin", "hand": "wessling", "fingers": 1, "object": "cup",
-                                "human": "pulse"}, 200),
-    ("joint_hold_pa10_box_pulse", {"task": "joint_hold", "hand": "pa10", "fingers": 1, "object": "box",
-                                   "human": "pulse"}, 40),
+    ("pin_wessling_cup_tap", {"task": "pin", "hand": "wessling", "fingers": 1, "object": "cup",
+                                "human": "tap"}, 200),
+    ("joint_hold_pa10_box_tap", {"task": "joint_hold", "hand": "pa10", "fingers": 1, "object": "box",
+                                   "human": "tap"}, 40),
 ]
 
 #: the infos' fields hashed (those of every version since the digests began)

@@ -12,7 +12,7 @@ joints; the fingers "talk" only through the object they hold (Veiga, Edin & Pete
 | Agents             | `thumb_0`, `index_1`, ... (PA-10: `finger_0`), then `human_0`, ...   |
 | Agents (count)     | 1..5 fingers, plus 0..2 humans                                       |
 | Action shape       | (4,) Allegro, (3,) Wessling, (7,) PA-10; humans (1,) or (6,)         |
-| Observation shape  | (52,) Allegro, (38,) Wessling, (58,) PA-10; humans (2,) or (7,)      |
+| Observation shape  | (52,) Allegro, (38,) Wessling, (58,) PA-10; humans (3,) or (7,)      |
 | Observation values | counts [0, 4095], joint limits, joint speed limits                   |
 | State shape        | `env.state_space` (layout: `env.state_layout`)                       |
 
@@ -94,13 +94,22 @@ not agents hold still.
 
 Present when the task has them, after the finger agents (policies: `fingers_marl.agents.humans`):
 
-* the human finger of `joint_hold`: observation `[normal_force_n, tangential_force_n]` of its own
-  contact (each in [0, 80] N); action `[fingertip_force_n]` in [0, 20] N along its slider toward
-  the object;
+* the human finger of `joint_hold`: observation `[normal_force_n, tangential_force_n,
+  slip_speed_mps]` of its own contact (forces in [0, 80] N, the tangential sliding speed in [0, 1]
+  m/s); action `[fingertip_force_n]` in [0, 20] N along its slider toward the object. Its scripted
+  policy couples grip to load with a safety margin drawn per episode from 10..40 % and reacts to
+  load and to its own slip after a reflex delay drawn from 60..80 ms; its reset info carries
+  `safety_margin`, `reflex_delay_s` and `reflex_delay_steps`, its infos its `slip_speed_mps`;
 * the human hand (`human` set to a disturbance profile): observation `[time_s, force xyz, torque
   xyz]` (time since reset in [0, 3600] s, the wrench it applied last); action `[force xyz (N),
   torque xyz (N m)]` in [-10, 10] N and [-0.3, 0.3] N m, world frame, at the object's centre of mass.
-  Profiles: `none` (no hand agent), `push`, `pulse`, `random`.
+  Profiles, in newtons and newton metres (`fingers_marl.agents.humans.DISTURBANCE_PROFILES`):
+  `none` (no hand agent), `tap` (short taps at random times, random directions), `push` (one
+  sustained push in a random direction: ramp, hold, release), `pull` (the same along gravity,
+  adding load), `twist` (a sustained pure torque about the grip axis, the pads' common normal) and
+  `random` (a band-limited random wrench). The episode's schedule of events (`start_s`, `end_s`,
+  `ramp_s`, `force_n`, `torque_nm`) is drawn at reset and is in the hand's reset info as
+  `schedule`.
 
 A human agent left out of the action dict is driven by its scripted policy, seeded from the env's
 generator; pass its action to drive it yourself. Human agents' rewards are always 0.
@@ -136,11 +145,12 @@ is empty at the end of an episode; `step()` after that raises.
 `slip_fraction`, `slip_speed_mps`, `normal_force_n`, `tangential_force_n` (last physics step),
 `mean_normal_force_n`, `least_holding_force_n`, `object_position_m`, `object_orientation_xyzw`,
 `object_displacement_m`, `dropped`, and the reward terms. Human agents' infos carry the same object
-fields plus `applied_force_n` (finger) or `applied_wrench` (hand). `state()` (float32) concatenates
-every finger agent's observation, the object's displacement from its hold position, orientation,
-linear and angular velocity, each finger's normal and tangential force, slip speed and slip
-fraction, the least holding force and the humans' applied forces; `env.state_layout` names the
-slices. None of this reaches an observation.
+fields plus `applied_force_n`, `normal_force_n`, `tangential_force_n` and `slip_speed_mps` (finger)
+or `profile` and `applied_wrench` (hand); their reset infos add what the episode drew for them.
+`state()` (float32) concatenates every finger agent's observation, the object's displacement from
+its hold position, orientation, linear and angular velocity, each finger's normal and tangential
+force, slip speed and slip fraction, the least holding force and the humans' applied forces;
+`env.state_layout` names the slices. None of this reaches an observation.
 
 ## Rates
 
@@ -195,7 +205,7 @@ finger; the only hand for `joint_hold`).
 
 `object`: `ball`, `box`, `can` or `cup` (`fingers_marl.spec.objects`).
 
-`human`: the human hand's disturbance profile, `none`, `push`, `pulse` or `random`.
+`human`: the human hand's disturbance profile, `none`, `tap`, `push`, `pull`, `twist` or `random`.
 
 `max_cycles`: env steps per episode; None: 5 s of simulated time. The env's `max_cycles` attribute
 may be changed between episodes.
@@ -436,7 +446,7 @@ class FingersEnv(ParallelEnv):
         for finger, mu in zip(self.fingers, skin_mu, strict=True):
             world.set_lateral_friction(tips[finger].body, tips[finger].tip_link, float(mu))
         self._start_sensors(scene, sensor_rng)
-        self.task.initialize_episode(world, scene, skin_mu, human_rng)
+        self.task.initialize_episode(world, scene, skin_mu, human_rng, self.max_cycles * self.dt_s)
         self.agents = self.possible_agents[:]
         return self._observe(), self._infos(reset=True)
 
@@ -626,6 +636,8 @@ class FingersEnv(ParallelEnv):
                 infos[agent]["baseline_counts"] = self.sensor_grounding.baseline_counts[i].copy()
         for agent, human in self._humans.items():
             infos[agent] = {**common, **human.info()}
+            if reset:  # what the episode drew for it: the hand's schedule, the finger's margin and delay
+                infos[agent].update(human.reset_info())
         return infos
 
     def state(self) -> np.ndarray:

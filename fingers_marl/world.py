@@ -680,6 +680,12 @@ class World:
         for body in self._require_hand().bodies:  # the finger bodies' bases share the palm's frame
             p.resetBasePositionAndOrientation(body, position, orientation_xyzw, physicsClientId=self._client)
 
+    @property
+    def gravity_direction(self) -> np.ndarray:
+        """Unit vector along gravity, world frame: gravity acts along world z (down, -z, unless the
+        settings' ``gravity_mps2`` is positive; -z in a world without gravity)."""
+        return np.array([0.0, 0.0, 1.0 if self.settings.gravity_mps2 > 0 else -1.0])
+
     def body_pose(self, body: int) -> tuple[np.ndarray, np.ndarray]:
         position, orientation = p.getBasePositionAndOrientation(body, physicsClientId=self._client)
         return np.array(position), np.array(orientation)
@@ -705,17 +711,40 @@ class World:
             raise FingersMarlError(f"joint force={force!r} is not finite")
         self._joint_forces[(body, joint)] = float(force)
 
-    def link_contact_forces(self, body: int, link: int) -> tuple[float, float]:
-        """Total normal force and the magnitude of the total friction force on one link (N), at the
-        last physics step (the scripted human fingertip's own contact)."""
-        normal = fx = fy = fz = 0.0
-        for pt in p.getContactPoints(bodyA=body, linkIndexA=link, physicsClientId=self._client):
-            normal += pt[9]
+    def link_contact(self, body: int, link: int) -> tuple[float, float, float]:
+        """One link's own contact at the last physics step (the scripted human fingertip's): total
+        normal force (N), magnitude of the total friction force (N), and the normal-force-weighted
+        tangential sliding speed of the link's surface relative to what it touches (m/s)."""
+        c = self._client
+        points = p.getContactPoints(bodyA=body, linkIndexA=link, physicsClientId=c)
+        normal = fx = fy = fz = weighted_speed = 0.0
+        if not points:
+            return 0.0, 0.0, 0.0
+        state = p.getLinkState(body, link, computeLinkVelocity=1, computeForwardKinematics=1,
+                               physicsClientId=c)
+        (lx, ly, lz), (lvx, lvy, lvz), (lwx, lwy, lwz) = state[0], state[6], state[7]
+        motion = {}
+        for pt in points:
+            other, (px, py, pz), (nx, ny, nz), force = pt[2], pt[5], pt[7], pt[9]
+            if other not in motion:
+                motion[other] = self._body_motion(other)
+            ox, oy, oz, ovx, ovy, ovz, owx, owy, owz = motion[other]
+            # surface velocities at the contact point, v + w x r: the link's minus the other body's
+            rx, ry, rz = px - lx, py - ly, pz - lz
+            sx, sy, sz = px - ox, py - oy, pz - oz
+            vx = (lvx + lwy * rz - lwz * ry) - (ovx + owy * sz - owz * sy)
+            vy = (lvy + lwz * rx - lwx * rz) - (ovy + owz * sx - owx * sz)
+            vz = (lvz + lwx * ry - lwy * rx) - (ovz + owx * sy - owy * sx)
+            vn = vx * nx + vy * ny + vz * nz
+            tx, ty, tz = vx - vn * nx, vy - vn * ny, vz - vn * nz
+            normal += force
+            weighted_speed += force * math.sqrt(tx * tx + ty * ty + tz * tz)
             f1, d1, f2, d2 = pt[10], pt[11], pt[12], pt[13]
             fx += f1 * d1[0] + f2 * d2[0]
             fy += f1 * d1[1] + f2 * d2[1]
             fz += f1 * d1[2] + f2 * d2[2]
-        return normal, math.sqrt(fx * fx + fy * fy + fz * fz)
+        speed = weighted_speed / normal if normal > 0.0 else 0.0
+        return normal, math.sqrt(fx * fx + fy * fy + fz * fz), speed
 
     def _apply_held_forces(self) -> None:
         c = self._client

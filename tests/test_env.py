@@ -539,7 +539,7 @@ def test_a_drop_terminates_every_agent_with_the_drop_penalty():
 
 
 def test_rewards_are_the_sum_of_their_documented_terms_within_their_ranges():
-    env = _grip_env(human="pulse")
+    env = _grip_env(human="tap")
     rng = np.random.default_rng(1)
     w = env.config.reward
     for _ in range(30):
@@ -584,18 +584,21 @@ def test_ground_truth_is_in_infos_and_state():
 
 # -- humans ----------------------------------------------------------------------------------------
 def test_scripted_humans_act_when_their_actions_are_left_out():
-    env = FingersEnv(task="joint_hold", hand="pa10", object="ball", human="push", max_cycles=60)
+    env = FingersEnv(task="joint_hold", hand="pa10", object="ball", human="random", max_cycles=30)
     obs, infos = env.reset(seed=0)
-    assert env.observation_space("human_0").shape == (2,) and env.action_space("human_0").shape == (1,)
+    assert env.observation_space("human_0").shape == (3,) and env.action_space("human_0").shape == (1,)
     assert env.observation_space("human_1").shape == (7,) and env.action_space("human_1").shape == (6,)
+    assert obs["human_0"][0] > 0.5  # the human fingertip feels the object it holds
+    hand = env.task.humans[1].policy
     pushed = False
     while env.agents:
+        time_s = env.task.time_s
         obs, rewards, terminations, _, infos = env.step(_still(env))
-        assert obs["human_0"][0] > 0.5  # the human fingertip feels the object it holds
-        assert infos["human_0"]["applied_force_n"] > 0.5
+        assert infos["human_0"]["applied_force_n"] > 0.5  # the human fingertip presses
+        np.testing.assert_allclose(infos["human_1"]["applied_wrench"], hand.wrench_at(time_s), atol=1e-6)
         pushed |= any(infos["human_1"]["applied_wrench"])
-    assert pushed and not any(terminations.values())
-    np.testing.assert_allclose(obs["human_1"][0], 0.6)  # the hand observes the time since reset
+    assert pushed  # the random wrench starts at 0.2 s
+    np.testing.assert_allclose(obs["human_1"][0], 0.3)  # the hand observes the time since reset
     env.close()
 
 

@@ -286,7 +286,8 @@ def _build_pin_like(world: World, hand_spec: HandSpec, fingers: tuple[str, ...],
     return Scene(task="joint_hold" if human else "pin", world=world, hand=hand, active_fingers=(finger,),
                  object_spec=object_spec, object_id=object_id, object_mass_kg=mass,
                  hold_position_m=position, least_holding_force_n=least, fixtures=fixtures,
-                 human_finger_id=human_id, human_finger_joint=human_joint, closings=tuple(closings))
+                 human_finger_id=human_id, human_finger_joint=human_joint, closings=tuple(closings),
+                 grip_axis=x_axis.copy())
 
 
 @dataclass(frozen=True)
@@ -354,7 +355,18 @@ def _build_grip(world: World, hand_spec: HandSpec, fingers: tuple[str, ...], obj
     position, _ = world.body_pose(object_id)
     return Scene(task="grip", world=world, hand=hand, active_fingers=fingers, object_spec=object_spec,
                  object_id=object_id, object_mass_kg=mass, hold_position_m=position,
-                 least_holding_force_n=least, closings=(closing,))
+                 least_holding_force_n=least, closings=(closing,),
+                 grip_axis=grip_axis(list(plan.approach_directions.values())))
+
+
+def grip_axis(directions: list[np.ndarray]) -> np.ndarray:
+    """The pads' common normal: the unit axis ``a`` that maximises ``sum (d_i . a)^2`` over the
+    approach directions ``d_i`` (the principal eigenvector of ``sum d_i d_i^T``; for opposing fingers
+    the line through them), its sense along the first direction."""
+    d = np.asarray(directions, dtype=float)
+    _, vectors = np.linalg.eigh(d.T @ d)
+    axis = vectors[:, -1]
+    return axis if axis @ d[0] >= 0 else -axis
 
 
 def grip_forces_n(plan, mass_kg: float, friction_coefficients: np.ndarray,

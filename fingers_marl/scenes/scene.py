@@ -31,6 +31,10 @@ class Scene:
     fixtures: dict[str, int] = field(default_factory=dict)  # name -> body id (wall, table, plates)
     human_finger_id: int | None = None  # joint_hold: the scripted human fingertip's body
     human_finger_joint: int | None = None  # its prismatic joint, force-driven along the hold axis
+    #: the grip axis, world frame, unit: the line the pads press along (their common normal; the
+    #: pin's and the joint hold's pad normal, a grip's principal axis of its planned approach
+    #: directions); what a human hand's ``twist`` turns the object about. None: not known
+    grip_axis: np.ndarray | None = None
     #: how the fingers' closings went (``fingers_marl.scenes.builders.Closing``): a grip's one, a pin's
     #: first and each later press on the released object
     closings: tuple = ()

@@ -72,8 +72,9 @@ class Task:
         return (self.scene_name, cfg.hand, cfg.fingers, cfg.object, float(object_mass_kg), cfg.grasp)
 
     def initialize_episode(self, world: World, scene: Scene, skin_friction: np.ndarray,
-                           random_state: np.random.Generator) -> None:
-        """A new episode on a freshly built or restored scene whose fingertips have ``skin_friction``."""
+                           random_state: np.random.Generator, episode_s: float) -> None:
+        """A new episode of ``episode_s`` (its scripted humans plan that far) on a freshly built or
+        restored scene whose fingertips have ``skin_friction``."""
         self.world, self.scene = world, scene
         mus = np.concatenate((self.partner_friction(), skin_friction)) * self.object_spec.lateral_friction
         self.least_holding_force_n = least_holding_force_n(scene.object_mass_kg, mus)
@@ -87,7 +88,7 @@ class Task:
         self._hold = tuple(scene.hold_position_m.tolist())
         rngs = random_state.spawn(2)
         for human in self.humans:
-            human.start(world, scene, self.step_s, rngs[human.rng_slot])
+            human.start(world, scene, self.step_s, rngs[human.rng_slot], episode_s)
         self.read_object()
 
     @property
