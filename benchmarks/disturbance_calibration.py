@@ -39,12 +39,13 @@ from fingers_marl.scenes.builders import GraspSettings, sweep_task
 HANDS = (("allegro", (1, 2, 3, 4)), ("wessling", (1, 2, 3, 4, 5)), ("pa10", (1,)))
 OBJECTS = ("ball", "box", "can", "cup")
 PROFILES = tuple(humans.DISTURBANCE_PROFILES)
-#: the trials' grasp (TrialSpec's defaults) and the firm one of --firm (assumption: four times the
-#: least holding force and at least 3 N, near the Allegro's torque-limited fingertip force; the
-#: closing accepts a finger at its torque limit)
+#: the trials' grasp (TrialSpec's defaults) and the firm one of --firm: every finger presses three
+#: times the least holding force and at least 3 N, or what its torque limits allow (a closing
+#: accepts a finger whose servo saturates at a quarter of its target or more: the Allegro thumbs
+#: reach 2.1..2.9 N, the index 4.3..5.1 N; assumption)
 TRIAL_GRASP = GraspSettings(initial_force_ratio=TrialSpec.initial_force_ratio,
                             min_initial_force_n=TrialSpec.min_initial_force_n)
-FIRM_GRASP = GraspSettings(initial_force_ratio=4.0, min_initial_force_n=3.0)
+FIRM_GRASP = GraspSettings(initial_force_ratio=3.0, min_initial_force_n=3.0, min_close_fraction=0.25)
 DEFAULT_SECONDS = TrialSpec.seconds
 
 

@@ -23,19 +23,20 @@ import numpy as np
 
 import fingers_marl
 
-#: (name, env keywords, steps): every task, both sensors, humans of both kinds, grounding
+#: (name, env keywords, steps): every task, both sensors, humans of both kinds, grounding; the cases
+#: with a human hand run past its first events (none starts before 0.2 s; a push by 1 s)
 CASES = [
     ("pin_allegro_box", {"task": "pin", "hand": "allegro", "fingers": 1, "object": "box"}, 40),
     ("grip_allegro3_ball_push", {"task": "grip", "hand": "allegro", "fingers": 3, "object": "ball",
-                                 "human": "push"}, 40),
+                                 "human": "push"}, 100),
     ("grip_allegro2_cup_grounded", {"task": "grip", "hand": "allegro", "fingers": 2, "object": "cup",
                                     "ground_observations": True}, 30),
     ("grip_wessling2_can_random", {"task": "grip", "hand": "wessling", "fingers": 2, "object": "can",
-                                   "human": "random"}, 200),
+                                   "human": "random"}, 400),
     ("pin_wessling_cup_tap", {"task": "pin", "hand": "wessling", "fingers": 1, "object": "cup",
-                                "human": "tap"}, 200),
+                              "human": "tap"}, 400),
     ("joint_hold_pa10_box_tap", {"task": "joint_hold", "hand": "pa10", "fingers": 1, "object": "box",
-                                   "human": "tap"}, 40),
+                                 "human": "tap"}, 100),
 ]
 
 #: the infos' fields hashed (those of every version since the digests began)
