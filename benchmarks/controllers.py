@@ -1,10 +1,10 @@
 """Every controller on a few grips under human disturbances: success, weakest settled margin, slip.
 
 Grips: the Allegro finger pinning the box, the Allegro tripod on the ball, the Wessling 2-finger
-can; disturbances ``push`` and ``pulse``; each controller of ``CONTROLLERS``; ``--seeds`` seeds of
+can; disturbances ``push`` and ``tap``; each controller of ``CONTROLLERS``; ``--seeds`` seeds of
 ``--seconds`` each. Predictors (for ``slip`` and ``release``) come from ``fingers-marl train``
 (DATA_DIR/models). ``--disturbance-scale`` multiplies the profiles' magnitudes (their
-``force_ratio``), for disturbances that the grips started at 1.3 times their least force notice.
+``force_n`` and ``torque_nm``), for disturbances that the grips started at 1.3 times their least force notice.
 Prints a Markdown table per grip and per controller, then one JSON line (per controller: trials,
 success rate, median weakest settled margin over held trials, mean slip fraction).
 
@@ -25,7 +25,7 @@ from fingers_marl.agents.baselines import CONTROLLERS
 from fingers_marl.evaluation.stabilize import TrialSpec, load_predictors, run_trial
 
 GRIPS = [("pin", "allegro", 1, "box"), ("grip", "allegro", 3, "ball"), ("grip", "wessling", 2, "can")]
-HUMANS = ("push", "pulse")
+HUMANS = ("push", "tap")
 #: the settled margin is the mean force over the episode's last half second (TrialSpec's default)
 SETTLE_WINDOW_S = 0.5
 
@@ -33,7 +33,8 @@ SETTLE_WINDOW_S = 0.5
 def _scale_disturbances(scale: float) -> None:
     for name in HUMANS:
         profile = humans.DISTURBANCE_PROFILES[name]
-        scaled = dataclasses.replace(profile, force_ratio=profile.force_ratio * scale)
+        scaled = dataclasses.replace(profile, force_n=profile.force_n * scale,
+                                     torque_nm=profile.torque_nm * scale)
         humans.DISTURBANCE_PROFILES[name] = scaled
 
 

@@ -175,14 +175,16 @@ def test_every_controller_runs_a_trial(predictors):
 
 
 @pytest.mark.slow
-def test_the_centralised_controller_holds_a_pin_under_taps_where_hold_slips():
-    rows = {c: run_trial(TrialSpec("pin", "allegro", 1, "box", "pulse", seed=0, controller=c, seconds=2.0,
+def test_the_centralised_controller_holds_a_pin_under_a_pull_where_hold_drops_it():
+    """The pull adds load along gravity: keeping the start grip drops the box, pressing to the
+    present load holds it."""
+    rows = {c: run_trial(TrialSpec("pin", "allegro", 1, "box", "pull", seed=0, controller=c, seconds=2.0,
                                    settle_window_s=0.5))
             for c in ("hold", "centralised")}
     hold, centralised = rows["hold"], rows["centralised"]
-    assert centralised["success"] >= hold["success"] and centralised["success"]
+    assert centralised["success"] and not hold["success"]
     assert centralised["slip_fraction"][0] < hold["slip_fraction"][0]
-    # settled at its target, (1 + margin) x the least force under the weight alone once the taps end
+    # settled at its target, (1 + margin) x the least force under the weight alone once the pull ends
     assert centralised["safety_margin"][0] >= 1.0
 
 

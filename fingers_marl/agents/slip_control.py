@@ -34,7 +34,7 @@ or less, 1 N/s on a 1e4 N/m fingertip, and three predicted slips in a row take i
    mapping open, and ``N`` is estimated in the tip frame (the pad normal below the contact threshold).
 2. The cap ``l <= l_max = 3`` (tip speed at most 2 mm/s, 20 N/s): the cap was 15 mm/s (l_max 5)
    until the paper's grips were swept under taps of 1 m g (``benchmarks/stabilization_paper_grips.py
-   --human pulse``, 2 seeds): at 15 mm/s the pressing fingers pushed the Allegro 4-finger box off its
+   --human tap``, 2 seeds): at 15 mm/s the pressing fingers pushed the Allegro 4-finger box off its
    ring finger (slip in 22.5 % of the frames; ``hold``: none) and success was 0.80 against
    ``hold``'s 0.85; at 2 mm/s no finger lost contact, success 0.85 and the weakest finger's median
    margin 4.16 against 3.84 (``hold`` 2.27).
@@ -120,7 +120,7 @@ class ReleaseParameters:
 
     #: no slip predicted for this long (contact predicted all along) starts the back-off: about four
     #: human slip reflexes (60..80 ms, docs/sources.md section 4), long enough that the taps of one
-    #: disturbance (``pulse``: 50 ms taps) do not each start one
+    #: disturbance (``tap``: short taps) do not each start one
     quiet_s: float = 0.3
     #: the back-off lowers a grounded-Pdc target at this rate from where it starts: 1 N/s at light
     #: contact (PDC_COUNTS_PER_N counts per newton), so a margin of 1 N comes back in a second
