@@ -28,6 +28,20 @@ def test_a_held_pin_succeeds_with_a_margin_above_one():
     json.dumps(row)  # a results line
 
 
+def test_a_disturbed_trial_reports_its_schedule_and_per_finger_figures():
+    """A push on the compliant cup: the event the human hand drew is in the row with the force's
+    settling and overshoot, beside each finger's slip distance, reaction latencies and indentation."""
+    row = run_trial(TrialSpec("pin", "allegro", 1, "cup", "push", seed=0, controller="hold", seconds=1.0,
+                              settle_window_s=0.2))
+    (event,) = row["disturbances"]
+    assert 0 < event["start_s"] < event["end_s"] and len(event["force_n"]) == 3
+    assert set(event) >= {"settling_s", "overshoot"}
+    assert len(row["slip_distance_mm"]) == len(row["reaction_latency_ms"]) == 1
+    assert row["slip_distance_mm"][0] >= 0
+    assert 0 < row["indentation_mm"][0] < 50  # force / 300 N/m: a few millimetres
+    json.dumps(row)
+
+
 def test_the_slip_controller_drives_every_finger_and_only_presses(predictors):
     trace = TrialTrace()
     row = run_trial(TrialSpec("grip", "allegro", 3, "ball", "none", seed=1, seconds=0.6, settle_window_s=0.2),

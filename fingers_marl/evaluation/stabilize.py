@@ -38,6 +38,7 @@ from fingers_marl.agents.slip_control import (
     SlipPredictiveFinger,
 )
 from fingers_marl.errors import FingersMarlError, check_choice, check_positive
+from fingers_marl.evaluation import metrics
 from fingers_marl.fingers_env import EnvConfig, FingersEnv
 from fingers_marl.scenes.builders import GraspSettings
 from fingers_marl.spec.hands import get_hand_spec
@@ -131,9 +132,8 @@ def run_trial(spec: TrialSpec, predictors: dict[str, SlipPredictor] | None = Non
         _reset(controllers, baselines)
         steps = int(round(spec.seconds / env.dt_s))
         window = max(1, int(round(spec.settle_window_s / env.dt_s)))
-        forces = np.zeros((steps, len(agents)))
-        slips = np.zeros((steps, len(agents)), dtype=bool)
-        displacement = np.zeros(steps)
+        record = _Record(steps, len(agents), _schedule(env, infos))
+        forces, slips, displacement = record.forces, record.slips, record.displacement
         least = infos[agents[0]]["least_holding_force_n"]
         # env steps between video frames (0: no video)
         video_every = (max(1, int(round(1.0 / (trace.video_fps * env.dt_s))))
@@ -143,10 +143,8 @@ def run_trial(spec: TrialSpec, predictors: dict[str, SlipPredictor] | None = Non
         for k in range(steps):
             actions = _act(controllers, observations, infos, env)
             observations, _, terminations, truncations, infos = env.step(actions)
-            forces[k] = [infos[a]["mean_normal_force_n"] for a in agents]
-            slips[k] = [infos[a]["slip"] for a in agents]
+            record.add(k, infos, agents)
             first = infos[agents[0]]
-            displacement[k] = first["object_displacement_m"] * 1e3
             if trace is not None:
                 trace.time_s.append(first["time_s"])
                 trace.grounded_pdc.append([float(observations[a][pdc] - baselines[a][pdc]) for a in agents])
@@ -174,7 +172,52 @@ def run_trial(spec: TrialSpec, predictors: dict[str, SlipPredictor] | None = Non
         "slip_fraction": slips[:done].mean(axis=0).round(4).tolist() if done else [],
         "max_displacement_mm": float(displacement[:done].max()) if done else 0.0,
         "fingers": list(agents),
+        **record.figures(done, env.dt_s, env.object_spec.contact_stiffness_n_per_m),
     }
+
+
+def _schedule(env: FingersEnv, infos: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
+    """The disturbance events the human hand drew for this episode (none without one)."""
+    hands = [a for a, role in env.human_role.items() if role == "hand"]
+    return list(infos[hands[0]].get("schedule", [])) if hands else []
+
+
+@dataclass
+class _Record:
+    """A trial's per-step ground truth (one column per finger), and the figures made of it."""
+
+    steps: int
+    n_fingers: int
+    schedule: list[dict[str, Any]]
+
+    def __post_init__(self) -> None:
+        shape = (self.steps, self.n_fingers)
+        self.forces, self.slips, self.slip_speed = np.zeros(shape), np.zeros(shape, bool), np.zeros(shape)
+        self.displacement, self.time_s = np.zeros(self.steps), np.zeros(self.steps)
+
+    def add(self, k: int, infos: dict[str, dict[str, Any]], agents: list[str]) -> None:
+        self.forces[k] = [infos[a]["mean_normal_force_n"] for a in agents]
+        self.slips[k] = [infos[a]["slip"] for a in agents]
+        self.slip_speed[k] = [infos[a]["slip_speed_mps"] for a in agents]
+        self.displacement[k] = infos[agents[0]]["object_displacement_m"] * 1e3
+        self.time_s[k] = infos[agents[0]]["time_s"]
+
+    def figures(self, done: int, dt_s: float, stiffness_n_per_m: float | None) -> dict[str, Any]:
+        """Per finger: slip distance, reaction latency after each true slip, indentation; per
+        disturbance event, settling time and overshoot (:mod:`fingers_marl.evaluation.metrics`)."""
+        done = max(done, 1)
+        forces, time_s = self.forces[:done], self.time_s[:done]
+        ran = [e for e in self.schedule if e["start_s"] < time_s[-1]]  # events the episode reached
+        settling = metrics.settling_after(forces, time_s, [(e["start_s"], e["end_s"]) for e in ran])
+        latency = metrics.reaction_latency_s(self.slips[:done], forces, dt_s)
+        indentation = metrics.indentation_m(forces, stiffness_n_per_m)
+        slid = metrics.slip_distance_m(self.slip_speed[:done], dt_s)
+        return {
+            "slip_distance_mm": (slid * 1e3).round(4).tolist(),
+            "reaction_latency_ms": [[round(v * 1e3, 1) for v in finger] for finger in latency],
+            "indentation_mm": None if indentation is None else (indentation * 1e3).round(3).tolist(),
+            "disturbances": [{**event, **figures} for event, figures in zip(ran, settling, strict=True)],
+        }
 
 
 def _reset(controllers: Controllers, baselines: dict[str, np.ndarray]) -> None:
