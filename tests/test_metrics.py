@@ -44,6 +44,10 @@ def test_settling_time_and_overshoot_after_a_disturbance():
     assert event["overshoot"][0] == pytest.approx(3.0 / 1.2 - 1.0)
 
 
+def test_no_disturbance_has_no_settling():
+    assert settling_after(np.ones((10, 2)), np.arange(10) * DT_S, []) == []
+
+
 def test_slip_onsets_merge_a_slip_that_resumes_within_the_quiet_time():
     slip = np.zeros((30, 1), dtype=bool)
     slip[[3, 4, 6, 20], 0] = True  # 6 resumes 2 steps after 4 (quiet 1 step at 10 ms frames: new)

@@ -64,7 +64,7 @@ def settling_after(normal_force_n: np.ndarray, time_s: np.ndarray, events: Seque
     force never settles before the next event."""
     forces, time_s = _forces(normal_force_n), np.asarray(time_s, dtype=float)
     out = []
-    ends = [start for start, _ in events[1:]] + [float("inf")]
+    ends = [start for start, _ in events[1:]] + [float("inf")] * bool(events)
     for (start, end), next_start in zip(events, ends, strict=True):
         during = (time_s >= start) & (time_s < next_start)
         after = during & (time_s >= end)
