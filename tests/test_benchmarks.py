@@ -25,6 +25,9 @@ RUNS = [
     ("world_speed.py", ["--blocks", "1", "--steps", "30"], {"wessling5_contact_ratio"}),
     ("bridge_realtime.py", ["--frames", "30"],
      {"bridge_ratio", "clocked_hand_realtime_factor", "clocked_skipped_fraction"}),
+    ("disturbance_calibration.py", ["--hands", "pa10", "--objects", "box", "--profiles", "none", "tap",
+                                    "--seeds", "1", "--seconds", "0.5"],
+     {"drop_rate", "cells", "unbuildable"}),
 ]
 
 

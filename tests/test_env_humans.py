@@ -260,7 +260,7 @@ def test_the_hands_schedule_and_the_fingers_draws_are_in_the_reset_infos_and_pla
 #: a fast scene that a still hand holds undisturbed (the Allegro pin of the box) and the seed whose
 #: default tap and push drop it (docs/results.md, "Disturbance calibration")
 DROP_SCENE = {"task": "pin", "hand": "allegro", "object": "box"}
-DROP_SEED = 0
+DROP_SEED = 1
 
 
 def _still_run(profile: str) -> bool:
