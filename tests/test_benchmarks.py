@@ -27,6 +27,9 @@ RUNS = [
      {"bridge_ratio", "clocked_hand_realtime_factor", "clocked_skipped_fraction"}),
     ("sweep_scaling.py", ["--trials", "2", "--seconds", "0.2", "--rounds", "1"],
      {"speedup_2_cores", "wall_1_process_s", "wall_n_processes_s", "pool_start_s"}),
+    ("disturbance_calibration.py", ["--hands", "pa10", "--objects", "box", "--profiles", "none", "tap",
+                                    "--seeds", "1", "--seconds", "0.5"],
+     {"drop_rate", "cells", "unbuildable"}),
 ]
 
 
