@@ -6,8 +6,9 @@ writes its own results file and starts from an empty scene cache (its first tria
 the others restore it). The 1-process run is ``sweep(workers=1)``: the trials in this process, whose
 imports are done. The N-process run is ``sweep(workers=N)``: it pays for starting its workers (spawn
 and imports, reported alone as ``pool_start_s``) as every sweep does. The machine's load average is
-reported beside: other work on the cores lowers the speedup, so the two runs take turns
-``--rounds`` times and the best wall time of each counts.
+reported beside, and each run's ``cores_used`` (its CPU seconds, workers included, over its wall
+time): other work on the cores lowers the speedup, so the two runs take turns ``--rounds`` times and
+the best wall time of each counts.
 
     python benchmarks/sweep_scaling.py [--trials 8] [--seconds 5] [--workers 2] [--rounds 2]
 
@@ -22,6 +23,7 @@ import argparse
 import json
 import multiprocessing
 import os
+import resource
 import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -35,14 +37,22 @@ from fingers_marl.fingers_env import clear_scene_cache
 SCENE = {"task": "pin", "hand": "allegro", "n_fingers": 1, "object_name": "box", "human": "push"}
 
 
-def _timed_sweep(specs: list[TrialSpec], path: Path, workers: int) -> float:
+def _cpu_s() -> float:
+    """CPU seconds of this process and of its children that have ended (a pool's workers, once shut)."""
+    return sum(usage.ru_utime + usage.ru_stime
+               for usage in (resource.getrusage(resource.RUSAGE_SELF),
+                             resource.getrusage(resource.RUSAGE_CHILDREN)))
+
+
+def _timed_sweep(specs: list[TrialSpec], path: Path, workers: int) -> tuple[float, float]:
+    """Wall time and the cores the sweep had on average (its CPU seconds over its wall time)."""
     clear_scene_cache()
-    started = time.perf_counter()
+    cpu, started = _cpu_s(), time.perf_counter()
     rows = sweep(specs, path, workers=workers, progress=False)
     wall = time.perf_counter() - started
     if len(rows) != len(specs) or any(row["status"] != DONE for row in rows):
         raise SystemExit(f"the sweep on {workers} process(es) did not run every trial: {rows}")
-    return wall
+    return wall, (_cpu_s() - cpu) / wall
 
 
 def _pool_start_s(workers: int) -> float:
@@ -70,18 +80,21 @@ def main() -> None:
                        settle_window_s=settle_window_for(args.seconds)) for seed in range(args.trials)]
     load_before = os.getloadavg()[0]
     walls: dict[int, list[float]] = {1: [], args.workers: []}
+    cores: dict[int, list[float]] = {1: [], args.workers: []}
     with tempfile.TemporaryDirectory() as scratch:
         for round_ in range(args.rounds):
             for workers in walls:
-                path = Path(scratch) / f"{round_}-{workers}.jsonl"
-                walls[workers].append(_timed_sweep(specs, path, workers))
-                print(f"round {round_ + 1}: {workers} process(es) {walls[workers][-1]:.2f} s for "
-                      f"{args.trials} trials", flush=True)
+                wall, used = _timed_sweep(specs, Path(scratch) / f"{round_}-{workers}.jsonl", workers)
+                walls[workers].append(wall)
+                cores[workers].append(used)
+                print(f"round {round_ + 1}: {workers} process(es) {wall:.2f} s for {args.trials} trials, "
+                      f"{used:.2f} cores used on average", flush=True)
     start = _pool_start_s(args.workers)
     serial, parallel = min(walls[1]), min(walls[args.workers])
     print(json.dumps({"speedup_2_cores": round(serial / parallel, 3), "wall_1_process_s": round(serial, 2),
                       "wall_n_processes_s": round(parallel, 2), "workers": args.workers,
                       "walls_s": {str(k): [round(w, 2) for w in v] for k, v in walls.items()},
+                      "cores_used": {str(k): [round(c, 2) for c in v] for k, v in cores.items()},
                       "pool_start_s": round(start, 2), "trials": args.trials, "seconds": args.seconds,
                       "cores": os.cpu_count(), "load_average_before": round(load_before, 2),
                       "load_average_after": round(os.getloadavg()[0], 2)}))
