@@ -209,6 +209,10 @@ def get_disturbance_profile(name: str) -> DisturbanceProfile:
     return DISTURBANCE_PROFILES[name]
 
 
+#: a twist turns either way, with even odds
+TWIST_SENSE_ODDS = 0.5
+
+
 def _unit(rng: np.random.Generator) -> np.ndarray:
     """A direction drawn uniformly on the sphere."""
     v = rng.standard_normal(3)
@@ -254,7 +258,7 @@ def draw_schedule(profile: DisturbanceProfile, rng: np.random.Generator, horizon
     if pr.name == "pull":
         return (_event(start, end, pr.ramp_s, gravity_direction * pr.force_n * scale, zero, limits),)
     if pr.name == "twist":
-        sense = 1.0 if rng.random() < 0.5 else -1.0
+        sense = 1.0 if rng.random() < TWIST_SENSE_ODDS else -1.0
         return (_event(start, end, pr.ramp_s, zero, grip_axis * pr.torque_nm * scale * sense, limits),)
     raise FingersMarlError(f"profile {pr.name!r} has no scripted policy; use one of "
                            f"{list(DISTURBANCE_PROFILES)}")
