@@ -108,8 +108,8 @@ Present when the task has them, after the finger agents (policies: `fingers_marl
   sustained push in a random direction: ramp, hold, release), `pull` (the same along gravity,
   adding load), `twist` (a sustained pure torque about the grip axis, the pads' common normal) and
   `random` (a band-limited random wrench). The episode's schedule of events (`start_s`, `end_s`,
-  `ramp_s`, `force_n`, `torque_nm`) is drawn at reset and is in the hand's reset info as
-  `schedule`.
+  `ramp_s`, `force_n`, `torque_nm`) is drawn at reset for the episode's `max_cycles` and is in the
+  hand's reset info as `schedule`.
 
 A human agent left out of the action dict is driven by its scripted policy, seeded from the env's
 generator; pass its action to drive it yourself. Human agents' rewards are always 0.
