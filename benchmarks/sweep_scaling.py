@@ -14,7 +14,9 @@ the best wall time of each counts.
 
 Prints each run's wall time and a final JSON line with ``speedup_2_cores`` (the best 1-process wall
 time over the best N-process one; named for N = 2), ``wall_1_process_s``, ``wall_n_processes_s``,
-every run's ``walls_s``, ``pool_start_s`` and the load averages.
+every run's ``walls_s``, ``pool_start_s``, ``speedup_2_cores_after_start`` (the same with the pool's start
+taken off the N-process time: what a long sweep, whose start is amortised, sees) and the load
+averages.
 """
 
 from __future__ import annotations
@@ -91,7 +93,9 @@ def main() -> None:
                       f"{used:.2f} cores used on average", flush=True)
     start = _pool_start_s(args.workers)
     serial, parallel = min(walls[1]), min(walls[args.workers])
-    print(json.dumps({"speedup_2_cores": round(serial / parallel, 3), "wall_1_process_s": round(serial, 2),
+    after_start = round(serial / (parallel - start), 3) if parallel > start else None
+    print(json.dumps({"speedup_2_cores": round(serial / parallel, 3),
+                      "speedup_2_cores_after_start": after_start, "wall_1_process_s": round(serial, 2),
                       "wall_n_processes_s": round(parallel, 2), "workers": args.workers,
                       "walls_s": {str(k): [round(w, 2) for w in v] for k, v in walls.items()},
                       "cores_used": {str(k): [round(c, 2) for c in v] for k, v in cores.items()},
