@@ -79,6 +79,20 @@ class PhysicsSettings:
     servo_velocity_gain: float = 1.0
 
 
+def _relative_surface_velocity(point_m: tuple, link_state: tuple, other_motion: tuple) -> tuple:
+    """At a contact point (world frame), the link's surface velocity v + w x r minus the touched
+    body's: ``link_state`` as ``getLinkState`` gives it with velocities, ``other_motion`` as
+    ``World._body_motion`` (position, linear and angular velocity)."""
+    px, py, pz = point_m
+    (tx, ty, tz), (tvx, tvy, tvz), (twx, twy, twz) = link_state[0], link_state[6], link_state[7]
+    ox, oy, oz, ovx, ovy, ovz, owx, owy, owz = other_motion
+    rx, ry, rz = px - tx, py - ty, pz - tz
+    sx, sy, sz = px - ox, py - oy, pz - oz
+    return ((tvx + twy * rz - twz * ry) - (ovx + owy * sz - owz * sy),
+            (tvy + twz * rx - twx * rz) - (ovy + owz * sx - owx * sz),
+            (tvz + twx * ry - twy * rx) - (ovz + owx * sy - owy * sx))
+
+
 def check_display(argument: str) -> None:
     """PyBullet's GUI on a machine without a display ends the process instead of raising: refuse it
     first (Linux and other X11 systems; macOS and Windows always have a display)."""
@@ -735,19 +749,12 @@ class World:
             return 0.0, 0.0, 0.0
         state = p.getLinkState(body, link, computeLinkVelocity=1, computeForwardKinematics=1,
                                physicsClientId=c)
-        (lx, ly, lz), (lvx, lvy, lvz), (lwx, lwy, lwz) = state[0], state[6], state[7]
         motion = {}
         for pt in points:
-            other, (px, py, pz), (nx, ny, nz), force = pt[2], pt[5], pt[7], pt[9]
+            other, (nx, ny, nz), force = pt[2], pt[7], pt[9]
             if other not in motion:
                 motion[other] = self._body_motion(other)
-            ox, oy, oz, ovx, ovy, ovz, owx, owy, owz = motion[other]
-            # surface velocities at the contact point, v + w x r: the link's minus the other body's
-            rx, ry, rz = px - lx, py - ly, pz - lz
-            sx, sy, sz = px - ox, py - oy, pz - oz
-            vx = (lvx + lwy * rz - lwz * ry) - (ovx + owy * sz - owz * sy)
-            vy = (lvy + lwz * rx - lwx * rz) - (ovy + owz * sx - owx * sz)
-            vz = (lvz + lwx * ry - lwy * rx) - (ovz + owx * sy - owy * sx)
+            vx, vy, vz = _relative_surface_velocity(pt[5], state, motion[other])
             vn = vx * nx + vy * ny + vz * nz
             tx, ty, tz = vx - vn * nx, vy - vn * ny, vz - vn * nz
             normal += force
@@ -798,18 +805,10 @@ class World:
             _, body, other, link, other_link, (px, py, pz), _, (bx, by, bz), _, force, f1, d1, f2, d2 = point
             if other not in motion:
                 motion[other] = self._body_motion(other)
-            ox, oy, oz, ovx, ovy, ovz, owx, owy, owz = motion[other]
             tip = (body, link)
-            state = states[tip]
-            (tx, ty, tz), (tvx, tvy, tvz), (twx, twy, twz) = state[0], state[6], state[7]
             # normalOnB points from the other body into the tip: the tip's outward normal is its negative.
             nx, ny, nz = -bx, -by, -bz
-            # Surface velocities at the contact point: v + w x r, tip minus touched body.
-            rx, ry, rz = px - tx, py - ty, pz - tz
-            sx, sy, sz = px - ox, py - oy, pz - oz
-            vx = (tvx + twy * rz - twz * ry) - (ovx + owy * sz - owz * sy)
-            vy = (tvy + twz * rx - twx * rz) - (ovy + owz * sx - owx * sz)
-            vz = (tvz + twx * ry - twy * rx) - (ovz + owx * sy - owy * sx)
+            vx, vy, vz = _relative_surface_velocity((px, py, pz), states[tip], motion[other])
             vn = vx * nx + vy * ny + vz * nz
             # Friction acts on the body with the lower unique id as reported; flip it onto the tip.
             sign = 1.0 if body < other else -1.0
