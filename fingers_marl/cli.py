@@ -176,14 +176,7 @@ def _format_description(info: dict) -> str:
 
 
 def _demo_configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--task", default="grip", choices=TASKS,
-                        help=f"{_names(TASKS)} (default %(default)s)")
-    parser.add_argument("--hand", default="allegro", choices=tuple(HANDS),
-                        help=f"{_names(HANDS)} (default %(default)s)")
-    parser.add_argument("--fingers", type=int, default=3, choices=FINGER_COUNTS,
-                        help="finger count (default 3)")
-    parser.add_argument("--object", default="ball", choices=tuple(OBJECTS),
-                        help=f"{_names(OBJECTS)} (default %(default)s)")
+    _scene_arguments(parser, "the demo's scene", **SMALL_SCENE, human=False)
     parser.add_argument("--seconds", type=_finite_positive, default=1.0,
                         help="simulated time after the grasp")
     parser.add_argument("--out", default="runs/demo", help="directory for forces.png and summary.json")
@@ -445,15 +438,7 @@ def _reproduce_run(args: argparse.Namespace) -> int:
 
 
 def _env_configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--task", default="grip", choices=TASKS,
-                        help=f"{_names(TASKS)} (default %(default)s)")
-    parser.add_argument("--hand", default="allegro", choices=tuple(HANDS),
-                        help=f"{_names(HANDS)} (default %(default)s)")
-    parser.add_argument("--fingers", type=int, default=3, choices=FINGER_COUNTS)
-    parser.add_argument("--object", default="ball", choices=tuple(OBJECTS),
-                        help=f"{_names(OBJECTS)} (default %(default)s)")
-    parser.add_argument("--human", default="none", choices=tuple(DISTURBANCE_PROFILES),
-                        help=_names(DISTURBANCE_PROFILES))
+    _scene_arguments(parser, "the env's scene", **SMALL_SCENE)
     parser.add_argument("--steps", type=_count, default=100, help="env steps to run")
     parser.add_argument("--policy", choices=("still", "random"), default="still",
                         help="what the finger agents do: hold still or act at random")
@@ -526,17 +511,25 @@ def _trial_run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _scene_arguments(parser: argparse.ArgumentParser, what: str) -> None:
+#: the demo's and the env command's default scene: quick to build; the others default to the paper's
+#: five-finger cup (``_scene_arguments``' defaults)
+SMALL_SCENE = {"hand": "allegro", "fingers": 3, "obj": "ball"}
+
+
+def _scene_arguments(parser: argparse.ArgumentParser, what: str, *, hand: str = "wessling", fingers: int = 5,
+                     obj: str = "cup", human: bool = True) -> None:
+    """--task, --hand, --fingers, --object and (``human``) --human, choices from the tables."""
     parser.add_argument("--task", default="grip", choices=TASKS,
                         help=f"{what}: {_names(TASKS)} (default %(default)s)")
-    parser.add_argument("--hand", default="wessling", choices=tuple(HANDS),
+    parser.add_argument("--hand", default=hand, choices=tuple(HANDS),
                         help=f"{_names(HANDS)} (default %(default)s)")
-    parser.add_argument("--fingers", type=int, default=5, choices=FINGER_COUNTS,
-                        help="finger count (default 5)")
-    parser.add_argument("--object", default="cup", choices=tuple(OBJECTS),
+    parser.add_argument("--fingers", type=int, default=fingers, choices=FINGER_COUNTS,
+                        help="finger count (default %(default)s)")
+    parser.add_argument("--object", default=obj, choices=tuple(OBJECTS),
                         help=f"{_names(OBJECTS)} (default %(default)s)")
-    parser.add_argument("--human", default="none", choices=tuple(DISTURBANCE_PROFILES),
-                        help=_names(DISTURBANCE_PROFILES))
+    if human:
+        parser.add_argument("--human", default="none", choices=tuple(DISTURBANCE_PROFILES),
+                            help=_names(DISTURBANCE_PROFILES))
 
 
 def _sim_driver(args: argparse.Namespace):
