@@ -7,8 +7,11 @@ import pytest
 
 from fingers_marl.errors import FingersMarlError
 from fingers_marl.evaluation.metrics import (
+    HoldingCapacity,
     MetricSettings,
+    failure_mode,
     indentation_m,
+    least_holding_force_n,
     reaction_latency_s,
     settled_margin,
     settling_after,
@@ -30,7 +33,7 @@ def test_the_settled_margin_uses_the_load_at_each_step():
     least = np.full(50, 1.0)
     least[-10:] = 2.0  # a pull doubles the least holding force at the end
     np.testing.assert_allclose(settled_margin(forces, least, 10), [1.0, 1.0])
-    np.testing.assert_allclose(settled_margin(forces, least, 50), [1.8, 1.8])
+    np.testing.assert_allclose(settled_margin(forces, least, 50), [2.0 / 1.2] * 2)  # 40 steps at 1, 10 at 2
 
 
 def test_settling_time_and_overshoot_after_a_disturbance():
@@ -73,3 +76,26 @@ def test_indentation_is_force_over_stiffness_and_none_on_rigid_objects():
 def test_a_trace_of_the_wrong_shape_is_refused_by_name():
     with pytest.raises(FingersMarlError, match="normal_force_n has shape"):
         settled_margin(np.ones(5), np.ones(5), 2)
+
+
+def test_the_least_holding_force_counts_the_load_across_the_grip_and_the_twist():
+    capacity = HoldingCapacity(weight_n=np.array([0.0, 0.0, -1.0]), grip_axis=np.array([1.0, 0.0, 0.0]),
+                               friction_sum=2.0, spinning_sum_m=0.01)
+    wrench = np.array([[0.0] * 6,                              # the weight alone: 1 N / 2
+                       [5.0, 0.0, 0.0, 0.0, 0.0, 0.0],         # a squeeze along the axis: no friction
+                       [0.0, 3.0, -3.0, 0.0, 0.0, 0.0],        # across: |(0, 3, -4)| = 5 N
+                       [0.0, 0.0, 0.0, 0.03, 1.0, 0.0]])       # a twist of 0.03 N m about the axis
+    np.testing.assert_allclose(least_holding_force_n(wrench, capacity), [0.5, 0.5, 2.5, 3.0])
+    with pytest.raises(FingersMarlError, match="friction_sum=0.0"):
+        HoldingCapacity(np.zeros(3), None, 0.0, 0.01)
+
+
+@pytest.mark.parametrize(("moved_m", "turn_rad", "mode"), [
+    ((0.0, 0.0, -0.01), 0.0, "let_go"),         # within the drop distance: the fingers let go
+    ((0.0, 0.0, -0.05), 0.1, "slide"),          # down along gravity
+    ((0.05, 0.0, -0.02), 0.1, "pushed_out"),    # mostly across gravity
+    ((0.03, 0.0, 0.0), 1.0, "pivot"),           # the surface turned 4 cm, the centre moved 3
+])
+def test_a_lost_object_is_told_apart_by_how_it_moved(moved_m, turn_rad, mode):
+    assert failure_mode(np.array(moved_m), turn_rad, turning_radius_m=0.04,
+                        gravity_direction=np.array([0.0, 0.0, -1.0]), drop_distance_m=0.02) == mode

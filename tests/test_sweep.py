@@ -17,13 +17,15 @@ from dataclasses import asdict, fields
 import numpy as np
 import pytest
 
+from fingers_marl.agents.centralised import CentralisedParameters
 from fingers_marl.agents.predictors import train_slip_predictor
-from fingers_marl.agents.slip_control import ControlLaw
+from fingers_marl.agents.pressure import PressureParameters
+from fingers_marl.agents.slip_control import ControlLaw, ReleaseParameters
 from fingers_marl.errors import FingersMarlError
 from fingers_marl.evaluation import sweep as sweep_module
 from fingers_marl.evaluation.datasets import synthetic_trial
 from fingers_marl.evaluation.report import summarize
-from fingers_marl.evaluation.stabilize import TrialSpec, run_trial
+from fingers_marl.evaluation.stabilize import ControllerParameters, TrialSpec, run_trial
 from fingers_marl.evaluation.sweep import (
     DONE,
     NOT_BUILT,
@@ -82,7 +84,7 @@ def _changed(value):
     return (value, "other")
 
 
-def test_the_key_names_every_field_the_model_the_law_and_the_code(models_dir, monkeypatch):
+def test_the_key_names_every_field_the_model_every_controller_parameter_and_the_code(models_dir, monkeypatch):
     spec = cheap(0, controller="slip")
     key = trial_key(spec, predictor="a" * 64)
     for field in fields(TrialSpec):  # fields added later are covered too
@@ -90,8 +92,13 @@ def test_the_key_names_every_field_the_model_the_law_and_the_code(models_dir, mo
         object.__setattr__(other, field.name, _changed(getattr(spec, field.name)))
         assert trial_key(other, predictor="a" * 64) != key, field.name
     assert trial_key(spec, predictor="b" * 64) != key
-    assert trial_key(spec, predictor="a" * 64, law=ControlLaw(l_max=4.0)) != key
-    assert trial_key(spec, predictor="a" * 64, law=ControlLaw()) == key
+    changed = {"law": ControlLaw(l_max=4.0), "release": ReleaseParameters(quiet_s=0.5),
+               "pressure": PressureParameters(target_pdc_counts=50.0),
+               "centralised": CentralisedParameters(margin=0.5)}
+    for name, value in changed.items():  # each controller's parameters are in the key
+        params = ControllerParameters(**{name: value})
+        assert trial_key(spec, predictor="a" * 64, params=params) != key, name
+    assert trial_key(spec, predictor="a" * 64, params=ControllerParameters()) == key
     monkeypatch.setattr(sweep_module, "code_version", lambda: "0.0.0+gdifferent")
     assert trial_key(spec, predictor="a" * 64) != key
 
@@ -180,7 +187,7 @@ def test_the_ray_backend_without_ray_says_how_to_install_it(tmp_path, monkeypatc
 
 def _figures(row: dict) -> dict:
     """What a trial measured (not where or by which code it ran)."""
-    return {k: v for k, v in row.items() if k not in ("key", "name", "status", "predictor", "law",
+    return {k: v for k, v in row.items() if k not in ("key", "name", "status", "predictor", "params",
                                                        "code_version")}
 
 
@@ -245,7 +252,7 @@ def test_the_ray_backend_writes_the_same_rows(tmp_path):
 def test_rows_carry_their_provenance(tmp_path):
     (row,) = sweep([cheap(0)], tmp_path / "results.jsonl", workers=1, progress=False)
     assert row["code_version"] == sweep_module.code_version() and row["predictor"] is None
-    assert row["law"] == asdict(ControlLaw()) and row["name"] == cheap(0).key
+    assert row["params"] == asdict(ControllerParameters()) and row["name"] == cheap(0).key
 
 
 def test_a_worker_on_another_node_refuses_other_code_and_a_local_one_trusts_its_imports(monkeypatch):

@@ -45,15 +45,70 @@ def slip_distance_m(slip_speed_mps: np.ndarray, dt_s: float) -> np.ndarray:
     return np.asarray(slip_speed_mps, dtype=float).sum(axis=0) * dt_s
 
 
+@dataclass(frozen=True)
+class HoldingCapacity:
+    """What friction can hold per newton every contact presses, all pressing equally.
+
+    A force in the contacts' planes (across the grip axis) is held by the contacts' friction cones,
+    whose limits add (each contact its own coefficient: Coulomb, docs/sources.md section 5); a torque
+    about the grip axis by their torsional friction (PyBullet's spinning friction, a length times the
+    normal force, section 5). The load along the grip axis is the squeeze's, not friction's, and
+    torques across the axis are left out (the pads' opposing friction forces take them): the least
+    holding force is a lower bound there.
+    """
+
+    weight_n: np.ndarray  # the object's weight, world frame (3,)
+    grip_axis: np.ndarray | None  # unit vector (3,); None: every load counts as across
+    friction_sum: float  # sum over the contacts of their friction coefficients
+    spinning_sum_m: float  # sum over the contacts of their torsional friction lengths
+
+    def __post_init__(self) -> None:
+        if not self.friction_sum > 0 or not self.spinning_sum_m > 0:
+            raise FingersMarlError(f"friction_sum={self.friction_sum!r} and spinning_sum_m="
+                                   f"{self.spinning_sum_m!r} must both be > 0")
+
+
+def least_holding_force_n(applied_wrench: np.ndarray, capacity: HoldingCapacity) -> np.ndarray:
+    """Per step, the normal force per contact that just holds the weight plus the disturbance's
+    wrench at that step (``applied_wrench``: (steps, 6), force N and torque N m, world frame)."""
+    wrench = np.asarray(applied_wrench, dtype=float).reshape(-1, 6)
+    load = wrench[:, :3] + np.asarray(capacity.weight_n, dtype=float)
+    if capacity.grip_axis is None:
+        across, twist = load, np.linalg.norm(wrench[:, 3:], axis=1)
+    else:
+        axis = np.asarray(capacity.grip_axis, dtype=float)
+        across, twist = load - np.outer(load @ axis, axis), np.abs(wrench[:, 3:] @ axis)
+    return np.maximum(np.linalg.norm(across, axis=1) / capacity.friction_sum,
+                      twist / capacity.spinning_sum_m)
+
+
+def failure_mode(displacement_m: np.ndarray, turn_rad: float, turning_radius_m: float,
+                 gravity_direction: np.ndarray, drop_distance_m: float) -> str:
+    """How a dropped object was lost, from its motion up to the drop: ``"let_go"`` (it left no
+    farther than the drop distance: the fingers lost contact), ``"pivot"`` (its surface turned
+    farther, turn times ``turning_radius_m``, than its centre moved), ``"slide"`` (it moved more along
+    gravity than across it) or ``"pushed_out"`` (more across gravity: a disturbance took it)."""
+    moved = np.asarray(displacement_m, dtype=float)
+    distance = float(np.linalg.norm(moved))
+    if distance <= drop_distance_m:
+        return "let_go"
+    if turn_rad * turning_radius_m > distance:
+        return "pivot"
+    down = float(moved @ np.asarray(gravity_direction, dtype=float))
+    return "slide" if abs(down) >= np.sqrt(max(distance**2 - down**2, 0.0)) else "pushed_out"
+
+
 def settled_margin(normal_force_n: np.ndarray, least_holding_force_n: np.ndarray,
                    window_steps: int) -> np.ndarray:
-    """Per finger, the mean over the last ``window_steps`` of its normal force over the least force
-    that holds the object at that step (with the disturbance's load): above 1 the grip holds."""
+    """Per finger, its mean normal force over the last ``window_steps`` over the mean of the least
+    force that holds the object at those steps (with the disturbance's load): above 1 the grip
+    holds. A ratio of means, so that the steps before a load arrives, when the least force is the
+    weight's alone, do not swamp the window."""
     forces = _forces(normal_force_n)
     least = np.broadcast_to(np.asarray(least_holding_force_n, dtype=float).reshape(len(forces), -1),
                             forces.shape)
     window = slice(max(0, len(forces) - window_steps), len(forces))
-    return (forces[window] / least[window]).mean(axis=0)
+    return forces[window].mean(axis=0) / least[window].mean(axis=0)
 
 
 def settling_after(normal_force_n: np.ndarray, time_s: np.ndarray, events: Sequence[tuple[float, float]],

@@ -2,9 +2,11 @@
 
 Every finger runs its own controller on its own observation; nothing is shared between fingers. A
 trial is one episode of the env: it succeeds when the object is still held at the end. Success alone
-says little (docs/sources.md section 4), so each trial also reports the settled safety margin of every finger
-(its mean normal force over the last ``settle_window_s`` over the least force that holds the object),
-the fraction of time it slipped, and the object's largest displacement.
+says little (docs/sources.md section 4), so each trial also reports the settled safety margin of every
+finger (its mean, over the last ``settle_window_s``, of its normal force over the least force that
+holds the object's weight and the disturbance of that step, each contact with its own friction:
+:func:`fingers_marl.evaluation.metrics.least_holding_force_n`), the fraction of time it slipped, the
+object's largest displacement and, for a dropped object, how it was lost (``failure_mode``).
 
 Controllers (``fingers_marl.agents.baselines.CONTROLLERS``): ``slip`` (the paper's law,
 ``fingers_marl.agents.slip_control``), ``release`` (the law with a release), ``pressure`` (a PID per
@@ -37,6 +39,7 @@ from fingers_marl.agents.slip_control import (
     ReleaseParameters,
     SlipPredictiveFinger,
 )
+from fingers_marl.constants import GRAVITY_MPS2
 from fingers_marl.errors import FingersMarlError, check_choice, check_positive
 from fingers_marl.evaluation import metrics
 from fingers_marl.fingers_env import EnvConfig, FingersEnv
@@ -132,9 +135,12 @@ def run_trial(spec: TrialSpec, predictors: dict[str, SlipPredictor] | None = Non
         _reset(controllers, baselines)
         steps = int(round(spec.seconds / env.dt_s))
         window = max(1, int(round(spec.settle_window_s / env.dt_s)))
-        record = _Record(steps, len(agents), _schedule(env, infos))
+        record = _Record(steps, len(agents), _schedule(env, infos), _hand_agent(env),
+                         np.array(infos[agents[0]]["object_position_m"]),
+                         np.array(infos[agents[0]]["object_orientation_xyzw"]))
         forces, slips, displacement = record.forces, record.slips, record.displacement
         least = infos[agents[0]]["least_holding_force_n"]
+        capacity = _capacity(env, least)
         # env steps between video frames (0: no video)
         video_every = (max(1, int(round(1.0 / (trace.video_fps * env.dt_s))))
                        if trace is not None and trace.video_fps else 0)
@@ -156,24 +162,47 @@ def run_trial(spec: TrialSpec, predictors: dict[str, SlipPredictor] | None = Non
             done = k + 1
             if first["dropped"]:
                 dropped_at = first["time_s"]
+                record.lost(first)
             if any(terminations.values()) or any(truncations.values()):
                 break
     finally:
         env.close()
     settled = forces[max(0, done - window):done].mean(axis=0) if done else np.zeros(forces.shape[1])
+    least_now = metrics.least_holding_force_n(record.wrench[:done], capacity)
+    margin = metrics.settled_margin(forces[:done], least_now, window) if done else np.zeros(forces.shape[1])
     return {
         "key": spec.key, **asdict(spec),
         "success": dropped_at is None,
         "dropped_at_s": dropped_at,
         "steps": done,
         "least_holding_force_n": float(least),
-        "safety_margin": (settled / least).round(4).tolist(),
+        "safety_margin": margin.round(4).tolist(),
+        "failure_mode": None if dropped_at is None else record.failure_mode(env),
         "settled_normal_force_n": settled.round(4).tolist(),
         "slip_fraction": slips[:done].mean(axis=0).round(4).tolist() if done else [],
         "max_displacement_mm": float(displacement[:done].max()) if done else 0.0,
         "fingers": list(agents),
         **record.figures(done, env.dt_s, env.object_spec.contact_stiffness_n_per_m),
     }
+
+
+def _hand_agent(env: FingersEnv) -> str | None:
+    """The human hand's agent (it disturbs the object), if the episode has one."""
+    return next((a for a, role in env.human_role.items() if role == "hand"), None)
+
+
+def _capacity(env: FingersEnv, least_for_weight_n: float) -> metrics.HoldingCapacity:
+    """The scene's friction per newton pressed: the contacts' coefficients from the task's least
+    force for the weight (m g over their sum), the torsional friction of the hand's pads (PyBullet
+    combines a pad's spinning friction with the object's lateral friction, docs/sources.md section 5;
+    a partner's, a wall or a human finger, is not counted)."""
+    mass_kg, world = env.task.scene.object_mass_kg, env.task.world
+    gravity = world.gravity_direction * GRAVITY_MPS2
+    hand = get_hand_spec(env.config.hand)
+    spinning = sum(hand.finger(env.agent_finger[a]).tip.spinning_friction_m for a in env.finger_agents)
+    return metrics.HoldingCapacity(weight_n=mass_kg * gravity, grip_axis=env.task.scene.grip_axis,
+                                   friction_sum=mass_kg * GRAVITY_MPS2 / least_for_weight_n,
+                                   spinning_sum_m=spinning * env.object_spec.lateral_friction)
 
 
 def _schedule(env: FingersEnv, infos: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
@@ -189,11 +218,16 @@ class _Record:
     steps: int
     n_fingers: int
     schedule: list[dict[str, Any]]
+    hand_agent: str | None  # the human hand disturbing the object, if any
+    start_position_m: np.ndarray
+    start_orientation_xyzw: np.ndarray
 
     def __post_init__(self) -> None:
         shape = (self.steps, self.n_fingers)
         self.forces, self.slips, self.slip_speed = np.zeros(shape), np.zeros(shape, bool), np.zeros(shape)
         self.displacement, self.time_s = np.zeros(self.steps), np.zeros(self.steps)
+        self.wrench = np.zeros((self.steps, 6))
+        self.lost_pose: tuple[np.ndarray, np.ndarray] | None = None
 
     def add(self, k: int, infos: dict[str, dict[str, Any]], agents: list[str]) -> None:
         self.forces[k] = [infos[a]["mean_normal_force_n"] for a in agents]
@@ -201,6 +235,20 @@ class _Record:
         self.slip_speed[k] = [infos[a]["slip_speed_mps"] for a in agents]
         self.displacement[k] = infos[agents[0]]["object_displacement_m"] * 1e3
         self.time_s[k] = infos[agents[0]]["time_s"]
+        if self.hand_agent is not None:
+            self.wrench[k] = infos[self.hand_agent]["applied_wrench"]
+
+    def lost(self, info: dict[str, Any]) -> None:
+        """The object's pose at the step the drop rule fired."""
+        if self.lost_pose is None:
+            self.lost_pose = (np.array(info["object_position_m"]), np.array(info["object_orientation_xyzw"]))
+
+    def failure_mode(self, env: FingersEnv) -> str:
+        position, orientation = self.lost_pose
+        cosine = min(abs(float(orientation @ self.start_orientation_xyzw)), 1.0)
+        return metrics.failure_mode(position - self.start_position_m, 2.0 * np.arccos(cosine),
+                                    env.object_spec.turning_radius_m, env.task.world.gravity_direction,
+                                    env.config.drop_distance_m)
 
     def figures(self, done: int, dt_s: float, stiffness_n_per_m: float | None) -> dict[str, Any]:
         """Per finger: slip distance, reaction latency after each true slip, indentation; per

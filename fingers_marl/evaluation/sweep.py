@@ -19,7 +19,9 @@ Backends (the results file is the same either way):
 
 The key of a trial (:func:`trial_key`) is the SHA-256 of its full specification: every field of its
 TrialSpec (controller, start force, duration, ...), the SHA-256 of the model file its controller runs
-(None for controllers that run none), the control law's parameters and the code version
+(None for controllers that run none), every controller's parameters
+(:class:`~fingers_marl.evaluation.stabilize.ControllerParameters`: the law's, the release's, the
+pressure PID's and the centralised controller's) and the code version
 (:func:`fingers_marl.agents.predictors.code_version`: the package version and the git commit, so
 edits not yet committed do not change it). A rerun skips exactly the trials whose key has a finished
 row. A trial that cannot be built (a grasp that does not close, say) gets a row with
@@ -27,7 +29,7 @@ row. A trial that cannot be built (a grasp that does not close, say) gets a row 
 trained model that is missing or damaged refuses to start.
 
 A row: :func:`~fingers_marl.evaluation.stabilize.run_trial`'s figures, with ``key`` (the digest),
-``name`` (the TrialSpec's readable key), ``status``, ``predictor``, ``law`` and ``code_version``.
+``name`` (the TrialSpec's readable key), ``status``, ``predictor``, ``params`` and ``code_version``.
 """
 
 from __future__ import annotations
@@ -45,11 +47,10 @@ from typing import Any
 
 from fingers_marl.agents.baselines import PREDICTIVE_CONTROLLERS
 from fingers_marl.agents.predictors import code_version, load_predictor
-from fingers_marl.agents.slip_control import ControlLaw
 from fingers_marl.config import EnvConfig
 from fingers_marl.constants import SWEEP_BACKENDS
 from fingers_marl.errors import FingersMarlError, check_choice
-from fingers_marl.evaluation.stabilize import TrialSpec, run_trial
+from fingers_marl.evaluation.stabilize import ControllerParameters, TrialSpec, run_trial
 from fingers_marl.scenes.builders import sweep_task
 
 try:  # POSIX: one sweep at a time per results file
@@ -62,7 +63,7 @@ BACKENDS = SWEEP_BACKENDS
 #: a row's status: the trial ran (a rerun skips it), or it could not be built (a rerun tries again)
 DONE, NOT_BUILT = "done", "not_built"
 #: bumped whenever what goes into a key changes, so old keys never match new ones
-KEY_VERSION = 1
+KEY_VERSION = 2
 #: a model file's name in the models directory: ``SENSOR.model``
 MODEL_SUFFIX = ".model"
 #: an episode shorter than twice TrialSpec's settle window settles over this fraction of itself
@@ -104,11 +105,12 @@ def trial_sensor(spec: TrialSpec) -> str | None:
         return None
 
 
-def trial_key(spec: TrialSpec, *, predictor: str | None, law: ControlLaw | None = None) -> str:
+def trial_key(spec: TrialSpec, *, predictor: str | None, params: ControllerParameters | None = None) -> str:
     """SHA-256 of the trial's full specification: the TrialSpec's fields, the digest of the model its
-    controller runs (``predictor``, None for none), the law's parameters and the code version."""
+    controller runs (``predictor``, None for none), every controller's parameters and the code
+    version."""
     payload = {"key_version": KEY_VERSION, "trial": asdict(spec), "predictor": predictor,
-               "law": asdict(law or ControlLaw()), "code_version": code_version()}
+               "params": asdict(params or ControllerParameters()), "code_version": code_version()}
     return hashlib.sha256(json.dumps(payload, sort_keys=True, default=repr).encode()).hexdigest()
 
 
@@ -233,11 +235,12 @@ class _Job:
     predictor: str | None  # the SHA-256 of the model the trial's controller runs
 
 
-#: a worker's predictors by sensor and its law (or the error that keeps it from running trials)
+#: a worker's predictors by sensor and its controller parameters (or the error that keeps it from
+#: running trials)
 _WORKER: dict[str, Any] = {}
 
 
-def _start_worker(models: dict[str, tuple[str, str]], law: ControlLaw | None, version: str,
+def _start_worker(models: dict[str, tuple[str, str]], params: ControllerParameters | None, version: str,
                   remote: bool) -> None:
     """Load each model once, after checking it is the file the keys name; on another node (``remote``),
     check first that it runs the sweep's code version. (A local worker imports the code the sweep
@@ -254,7 +257,7 @@ def _start_worker(models: dict[str, tuple[str, str]], law: ControlLaw | None, ve
                 raise FingersMarlError(f"model file {path!r} is not the one this sweep started with "
                                        "(changed since, or another file on this node)")
             predictors[sensor] = load_predictor(path, sensor=sensor)
-        _WORKER.update(predictors=predictors, law=law)
+        _WORKER.update(predictors=predictors, params=params or ControllerParameters())
     except FingersMarlError as error:  # reported by each trial: an initializer's error breaks a pool
         _WORKER["error"] = str(error)
 
@@ -266,11 +269,12 @@ def _run_job(job: _Job) -> str:
         if "error" in _WORKER:
             raise FingersMarlError(_WORKER["error"])
         predictors = _WORKER["predictors"] if spec.controller in PREDICTIVE_CONTROLLERS else None
-        row = {**run_trial(spec, predictors, _WORKER["law"]), "status": DONE}
+        row = {**run_trial(spec, predictors, params=_WORKER["params"]), "status": DONE}
     except FingersMarlError as error:
         row = {**asdict(spec), "success": None, "status": NOT_BUILT, "error": str(error)}
     return json.dumps({**row, "key": job.key, "name": spec.key, "predictor": job.predictor,
-                       "law": asdict(_WORKER.get("law") or ControlLaw()), "code_version": _WORKER["version"]})
+                       "params": asdict(_WORKER.get("params") or ControllerParameters()),
+                       "code_version": _WORKER["version"]})
 
 
 def _local_rows(jobs: list[_Job], init: tuple, workers: int) -> Iterator[str]:
@@ -316,7 +320,7 @@ def check_run(workers: int | None = None, backend: str = "pool", address: str | 
 
 
 def plan(specs: Iterable[TrialSpec], models_dir: str | Path | None = None,
-         law: ControlLaw | None = None) -> tuple[list[_Job], dict[str, tuple[str, str]]]:
+         params: ControllerParameters | None = None) -> tuple[list[_Job], dict[str, tuple[str, str]]]:
     """The sweep's jobs (key, spec, model digest; duplicates dropped) and the models it needs
     (:func:`check_models`)."""
     specs = list(specs)
@@ -325,13 +329,13 @@ def plan(specs: Iterable[TrialSpec], models_dir: str | Path | None = None,
     for spec in specs:
         model = models.get(trial_sensor(spec)) if spec.controller in PREDICTIVE_CONTROLLERS else None
         predictor = model[1] if model else None
-        key = trial_key(spec, predictor=predictor, law=law)
+        key = trial_key(spec, predictor=predictor, params=params)
         jobs.setdefault(key, _Job(key, spec, predictor))
     return list(jobs.values()), models
 
 
 def sweep(specs: Iterable[TrialSpec], results_path: str | Path, models_dir: str | Path | None = None,
-          law: ControlLaw | None = None, *, workers: int | None = None, backend: str = "pool",
+          params: ControllerParameters | None = None, *, workers: int | None = None, backend: str = "pool",
           address: str | None = None, progress: bool = True) -> list[dict[str, Any]]:
     """Run every trial of ``specs`` that ``results_path`` has no finished row of; returns one row per
     trial of ``specs``, in their order (rows of other trials in the file stay there, untouched).
@@ -347,10 +351,10 @@ def sweep(specs: Iterable[TrialSpec], results_path: str | Path, models_dir: str 
     if models_dir is not None and not isinstance(models_dir, str | os.PathLike):
         raise FingersMarlError(f"models_dir={type(models_dir).__name__} is not allowed; it must be the "
                                "directory of the SENSOR.model files (each worker loads them itself)")
-    jobs, models = plan(specs, models_dir, law)
+    jobs, models = plan(specs, models_dir, params)
     with ResultsFile(results_path) as results:
         todo = [job for job in jobs if not results.done(job.key)]
-        init = (models, law, code_version())
+        init = (models, params, code_version())
         lines = (_ray_rows(todo, init, workers, address) if backend == "ray"
                  else _local_rows(todo, init, workers or default_workers()))
         counts = {"skipped": len(jobs) - len(todo), "not_built": 0}

@@ -48,6 +48,13 @@ class ObjectSpec:
             raise FingersMarlError(f"object {self.name!r}: sizes {sizes!r} must all be > 0")
 
     @property
+    def turning_radius_m(self) -> float:
+        """The farthest its surface gets from its centre along an axis (a turn of theta moves a
+        contact there by about theta times this)."""
+        return {"sphere": self.radius_m, "cylinder": max(self.radius_m, self.height_m / 2),
+                "box": max(self.half_extents_m)}[self.shape]
+
+    @property
     def half_height_m(self) -> float:
         """Half the extent along world z when standing upright."""
         return {"sphere": self.radius_m, "cylinder": self.height_m / 2,
