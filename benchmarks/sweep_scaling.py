@@ -4,8 +4,9 @@ The workload: ``--trials`` trials of one finger of the Allegro hand pinning the 
 push, holding still (``hold``: no predictor to load), each ``--seconds`` of simulated time. Each run
 writes its own results file and starts from an empty scene cache (its first trial closes the grasp,
 the others restore it). The 1-process run is ``sweep(workers=1)``: the trials in this process, whose
-imports are done. The N-process run is ``sweep(workers=N)``: it pays for starting its workers (spawn
-and imports, reported alone as ``pool_start_s``) as every sweep does. The machine's load average is
+imports are done. The N-process run is ``sweep(workers=N)``: it pays for starting its workers (a fork,
+or a spawn and its imports where this process runs other threads; reported alone as
+``pool_start_s``) as every sweep does. The machine's load average is
 reported beside, and each run's ``cores_used`` (its CPU seconds, workers included, over its wall
 time): other work on the cores lowers the speedup, so the two runs take turns ``--rounds`` times and
 the best wall time of each counts.
@@ -23,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import multiprocessing
 import os
 import resource
 import tempfile
@@ -32,7 +32,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 from fingers_marl.evaluation.stabilize import TrialSpec
-from fingers_marl.evaluation.sweep import DONE, settle_window_for, sweep
+from fingers_marl.evaluation.sweep import DONE, _worker_context, settle_window_for, sweep
 from fingers_marl.fingers_env import clear_scene_cache
 
 #: the cheap scene: one finger pins the box (the smallest scene that still has a human push)
@@ -58,10 +58,10 @@ def _timed_sweep(specs: list[TrialSpec], path: Path, workers: int) -> tuple[floa
 
 
 def _pool_start_s(workers: int) -> float:
-    """Spawning ``workers`` processes that import the sweep module, and one trivial task each."""
+    """Starting ``workers`` processes as a sweep does (its start method; they import the sweep
+    module), and one trivial task each."""
     started = time.perf_counter()
-    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
-                             initializer=_import_sweep) as pool:
+    with ProcessPoolExecutor(workers, mp_context=_worker_context(), initializer=_import_sweep) as pool:
         list(pool.map(abs, range(workers)))
     return time.perf_counter() - started
 

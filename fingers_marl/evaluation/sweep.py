@@ -9,8 +9,9 @@ and its trial runs again. One sweep at a time may write a results file (an advis
 Backends (the results file is the same either way):
 
 * ``pool`` (default): a process pool here, ``workers`` processes (default: every core this process
-  may use). Workers start with ``spawn`` (no PyBullet client, thread or lock is forked), each loads
-  the predictors once and is torch-free. ``workers=1`` runs the trials in this process.
+  may use). Workers are forked when this process runs no other thread (they start in milliseconds,
+  with its imports), else spawned; each loads the predictors once and is torch-free. ``workers=1``
+  runs the trials in this process.
 * ``ray``: ``ray.util.multiprocessing.Pool`` on the cluster at ``address`` (None: a Ray started
   here; ``"auto"``: the cluster this machine belongs to), ``workers`` processes (default: the
   cluster's CPUs). Ray is the optional extra ``fingers-marl[ray]``, imported only then. Every node
@@ -39,6 +40,7 @@ import importlib.util
 import json
 import multiprocessing
 import os
+import threading
 from collections.abc import Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
@@ -176,6 +178,21 @@ def read_results(path: str | Path) -> tuple[dict[str, dict[str, Any]], int]:
     return rows, end
 
 
+#: the descriptors of the results files open in this process: a forked worker closes its copies, so
+#: that a worker left behind by a killed sweep holds no file open (nor its lock)
+_OPEN_RESULTS_FDS: set[int] = set()
+
+
+def _close_results_in_child() -> None:
+    for fd in _OPEN_RESULTS_FDS:
+        os.close(fd)
+    _OPEN_RESULTS_FDS.clear()
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_close_results_in_child)
+
+
 class ResultsFile:
     """A results file open for appending by this sweep alone; a torn last line cut off on opening."""
 
@@ -187,6 +204,7 @@ class ResultsFile:
     def __enter__(self) -> ResultsFile:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_APPEND, RESULTS_FILE_MODE)
+        _OPEN_RESULTS_FDS.add(self._fd)
         try:
             if fcntl is not None:
                 try:
@@ -217,6 +235,7 @@ class ResultsFile:
 
     def close(self) -> None:
         if self._fd is not None:
+            _OPEN_RESULTS_FDS.discard(self._fd)
             os.close(self._fd)  # releases the lock
             self._fd = None
 
@@ -277,19 +296,42 @@ def _run_job(job: _Job) -> str:
                        "code_version": _WORKER["version"]})
 
 
+def _worker_context() -> multiprocessing.context.BaseContext:
+    """``fork`` where it is safe, POSIX with no other thread in this process (a fork copies only the
+    calling thread, and a lock another thread held stays locked in the child): the workers start in
+    milliseconds with this process's imports, where ``spawn`` costs each one a second or more of
+    imports (scipy, PettingZoo). ``spawn`` otherwise."""
+    if "fork" in multiprocessing.get_all_start_methods() and threading.active_count() == 1:
+        return multiprocessing.get_context("fork")
+    return multiprocessing.get_context("spawn")
+
+
 def _local_rows(jobs: list[_Job], init: tuple, workers: int) -> Iterator[str]:
-    if not jobs:
-        return
+    """The rows of ``jobs`` as they end. The pool's workers start here, before the caller's progress
+    bar starts a thread (:func:`_worker_context`)."""
     init = (*init, False)
-    if workers == 1 or len(jobs) == 1:
-        _start_worker(*init)
-        for job in jobs:
-            yield _run_job(job)
-        return
+    if workers == 1 or len(jobs) <= 1:
+        return _rows_here(jobs, init)
     pool = ProcessPoolExecutor(max_workers=min(workers, len(jobs)), initializer=_start_worker,
-                               initargs=init, mp_context=multiprocessing.get_context("spawn"))
+                               initargs=init, mp_context=_worker_context())
     try:
-        for future in as_completed([pool.submit(_run_job, job) for job in jobs]):
+        futures = [pool.submit(_run_job, job) for job in jobs]
+    except BaseException:
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
+    return _pool_rows(pool, futures)
+
+
+def _rows_here(jobs: list[_Job], init: tuple) -> Iterator[str]:
+    if jobs:
+        _start_worker(*init)
+    for job in jobs:
+        yield _run_job(job)
+
+
+def _pool_rows(pool: ProcessPoolExecutor, futures: list) -> Iterator[str]:
+    try:
+        for future in as_completed(futures):
             yield future.result()
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
