@@ -32,7 +32,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 from fingers_marl.evaluation.stabilize import TrialSpec
-from fingers_marl.evaluation.sweep import DONE, _worker_context, settle_window_for, sweep
+from fingers_marl.evaluation.sweep import DONE, settle_window_for, sweep, worker_context
 from fingers_marl.fingers_env import clear_scene_cache
 
 #: the cheap scene: one finger pins the box (the smallest scene that still has a human push)
@@ -61,7 +61,7 @@ def _pool_start_s(workers: int) -> float:
     """Starting ``workers`` processes as a sweep does (its start method; they import the sweep
     module), and one trivial task each."""
     started = time.perf_counter()
-    with ProcessPoolExecutor(workers, mp_context=_worker_context(), initializer=_import_sweep) as pool:
+    with ProcessPoolExecutor(workers, mp_context=worker_context(), initializer=_import_sweep) as pool:
         list(pool.map(abs, range(workers)))
     return time.perf_counter() - started
 

@@ -296,7 +296,7 @@ def _run_job(job: _Job) -> str:
                        "code_version": _WORKER["version"]})
 
 
-def _worker_context() -> multiprocessing.context.BaseContext:
+def worker_context() -> multiprocessing.context.BaseContext:
     """``fork`` where it is safe, POSIX with no other thread in this process (a fork copies only the
     calling thread, and a lock another thread held stays locked in the child): the workers start in
     milliseconds with this process's imports, where ``spawn`` costs each one a second or more of
@@ -308,12 +308,12 @@ def _worker_context() -> multiprocessing.context.BaseContext:
 
 def _local_rows(jobs: list[_Job], init: tuple, workers: int) -> Iterator[str]:
     """The rows of ``jobs`` as they end. The pool's workers start here, before the caller's progress
-    bar starts a thread (:func:`_worker_context`)."""
+    bar starts a thread (:func:`worker_context`)."""
     init = (*init, False)
     if workers == 1 or len(jobs) <= 1:
         return _rows_here(jobs, init)
     pool = ProcessPoolExecutor(max_workers=min(workers, len(jobs)), initializer=_start_worker,
-                               initargs=init, mp_context=_worker_context())
+                               initargs=init, mp_context=worker_context())
     try:
         futures = [pool.submit(_run_job, job) for job in jobs]
     except BaseException:
