@@ -41,6 +41,10 @@ from fingers_marl.spec.objects import FIXTURES, get_object_spec
 from fingers_marl.world import World
 
 
+#: ``CollectionProtocol.quick()``: the survey's length and the rest before it (seconds)
+QUICK_SURVEY_S, QUICK_REST_S = 2.0, 0.1
+
+
 @dataclass(frozen=True)
 class CollectionProtocol:
     """The collection protocol; the defaults are the paper's (Tactile Training Data)."""
@@ -122,8 +126,11 @@ class CollectionProtocol:
             get_object_spec(name)
 
     def quick(self) -> CollectionProtocol:
-        """A run of a few minutes: one trial per pressure, a short survey."""
-        return replace(self, trials_per_pressure=1, survey_s=0.6, rest_s=0.1)
+        """A run of a few minutes: one trial per pressure, shorter surveys. The survey is where the
+        slip frames come from: with 0.6 s surveys the quick predictor's held-out BioTac slip F1 at
+        tau_f 10 was 0.57 against the full collection's 0.71, with 2 s surveys 0.67
+        (docs/results.md, "Quick collection")."""
+        return replace(self, trials_per_pressure=1, survey_s=QUICK_SURVEY_S, rest_s=QUICK_REST_S)
 
     @property
     def n_trials(self) -> int:
