@@ -24,6 +24,13 @@ run by onnxruntime in float32 takes the same branches as scikit-learn.
 
 Frames before the first one are taken equal to the first frame (causal edge padding): deltas and
 band amplitudes start at exactly 0.
+
+Recordings that carry only some channels (a real BioTac SP log of its electrodes only, or Pdc and Pac
+only) keep the sensor's frame layout, the absent channels filled with zeros; ``FeatureConfig.channels``
+names the channels the features are made of, so the feature vector holds only those (the frame
+layout, and so the control loop's frames, stay the same). ``FeatureConfig.frame_rate_hz`` is the
+frame rate of the data (a real recording's own, None: the sensor's nominal rate): tau_H and tau_f
+count frames at that rate, and the Pac band's frequencies are in hertz at it.
 """
 
 from __future__ import annotations
@@ -34,7 +41,7 @@ from typing import Any
 import numpy as np
 
 from fingers_marl.errors import FingersMarlError, check_choice
-from fingers_marl.spec.sensors import get_sensor_spec
+from fingers_marl.spec.sensors import CHANNELS, get_sensor_spec
 
 FEATURE_KINDS: tuple[str, ...] = ("raw", "raw_delta", "window", "pac_band")
 #: default history per kind, frames (raw and raw_delta have a fixed history)
@@ -45,6 +52,8 @@ PAC_BAND_HZ: tuple[float, float] = (30.0, 200.0)
 PAC_SUB_BANDS_HZ: tuple[tuple[float, float], ...] = ((30.0, 60.0), (60.0, 100.0), (100.0, 200.0))
 #: channels grounded by default: pressure and deformation (paper, Tactile Training Data)
 GROUNDED_CHANNELS: tuple[str, ...] = ("pdc", "pac", "electrodes")
+#: every channel of a frame, in frame order: the features use all of them unless told
+ALL_CHANNELS: tuple[str, ...] = CHANNELS
 #: grounded values are multiples of this (counts): exact in float32 below 2**19 counts
 FEATURE_QUANTUM_COUNTS: float = 1.0 / 16.0
 _QUANTUM_INV = 16.0
@@ -77,6 +86,8 @@ class FeatureConfig:
     band_hz: tuple[float, float] = PAC_BAND_HZ
     sub_bands_hz: tuple[tuple[float, float], ...] = PAC_SUB_BANDS_HZ
     grounded_channels: tuple[str, ...] = GROUNDED_CHANNELS
+    channels: tuple[str, ...] = ALL_CHANNELS  # the channels the features are made of
+    frame_rate_hz: float | None = None  # the data's frame rate; None: the sensor's nominal one
 
     def __post_init__(self) -> None:
         check_choice("kind", self.kind, FEATURE_KINDS)
@@ -93,7 +104,22 @@ class FeatureConfig:
             raise FingersMarlError(f"tau_h_frames={tau} is not allowed for kind='pac_band'; it must be >= 2")
         object.__setattr__(self, "tau_h_frames", tau)
         for ch in self.grounded_channels:
-            check_choice("grounded_channels", ch, ("pdc", "pac", "electrodes", "tdc", "tac"))
+            check_choice("grounded_channels", ch, ALL_CHANNELS)
+        if not self.channels:
+            raise FingersMarlError("channels=() is not allowed; name at least one of " f"{list(ALL_CHANNELS)}")
+        for ch in self.channels:
+            check_choice("channels", ch, ALL_CHANNELS)
+        object.__setattr__(self, "channels", tuple(c for c in ALL_CHANNELS if c in self.channels))
+        if self.kind == "pac_band" and "pac" not in self.channels:
+            raise FingersMarlError(
+                f"kind='pac_band' needs the 'pac' channel; channels={list(self.channels)} has none "
+                "(use kind='raw_delta' or 'window')"
+            )
+        if self.frame_rate_hz is not None:
+            rate = float(self.frame_rate_hz)
+            if not (np.isfinite(rate) and rate > 0):
+                raise FingersMarlError(f"frame_rate_hz={self.frame_rate_hz!r} is not allowed; it must be > 0")
+            object.__setattr__(self, "frame_rate_hz", rate)
 
     @property
     def tau_h(self) -> int:
@@ -106,6 +132,8 @@ class FeatureConfig:
             "band_hz": list(self.band_hz),
             "sub_bands_hz": [list(b) for b in self.sub_bands_hz],
             "grounded_channels": list(self.grounded_channels),
+            "channels": list(self.channels),
+            "frame_rate_hz": self.frame_rate_hz,
         }
 
     @staticmethod
@@ -116,6 +144,8 @@ class FeatureConfig:
             band_hz=tuple(d["band_hz"]),
             sub_bands_hz=tuple(tuple(b) for b in d["sub_bands_hz"]),
             grounded_channels=tuple(d["grounded_channels"]),
+            channels=tuple(d.get("channels", ALL_CHANNELS)),  # model files before channel subsets
+            frame_rate_hz=d.get("frame_rate_hz"),
         )
 
 
@@ -135,6 +165,12 @@ class _PacBank:
     sample_rate_hz: float
 
 
+def frame_rate_of(spec: Any, config: FeatureConfig) -> float:
+    """The frame rate the features count frames at: the data's (``config.frame_rate_hz``) or the
+    sensor's nominal one."""
+    return float(config.frame_rate_hz) if config.frame_rate_hz is not None else float(spec.frame_rate_hz)
+
+
 def _pac_bank(spec: Any, config: FeatureConfig) -> _PacBank:
     """Design the DFT over the last tau_H frames' Pac samples, at the sensor's own Pac rate.
 
@@ -146,10 +182,18 @@ def _pac_bank(spec: Any, config: FeatureConfig) -> _PacBank:
     """
     pac = spec.channel_slices["pac"]
     n_slots = pac.stop - pac.start
-    n_used = max(1, min(n_slots, int(spec.pac_rate_hz // spec.frame_rate_hz)))
+    frame_rate = frame_rate_of(spec, config)
+    per_frame = float(spec.pac_rate_hz) / frame_rate
+    if per_frame >= n_slots + 1:
+        raise FingersMarlError(
+            f"sensor {spec.name!r} at frame_rate_hz={frame_rate:g}: {per_frame:.1f} Pac samples arrive per "
+            f"frame but a frame carries {n_slots}, so the Pac series has gaps and no band can be measured; "
+            "use kind='raw_delta' or 'window', or record at a rate where a frame holds every Pac sample"
+        )
+    n_used = max(1, min(n_slots, int(per_frame)))
     slots = slice(pac.stop - n_used, pac.stop)
     n = n_used * config.tau_h
-    rate_hz = float(n_used * spec.frame_rate_hz)
+    rate_hz = float(n_used * frame_rate)
     freqs = np.arange(n // 2 + 1) * rate_hz / n
     band_lo, band_hi = config.band_hz
     bins: list[int] = []
@@ -221,8 +265,24 @@ class FeatureExtractor:
         self.n_deltas = n_deltas
         n_bands = len(config.sub_bands_hz) + 1 if self._pac is not None else 0
         self.n_bands = n_bands
-        self.dim = self.frame_len * (1 + n_deltas) + n_bands
-        self.names = self._names()
+        self.frame_rate_hz = frame_rate_of(self.spec, config)
+        self.full_dim = self.frame_len * (1 + n_deltas) + n_bands
+        self._keep = self._kept_columns()
+        self.dim = self.full_dim if self._keep is None else int(self._keep.size)
+        names = self._names()
+        self.names = names if self._keep is None else tuple(names[i] for i in self._keep)
+
+    def _kept_columns(self) -> np.ndarray | None:
+        """Indices of the full feature vector that come from ``config.channels`` (None: all of them).
+
+        Every raw and delta block follows the frame layout; the Pac bands belong to "pac"."""
+        used = np.zeros(self.frame_len, dtype=bool)
+        for ch in self.config.channels:
+            used[self.spec.channel_slices[ch]] = True
+        if used.all():
+            return None
+        mask = np.concatenate([np.tile(used, 1 + self.n_deltas), np.ones(self.n_bands, dtype=bool)])
+        return np.flatnonzero(mask)
 
     @property
     def sensor_name(self) -> str:
@@ -276,7 +336,8 @@ class FeatureExtractor:
 
     def metadata(self) -> dict[str, Any]:
         d = self.config.to_dict()
-        d.update({"sensor": self.sensor_name, "frame_len": self.frame_len, "dim": self.dim})
+        d.update({"sensor": self.sensor_name, "frame_len": self.frame_len, "dim": self.dim,
+                  "frame_rate_hz": self.frame_rate_hz})
         if self._pac is not None:
             d["pac_sample_rate_hz"] = self._pac.sample_rate_hz
             d["pac_samples_per_frame_used"] = self._pac.n_used
@@ -291,9 +352,9 @@ class FeatureExtractor:
                 f"for sensor {self.sensor_name!r}"
             )
         n_t = frames.shape[0]
-        out = np.empty((n_t, self.dim))
+        out = np.empty((n_t, self.full_dim))
         if n_t == 0:
-            return out
+            return out[:, : self.dim]
         length = self.frame_len
         g = frames.astype(np.float64) - self.grounding_vector(baseline_counts)
         out[:, :length] = g
@@ -310,8 +371,8 @@ class FeatureExtractor:
             # (T, n_used, tau_h) -> (T, tau_h * n_used), oldest frame first
             flat = np.ascontiguousarray(win.transpose(0, 2, 1)).reshape(n_t, -1)
             reim = flat @ bank.coefs
-            _band_amplitudes(reim, bank, out[:, self.dim - self.n_bands :])
-        return out
+            _band_amplitudes(reim, bank, out[:, self.full_dim - self.n_bands :])
+        return out if self._keep is None else out[:, self._keep]
 
     def incremental(self, baseline_counts: np.ndarray) -> IncrementalFeatures:
         """A per-frame updater for one finger, grounded with that finger's own baseline."""
@@ -348,11 +409,13 @@ class IncrementalFeatures:
         # double-length ring: row i and row i + h hold the same frame, so rows i+1 .. i+h are the
         # window in time order (oldest first) as one contiguous block
         self._ring = np.zeros((2 * h, length))
-        self.out = np.zeros(extractor.dim)
+        self._full = np.zeros(extractor.full_dim)
+        self._keep = extractor._keep
+        self.out = self._full if self._keep is None else np.zeros(extractor.dim)
         self._grounded = np.zeros(length)
         v = _Views()
         n_d = extractor.n_deltas
-        deltas = self.out[length : length * (1 + n_d)].reshape(n_d, length)[::-1] if n_d else None
+        deltas = self._full[length : length * (1 + n_d)].reshape(n_d, length)[::-1] if n_d else None
         for i in range(h):
             v.row.append(self._ring[i])
             v.row_twin.append(self._ring[i + h])
@@ -372,9 +435,9 @@ class IncrementalFeatures:
             self._reim = np.zeros(bank.coefs.shape[1])
             self._sq = np.zeros(bank.coefs.shape[1])
             self._power = np.zeros(bank.coefs.shape[1] // 2)
-            self._bands_out = self.out[extractor.dim - extractor.n_bands :]
+            self._bands_out = self._full[extractor.full_dim - extractor.n_bands :]
         self._v = v
-        self._raw_out = self.out[:length]
+        self._raw_out = self._full[:length]
         self._pos = 0
         self._started = False
 
@@ -408,6 +471,8 @@ class IncrementalFeatures:
         if self._pac is not None:
             np.matmul(v.pac_flat[i], self._pac.coefs, out=self._reim)
             _band_amplitudes(self._reim, self._pac, self._bands_out, self._sq, self._power)
+        if self._keep is not None:
+            np.take(self._full, self._keep, out=self.out)
         return self.out
 
 
