@@ -268,8 +268,11 @@ def test_evaluation_writes_table_plot_and_summary(tmp_path: Path) -> None:
     res = evaluate_predictors([path], tmp_path / "out", config)
     assert set(res.summary) == {"biotac"}
     summary = res.summary["biotac"]
-    assert set(summary) == {"macro_f1_tau0", "slip_f1_tau10", "beats_spectral_all_horizons"}
+    assert set(summary) == {"macro_f1_tau0", "balanced_accuracy_tau0", "f1_per_class_tau0", "slip_f1_tau10",
+                            "beats_spectral_all_horizons"}  # every class held out: nothing omitted
     assert 0.0 <= summary["macro_f1_tau0"] <= 1.0 and isinstance(summary["beats_spectral_all_horizons"], bool)
+    assert set(summary["f1_per_class_tau0"]) == {"no_contact", "contact", "slip"}
+    assert 0.0 <= summary["balanced_accuracy_tau0"] <= 1.0
     folds = {r["fold"] for r in res.rows}
     assert folds == {"loo:ball", "loo:box", "test:can", "held_out", "loo_pooled"}
     for name in (

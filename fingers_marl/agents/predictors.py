@@ -398,8 +398,8 @@ def build_training_set(
 ) -> tuple[np.ndarray, np.ndarray, str]:
     """Features and horizon-shifted labels of all trials (never across trials), and their digest.
 
-    Returns X (n, dim) float32 (exact: features are multiples of 1/16 count), y (n,) int64, and the
-    SHA-256 of the trials' counts, baselines and labels in order (the training-data digest).
+    Frames labelled -1 (unlabelled) are left out. Returns X (n, dim) float32 (exact: features are
+    multiples of 1/16 count), y (n,) int64, and the SHA-256 of the trials' counts, baselines and labels in order (the training-data digest).
     """
     xs, ys = [], []
     digest = hashlib.sha256()
@@ -410,8 +410,9 @@ def build_training_set(
         digest.update(np.asarray(trial.labels, dtype=np.int8).tobytes())
         feats = extractor.batch(counts, trial.baseline_counts)
         x, y = shift_for_horizon(feats, np.asarray(trial.labels), tau_f_frames)
-        xs.append(x.astype(np.float32))
-        ys.append(y.astype(np.int64))
+        labelled = y >= 0  # -1: a frame nobody labelled (an unlabelled recording) is not trained on
+        xs.append(x[labelled].astype(np.float32))
+        ys.append(y[labelled].astype(np.int64))
     if not xs:
         raise FingersMarlError("trials is empty; training needs at least one trial")
     return np.concatenate(xs), np.concatenate(ys), digest.hexdigest()

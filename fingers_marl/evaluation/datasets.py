@@ -3,14 +3,21 @@
 File layout (h5py)::
 
     /                       attrs: format="fingers-marl-tactile", format_version, hand, sensor,
-                                   frame_len, frame_rate_hz, code_version, label_config (JSON)
+                                   frame_len, frame_rate_hz, code_version, label_config (JSON),
+                                   channels (JSON list: the channels recorded; absent ones read 0),
+                                   grounding (JSON: how baseline_counts were made), labels
+                                   ("per_frame" | "per_sequence" | "none")
     /trials/trial_00000     attrs: hand, sensor, finger, object, p_target_counts, seed,
                                    code_version, frame_rate_hz, source ("sim" | "csv"), trial_id
         counts              (T, frame_len) int16   raw sensor counts, the sensor's frame layout
         baseline_counts     (frame_len,)  float64  rest values of this finger (grounding)
-        labels              (T,)          int8     automatic labels (fingers_marl.evaluation.labels)
+        labels              (T,)          int8     labels (fingers_marl.evaluation.labels), -1 unlabelled
         true_slip           (T,)          int8     simulator truth: 1 slip, 0 no slip, -1 unknown
         fingertip_pos_m     (T, 3)        float64  fingertip position, m (NaN when unknown)
+
+``frame_rate_hz`` is a float: a real recording keeps its own rate (93 Hz, say), and everything after
+the import counts frames at it. Files of format_version 1 (all channels, the sensor's rate, grounded
+on rest frames) read with those defaults.
 
 A run interrupted midway keeps every finished trial: a trial is written under a temporary name,
 renamed to ``trial_NNNNN`` when complete and the file flushed; readers list only complete trials.
@@ -31,7 +38,7 @@ import numpy as np
 
 from fingers_marl.agents.features import resolve_spec
 from fingers_marl.agents.predictors import code_version as _code_version
-from fingers_marl.errors import FingersMarlError, check_positive
+from fingers_marl.errors import FingersMarlError, check_choice, check_positive
 from fingers_marl.evaluation.labels import (
     CONTACT,
     LABEL_NAMES,
@@ -42,10 +49,16 @@ from fingers_marl.evaluation.labels import (
 )
 
 FORMAT_NAME = "fingers-marl-tactile"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 _TRIALS = "trials"
 _PARTIAL = "_partial_trial"
 TRUE_SLIP_UNKNOWN = -1
+#: the label of a frame nobody labelled (a recording imported without labels); never trained on
+UNLABELLED = -1
+#: how a file's labels were given
+LABEL_KINDS: tuple[str, ...] = ("per_frame", "per_sequence", "none")
+#: the grounding of simulated and synthetic trials: each finger's rest frames before contact
+REST_GROUNDING: dict[str, Any] = {"method": "rest_frames", "note": "each finger's own frames at rest"}
 
 
 @dataclass(frozen=True)
@@ -59,7 +72,7 @@ class TrialMeta:
     p_target_counts: float = float("nan")  # P*, grounded Pdc counts (NaN: unknown)
     seed: int = -1  # -1: unknown / not simulated
     code_version: str = ""
-    frame_rate_hz: int = 0
+    frame_rate_hz: float = 0.0
     source: str = "sim"
     trial_id: str = ""
 
@@ -72,7 +85,7 @@ class TrialMeta:
             "p_target_counts": float(self.p_target_counts),
             "seed": int(self.seed),
             "code_version": self.code_version,
-            "frame_rate_hz": int(self.frame_rate_hz),
+            "frame_rate_hz": float(self.frame_rate_hz),
             "source": self.source,
             "trial_id": self.trial_id,
         }
@@ -91,7 +104,7 @@ class TrialMeta:
             p_target_counts=float(attrs["p_target_counts"]),
             seed=int(attrs["seed"]),
             code_version=s("code_version"),
-            frame_rate_hz=int(attrs["frame_rate_hz"]),
+            frame_rate_hz=float(attrs["frame_rate_hz"]),
             source=s("source"),
             trial_id=s("trial_id"),
         )
@@ -128,10 +141,11 @@ class Trial:
                 raise FingersMarlError(
                     f"trial {name} has shape {got}; expected {want} (frame_len={frame_len})"
                 )
-        bad = np.setdiff1d(np.unique(self.labels), (NO_CONTACT, CONTACT, SLIP))
+        bad = np.setdiff1d(np.unique(self.labels), (UNLABELLED, NO_CONTACT, CONTACT, SLIP))
         if bad.size:
             raise FingersMarlError(
-                f"trial labels contain {bad.tolist()}; allowed codes are 0, 1, 2 ({LABEL_NAMES})"
+                f"trial labels contain {bad.tolist()}; allowed codes are 0, 1, 2 ({LABEL_NAMES}) "
+                f"and {UNLABELLED} (unlabelled)"
             )
 
 
@@ -160,7 +174,13 @@ class DatasetWriter:
         mode: str = "w",
         code_version: str | None = None,
         label_config: LabelConfig | None = None,
+        channels: Sequence[str] | None = None,
+        frame_rate_hz: float | None = None,
+        grounding: dict[str, Any] | None = None,
+        label_kind: str = "per_frame",
     ) -> None:
+        """``channels`` (default all), ``frame_rate_hz`` (default the sensor's), ``grounding`` (how
+        the baselines were made) and ``label_kind`` describe a real recording; new files only."""
         if mode not in ("w", "a"):
             raise FingersMarlError(f"mode={mode!r} is not allowed; choose 'w' (new file) or 'a' (append)")
         self.path = Path(path)
@@ -192,8 +212,8 @@ class DatasetWriter:
                     "hand": hand,
                     "sensor": self.sensor,
                     "frame_len": int(self.spec.frame_len),
-                    "frame_rate_hz": int(self.spec.frame_rate_hz),
                     "code_version": self.code_version,
+                    **_recording_attrs(self.spec, channels, frame_rate_hz, grounding, label_kind),
                     "label_config": json.dumps(
                         {
                             "contact_threshold_counts": label_config.contact_threshold_counts,
@@ -252,6 +272,27 @@ class DatasetWriter:
         self.close()
 
 
+def _recording_attrs(spec: Any, channels: Sequence[str] | None, frame_rate_hz: float | None,
+                     grounding: dict[str, Any] | None, label_kind: str) -> dict[str, Any]:
+    """The root attributes saying what a file's frames are: channels, rate, grounding, labels."""
+    from fingers_marl.agents.features import ALL_CHANNELS
+
+    chosen = list(ALL_CHANNELS) if channels is None else [c for c in ALL_CHANNELS if c in channels]
+    for ch in channels or ():
+        check_choice("channels", ch, ALL_CHANNELS)
+    if not chosen:
+        raise FingersMarlError(f"channels={list(channels or [])!r} is empty; name at least one channel")
+    rate = float(spec.frame_rate_hz if frame_rate_hz is None else frame_rate_hz)
+    check_positive("frame_rate_hz", rate)
+    check_choice("label_kind", label_kind, LABEL_KINDS)
+    return {
+        "channels": json.dumps(chosen),
+        "frame_rate_hz": rate,
+        "grounding": json.dumps(grounding or REST_GROUNDING),
+        "labels": label_kind,
+    }
+
+
 def _next_index(trials: h5py.Group) -> int:
     idx = [int(n.split("_")[-1]) for n in trials if n.startswith("trial_")]
     return max(idx) + 1 if idx else 0
@@ -285,6 +326,13 @@ class DatasetReader:
         }
         self.sensor = str(self.attrs["sensor"])
         self.hand = str(self.attrs["hand"])
+        spec = resolve_spec(self.sensor)
+        # format_version 1 files: every channel, the sensor's rate, grounded on rest frames
+        self.channels: tuple[str, ...] = tuple(json.loads(self.attrs.get("channels", "null"))
+                                               or spec.channel_slices)
+        self.frame_rate_hz = float(self.attrs.get("frame_rate_hz", spec.frame_rate_hz))
+        self.grounding: dict[str, Any] = json.loads(self.attrs.get("grounding", "null")) or REST_GROUNDING
+        self.label_kind = str(self.attrs.get("labels", "per_frame"))
 
     def trial_names(self) -> list[str]:
         """Names of the complete trials, in writing order."""

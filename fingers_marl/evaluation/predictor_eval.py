@@ -40,6 +40,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from fingers_marl.agents.features import (
+    ALL_CHANNELS,
     RAW_DELTA,
     FeatureConfig,
     FeatureExtractor,
@@ -54,7 +55,7 @@ from fingers_marl.agents.predictors import (
     train_slip_predictor,
 )
 from fingers_marl.errors import FingersMarlError, check_choice
-from fingers_marl.evaluation.datasets import DatasetReader, Trial, iter_trials
+from fingers_marl.evaluation.datasets import UNLABELLED, DatasetReader, Trial, iter_trials
 from fingers_marl.evaluation.labels import LABEL_NAMES, SLIP, label_agreement
 
 #: the paper's horizons (issue 5), frames
@@ -67,6 +68,21 @@ LEARNED_CLASSIFIERS: tuple[str, ...] = ("random_forest", "gradient_boosting", "l
 #: (bagging lowers the variance); boosted trees, each fitted to the others' residuals (the most able
 #: to fit what is particular to one training object)
 CLASSIFIER_SIMPLICITY: tuple[str, ...] = ("logistic_regression", "random_forest", "gradient_boosting")
+
+
+def feature_sets_for_data(sensor: str, channels: Sequence[str] | None = None,
+                          frame_rate_hz: float | None = None) -> tuple[FeatureConfig, ...]:
+    """``default_feature_sets`` made of only the recorded ``channels`` at the data's frame rate; a
+    Pac band is left out where the data has no Pac or its rate leaves gaps in the Pac series."""
+    out = []
+    for fs in default_feature_sets(sensor):
+        chosen = replace(fs, channels=tuple(channels) if channels else fs.channels, frame_rate_hz=frame_rate_hz)
+        try:
+            FeatureExtractor(sensor, chosen)
+        except FingersMarlError:
+            continue  # e.g. a Pac band without Pac
+        out.append(chosen)
+    return tuple(out)
 
 
 def default_feature_sets(sensor: str) -> tuple[FeatureConfig, ...]:
@@ -108,8 +124,9 @@ class EvaluationConfig:
     classifiers: tuple[str, ...] = (*LEARNED_CLASSIFIERS, "spectral")
     feature_sets: tuple[FeatureConfig, ...] | None = None
     classifier_params: dict[str, dict[str, Any]] = field(default_factory=_default_params)
-    train_objects: tuple[str, ...] = TRAIN_OBJECTS
+    train_objects: tuple[str, ...] | None = TRAIN_OBJECTS  # None: every object not in test_objects
     test_objects: tuple[str, ...] = TEST_OBJECTS
+    folds: str | int = "loo"  # "loo": leave one object out; k: k folds grouped by object
     max_rows_per_trial: int = 4000  # evenly strided frames kept per trial (bounds memory at 1 kHz)
     max_train_rows: int = 60000  # random rows per fit (seeded)
     seed: int = 0
@@ -121,8 +138,13 @@ class EvaluationConfig:
         for t in self.tau_f_frames:
             if int(t) != t or t < 0:
                 raise FingersMarlError(f"tau_f_frames contains {t!r}; horizons are integers >= 0")
-        if not self.train_objects:
+        if self.train_objects is not None and not self.train_objects:
             raise FingersMarlError("train_objects is empty; at least one training object is needed")
+        if self.folds != "loo" and not (isinstance(self.folds, int) and self.folds >= 2):
+            raise FingersMarlError(
+                f"folds={self.folds!r} is not allowed; use 'loo' (leave one object out) or an integer "
+                ">= 2 (k folds grouped by object)"
+            )
 
     @staticmethod
     def quick() -> EvaluationConfig:
@@ -133,8 +155,11 @@ class EvaluationConfig:
             max_train_rows=15000,
         )
 
-    def feature_sets_for(self, sensor: str) -> tuple[FeatureConfig, ...]:
-        return self.feature_sets if self.feature_sets is not None else default_feature_sets(sensor)
+    def feature_sets_for(self, sensor: str, channels: Sequence[str] | None = None,
+                         frame_rate_hz: float | None = None) -> tuple[FeatureConfig, ...]:
+        if self.feature_sets is not None:
+            return self.feature_sets
+        return feature_sets_for_data(sensor, channels, frame_rate_hz)
 
 
 @dataclass(frozen=True)
@@ -147,6 +172,7 @@ class Scores:
     f1: tuple[float, float, float]
     macro_f1: float
     slip_average_precision: float
+    balanced_accuracy: float = float("nan")  # mean recall over the classes the truth has
 
 
 def score(y_true: np.ndarray, y_pred: np.ndarray, slip_score: np.ndarray | None = None) -> Scores:
@@ -160,8 +186,9 @@ def score(y_true: np.ndarray, y_pred: np.ndarray, slip_score: np.ndarray | None 
     ap = float("nan")
     if slip_score is not None and np.any(y_true == SLIP):
         ap = float(average_precision_score(y_true == SLIP, slip_score))
+    balanced = float(np.mean(r[support > 0])) if (support > 0).any() else float("nan")
     return Scores(
-        int(len(y_true)), tuple(map(float, p)), tuple(map(float, r)), tuple(map(float, f)), macro, ap
+        int(len(y_true)), tuple(map(float, p)), tuple(map(float, r)), tuple(map(float, f)), macro, ap, balanced
     )
 
 
@@ -169,13 +196,22 @@ def score(y_true: np.ndarray, y_pred: np.ndarray, slip_score: np.ndarray | None 
 class _SensorData:
     sensor: str
     trials: dict[str, list[Trial]]  # object -> trials
+    channels: tuple[str, ...] = ()
+    frame_rate_hz: float = 0.0
 
 
 def _load(paths: Sequence[str | Path]) -> dict[str, _SensorData]:
     out: dict[str, _SensorData] = {}
     for path in paths:
         with DatasetReader(path) as reader:
-            data = out.setdefault(reader.sensor, _SensorData(reader.sensor, defaultdict(list)))
+            data = out.setdefault(reader.sensor, _SensorData(reader.sensor, defaultdict(list), reader.channels,
+                                                             reader.frame_rate_hz))
+            if (data.channels, data.frame_rate_hz) != (reader.channels, reader.frame_rate_hz):
+                raise FingersMarlError(
+                    f"dataset {str(path)!r} holds channels {list(reader.channels)} at {reader.frame_rate_hz:g} Hz; "
+                    f"another file of sensor {reader.sensor!r} holds {list(data.channels)} at "
+                    f"{data.frame_rate_hz:g} Hz: evaluate them separately"
+                )
             for trial in reader.iter_trials():
                 data.trials[trial.meta.object_name].append(trial)
     if not out:
@@ -188,16 +224,12 @@ def _folds(
 ) -> list[tuple[str, tuple[str, ...], tuple[str, ...]]]:
     """(fold name, train objects, test objects); test-only objects share one fit on all train objects."""
     have = set(objects)
-    train = tuple(o for o in config.train_objects if o in have)
-    if not train:
-        raise FingersMarlError(
-            f"none of train_objects={list(config.train_objects)} is in the data (objects: {sorted(have)})"
-        )
+    train = training_objects(have, config)
     folds = []
     if len(train) > 1:
-        for o in train:
-            folds.append((f"loo:{o}", tuple(t for t in train if t != o), (o,)))
-    tests = tuple(o for o in config.test_objects if o in have)
+        for group in _object_groups(train, config):
+            folds.append((f"loo:{'+'.join(group)}", tuple(t for t in train if t not in group), group))
+    tests = tuple(o for o in config.test_objects if o in have and o not in train)
     if tests:
         folds.append(("test", train, tests))
     if not folds:
@@ -205,6 +237,35 @@ def _folds(
             "no held-out object: need two training objects or a test-only object in the data"
         )
     return folds
+
+
+def training_objects(have: Iterable[str], config: EvaluationConfig) -> tuple[str, ...]:
+    """The training objects in the data: ``config.train_objects``, or with None every object that is
+    not a test object."""
+    have = sorted(set(have))
+    wanted = config.train_objects
+    train = tuple(o for o in have if o not in config.test_objects) if wanted is None else tuple(
+        o for o in wanted if o in have)
+    if not train:
+        raise FingersMarlError(
+            f"none of train_objects={None if wanted is None else list(wanted)} is in the data "
+            f"(objects: {have}); name them with --train-objects"
+        )
+    return train
+
+
+def _object_groups(train: tuple[str, ...], config: EvaluationConfig) -> list[tuple[str, ...]]:
+    """Held-out groups of training objects: one object each ("loo"), or k groups of objects dealt
+    round-robin after a seeded shuffle (no object in two folds)."""
+    if config.folds == "loo":
+        return [(o,) for o in train]
+    k = int(config.folds)
+    if k > len(train):
+        raise FingersMarlError(
+            f"folds={k} is not allowed for {len(train)} training objects {list(train)}; use at most {len(train)}"
+        )
+    order = np.random.default_rng(config.seed).permutation(len(train))
+    return [tuple(sorted(train[i] for i in order[g::k])) for g in range(k)]
 
 
 def _stride(n: int, max_rows: int) -> np.ndarray:
@@ -241,9 +302,11 @@ def label_persistence(
     for tau in tau_f_frames:
         pairs = [shift_for_horizon(t.labels, t.labels, tau) for t in trials]  # (label at t, at t + tau)
         now = np.concatenate([a for a, _ in pairs]).astype(np.int64)
-        if not now.size:
+        later = np.concatenate([b for _, b in pairs]).astype(np.int64)
+        labelled = (now != UNLABELLED) & (later != UNLABELLED)
+        if not labelled.any():
             continue
-        s = score(np.concatenate([b for _, b in pairs]).astype(np.int64), now)
+        s = score(later[labelled], now[labelled])
         out["macro_f1"][int(tau)] = s.macro_f1
         out["slip_f1"][int(tau)] = s.f1[SLIP]
     return out
@@ -343,23 +406,27 @@ def _agreement(sd: _SensorData) -> dict[str, Any]:
     for trials in sd.trials.values():
         for t in trials:
             by_hand[t.meta.hand].append(t)
-    return {
-        hand: label_agreement(
-            np.concatenate([t.labels for t in ts]), np.concatenate([t.true_slip for t in ts])
-        ).to_dict()
-        for hand, ts in by_hand.items()
-    }
+    out: dict[str, Any] = {}
+    for hand, ts in by_hand.items():
+        truth = np.concatenate([t.true_slip for t in ts])
+        if not np.any(truth >= 0):
+            out[hand] = {"omitted": "no frame has a known true slip (a real recording): the labels "
+                                    "cannot be checked against the truth"}
+            continue
+        out[hand] = label_agreement(np.concatenate([t.labels for t in ts]), truth).to_dict()
+    return out
 
 
 def _evaluate_sensor(
     sd: _SensorData, config: EvaluationConfig, checkpoint: _Checkpoint
 ) -> list[dict[str, Any]]:
     folds = _folds(sd.trials, config)
-    feature_sets = config.feature_sets_for(sd.sensor)
+    feature_sets = config.feature_sets_for(sd.sensor, sd.channels, sd.frame_rate_hz)
+    spectral_ok = {"pdc", "pac"} <= set(sd.channels)
     jobs = []
     for fs in feature_sets:
         for clf in config.classifiers:
-            if clf == "spectral" and fs.kind != "pac_band":
+            if clf == "spectral" and (fs.kind != "pac_band" or not spectral_ok):
                 continue
             jobs.append((fs, clf))
     n_fits = len(jobs) * len(folds) * len(config.tau_f_frames)
@@ -483,6 +550,8 @@ def _shifted(
     for x, y, truth in items:
         xa, ya = shift_for_horizon(x, y, tau_f)
         _, ta = shift_for_horizon(x, truth, tau_f)
+        labelled = ya != UNLABELLED  # frames nobody labelled are neither trained on nor scored
+        xa, ya, ta = xa[labelled], ya[labelled], ta[labelled]
         keep = _stride(xa.shape[0], max_rows)
         xs.append(xa[keep])
         ys.append(ya[keep].astype(np.int64))
@@ -505,6 +574,8 @@ def _row(
         "n_test": s.n,
         "n_train": n_train,
         "macro_f1": s.macro_f1,
+        "balanced_accuracy": s.balanced_accuracy,
+        "n_test_per_class": np.bincount(held.labels.astype(np.int64), minlength=3)[:3].tolist(),
         "slip_ap": s.slip_average_precision,
         "f1_slip_vs_true_slip": held.slip_f1_against_truth(),
     }
@@ -543,7 +614,9 @@ def _one_standard_error_choice(
 
 
 def summarize(rows: list[dict[str, Any]], sensor: str) -> tuple[dict[str, Any], dict[str, Any]]:
-    """{"macro_f1_tau0", "slip_f1_tau10", "beats_spectral_all_horizons"} of a sensor, and the selection.
+    """The headline figures of a sensor (``_headline``: macro-F1, balanced accuracy and per-class F1
+    at tau_f 0, slip F1 at tau_f 10, whether it beats the spectral baseline; "omitted" lists what the
+    data cannot support, and why), and the selection.
 
     Each horizon's predictor is a model of its own (``fingers-marl train --tau-f``), so the learned
     predictor is chosen per horizon on the leave-one-object-out folds (held-out if there are none)
@@ -564,11 +637,7 @@ def summarize(rows: list[dict[str, Any]], sensor: str) -> tuple[dict[str, Any], 
     held = _held_rows(held_out, choice)
     best_held = _held_rows(held_out, best_at)
     single_held = _held_rows(held_out, dict.fromkeys(choice, single))
-    summary = {
-        "macro_f1_tau0": float(held[0]["macro_f1"]) if 0 in held else float("nan"),
-        "slip_f1_tau10": float(held[10]["f1_slip"]) if 10 in held else float("nan"),
-        "beats_spectral_all_horizons": _beats_spectral(held, spectral),
-    }
+    summary = _headline(held, spectral)
     selected = {
         "selected_on": select_fold,
         "rule": "one standard error",
@@ -591,6 +660,44 @@ def summarize(rows: list[dict[str, Any]], sensor: str) -> tuple[dict[str, Any], 
         },
     }
     return summary, selected
+
+
+#: the horizons the headline figures are given at (the paper's shortest and longest)
+HEADLINE_TAU_F: tuple[int, int] = (0, 10)
+
+
+def _headline(held: dict[int, dict[str, Any]], spectral: dict[int, float]) -> dict[str, Any]:
+    """The summary's figures, each only where the data supports it; ``omitted`` says why the others
+    are not there (no NaN, no comparison that cannot fail)."""
+    first, last = HEADLINE_TAU_F
+    out: dict[str, Any] = {}
+    omitted: dict[str, str] = {}
+    if first in held:
+        row = held[first]
+        out["macro_f1_tau0"] = float(row["macro_f1"])
+        out["balanced_accuracy_tau0"] = float(row.get("balanced_accuracy", float("nan")))
+        support = row.get("n_test_per_class", [1, 1, 1])
+        out["f1_per_class_tau0"] = {name: float(row[f"f1_{name}"]) for i, name in enumerate(LABEL_NAMES)
+                                    if support[i] > 0 and f"f1_{name}" in row}
+        for i, name in enumerate(LABEL_NAMES):
+            if support[i] == 0:
+                omitted[f"f1_{name}_tau0"] = f"no held-out frame is labelled {name}"
+    else:
+        omitted["macro_f1_tau0"] = f"tau_f = {first} was not evaluated"
+    if last not in held:
+        omitted["slip_f1_tau10"] = f"tau_f = {last} was not evaluated (or no sequence is that long)"
+    elif held[last].get("n_test_per_class", [1, 1, 1])[SLIP] == 0:
+        omitted["slip_f1_tau10"] = "no held-out frame is labelled slip"
+    else:
+        out["slip_f1_tau10"] = float(held[last]["f1_slip"])
+    if spectral:
+        out["beats_spectral_all_horizons"] = _beats_spectral(held, spectral)
+    else:
+        omitted["beats_spectral_all_horizons"] = ("the spectral baseline was not run: it needs the Pdc "
+                                                  "and Pac channels and a Pac band at the data's rate")
+    if omitted:
+        out["omitted"] = omitted
+    return out
 
 
 def _config_of(r: dict[str, Any]) -> Config:
@@ -638,6 +745,8 @@ def _held_rows(held_out: dict[tuple, dict[str, Any]],
 
 def _scores(held: dict[int, dict[str, Any]]) -> dict[str, dict[int, float]]:
     return {"held_out_macro_f1": {t: held[t]["macro_f1"] for t in sorted(held)},
+            "held_out_balanced_accuracy": {t: held[t].get("balanced_accuracy", float("nan"))
+                                           for t in sorted(held)},
             "held_out_slip_f1": {t: held[t]["f1_slip"] for t in sorted(held)}}
 
 
@@ -662,6 +771,7 @@ _TABLE_COLUMNS = (
     "n_train",
     "n_test",
     "macro_f1",
+    "balanced_accuracy",
     "f1_no_contact",
     "f1_contact",
     "f1_slip",
@@ -785,6 +895,7 @@ def train_from_datasets(
     per tree fitted, each with the time left.
     """
     name = str(resolve_spec(sensor).name)
+    features = for_recorded_data(features, dataset_paths, name)
     trials = list(tqdm(iter_trials(dataset_paths, sensor=name, objects=objects), desc=f"train {name}: read",
                        unit="trial", disable=not progress))
     if not trials:
@@ -805,6 +916,24 @@ def train_from_datasets(
         )
     predictor.save(out_path)
     return predictor
+
+
+def for_recorded_data(features: FeatureConfig, dataset_paths: Sequence[str | Path], sensor: str) -> FeatureConfig:
+    """``features`` made of the channels the files of ``sensor`` recorded, at their frame rate: a
+    predictor uses only what its data has (and says so in its model file)."""
+    for path in dataset_paths:
+        with DatasetReader(path) as reader:
+            if reader.sensor != sensor:
+                continue
+            lacking = [c for c in features.channels if c not in reader.channels]
+            if features.channels != ALL_CHANNELS and lacking:
+                raise FingersMarlError(
+                    f"features use channels {lacking} that dataset {str(path)!r} did not record "
+                    f"(it has {list(reader.channels)})"
+                )
+            channels = reader.channels if features.channels == ALL_CHANNELS else features.channels
+            return replace(features, channels=tuple(channels), frame_rate_hz=reader.frame_rate_hz)
+    return features
 
 
 @contextlib.contextmanager
