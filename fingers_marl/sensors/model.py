@@ -87,7 +87,14 @@ from scipy.signal import lfilter
 from fingers_marl.contact import ContactState
 from fingers_marl.errors import FingersMarlError, check_choice
 from fingers_marl.sensors.materials import SKIN_THERMAL_EFFUSIVITY, Material, resolve_materials
-from fingers_marl.spec.sensors import COUNT_MAX, COUNT_MIN, SENSOR_SPECS, SensorSpec, get_sensor_spec
+from fingers_marl.spec.sensors import (
+    COUNT_MAX,
+    COUNT_MIN,
+    SENSOR_SPECS,
+    SensorSpec,
+    electrode_rest_pattern,
+    get_sensor_spec,
+)
 
 _US_PER_S = 1_000_000
 
@@ -156,6 +163,14 @@ class ModelParameters:
     tdc_warmup_counts: float = 200.0  # docs/sources.md: Tdc warms by about 200 counts over the first hour
     tdc_warmup_tau_s: float = 1200.0  # assumption: "over the first hour" = 3 time constants
     max_time_since_power_on_s: float = 3600.0  # assumption: each sensor starts 0..1 h after power-on
+    # --- sim-to-real options (defaults: the simulator as it was) ---
+    #: "independent": each electrode's rest level drawn on its own from the real range;
+    #: "shared_pattern": a sensor's mean level plus the pattern real sensors share
+    #: (``spec.sensors.electrode_rest_pattern``, measured on the shipped recording; BioTac SP only)
+    electrode_rest: str = "independent"
+    #: the electrodes' noise scaled by this (1: the rest recording's 100 Hz noise; a real
+    #: recording in steady contact can be quieter, docs/sources.md section 2)
+    electrode_noise_scale: float = 1.0
     # --- implementation ---
     noise_block_steps: int = 256  # random draws are made in blocks of this many steps
     tiny_force_n: float = 1e-12  # guards divisions by a zero force
@@ -163,6 +178,21 @@ class ModelParameters:
 
 
 DEFAULT_PARAMETERS = ModelParameters()
+#: the ways electrode rest levels are drawn (``ModelParameters.electrode_rest``)
+ELECTRODE_REST_MODELS: tuple[str, ...] = ("independent", "shared_pattern")
+
+
+def _shared_pattern_levels(spec: SensorSpec, rng: np.random.Generator, n: int) -> np.ndarray:
+    """(n, n_electrodes) rest levels: each sensor's mean plus the shared pattern plus a residual."""
+    shared = electrode_rest_pattern()
+    if shared.pattern_counts.shape != (spec.n_electrodes,):
+        raise FingersMarlError(
+            f"electrode_rest='shared_pattern' needs the BioTac SP's {shared.pattern_counts.size} electrodes; "
+            f"sensor {spec.name!r} has {spec.n_electrodes} (no recording of it ships): use 'independent'"
+        )
+    mean = shared.mean_counts.draw(rng, (n, 1))
+    residual = rng.normal(0.0, shared.residual_std_counts, (n, spec.n_electrodes))
+    return np.clip(mean + shared.pattern_counts[None, :] + residual, COUNT_MIN, COUNT_MAX)
 
 
 @dataclass
@@ -227,7 +257,11 @@ class BioTacArray:
         base = np.empty((n, spec.frame_len))
         base[:, sl["pdc"]] = rest.pdc_counts.draw(rng, (n, 1))
         base[:, sl["pac"]] = rest.pac_counts.draw(rng, (n, 1))
-        base[:, sl["electrodes"]] = rest.electrode_counts.draw(rng, (n, n_e))
+        check_choice("electrode_rest", p.electrode_rest, ELECTRODE_REST_MODELS)
+        if p.electrode_rest == "shared_pattern":
+            base[:, sl["electrodes"]] = _shared_pattern_levels(spec, rng, n)
+        else:
+            base[:, sl["electrodes"]] = rest.electrode_counts.draw(rng, (n, n_e))
         base[:, sl["tdc"]] = rest.tdc_counts.draw(rng, (n, 1))
         base[:, sl["tac"]] = rest.tac_counts.draw(rng, (n, 1))
         self._base = base
@@ -237,6 +271,8 @@ class BioTacArray:
         spread = np.log(rest.electrode_noise_median_std.high / rest.electrode_noise_median_std.low)
         el_std = np.minimum(el_median * np.exp(rng.uniform(-0.5, 0.5, (n, n_e)) * spread),
                             rest.electrode_noise_max_std)
+        if p.electrode_noise_scale != 1.0:
+            el_std = el_std * p.electrode_noise_scale
         # noise block columns: the frame's own layout (Pdc, electrodes; 0 on Pac, Tdc, Tac), then
         # Tdc and Tac, which are sampled more slowly and hold their noisy sample
         if spec.pdc_rate_hz != spec.frame_rate_hz or spec.electrode_rate_hz != spec.frame_rate_hz:

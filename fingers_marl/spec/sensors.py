@@ -28,6 +28,7 @@ is the lab's raw frame (docs/sources.md section 3: "44 values: Pdc, 22 Pac, 19 e
 from __future__ import annotations
 
 import csv
+import functools
 import json
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -260,6 +261,38 @@ def load_real_rest_frames() -> dict[str, np.ndarray]:
     arrays = {k: np.asarray(v, dtype=float).swapaxes(0, 1) for k, v in out.items()}
     live = np.any(arrays["electrodes"] != 0, axis=(0, 2))
     return {k: v[:, live] for k, v in arrays.items()}
+
+
+@dataclass(frozen=True)
+class ElectrodeRestPattern:
+    """The pattern of rest levels across a BioTac SP's electrodes that real sensors share.
+
+    Each electrode's rest level is a sensor's mean level plus ``pattern_counts`` (the mean over the
+    shipped recording's live sensors of each electrode's level about its sensor's mean) plus a
+    residual of its own (``residual_std_counts``, their spread about that pattern). Real sensors
+    correlate with one another through it (docs/sources.md section 2: 0.70..0.88 between a user's
+    recording and the shipped one); levels drawn independently do not.
+    """
+
+    pattern_counts: np.ndarray  # (24,)
+    residual_std_counts: float
+    mean_counts: CountRange  # a sensor's mean electrode level
+
+
+#: a sensor's mean electrode level: the shipped live sensors' means (2815, 2984, 3257) up to the
+#: in-contact mean of a user's real recording (3435, docs/sources.md section 2, issue 20)
+SENSOR_MEAN_ELECTRODE_COUNTS = CountRange(
+    2815.0, 3435.0, _CSV_SOURCE + "; docs/sources.md section 2: a real recording's mean 3435 in contact")
+
+
+@functools.lru_cache(maxsize=1)
+def electrode_rest_pattern() -> ElectrodeRestPattern:
+    """The shared pattern, measured on the shipped rest recording (its live sensors)."""
+    levels = load_real_rest_frames()["electrodes"].mean(axis=0)  # (n_live, 24)
+    centred = levels - levels.mean(axis=1, keepdims=True)
+    pattern = centred.mean(axis=0)
+    residual = float(np.std(centred - pattern[None, :]))
+    return ElectrodeRestPattern(_frozen(pattern), residual, SENSOR_MEAN_ELECTRODE_COUNTS)
 
 
 _BT_POS, _BT_NRM = _biotac_layout()
