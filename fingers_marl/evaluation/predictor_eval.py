@@ -76,8 +76,9 @@ def feature_sets_for_data(sensor: str, channels: Sequence[str] | None = None,
     Pac band is left out where the data has no Pac or its rate leaves gaps in the Pac series."""
     out = []
     for fs in default_feature_sets(sensor):
-        chosen = replace(fs, channels=tuple(channels) if channels else fs.channels, frame_rate_hz=frame_rate_hz)
         try:
+            chosen = replace(fs, channels=tuple(channels) if channels else fs.channels,
+                             frame_rate_hz=frame_rate_hz)
             FeatureExtractor(sensor, chosen)
         except FingersMarlError:
             continue  # e.g. a Pac band without Pac

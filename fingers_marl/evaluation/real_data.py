@@ -257,6 +257,11 @@ def _grounding(rest_path: str | Path | None, baseline_frames: int) -> dict[str, 
     if rest_path is not None:
         return {"method": "rest_recording", "file": Path(rest_path).name,
                 "note": "the mean frame of a separate recording of the sensor untouched"}
+    return first_frames_grounding(baseline_frames)
+
+
+def first_frames_grounding(baseline_frames: int) -> dict[str, Any]:
+    """The ``grounding`` metadata of sequences grounded on their own first frames."""
     return {"method": "first_frames", "frames": int(baseline_frames),
             "note": "the mean of each sequence's first frames: a sequence that starts in contact is "
                     "grounded on that contact, so its grounded values are changes from its start"}
@@ -273,3 +278,66 @@ def _label_kind(sequences: list[_Sequence]) -> str:
 def describe(summary: ImportSummary) -> str:
     """One JSON line for the command line."""
     return json.dumps(summary.to_dict())
+
+
+# ----------------------------------------------------------------------------------------------
+# Electrode statistics of slip / stable sequences (the figures a simulated sensor is matched to)
+
+
+def _sequence_kind(trial: Trial) -> int | None:
+    """SLIP or CONTACT when a sequence is labelled so throughout (one label per sequence), else None."""
+    kinds = set(np.unique(trial.labels).tolist())
+    return kinds.pop() if len(kinds) == 1 and kinds <= {CONTACT, SLIP} else None
+
+
+def electrode_statistics(trials: list[Trial], sensor: str) -> dict[str, float]:
+    """The electrode figures of docs/sources.md section 2 ("a real slip recording"), of sequences
+    labelled stable or slip throughout:
+
+    - ``level_mean``, ``level_min``, ``level_max``: per-electrode mean levels (counts) over the
+      sequences: their mean, lowest and highest;
+    - ``pattern_correlation``: each sequence's levels across the electrodes against each live sensor
+      of the shipped rest recording, correlation averaged (BioTac SP only);
+    - ``frame_noise``: in stable sequences, the mean absolute frame-to-frame change per electrode,
+      median over electrodes and sequences (counts);
+    - ``max_change_stable``, ``max_change_slip``: the largest change of any electrode from the
+      sequence's first frame, median over the sequences of each kind (counts).
+    A figure with no sequence to measure it on is left out.
+    """
+    from fingers_marl.spec.sensors import load_real_rest_frames
+
+    spec = resolve_spec(sensor)
+    sl = spec.channel_slices["electrodes"]
+    levels, noise, change = [], [], {CONTACT: [], SLIP: []}
+    for t in trials:
+        kind = _sequence_kind(t)
+        if kind is None or t.n_frames < 2:
+            continue
+        e = t.counts[:, sl].astype(np.float64)
+        levels.append(e.mean(axis=0))
+        change[kind].append(float(np.abs(e - e[0]).max()))
+        if kind == CONTACT:
+            noise.append(float(np.median(np.abs(np.diff(e, axis=0)).mean(axis=0))))
+    out: dict[str, float] = {}
+    if levels:
+        lv = np.array(levels)
+        out |= {"level_mean": float(lv.mean()), "level_min": float(lv.mean(axis=0).min()),
+                "level_max": float(lv.mean(axis=0).max())}
+        if spec.name == "biotac_sp":
+            rest = load_real_rest_frames()["electrodes"].mean(axis=0)
+            out["pattern_correlation"] = float(np.mean([np.corrcoef(a, b)[0, 1] for a in lv for b in rest]))
+    if noise:
+        out["frame_noise"] = float(np.median(noise))
+    for kind, key in ((CONTACT, "max_change_stable"), (SLIP, "max_change_slip")):
+        if change[kind]:
+            out[key] = float(np.median(change[kind]))
+    return out
+
+
+def stat_factors(simulated: dict[str, float], real: dict[str, float]) -> dict[str, float]:
+    """Per figure both have: max(sim / real, real / sim), 1 a perfect match."""
+    out = {}
+    for key in sorted(set(simulated) & set(real)):
+        a, b = abs(simulated[key]), abs(real[key])
+        out[key] = float(max(a / b, b / a)) if a > 0 and b > 0 else float("inf")
+    return out
