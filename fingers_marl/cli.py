@@ -20,6 +20,10 @@ from fingers_marl.spec.objects import OBJECTS
 
 #: finger counts a sweep runs by default: 1 up to the most fingers a hand has
 FINGER_COUNTS = tuple(range(1, max(len(spec.fingers) for spec in HANDS.values()) + 1))
+#: the sensors a recording can come from
+SENSOR_NAMES = ("biotac", "biotac_sp")
+#: ``train --sim-to-real`` unless told: the BioTac SP, its electrodes only (the public recording's)
+SIM_TO_REAL_SENSOR, SIM_TO_REAL_CHANNELS = "biotac_sp", ("electrodes",)
 #: the highest TCP port
 PORT_MAX = 65535
 #: how a Ray client address may start (``ray://HOST:PORT``); ``auto`` is the cluster this machine is in
@@ -223,6 +227,91 @@ def _collect_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _object_list(text: str) -> tuple[str, ...]:
+    """Comma-separated object names, none empty."""
+    names = tuple(n.strip() for n in text.split(","))
+    if not all(names):
+        raise argparse.ArgumentTypeError(f"{text!r} is not allowed; give object names separated by commas")
+    return names
+
+
+def _folds(text: str) -> str | int:
+    """``loo`` (leave one object out) or a number of folds >= 2 grouped by object."""
+    if text == "loo":
+        return text
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 2:
+        raise argparse.ArgumentTypeError(f"{text!r} is not allowed; use 'loo' or an integer >= 2")
+    return value
+
+
+def _channel_list(text: str) -> tuple[str, ...]:
+    from fingers_marl.agents.features import ALL_CHANNELS
+
+    names = tuple(n.strip() for n in text.split(","))
+    bad = [n for n in names if n not in ALL_CHANNELS]
+    if bad or not names:
+        raise argparse.ArgumentTypeError(f"{text!r} is not allowed; name channels of {', '.join(ALL_CHANNELS)} "
+                                         "separated by commas")
+    return names
+
+
+def _object_arguments(parser: argparse.ArgumentParser) -> None:
+    """The flags that choose the data and the objects trained and tested on."""
+    parser.add_argument("--dataset", action="append", default=None,
+                        help="a dataset file (.h5, e.g. from `fingers-marl import`; repeatable); "
+                             "default DATA_DIR/collect/*.h5")
+    parser.add_argument("--train-objects", type=_object_list, default=None,
+                        help="comma-separated (default: ball,box when the data has them, else every object "
+                             "not in --test-objects)")
+    parser.add_argument("--test-objects", type=_object_list, default=None,
+                        help="comma-separated objects only tested on (default can,cup where present)")
+    parser.add_argument("--folds", type=_folds, default=None,
+                        help="'loo' (leave one training object out, the default) or K folds grouped by object")
+
+
+def _evaluation_objects(args: argparse.Namespace, base):
+    """``base`` (an EvaluationConfig) with the data and object flags applied. Unless told, data of
+    the paper's objects only is split as the paper does (ball, box train; can, cup test), any other
+    data trains on every object, held out by folds."""
+    from dataclasses import replace
+
+    from fingers_marl.evaluation.datasets import DatasetReader
+    from fingers_marl.evaluation.predictor_eval import TEST_OBJECTS, TRAIN_OBJECTS
+
+    objects: set[str] = set()
+    for path in _data_files(args):
+        with DatasetReader(path) as reader:
+            objects |= set(reader.objects())
+    paper = objects <= set(TRAIN_OBJECTS + TEST_OBJECTS)
+    test = args.test_objects if args.test_objects is not None else TEST_OBJECTS if paper else ()
+    train = args.train_objects if args.train_objects is not None else TRAIN_OBJECTS if paper else None
+    return replace(base, train_objects=train, test_objects=tuple(test), folds=args.folds or "loo")
+
+
+def _data_files(args: argparse.Namespace) -> list:
+    from pathlib import Path
+
+    if args.dataset:
+        missing = [p for p in args.dataset if not Path(p).is_file()]
+        if missing:
+            raise FingersMarlError(f"argument --dataset: {missing[0]!r} is not a file")
+        return [Path(p) for p in args.dataset]
+    return _collection_files(args.data_dir)
+
+
+def _object_usage(error: FingersMarlError) -> FingersMarlError:
+    """An error about the objects or folds as the fault of the flags that chose them."""
+    text = str(error)
+    for flag, key in (("--train-objects", "train_objects"), ("--folds", "folds=")):
+        if key in text:
+            return FingersMarlError(f"argument {flag}: {text}")
+    return error
+
+
 def _collection_files(data_dir: str) -> list:
     from pathlib import Path
 
@@ -254,14 +343,21 @@ def _train_configure(parser: argparse.ArgumentParser) -> None:
                         help=_names(CLASSIFIERS))
     parser.add_argument("--quick", action="store_true", help="a small forest")
     parser.add_argument("--seed", type=_non_negative, default=0)
+    parser.add_argument("--out", default=None, help="the model file (default DATA_DIR/models/SENSOR.model)")
+    _object_arguments(parser)
+    sim = parser.add_argument_group("sim-to-real", "a predictor for a real sensor from simulated data only")
+    sim.add_argument("--sim-to-real", action="store_true",
+                     help="train on simulated sequences shaped like a real recording (docs/real_data.md)")
+    sim.add_argument("--sensor", choices=SENSOR_NAMES, default=None, help="the real sensor (default biotac_sp)")
+    sim.add_argument("--rate-hz", type=_finite_positive, default=None, help="its frame rate (required)")
+    sim.add_argument("--channels", type=_channel_list, default=None,
+                     help="the channels it records, comma-separated (default electrodes)")
+    sim.add_argument("--sequences", type=_count, default=None,
+                     help="simulated sequences per class (default the module's, 60)")
 
 
 def _train_run(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
     from fingers_marl.agents.features import FeatureConfig
-    from fingers_marl.evaluation.datasets import DatasetReader
-    from fingers_marl.evaluation.predictor_eval import train_from_datasets
 
     try:
         features = FeatureConfig(args.features, args.tau_h)
@@ -273,17 +369,126 @@ def _train_run(args: argparse.Namespace) -> int:
                                f"{SPECTRAL_FEATURES}, not {args.features!r}")
     quick_forest = args.quick and args.classifier == "random_forest"
     params = {"n_estimators": QUICK_FOREST_TREES} if quick_forest else None
+    if args.sim_to_real:
+        return _train_sim_to_real(args, features, params)
+    for flag, value in (("--sensor", args.sensor), ("--rate-hz", args.rate_hz), ("--channels", args.channels),
+                        ("--sequences", args.sequences)):
+        if value is not None:
+            raise FingersMarlError(f"argument {flag}: only with --sim-to-real (a dataset keeps its own sensor, "
+                                   "rate and channels)")
     trained = {}
-    for path in _collection_files(args.data_dir):
-        with DatasetReader(path) as reader:
-            sensor = str(reader.sensor)
-        out = Path(args.data_dir) / "models" / f"{sensor}.model"
-        out.parent.mkdir(parents=True, exist_ok=True)
-        predictor = train_from_datasets([path], sensor, out, features=features, tau_f_frames=args.tau_f,
-                                        classifier=args.classifier, classifier_params=params, seed=args.seed,
-                                        progress=True)
-        trained[sensor] = {"model": str(out), "dataset": str(path), **predictor.extra}
+    for path in _data_files(args):
+        trained.update(_train_file(args, path, features, params))
     print(json.dumps(trained))
+    return 0
+
+
+def _train_file(args: argparse.Namespace, path, features, params) -> dict:
+    """Train one file's sensor on its training objects; scored on held-out objects when asked."""
+    from dataclasses import replace
+    from pathlib import Path
+
+    from fingers_marl.evaluation.datasets import DatasetReader
+    from fingers_marl.evaluation.predictor_eval import (
+        EvaluationConfig,
+        evaluate_predictors,
+        for_recorded_data,
+        object_folds,
+        train_from_datasets,
+        training_objects,
+    )
+
+    config = _evaluation_objects(args, EvaluationConfig(progress=False))
+    with DatasetReader(path) as reader:
+        sensor, have = str(reader.sensor), reader.objects()
+    try:
+        objects = training_objects(have, config)
+        if args.test_objects is not None or args.folds is not None:
+            object_folds(have, config)  # checked before the fit
+    except FingersMarlError as error:
+        raise _object_usage(error) from None
+    out = Path(args.out) if args.out else Path(args.data_dir) / "models" / f"{sensor}.model"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    predictor = train_from_datasets([path], sensor, out, features=features, tau_f_frames=args.tau_f,
+                                    classifier=args.classifier, classifier_params=params, seed=args.seed,
+                                    objects=objects, progress=True)
+    info = {"model": str(out), "dataset": str(path), **predictor.extra}
+    if args.test_objects is not None or args.folds is not None:  # score this configuration held out
+        chosen = replace(config, feature_sets=(for_recorded_data(features, [path], sensor),),
+                         classifiers=(args.classifier,), tau_f_frames=(args.tau_f,),
+                         classifier_params={args.classifier: params or {}}, seed=args.seed)
+        try:
+            result = evaluate_predictors([path], out.with_suffix(".eval"), chosen)
+        except FingersMarlError as error:
+            raise _object_usage(error) from None
+        info["held_out"] = result.summary[sensor]
+    return {sensor: info}
+
+
+def _train_sim_to_real(args: argparse.Namespace, features, params) -> int:
+    from dataclasses import replace
+    from pathlib import Path
+
+    from fingers_marl.evaluation.sim_to_real import SimToRealConfig, train_sim_to_real
+
+    if args.rate_hz is None:
+        raise FingersMarlError("argument --rate-hz: --sim-to-real needs the real sensor's frame rate")
+    if args.dataset or args.train_objects or args.test_objects or args.folds:
+        raise FingersMarlError("argument --sim-to-real: trains on simulated data only; leave out --dataset, "
+                               "--train-objects, --test-objects and --folds")
+    args.sensor = args.sensor or SIM_TO_REAL_SENSOR
+    args.channels = args.channels or SIM_TO_REAL_CHANNELS
+    try:
+        config = SimToRealConfig(sensor=args.sensor, frame_rate_hz=args.rate_hz, channels=args.channels,
+                                 seed=args.seed)
+        if args.sequences is not None:
+            config = replace(config, sequences_per_class=args.sequences)
+    except FingersMarlError as error:
+        raise FingersMarlError(f"arguments --sensor {args.sensor} --rate-hz {args.rate_hz:g} "
+                               f"--channels {','.join(args.channels)}: {error}") from None
+    name = f"{args.sensor}_sim_to_real_{args.rate_hz:g}hz.model"
+    out = Path(args.out) if args.out else Path(args.data_dir) / "models" / name
+    try:
+        predictor = train_sim_to_real(out, config, features=features, tau_f_frames=args.tau_f,
+                                      classifier=args.classifier, classifier_params=params)
+    except FingersMarlError as error:
+        raise FingersMarlError(f"arguments --features {args.features} --channels "
+                               f"{','.join(args.channels)} --rate-hz {args.rate_hz:g}: {error}") from None
+    print(json.dumps({args.sensor: {"model": str(out), "sim_to_real": True,
+                                    "n_rows": predictor.extra["n_rows"],
+                                    "class_counts": predictor.extra["class_counts"]}}))
+    return 0
+
+
+def _import_configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("file", help="the recording: a CSV, one row per frame (docs/real_data.md)")
+    parser.add_argument("--sensor", choices=SENSOR_NAMES, required=True)
+    parser.add_argument("--rate-hz", type=_finite_positive, required=True, help="the recording's frame rate")
+    parser.add_argument("--rest", default=None,
+                        help="a rest recording of the sensor (same columns) to ground on; default: each "
+                             "sequence's first frames")
+    parser.add_argument("--objects-column", default="object",
+                        help="the column naming the object (default object)")
+    parser.add_argument("--baseline-frames", type=_count, default=None,
+                        help="frames averaged when grounding on a sequence's start (default 5)")
+    parser.add_argument("--data-dir", default=DEFAULT_DATA_DIR, help="writes DATA_DIR/real/NAME.h5")
+    parser.add_argument("--out", default=None, help="the dataset file to write instead")
+
+
+def _import_run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from fingers_marl.evaluation.real_data import DEFAULT_BASELINE_FRAMES, import_recording
+
+    if not Path(args.file).is_file():
+        raise FingersMarlError(f"argument file: {args.file!r} is not a file")
+    if args.rest is not None and not Path(args.rest).is_file():
+        raise FingersMarlError(f"argument --rest: {args.rest!r} is not a file")
+    out = Path(args.out) if args.out else Path(args.data_dir) / "real" / f"{Path(args.file).stem}.h5"
+    summary = import_recording(args.file, out, sensor=args.sensor, rate_hz=args.rate_hz, rest_path=args.rest,
+                               objects_column=args.objects_column,
+                               baseline_frames=args.baseline_frames or DEFAULT_BASELINE_FRAMES)
+    print(json.dumps(summary.to_dict()))
     return 0
 
 
@@ -292,6 +497,7 @@ def _evaluate_configure(parser: argparse.ArgumentParser) -> None:
                         help="reads DATA_DIR/collect/*.h5, writes DATA_DIR/predictor_eval/")
     parser.add_argument("--quick", action="store_true", help="small models, fewer rows")
     parser.add_argument("--json", action="store_true", help="print only the summary JSON")
+    _object_arguments(parser)
 
 
 def _evaluate_run(args: argparse.Namespace) -> int:
@@ -299,9 +505,11 @@ def _evaluate_run(args: argparse.Namespace) -> int:
 
     from fingers_marl.evaluation.predictor_eval import EvaluationConfig, evaluate_predictors
 
-    config = EvaluationConfig.quick() if args.quick else EvaluationConfig()
-    result = evaluate_predictors(_collection_files(args.data_dir), Path(args.data_dir) / "predictor_eval",
-                                 config)
+    config = _evaluation_objects(args, EvaluationConfig.quick() if args.quick else EvaluationConfig())
+    try:
+        result = evaluate_predictors(_data_files(args), Path(args.data_dir) / "predictor_eval", config)
+    except FingersMarlError as error:
+        raise _object_usage(error) from None
     if not args.json:
         print((result.out_dir / "predictor_results.md").read_text())
         print(f"label agreement (automatic slip vs true slip): {json.dumps(result.label_agreement)}")
@@ -641,6 +849,8 @@ Run = Callable[[argparse.Namespace], int]
 COMMANDS: dict[str, tuple[str, Configure, Run]] = {
     "demo": ("build a scene, hold the grasp and plot each fingertip's forces", _demo_configure, _demo_run),
     "collect": ("collect tactile training data with the paper's protocol", _collect_configure, _collect_run),
+    "import": ("import a real tactile recording (CSV) into the dataset format", _import_configure,
+               _import_run),
     "train": ("train each sensor's slip predictor on the training objects", _train_configure, _train_run),
     "evaluate-predictor": ("evaluate slip predictors per horizon on held-out objects", _evaluate_configure,
                            _evaluate_run),

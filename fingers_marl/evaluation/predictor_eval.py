@@ -220,7 +220,7 @@ def _load(paths: Sequence[str | Path]) -> dict[str, _SensorData]:
     return out
 
 
-def _folds(
+def object_folds(
     objects: Iterable[str], config: EvaluationConfig
 ) -> list[tuple[str, tuple[str, ...], tuple[str, ...]]]:
     """(fold name, train objects, test objects); test-only objects share one fit on all train objects."""
@@ -328,7 +328,7 @@ def evaluate_predictors(
     persistence: dict[str, dict[str, dict[int, float]]] = {}
     for sensor, sd in data.items():
         agreement[sensor] = _agreement(sd)
-        held_out = [o for _, _, test in _folds(sd.trials, config) for o in test]
+        held_out = [o for _, _, test in object_folds(sd.trials, config) for o in test]
         persistence[sensor] = label_persistence(
             (t for o in held_out for t in sd.trials[o]), config.tau_f_frames
         )
@@ -421,7 +421,7 @@ def _agreement(sd: _SensorData) -> dict[str, Any]:
 def _evaluate_sensor(
     sd: _SensorData, config: EvaluationConfig, checkpoint: _Checkpoint
 ) -> list[dict[str, Any]]:
-    folds = _folds(sd.trials, config)
+    folds = object_folds(sd.trials, config)
     feature_sets = config.feature_sets_for(sd.sensor, sd.channels, sd.frame_rate_hz)
     spectral_ok = {"pdc", "pac"} <= set(sd.channels)
     jobs = []

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -49,6 +50,8 @@ LABEL_WORDS: dict[str, int] = {
 #: what a sequence column may be called (the first one found is used)
 SEQUENCE_COLUMNS: tuple[str, ...] = ("sequence", "trial")
 DEFAULT_OBJECTS_COLUMN = "object"
+#: a column named like an electrode or a Pac sample (of any sensor)
+_CHANNEL_LIKE = re.compile(r"e[0-9]+|pac_[0-9]+")
 #: frames averaged for grounding on a sequence's start: about 50 ms at 100 Hz (assumption: short
 #: enough that a held grasp has not changed, long enough to average the electrodes' rest noise)
 DEFAULT_BASELINE_FRAMES = 5
@@ -87,6 +90,13 @@ def _read_columns(header: list[str], spec: Any, path: Path, objects_column: str)
     """Map a header onto the spec's frame layout; a partly present channel is an error."""
     have = {h.strip().lower(): h for h in header}
     names = [n.lower() for n in spec.channel_names]
+    foreign = [h for h in have if _CHANNEL_LIKE.fullmatch(h) and h not in names]
+    if foreign:
+        raise FingersMarlError(
+            f"{str(path)!r} row 1 (header): column {have[foreign[0]]!r} is not a channel of sensor "
+            f"{spec.name!r} (it has {spec.n_electrodes} electrodes e1..e{spec.n_electrodes} and "
+            f"{spec.pac_slots} Pac samples pac_0..pac_{spec.pac_slots - 1}); is --sensor right?"
+        )
     channels, frame_columns = [], {}
     for ch in ALL_CHANNELS:
         sl = spec.channel_slices[ch]
