@@ -65,6 +65,55 @@ RANDOM_FOREST_TREES = 200
 RANDOM_FOREST_DEFAULTS: dict = {
     "min_samples_leaf": 20, "max_features": 0.3, "class_weight": "balanced_subsample",
 }
+#: the electrodes' rest noise, counts: the noisiest sensor's median per electrode (docs/sources.md
+#: section 2: medians 4..7 per sensor, 7.28 on the shipped recording)
+ELECTRODE_REST_NOISE_COUNTS = 7.28
+#: standard deviations of the electrodes' grounded mean at rest that a contact must exceed: at 4 a
+#: sensor at rest reads "contact" in fewer than 1 frame in 10**4 (Gaussian tail)
+CONTACT_NOISE_MARGIN = 4.0
+
+
+@dataclass(frozen=True)
+class ContactTest:
+    """How a predictor tells contact from none with the channels it has: the mean of the grounded
+    ``channel`` values, times ``sign``, above ``threshold_counts``."""
+
+    channel: str
+    sign: float
+    threshold_counts: float
+    source: str
+
+
+def contact_tests(n_electrodes: int) -> dict[str, ContactTest]:
+    """The contact tests by channel, the preferred first. Pdc: the practice with real BioTacs
+    (docs/sources.md sections 2, 3). Electrodes (a recording without Pdc): they fall when the skin
+    over them is pressed (docs/sources.md section 2), so contact is their grounded mean below
+    minus ``CONTACT_NOISE_MARGIN`` standard deviations of that mean at rest."""
+    noise_of_mean = ELECTRODE_REST_NOISE_COUNTS / np.sqrt(n_electrodes)
+    return {
+        "pdc": ContactTest("pdc", 1.0, CONTACT_THRESHOLD_COUNTS,
+                           "grounded Pdc above 8 counts (docs/sources.md sections 2, 3)"),
+        "electrodes": ContactTest("electrodes", -1.0, float(CONTACT_NOISE_MARGIN * noise_of_mean),
+                                  "grounded electrode mean below -4 standard deviations of its rest noise "
+                                  "(docs/sources.md section 2)"),
+    }
+
+
+def contact_test_for(extractor: FeatureExtractor) -> tuple[ContactTest, slice]:
+    """The contact test of the channels ``extractor`` uses, and where its columns sit."""
+    spec = extractor.spec
+    for test in contact_tests(int(spec.channel_slices["electrodes"].stop
+                                  - spec.channel_slices["electrodes"].start)).values():
+        if test.channel in extractor.config.channels:
+            sl = spec.channel_slices[test.channel]
+            first = extractor.column(extractor._channel_names()[sl.start])
+            return test, slice(first, first + sl.stop - sl.start)
+    raise FingersMarlError(
+        f"features of channels {list(extractor.config.channels)} have no contact test; it needs 'pdc' or "
+        "'electrodes'"
+    )
+
+
 MODEL_MAGIC = b"FINGERS-MARL-SLIP-PREDICTOR\n"
 MODEL_FORMAT_VERSION = 1
 _MAX_HEADER_BYTES = 16 * 1024 * 1024
@@ -182,23 +231,39 @@ class SklearnSlipClassifier(SlipClassifier):
 class SpectralBaseline(SlipClassifier):
     """Fishel-style spectral slip detector (docs/sources.md section 3): thresholded Pac 30..200 Hz amplitude.
 
-    Needs features with a grounded Pdc column and a Pac band column (kind "pac_band"). The slip
-    threshold is the one that maximises slip-class F1 on the training frames in contact.
+    Needs features with a Pac band column (kind "pac_band") and a contact test (``contact_tests``):
+    grounded Pdc in column ``pdc_column`` above ``contact_threshold_counts``, or, for data without
+    Pdc, the mean of columns ``pdc_column .. contact_stop`` (the grounded electrodes) times
+    ``contact_sign`` above it. The slip threshold is the one that maximises slip-class F1 on the
+    training frames in contact.
     """
 
     name = "spectral"
 
     def __init__(
-        self, pdc_column: int, band_column: int, contact_threshold_counts: float = CONTACT_THRESHOLD_COUNTS
+        self, pdc_column: int, band_column: int, contact_threshold_counts: float = CONTACT_THRESHOLD_COUNTS,
+        contact_stop: int | None = None, contact_sign: float = 1.0,
     ) -> None:
         self.pdc_column = int(pdc_column)
         self.band_column = int(band_column)
         self.contact_threshold_counts = float(contact_threshold_counts)
+        self.contact_stop = self.pdc_column + 1 if contact_stop is None else int(contact_stop)
+        self.contact_sign = float(contact_sign)
         self.threshold_counts: float | None = None
+
+    def _span(self) -> tuple[int, int, float]:
+        # models saved before the electrode contact test have neither attribute: one Pdc column
+        return (self.pdc_column, getattr(self, "contact_stop", self.pdc_column + 1),
+                getattr(self, "contact_sign", 1.0))
+
+    def _contact(self, features: np.ndarray) -> np.ndarray:
+        first, stop, sign = self._span()
+        value = features[:, first] if stop == first + 1 else features[:, first:stop].mean(axis=1)
+        return sign * value > self.contact_threshold_counts
 
     def fit(self, features: np.ndarray, labels: np.ndarray) -> SpectralBaseline:
         _check_xy(features, labels)
-        contact = features[:, self.pdc_column] > self.contact_threshold_counts
+        contact = self._contact(features)
         band = features[contact, self.band_column]
         is_slip = labels[contact] == SLIP
         if band.size == 0:
@@ -222,13 +287,15 @@ class SpectralBaseline(SlipClassifier):
     def predict(self, features: np.ndarray) -> np.ndarray:
         _check_xy(features)
         thr = self._require_fit()
-        contact = features[:, self.pdc_column] > self.contact_threshold_counts
+        contact = self._contact(features)
         slip = features[:, self.band_column] > thr
         return np.where(contact, np.where(slip, SLIP, CONTACT), NO_CONTACT).astype(np.int64)
 
     def predict_one(self, feature_vector: np.ndarray) -> int:
         """One frame's label without array allocation (the control loop's path)."""
-        if feature_vector[self.pdc_column] <= self.contact_threshold_counts:
+        first, stop, sign = self._span()
+        value = feature_vector[first] if stop == first + 1 else feature_vector[first:stop].sum() / (stop - first)
+        if sign * value <= self.contact_threshold_counts:
             return NO_CONTACT
         return SLIP if feature_vector[self.band_column] > self._require_fit() else CONTACT
 
@@ -236,7 +303,7 @@ class SpectralBaseline(SlipClassifier):
         """A soft slip score (logistic in the band amplitude about the threshold) for PR curves."""
         _check_xy(features)
         thr = self._require_fit()
-        contact = features[:, self.pdc_column] > self.contact_threshold_counts
+        contact = self._contact(features)
         scale = max(abs(thr) * 0.25, 1.0) if np.isfinite(thr) else 1.0
         with np.errstate(over="ignore"):
             p_slip = 1.0 / (1.0 + np.exp(-(features[:, self.band_column] - thr) / scale))
@@ -252,8 +319,19 @@ class SpectralBaseline(SlipClassifier):
             "pdc_column": self.pdc_column,
             "band_column": self.band_column,
             "contact_threshold_counts": self.contact_threshold_counts,
+            "contact_columns": list(self._span()[:2]),
+            "contact_sign": self._span()[2],
             "threshold_counts": self.threshold_counts,
         }
+
+
+def spectral_parameters(extractor: FeatureExtractor) -> dict[str, Any]:
+    """The spectral baseline's columns for ``extractor``'s features: its Pac band and the contact
+    test of the channels it has (Pdc, else the electrodes)."""
+    test, columns = contact_test_for(extractor)
+    return {"pdc_column": columns.start, "band_column": extractor.band_column,
+            "contact_threshold_counts": test.threshold_counts, "contact_stop": columns.stop,
+            "contact_sign": test.sign}
 
 
 def make_classifier(name: str, *, seed: int = 0, **params: Any) -> SlipClassifier:
@@ -268,7 +346,8 @@ def make_classifier(name: str, *, seed: int = 0, **params: Any) -> SlipClassifie
             return SpectralBaseline(**params)
         except TypeError as e:
             raise FingersMarlError(
-                "classifier='spectral' takes pdc_column, band_column, contact_threshold_counts; "
+                "classifier='spectral' takes pdc_column, band_column, contact_threshold_counts, contact_stop, "
+                "contact_sign; "
                 f"got {params} ({e})"
             ) from e
     from sklearn.ensemble import HistGradientBoostingClassifier, RandomForestClassifier
@@ -622,7 +701,7 @@ def train_slip_predictor(
             raise FingersMarlError(
                 f"classifier='spectral' needs features kind='pac_band'; got kind={features.kind!r}"
             )
-        params = {"pdc_column": extractor.column("pdc"), "band_column": extractor.band_column} | params
+        params = spectral_parameters(extractor) | params
     model = make_classifier(classifier, seed=seed, **params).fit(x, y)
     info = {
         "n_rows": n_all,

@@ -52,6 +52,7 @@ from fingers_marl.agents.predictors import (
     SlipPredictor,
     code_version,
     make_classifier,
+    spectral_parameters,
     train_slip_predictor,
 )
 from fingers_marl.errors import FingersMarlError, check_choice
@@ -423,7 +424,7 @@ def _evaluate_sensor(
 ) -> list[dict[str, Any]]:
     folds = object_folds(sd.trials, config)
     feature_sets = config.feature_sets_for(sd.sensor, sd.channels, sd.frame_rate_hz)
-    spectral_ok = {"pdc", "pac"} <= set(sd.channels)
+    spectral_ok = "pac" in sd.channels and bool({"pdc", "electrodes"} & set(sd.channels))  # a contact test
     jobs = []
     for fs in feature_sets:
         for clf in config.classifiers:
@@ -487,7 +488,7 @@ def _fit_job(
             x_tr, y_tr = x_tr[keep], y_tr[keep]
         params = dict(config.classifier_params.get(clf, {}))
         if clf == "spectral":
-            params |= {"pdc_column": extractor.column("pdc"), "band_column": extractor.band_column}
+            params |= spectral_parameters(extractor)
         model = make_classifier(clf, seed=config.seed, **params).fit(x_tr, y_tr)
         for obj in test_objs:
             x_te, y_te, true_te = xy[obj]
@@ -694,8 +695,8 @@ def _headline(held: dict[int, dict[str, Any]], spectral: dict[int, float]) -> di
     if spectral:
         out["beats_spectral_all_horizons"] = _beats_spectral(held, spectral)
     else:
-        omitted["beats_spectral_all_horizons"] = ("the spectral baseline was not run: it needs the Pdc "
-                                                  "and Pac channels and a Pac band at the data's rate")
+        omitted["beats_spectral_all_horizons"] = ("the spectral baseline was not run: it needs Pac with "
+                                                  "a band at the data's rate, and Pdc or electrodes")
     if omitted:
         out["omitted"] = omitted
     return out
