@@ -259,6 +259,13 @@ def _channel_list(text: str) -> tuple[str, ...]:
     return names
 
 
+#: the data and object flags unset (``reproduce`` runs train and evaluate-predictor with them)
+OBJECT_DEFAULTS = {"dataset": None, "train_objects": None, "test_objects": None, "folds": None}
+#: train's flags beyond those unset: the model file and the sim-to-real group
+TRAIN_DATA_DEFAULTS = {**OBJECT_DEFAULTS, "out": None, "sim_to_real": False, "sensor": None, "rate_hz": None,
+                       "channels": None, "sequences": None}
+
+
 def _object_arguments(parser: argparse.ArgumentParser) -> None:
     """The flags that choose the data and the objects trained and tested on."""
     parser.add_argument("--dataset", action="append", default=None,
@@ -627,8 +634,9 @@ def _reproduce_run(args: argparse.Namespace) -> int:
     steps = [
         ("collect", _collect_run, argparse.Namespace(hand=None, seed=args.seed, restart=False, **common)),
         ("train", _train_run, argparse.Namespace(features="raw_delta", tau_h=None, tau_f=DEFAULT_TAU_F_FRAMES,
-                                                 classifier="random_forest", seed=args.seed, **common)),
-        ("evaluate-predictor", _evaluate_run, argparse.Namespace(json=True, **common)),
+                                                 classifier="random_forest", seed=args.seed,
+                                                 **TRAIN_DATA_DEFAULTS, **common)),
+        ("evaluate-predictor", _evaluate_run, argparse.Namespace(json=True, **OBJECT_DEFAULTS, **common)),
         ("stabilize", _stabilize_run, argparse.Namespace(hand=None, fingers=None, object=None, human=None,
                                                          controller=None, seeds=DEFAULT_SWEEP_SEEDS,
                                                          seconds=DEFAULT_SWEEP_SECONDS, workers=None,
