@@ -67,7 +67,8 @@ def main() -> None:
         print(f"held-out real objects: {json.dumps(summary)}")
         sim_config = SimToRealConfig(sensor=args.sensor, frame_rate_hz=args.rate_hz,
                                      channels=tuple(imported.channels), sequences_per_class=args.sequences)
-        predictor = train_sim_to_real(out / "sim_to_real.model", sim_config, classifier_params=trees["random_forest"])
+        predictor = train_sim_to_real(out / "sim_to_real.model", sim_config,
+                                      classifier_params=trees["random_forest"])
         truth = np.concatenate([t.labels for t in real])
         pred = np.concatenate([predictor.predict_trial(t.counts, t.baseline_counts) for t in real])
         labelled = truth >= 0

@@ -254,8 +254,8 @@ def _channel_list(text: str) -> tuple[str, ...]:
     names = tuple(n.strip() for n in text.split(","))
     bad = [n for n in names if n not in ALL_CHANNELS]
     if bad or not names:
-        raise argparse.ArgumentTypeError(f"{text!r} is not allowed; name channels of {', '.join(ALL_CHANNELS)} "
-                                         "separated by commas")
+        raise argparse.ArgumentTypeError(f"{text!r} is not allowed; name channels of "
+                                         f"{', '.join(ALL_CHANNELS)} separated by commas")
     return names
 
 
@@ -277,7 +277,8 @@ def _object_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--test-objects", type=_object_list, default=None,
                         help="comma-separated objects only tested on (default can,cup where present)")
     parser.add_argument("--folds", type=_folds, default=None,
-                        help="'loo' (leave one training object out, the default) or K folds grouped by object")
+                        help="'loo' (leave one training object out, the default) or K folds grouped "
+                             "by object")
 
 
 def _evaluation_objects(args: argparse.Namespace, base):
@@ -355,7 +356,8 @@ def _train_configure(parser: argparse.ArgumentParser) -> None:
     sim = parser.add_argument_group("sim-to-real", "a predictor for a real sensor from simulated data only")
     sim.add_argument("--sim-to-real", action="store_true",
                      help="train on simulated sequences shaped like a real recording (docs/real_data.md)")
-    sim.add_argument("--sensor", choices=SENSOR_NAMES, default=None, help="the real sensor (default biotac_sp)")
+    sim.add_argument("--sensor", choices=SENSOR_NAMES, default=None,
+                     help="the real sensor (default biotac_sp)")
     sim.add_argument("--rate-hz", type=_finite_positive, default=None, help="its frame rate (required)")
     sim.add_argument("--channels", type=_channel_list, default=None,
                      help="the channels it records, comma-separated (default electrodes)")
@@ -381,8 +383,8 @@ def _train_run(args: argparse.Namespace) -> int:
     for flag, value in (("--sensor", args.sensor), ("--rate-hz", args.rate_hz), ("--channels", args.channels),
                         ("--sequences", args.sequences)):
         if value is not None:
-            raise FingersMarlError(f"argument {flag}: only with --sim-to-real (a dataset keeps its own sensor, "
-                                   "rate and channels)")
+            raise FingersMarlError(f"argument {flag}: only with --sim-to-real (a dataset keeps its own "
+                                   "sensor, rate and channels)")
     trained = {}
     for path in _data_files(args):
         trained.update(_train_file(args, path, features, params))

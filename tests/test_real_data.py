@@ -53,12 +53,14 @@ def real_like(tmp_path_factory) -> tuple[Path, Path]:
 def test_an_electrodes_only_recording_keeps_its_rate_labels_and_grounding(real_like, tmp_path):
     rec, _ = real_like
     summary = import_recording(rec, tmp_path / "r.h5", sensor="biotac_sp", rate_hz=93)
-    assert (summary.channels, summary.frame_rate_hz, summary.label_kind) == (["electrodes"], 93.0, "per_sequence")
+    assert (summary.channels, summary.frame_rate_hz) == (["electrodes"], 93.0)
+    assert summary.label_kind == "per_sequence"
     assert summary.n_trials == 12 and summary.objects == dict.fromkeys(SMALL.objects, 2)
     assert summary.grounding["method"] == "first_frames"
     el = SP.channel_slices["electrodes"]
     with DatasetReader(tmp_path / "r.h5") as reader:
-        assert (reader.channels, reader.frame_rate_hz, reader.label_kind) == (("electrodes",), 93.0, "per_sequence")
+        assert (reader.channels, reader.frame_rate_hz) == (("electrodes",), 93.0)
+        assert reader.label_kind == "per_sequence"
         trials = list(reader.iter_trials())
     for t in trials:
         assert t.meta.frame_rate_hz == 93.0 and t.meta.source == "csv"
@@ -169,7 +171,7 @@ def test_the_electrodes_contact_test_runs_without_pdc():
 def test_train_and_evaluate_use_only_the_recorded_channels_and_folds_by_object(real_like, tmp_path):
     rec, _ = real_like
     import_recording(rec, tmp_path / "r.h5", sensor="biotac_sp", rate_hz=93)
-    model = train_from_datasets([tmp_path / "r.h5"], "biotac_sp", tmp_path / "m.model",
+    train_from_datasets([tmp_path / "r.h5"], "biotac_sp", tmp_path / "m.model",
                                 features=FeatureConfig("window", 3), objects=SMALL.objects,
                                 classifier_params={"n_estimators": 5})
     back = load_predictor(tmp_path / "m.model", sensor="biotac_sp")
@@ -206,7 +208,8 @@ def test_shared_pattern_rest_levels_correlate_as_real_sensors_do():
     assert min(corr) > 0.6 and np.mean(corr_ind) < 0.4
     with pytest.raises(FingersMarlError, match="no recording of it ships"):
         BioTacArray("biotac", 1, rng, params=ModelParameters(electrode_rest="shared_pattern"))
-    quiet = BioTacArray("biotac_sp", 8, np.random.default_rng(3), params=ModelParameters(electrode_noise_scale=0.5))
+    quiet = BioTacArray("biotac_sp", 8, np.random.default_rng(3),
+                        params=ModelParameters(electrode_noise_scale=0.5))
     assert np.allclose(quiet._std[:, el], 0.5 * independent._std[:, el])
 
 
@@ -249,7 +252,8 @@ def test_import_train_sim_to_real_and_evaluate_from_the_command_line(real_like, 
 
 
 @pytest.mark.parametrize("argv, expected", [
-    (["import", "{rec}", "--sensor", "biotac_sp", "--rate-hz", "0"], "argument --rate-hz: '0' is not allowed"),
+    (["import", "{rec}", "--sensor", "biotac_sp", "--rate-hz", "0"],
+     "argument --rate-hz: '0' is not allowed"),
     (["import", "{rec}", "--sensor", "biotac_sp", "--rate-hz", "93", "--objects-column", "thing"],
      "--objects-column 'thing' is not a column"),
     (["train", "--rate-hz", "93"], "argument --rate-hz: only with --sim-to-real"),

@@ -106,7 +106,7 @@ class FeatureConfig:
         for ch in self.grounded_channels:
             check_choice("grounded_channels", ch, ALL_CHANNELS)
         if not self.channels:
-            raise FingersMarlError("channels=() is not allowed; name at least one of " f"{list(ALL_CHANNELS)}")
+            raise FingersMarlError(f"channels=() is not allowed; name at least one of {list(ALL_CHANNELS)}")
         for ch in self.channels:
             check_choice("channels", ch, ALL_CHANNELS)
         object.__setattr__(self, "channels", tuple(c for c in ALL_CHANNELS if c in self.channels))

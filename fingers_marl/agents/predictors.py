@@ -294,7 +294,8 @@ class SpectralBaseline(SlipClassifier):
     def predict_one(self, feature_vector: np.ndarray) -> int:
         """One frame's label without array allocation (the control loop's path)."""
         first, stop, sign = self._span()
-        value = feature_vector[first] if stop == first + 1 else feature_vector[first:stop].sum() / (stop - first)
+        value = (feature_vector[first] if stop == first + 1
+                 else feature_vector[first:stop].sum() / (stop - first))
         if sign * value <= self.contact_threshold_counts:
             return NO_CONTACT
         return SLIP if feature_vector[self.band_column] > self._require_fit() else CONTACT
@@ -346,8 +347,8 @@ def make_classifier(name: str, *, seed: int = 0, **params: Any) -> SlipClassifie
             return SpectralBaseline(**params)
         except TypeError as e:
             raise FingersMarlError(
-                "classifier='spectral' takes pdc_column, band_column, contact_threshold_counts, contact_stop, "
-                "contact_sign; "
+                "classifier='spectral' takes pdc_column, band_column, contact_threshold_counts, "
+                "contact_stop, contact_sign; "
                 f"got {params} ({e})"
             ) from e
     from sklearn.ensemble import HistGradientBoostingClassifier, RandomForestClassifier
@@ -478,7 +479,8 @@ def build_training_set(
     """Features and horizon-shifted labels of all trials (never across trials), and their digest.
 
     Frames labelled -1 (unlabelled) are left out. Returns X (n, dim) float32 (exact: features are
-    multiples of 1/16 count), y (n,) int64, and the SHA-256 of the trials' counts, baselines and labels in order (the training-data digest).
+    multiples of 1/16 count), y (n,) int64, and the SHA-256 of the trials' counts, baselines and
+    labels in order (the training-data digest).
     """
     xs, ys = [], []
     digest = hashlib.sha256()

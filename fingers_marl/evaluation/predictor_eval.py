@@ -190,7 +190,8 @@ def score(y_true: np.ndarray, y_pred: np.ndarray, slip_score: np.ndarray | None 
         ap = float(average_precision_score(y_true == SLIP, slip_score))
     balanced = float(np.mean(r[support > 0])) if (support > 0).any() else float("nan")
     return Scores(
-        int(len(y_true)), tuple(map(float, p)), tuple(map(float, r)), tuple(map(float, f)), macro, ap, balanced
+        int(len(y_true)), tuple(map(float, p)), tuple(map(float, r)), tuple(map(float, f)), macro, ap,
+        balanced
     )
 
 
@@ -206,11 +207,12 @@ def _load(paths: Sequence[str | Path]) -> dict[str, _SensorData]:
     out: dict[str, _SensorData] = {}
     for path in paths:
         with DatasetReader(path) as reader:
-            data = out.setdefault(reader.sensor, _SensorData(reader.sensor, defaultdict(list), reader.channels,
-                                                             reader.frame_rate_hz))
+            data = out.setdefault(reader.sensor, _SensorData(reader.sensor, defaultdict(list),
+                                                             reader.channels, reader.frame_rate_hz))
             if (data.channels, data.frame_rate_hz) != (reader.channels, reader.frame_rate_hz):
                 raise FingersMarlError(
-                    f"dataset {str(path)!r} holds channels {list(reader.channels)} at {reader.frame_rate_hz:g} Hz; "
+                    f"dataset {str(path)!r} holds channels {list(reader.channels)} at "
+                    f"{reader.frame_rate_hz:g} Hz; "
                     f"another file of sensor {reader.sensor!r} holds {list(data.channels)} at "
                     f"{data.frame_rate_hz:g} Hz: evaluate them separately"
                 )
@@ -264,7 +266,8 @@ def _object_groups(train: tuple[str, ...], config: EvaluationConfig) -> list[tup
     k = int(config.folds)
     if k > len(train):
         raise FingersMarlError(
-            f"folds={k} is not allowed for {len(train)} training objects {list(train)}; use at most {len(train)}"
+            f"folds={k} is not allowed for {len(train)} training objects {list(train)}; "
+            f"use at most {len(train)}"
         )
     order = np.random.default_rng(config.seed).permutation(len(train))
     return [tuple(sorted(train[i] for i in order[g::k])) for g in range(k)]
@@ -920,7 +923,8 @@ def train_from_datasets(
     return predictor
 
 
-def for_recorded_data(features: FeatureConfig, dataset_paths: Sequence[str | Path], sensor: str) -> FeatureConfig:
+def for_recorded_data(features: FeatureConfig, dataset_paths: Sequence[str | Path],
+                      sensor: str) -> FeatureConfig:
     """``features`` made of the channels the files of ``sensor`` recorded, at their frame rate: a
     predictor uses only what its data has (and says so in its model file)."""
     for path in dataset_paths:

@@ -108,14 +108,16 @@ def _read_columns(header: list[str], spec: Any, path: Path, objects_column: str)
         if missing:
             raise FingersMarlError(
                 f"{str(path)!r} row 1 (header): channel {ch!r} is only partly present; columns "
-                f"{missing[:6]}{'...' if len(missing) > 6 else ''} are missing (it needs {wanted[0]}..{wanted[-1]})"
+                f"{missing[:6]}{'...' if len(missing) > 6 else ''} are missing "
+                f"(it needs {wanted[0]}..{wanted[-1]})"
             )
         channels.append(ch)
         frame_columns.update({sl.start + i: have[n] for i, n in enumerate(wanted)})
     if not channels:
         raise FingersMarlError(
             f"{str(path)!r} row 1 (header): no channel column of sensor {spec.name!r} "
-            f"(expected some of {spec.channel_names[0]}, {spec.channel_names[-3]}, ..., named as in docs/real_data.md); "
+            f"(expected some of {spec.channel_names[0]}, {spec.channel_names[-3]}, ..., named as in "
+            "docs/real_data.md); "
             f"the header has {header[:8]}"
         )
     sequence = next((have[c] for c in SEQUENCE_COLUMNS if c in have), None)

@@ -204,7 +204,8 @@ class _Script:
         since = np.where(sliding, t_s - self.onset_s, 0.0)
         slide_s = np.maximum(self.duration_s - self.onset_s, STEP_S)
         wobble = 1.0 + self.wobble * np.sin(2 * np.pi * self.wobble_hz * max(t_s, 0.0) + self.phase)
-        force = self.force * ramp * np.where(sliding, 1.0 - self.drop * np.minimum(since / slide_s, 1.0), wobble)
+        letting_go = 1.0 - self.drop * np.minimum(since / slide_s, 1.0)
+        force = self.force * ramp * np.where(sliding, letting_go, wobble)
         load = np.where(sliding, 1.0, self.hold)
         location = self.location + (self.drift_mps * since)[:, None] * self.direction
         ft = (load * self.mu * force)[:, None] * self.direction
@@ -244,7 +245,8 @@ def _trial(config: SimToRealConfig, spec: Any, seq: np.ndarray, slipping: bool, 
     counts = np.clip(np.rint(counts), COUNT_MIN, COUNT_MAX).astype(np.int16)
     n_t = counts.shape[0]
     label = SLIP if slipping else CONTACT
-    meta = TrialMeta(hand="sim_to_real", sensor=str(spec.name), finger="unknown", object_name=f"sim_{material}",
+    meta = TrialMeta(hand="sim_to_real", sensor=str(spec.name), finger="unknown",
+                     object_name=f"sim_{material}",
                      frame_rate_hz=float(config.frame_rate_hz), source="sim_to_real",
                      trial_id=f"{material}_{index}")
     return Trial(meta, counts, counts[: config.baseline_frames].mean(axis=0),
