@@ -221,6 +221,10 @@ def test_csv_round_trip(tmp_path: Path, sensor: str) -> None:
     )
     rest = t.counts[t.labels == NO_CONTACT][:50]
     assert np.allclose(back.baseline_counts, rest.mean(axis=0))
+    assert back.meta.frame_rate_hz == resolve_spec(sensor).frame_rate_hz  # the sensor's unless told
+    assert import_csv(csv_path, tmp_path / "slow.h5", sensor=sensor, frame_rate_hz=93.0) == 1
+    with DatasetReader(tmp_path / "slow.h5") as r:
+        assert r.frame_rate_hz == 93.0 and next(r.iter_trials()).meta.frame_rate_hz == 93.0
 
 
 def test_csv_minimal_columns_names_and_trials(tmp_path: Path) -> None:

@@ -190,6 +190,7 @@ def test_train_and_evaluate_use_only_the_recorded_channels_and_folds_by_object(r
     for key in ("macro_f1_tau0", "balanced_accuracy_tau0", "slip_f1_tau10"):
         assert 0.0 <= summary[key] <= 1.0  # present and a number, never NaN
     assert "omitted" in result.label_agreement["biotac_sp"]["real"]  # no true slip to check against
+    assert "omitted" in result.label_persistence["biotac_sp"]  # one label a sequence: it always holds
     assert {fs.kind for fs in config.feature_sets_for("biotac_sp", ("electrodes",), 93.0)} == {
         "raw_delta", "window"}  # no Pac band without Pac
 

@@ -425,6 +425,7 @@ def import_csv(
     finger: str = "unknown",
     baseline_frames: int = 50,
     mode: str = "w",
+    frame_rate_hz: float | None = None,
 ) -> int:
     """Import recorded real sensor data into the dataset format; returns the number of trials written.
 
@@ -439,7 +440,9 @@ def import_csv(
       unknown -1); ``x_m, y_m, z_m`` fingertip position in metres (else NaN).
 
     The grounding baseline of a trial is the mean of its first ``baseline_frames`` rows labelled
-    no_contact (the sensor at rest), or of its first rows if none is.
+    no_contact (the sensor at rest), or of its first rows if none is. ``frame_rate_hz``: the
+    recording's rate (default the sensor's). For recordings of some channels only, or with a
+    separate rest recording, use ``fingers_marl.evaluation.real_data.import_recording``.
     """
     csv_path = Path(csv_path)
     spec = resolve_spec(sensor)
@@ -450,7 +453,9 @@ def import_csv(
     except OSError as e:
         raise FingersMarlError(f"csv_path={str(csv_path)!r} cannot be read ({e})") from e
     written = 0
-    with handle, DatasetWriter(out_path, hand=hand, sensor=spec.name, mode=mode) as writer:
+    rate = float(frame_rate_hz if frame_rate_hz is not None else spec.frame_rate_hz)
+    with handle, DatasetWriter(out_path, hand=hand, sensor=spec.name, mode=mode,
+                               frame_rate_hz=rate) as writer:
         reader = csv.DictReader(handle)
         header = reader.fieldnames or []
         missing = [c for c in [*names, "label"] if c not in header]
@@ -465,18 +470,16 @@ def import_csv(
         for i, row in enumerate(reader, start=2):
             key = row.get("trial", "") or ""
             if rows and key != current:
-                _write_csv_trial(
-                    writer, spec, rows, names, has_pos, hand, object_name, finger, baseline_frames, csv_path
-                )
+                _write_csv_trial(writer, spec, rows, names, has_pos, hand, object_name, finger,
+                                 baseline_frames, csv_path, rate)
                 written += 1
                 rows = []
             current = key
             row["_line"] = str(i)
             rows.append(row)
         if rows:
-            _write_csv_trial(
-                writer, spec, rows, names, has_pos, hand, object_name, finger, baseline_frames, csv_path
-            )
+            _write_csv_trial(writer, spec, rows, names, has_pos, hand, object_name, finger,
+                             baseline_frames, csv_path, rate)
             written += 1
     return written
 
@@ -492,6 +495,7 @@ def _write_csv_trial(
     finger: str,
     baseline_frames: int,
     path: Path,
+    frame_rate_hz: float,
 ) -> None:
     try:
         counts = np.array([[int(float(r[c])) for c in names] for r in rows], dtype=np.int64)
@@ -523,7 +527,7 @@ def _write_csv_trial(
         sensor=str(spec.name),
         finger=rows[0].get("finger") or finger,
         object_name=rows[0].get("object") or object_name,
-        frame_rate_hz=int(spec.frame_rate_hz),
+        frame_rate_hz=frame_rate_hz,
         source="csv",
         trial_id=rows[0].get("trial", "") or "",
     )

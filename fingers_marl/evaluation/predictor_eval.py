@@ -300,9 +300,12 @@ def label_persistence(
     Not a predictor (it reads the present label, which a finger does not have) but a reference for
     how much of the future the present holds: where the protocol switches between sliding and
     pausing at random, no sensor can foresee the switch, and this guess falls with tau_f as any
-    predictor must. Returns {"macro_f1": {tau_f: x}, "slip_f1": {tau_f: x}}.
+    predictor must. Returns {"macro_f1": {tau_f: x}, "slip_f1": {tau_f: x}}; where every sequence
+    has one label throughout the guess cannot fail, so there is no reference: {"omitted": why}.
     """
     trials = list(trials)
+    if all(np.unique(t.labels).size <= 1 for t in trials):
+        return {"omitted": "every sequence has one label throughout: the present label always holds"}
     out: dict[str, dict[int, float]] = {"macro_f1": {}, "slip_f1": {}}
     for tau in tau_f_frames:
         pairs = [shift_for_horizon(t.labels, t.labels, tau) for t in trials]  # (label at t, at t + tau)
@@ -343,7 +346,7 @@ def evaluate_predictors(
     _write_table(rows, out_dir)
     for sensor in data:
         plot_macro_f1(rows, sensor, selected[sensor], out_dir / f"macro_f1_vs_tau_f_{sensor}.png",
-                      persistence[sensor]["macro_f1"])
+                      persistence[sensor].get("macro_f1"))
     (out_dir / "summary.json").write_text(
         json.dumps(
             {"summary": summary, "selected": selected, "label_agreement": agreement,
@@ -649,7 +652,8 @@ def summarize(rows: list[dict[str, Any]], sensor: str) -> tuple[dict[str, Any], 
         "per_horizon": _named(choice),
         "rule_per_horizon": rule,
         **_scores(held),
-        "held_out_slip_f1_vs_true_slip": {t: held[t]["f1_slip_vs_true_slip"] for t in sorted(held)},
+        "held_out_slip_f1_vs_true_slip": {t: held[t]["f1_slip_vs_true_slip"] for t in sorted(held)
+                                          if np.isfinite(held[t]["f1_slip_vs_true_slip"])},
         "spectral_macro_f1": {t: spectral[t] for t in sorted(spectral)},
         "best_on_training_folds": {
             "per_horizon": _named(best_at),
