@@ -69,6 +69,7 @@ def main() -> None:
                                      channels=tuple(imported.channels), sequences_per_class=args.sequences)
         predictor = train_sim_to_real(out / "sim_to_real.model", sim_config,
                                       classifier_params=trees["random_forest"])
+        predictor.check_recording(imported.channels, imported.frame_rate_hz)
         truth = np.concatenate([t.labels for t in real])
         pred = np.concatenate([predictor.predict_trial(t.counts, t.baseline_counts) for t in real])
         labelled = truth >= 0

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from fingers_marl.agents.features import FeatureConfig, FeatureExtractor
+from fingers_marl.agents.inference import FastSlipInference
 from fingers_marl.agents.predictors import load_predictor, make_classifier, spectral_parameters
 from fingers_marl.cli import main
 from fingers_marl.errors import FingersMarlError
@@ -29,6 +30,7 @@ from fingers_marl.evaluation.real_data import (
 from fingers_marl.evaluation.real_like import RealLikeConfig, write_real_like_recording
 from fingers_marl.evaluation.sim_to_real import SimToRealConfig, simulate_sequences
 from fingers_marl.sensors.model import BioTacArray, ModelParameters
+from fingers_marl.sensors.scripted import make_contact
 from fingers_marl.spec.sensors import electrode_rest_pattern, get_sensor_spec
 
 BENCHMARK = Path(__file__).resolve().parents[1] / "benchmarks" / "real_data.py"
@@ -177,6 +179,16 @@ def test_train_and_evaluate_use_only_the_recorded_channels_and_folds_by_object(r
     back = load_predictor(tmp_path / "m.model", sensor="biotac_sp")
     assert back.features.channels == ("electrodes",) and back.features.frame_rate_hz == 93.0
     assert back.extractor().dim == 3 * 24
+    back.check_recording(("electrodes",), 92.5)  # within the tolerance
+    with pytest.raises(FingersMarlError, match="counts frames at 93 Hz; the recording runs at 1000 Hz"):
+        back.check_recording(("pdc", "pac", "electrodes"), 1000.0)
+    with pytest.raises(FingersMarlError, match=r"reads channels \['electrodes'\] that the recording lacks"):
+        back.check_recording(("pdc", "pac"), 93.0)
+    with DatasetReader(tmp_path / "r.h5") as reader:
+        trial = next(reader.iter_trials())
+    fast = FastSlipInference(back, trial.baseline_counts)  # the control loop's ONNX path, 72 features
+    expected = back.predict_trial(trial.counts, trial.baseline_counts).tolist()
+    assert [fast.step(f) for f in trial.counts] == expected
     config = EvaluationConfig(tau_f_frames=(0, 10), classifiers=("logistic_regression",),
                               feature_sets=None, train_objects=None, test_objects=(), folds=3, progress=False)
     result = evaluate_predictors([tmp_path / "r.h5"], tmp_path / "eval", config)
@@ -204,14 +216,17 @@ def test_shared_pattern_rest_levels_correlate_as_real_sensors_do():
     shared = BioTacArray("biotac_sp", 8, rng, params=ModelParameters(electrode_rest="shared_pattern"))
     independent = BioTacArray("biotac_sp", 8, np.random.default_rng(3))
     el = SP.channel_slices["electrodes"]
-    corr = [np.corrcoef(shared._base[i, el], pattern)[0, 1] for i in range(8)]
-    corr_ind = [np.corrcoef(independent._base[i, el], pattern)[0, 1] for i in range(8)]
+    corr = [np.corrcoef(shared.rest_counts[i, el], pattern)[0, 1] for i in range(8)]
+    corr_ind = [np.corrcoef(independent.rest_counts[i, el], pattern)[0, 1] for i in range(8)]
     assert min(corr) > 0.6 and np.mean(corr_ind) < 0.4
     with pytest.raises(FingersMarlError, match="no recording of it ships"):
         BioTacArray("biotac", 1, rng, params=ModelParameters(electrode_rest="shared_pattern"))
     quiet = BioTacArray("biotac_sp", 8, np.random.default_rng(3),
                         params=ModelParameters(electrode_noise_scale=0.5))
-    assert np.allclose(quiet._std[:, el], 0.5 * independent._std[:, el])
+    at_rest = make_contact(np.zeros(8), SP.electrode_positions_m[0], (0.0, 0.0, -1.0))
+    loud = np.stack([independent.step(at_rest) for _ in range(400)])[:, :, el].std(axis=0)
+    soft = np.stack([quiet.step(at_rest) for _ in range(400)])[:, :, el].std(axis=0)
+    assert 0.4 < np.median(soft / loud) < 0.6  # the same draws, half the noise
 
 
 def test_simulated_sequences_come_as_a_real_recording_and_match_its_figures(real_like, tmp_path):

@@ -114,6 +114,9 @@ def contact_test_for(extractor: FeatureExtractor) -> tuple[ContactTest, slice]:
     )
 
 
+#: how far a recording's frame rate may be from a predictor's (assumption: 2 % keeps a 50-frame
+#: window or horizon within one frame of its length)
+RATE_TOLERANCE = 0.02
 MODEL_MAGIC = b"FINGERS-MARL-SLIP-PREDICTOR\n"
 MODEL_FORMAT_VERSION = 1
 _MAX_HEADER_BYTES = 16 * 1024 * 1024
@@ -532,6 +535,23 @@ class SlipPredictor:
 
     def extractor(self) -> FeatureExtractor:
         return FeatureExtractor(self.sensor, self.features)
+
+    def check_recording(self, channels: Iterable[str], frame_rate_hz: float) -> None:
+        """Raise a FingersMarlError if a recording lacks a channel this predictor reads, or runs at
+        another frame rate (its windows and horizon count frames) by more than ``RATE_TOLERANCE``."""
+        channels = tuple(channels)
+        lacking = [c for c in self.features.channels if c not in channels]
+        if lacking:
+            raise FingersMarlError(
+                f"the predictor reads channels {lacking} that the recording lacks (it has "
+                f"{list(channels)}); train one on the recording's channels"
+            )
+        rate = self.extractor().frame_rate_hz
+        if abs(float(frame_rate_hz) - rate) > RATE_TOLERANCE * rate:
+            raise FingersMarlError(
+                f"the predictor counts frames at {rate:g} Hz; the recording runs at "
+                f"{float(frame_rate_hz):g} Hz (train one for that rate, e.g. train --sim-to-real --rate-hz)"
+            )
 
     def predict_trial(self, counts: np.ndarray, baseline_counts: np.ndarray) -> np.ndarray:
         """Labels predicted for t + tau_f from every frame t of one trial (batch path)."""

@@ -139,7 +139,7 @@ def _simulate_batch(config: SimToRealConfig, rng: np.random.Generator, slips: np
         if frame is not None:
             frames.append(frame)
     stream = np.stack(frames)  # (n_frames, n, frame_len) at the model's frame rate
-    rest = sensor._base
+    rest = sensor.rest_counts
     trials = []
     for i in range(n):
         seq = _resample(stream[:, i], spec.frame_rate_hz, config.frame_rate_hz, config.settle_s,
