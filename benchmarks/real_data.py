@@ -71,7 +71,11 @@ def main() -> None:
                                       classifier_params=trees["random_forest"])
         predictor.check_recording(imported.channels, imported.frame_rate_hz)
         truth = np.concatenate([t.labels for t in real])
-        pred = np.concatenate([predictor.predict_trial(t.counts, t.baseline_counts) for t in real])
+        # the simulated-data predictor was trained grounded on each sequence's first frames: ground the
+        # real sequences the same way, whatever the import grounded them on
+        first = sim_config.baseline_frames
+        pred = np.concatenate([predictor.predict_trial(t.counts, t.counts[:first].mean(axis=0))
+                               for t in real])
         labelled = truth >= 0
         sim_scores = score(truth[labelled].astype(np.int64), pred[labelled])
         sim_stats = electrode_statistics(simulate_sequences(sim_config), args.sensor)

@@ -74,12 +74,12 @@ class SimToRealConfig:
     settle_s: float = 0.3
     force_n: tuple[float, float] = (0.5, 3.0)
     holding_load: tuple[float, float] = (0.2, 0.6)  # tangential load / friction limit while it holds
-    wobble: tuple[float, float] = (0.05, 0.2)  # relative normal-force wobble while it holds (a hand)
+    wobble: tuple[float, float] = (0.04, 0.15)  # relative normal-force wobble while it holds (a hand)
     wobble_hz: tuple[float, float] = (0.3, 2.0)
     slip_onset: tuple[float, float] = (0.0, 0.5)  # fraction of the sequence before the slip
     slip_speed_mps: tuple[float, float] = (0.005, 0.03)
     slip_force_drop: tuple[float, float] = (0.1, 0.5)  # relative drop of the grip force over the slip
-    slip_drift_m: tuple[float, float] = (0.5e-3, 3.0e-3)  # contact drift over the skin over the slip
+    slip_drift_m: tuple[float, float] = (1.0e-3, 4.0e-3)  # contact drift over the skin over the slip
     randomise: bool = True
     gain: tuple[float, float] = (0.8, 1.25)  # electrode change about rest, per simulated sensor
     offset_counts: tuple[float, float] = (-150.0, 150.0)  # added to every electrode, per sensor
@@ -118,7 +118,7 @@ def simulate_sequences(config: SimToRealConfig = SimToRealConfig()) -> list[Tria
         n = min(config.batch, n_total - start)
         slips = (np.arange(start, start + n) % 2).astype(bool)
         material = materials[(start // config.batch) % len(materials)]
-        out += _simulate_batch(config, rng, slips, material)
+        out += _simulate_batch(config, rng, slips, material, start)
     return out
 
 
@@ -127,7 +127,7 @@ def _draw(rng: np.random.Generator, bounds: tuple[float, float], n: int) -> np.n
 
 
 def _simulate_batch(config: SimToRealConfig, rng: np.random.Generator, slips: np.ndarray,
-                    material: str) -> list[Trial]:
+                    material: str, first_index: int) -> list[Trial]:
     """One BioTacArray of len(slips) sensors through their scripts; sequences at the real rate."""
     spec = resolve_spec(config.sensor)
     n = int(slips.size)
@@ -145,7 +145,7 @@ def _simulate_batch(config: SimToRealConfig, rng: np.random.Generator, slips: np
         seq = _resample(stream[:, i], spec.frame_rate_hz, config.frame_rate_hz, config.settle_s,
                         script.duration_s[i])
         seq = _randomise(seq, rest[i], spec, config, rng) if config.randomise else seq
-        trials.append(_trial(config, spec, seq, bool(slips[i]), material, len(trials)))
+        trials.append(_trial(config, spec, seq, bool(slips[i]), material, first_index + i))
     return trials
 
 
@@ -153,7 +153,6 @@ def _simulate_batch(config: SimToRealConfig, rng: np.random.Generator, slips: np
 class _Script:
     """Per-sensor grasp parameters; ``contact(t)`` the contact state at t seconds after recording starts."""
 
-    spec: Any
     duration_s: np.ndarray
     force: np.ndarray
     location: np.ndarray
@@ -190,7 +189,7 @@ class _Script:
         onset = _draw(rng, config.slip_onset, n) * duration
         slide_s = np.maximum(duration - onset, STEP_S)
         return _Script(
-            spec, duration, _draw(rng, config.force_n, n), location, normal, direction,
+            duration, _draw(rng, config.force_n, n), location, normal, direction,
             _draw(rng, config.holding_load, n), _draw(rng, config.wobble, n), _draw(rng, config.wobble_hz, n),
             rng.uniform(0.0, 2 * np.pi, n), slips, onset, _draw(rng, config.slip_speed_mps, n),
             _draw(rng, config.slip_force_drop, n), _draw(rng, config.slip_drift_m, n) / slide_s,
@@ -248,7 +247,7 @@ def _trial(config: SimToRealConfig, spec: Any, seq: np.ndarray, slipping: bool, 
     meta = TrialMeta(hand="sim_to_real", sensor=str(spec.name), finger="unknown",
                      object_name=f"sim_{material}",
                      frame_rate_hz=float(config.frame_rate_hz), source="sim_to_real",
-                     trial_id=f"{material}_{index}")
+                     trial_id=f"sim_{index:05d}")
     return Trial(meta, counts, counts[: config.baseline_frames].mean(axis=0),
                  np.full(n_t, label, dtype=np.int8), np.full(n_t, int(slipping), dtype=np.int8),
                  np.full((n_t, 3), np.nan))
