@@ -65,6 +65,58 @@ RANDOM_FOREST_TREES = 200
 RANDOM_FOREST_DEFAULTS: dict = {
     "min_samples_leaf": 20, "max_features": 0.3, "class_weight": "balanced_subsample",
 }
+#: the electrodes' rest noise, counts: the noisiest sensor's median per electrode (docs/sources.md
+#: section 2: medians 4..7 per sensor, 7.28 on the shipped recording)
+ELECTRODE_REST_NOISE_COUNTS = 7.28
+#: standard deviations of the electrodes' grounded mean at rest that a contact must exceed: at 4 a
+#: sensor at rest reads "contact" in fewer than 1 frame in 10**4 (Gaussian tail)
+CONTACT_NOISE_MARGIN = 4.0
+
+
+@dataclass(frozen=True)
+class ContactTest:
+    """How a predictor tells contact from none with the channels it has: the mean of the grounded
+    ``channel`` values, times ``sign``, above ``threshold_counts``."""
+
+    channel: str
+    sign: float
+    threshold_counts: float
+    source: str
+
+
+def contact_tests(n_electrodes: int) -> dict[str, ContactTest]:
+    """The contact tests by channel, the preferred first. Pdc: the practice with real BioTacs
+    (docs/sources.md sections 2, 3). Electrodes (a recording without Pdc): they fall when the skin
+    over them is pressed (docs/sources.md section 2), so contact is their grounded mean below
+    minus ``CONTACT_NOISE_MARGIN`` standard deviations of that mean at rest."""
+    noise_of_mean = ELECTRODE_REST_NOISE_COUNTS / np.sqrt(n_electrodes)
+    return {
+        "pdc": ContactTest("pdc", 1.0, CONTACT_THRESHOLD_COUNTS,
+                           "grounded Pdc above 8 counts (docs/sources.md sections 2, 3)"),
+        "electrodes": ContactTest("electrodes", -1.0, float(CONTACT_NOISE_MARGIN * noise_of_mean),
+                                  "grounded electrode mean below -4 standard deviations of its rest noise "
+                                  "(docs/sources.md section 2)"),
+    }
+
+
+def contact_test_for(extractor: FeatureExtractor) -> tuple[ContactTest, slice]:
+    """The contact test of the channels ``extractor`` uses, and where its columns sit."""
+    spec = extractor.spec
+    for test in contact_tests(int(spec.channel_slices["electrodes"].stop
+                                  - spec.channel_slices["electrodes"].start)).values():
+        if test.channel in extractor.config.channels:
+            sl = spec.channel_slices[test.channel]
+            first = extractor.column(extractor._channel_names()[sl.start])
+            return test, slice(first, first + sl.stop - sl.start)
+    raise FingersMarlError(
+        f"features of channels {list(extractor.config.channels)} have no contact test; it needs 'pdc' or "
+        "'electrodes'"
+    )
+
+
+#: how far a recording's frame rate may be from a predictor's (assumption: 2 % keeps a 50-frame
+#: window or horizon within one frame of its length)
+RATE_TOLERANCE = 0.02
 MODEL_MAGIC = b"FINGERS-MARL-SLIP-PREDICTOR\n"
 MODEL_FORMAT_VERSION = 1
 _MAX_HEADER_BYTES = 16 * 1024 * 1024
@@ -182,23 +234,39 @@ class SklearnSlipClassifier(SlipClassifier):
 class SpectralBaseline(SlipClassifier):
     """Fishel-style spectral slip detector (docs/sources.md section 3): thresholded Pac 30..200 Hz amplitude.
 
-    Needs features with a grounded Pdc column and a Pac band column (kind "pac_band"). The slip
-    threshold is the one that maximises slip-class F1 on the training frames in contact.
+    Needs features with a Pac band column (kind "pac_band") and a contact test (``contact_tests``):
+    grounded Pdc in column ``pdc_column`` above ``contact_threshold_counts``, or, for data without
+    Pdc, the mean of columns ``pdc_column .. contact_stop`` (the grounded electrodes) times
+    ``contact_sign`` above it. The slip threshold is the one that maximises slip-class F1 on the
+    training frames in contact.
     """
 
     name = "spectral"
 
     def __init__(
-        self, pdc_column: int, band_column: int, contact_threshold_counts: float = CONTACT_THRESHOLD_COUNTS
+        self, pdc_column: int, band_column: int, contact_threshold_counts: float = CONTACT_THRESHOLD_COUNTS,
+        contact_stop: int | None = None, contact_sign: float = 1.0,
     ) -> None:
         self.pdc_column = int(pdc_column)
         self.band_column = int(band_column)
         self.contact_threshold_counts = float(contact_threshold_counts)
+        self.contact_stop = self.pdc_column + 1 if contact_stop is None else int(contact_stop)
+        self.contact_sign = float(contact_sign)
         self.threshold_counts: float | None = None
+
+    def _span(self) -> tuple[int, int, float]:
+        # models saved before the electrode contact test have neither attribute: one Pdc column
+        return (self.pdc_column, getattr(self, "contact_stop", self.pdc_column + 1),
+                getattr(self, "contact_sign", 1.0))
+
+    def _contact(self, features: np.ndarray) -> np.ndarray:
+        first, stop, sign = self._span()
+        value = features[:, first] if stop == first + 1 else features[:, first:stop].mean(axis=1)
+        return sign * value > self.contact_threshold_counts
 
     def fit(self, features: np.ndarray, labels: np.ndarray) -> SpectralBaseline:
         _check_xy(features, labels)
-        contact = features[:, self.pdc_column] > self.contact_threshold_counts
+        contact = self._contact(features)
         band = features[contact, self.band_column]
         is_slip = labels[contact] == SLIP
         if band.size == 0:
@@ -222,13 +290,16 @@ class SpectralBaseline(SlipClassifier):
     def predict(self, features: np.ndarray) -> np.ndarray:
         _check_xy(features)
         thr = self._require_fit()
-        contact = features[:, self.pdc_column] > self.contact_threshold_counts
+        contact = self._contact(features)
         slip = features[:, self.band_column] > thr
         return np.where(contact, np.where(slip, SLIP, CONTACT), NO_CONTACT).astype(np.int64)
 
     def predict_one(self, feature_vector: np.ndarray) -> int:
         """One frame's label without array allocation (the control loop's path)."""
-        if feature_vector[self.pdc_column] <= self.contact_threshold_counts:
+        first, stop, sign = self._span()
+        value = (feature_vector[first] if stop == first + 1
+                 else feature_vector[first:stop].sum() / (stop - first))
+        if sign * value <= self.contact_threshold_counts:
             return NO_CONTACT
         return SLIP if feature_vector[self.band_column] > self._require_fit() else CONTACT
 
@@ -236,7 +307,7 @@ class SpectralBaseline(SlipClassifier):
         """A soft slip score (logistic in the band amplitude about the threshold) for PR curves."""
         _check_xy(features)
         thr = self._require_fit()
-        contact = features[:, self.pdc_column] > self.contact_threshold_counts
+        contact = self._contact(features)
         scale = max(abs(thr) * 0.25, 1.0) if np.isfinite(thr) else 1.0
         with np.errstate(over="ignore"):
             p_slip = 1.0 / (1.0 + np.exp(-(features[:, self.band_column] - thr) / scale))
@@ -252,8 +323,19 @@ class SpectralBaseline(SlipClassifier):
             "pdc_column": self.pdc_column,
             "band_column": self.band_column,
             "contact_threshold_counts": self.contact_threshold_counts,
+            "contact_columns": list(self._span()[:2]),
+            "contact_sign": self._span()[2],
             "threshold_counts": self.threshold_counts,
         }
+
+
+def spectral_parameters(extractor: FeatureExtractor) -> dict[str, Any]:
+    """The spectral baseline's columns for ``extractor``'s features: its Pac band and the contact
+    test of the channels it has (Pdc, else the electrodes)."""
+    test, columns = contact_test_for(extractor)
+    return {"pdc_column": columns.start, "band_column": extractor.band_column,
+            "contact_threshold_counts": test.threshold_counts, "contact_stop": columns.stop,
+            "contact_sign": test.sign}
 
 
 def make_classifier(name: str, *, seed: int = 0, **params: Any) -> SlipClassifier:
@@ -268,7 +350,8 @@ def make_classifier(name: str, *, seed: int = 0, **params: Any) -> SlipClassifie
             return SpectralBaseline(**params)
         except TypeError as e:
             raise FingersMarlError(
-                "classifier='spectral' takes pdc_column, band_column, contact_threshold_counts; "
+                "classifier='spectral' takes pdc_column, band_column, contact_threshold_counts, "
+                "contact_stop, contact_sign; "
                 f"got {params} ({e})"
             ) from e
     from sklearn.ensemble import HistGradientBoostingClassifier, RandomForestClassifier
@@ -398,8 +481,9 @@ def build_training_set(
 ) -> tuple[np.ndarray, np.ndarray, str]:
     """Features and horizon-shifted labels of all trials (never across trials), and their digest.
 
-    Returns X (n, dim) float32 (exact: features are multiples of 1/16 count), y (n,) int64, and the
-    SHA-256 of the trials' counts, baselines and labels in order (the training-data digest).
+    Frames labelled -1 (unlabelled) are left out. Returns X (n, dim) float32 (exact: features are
+    multiples of 1/16 count), y (n,) int64, and the SHA-256 of the trials' counts, baselines and
+    labels in order (the training-data digest).
     """
     xs, ys = [], []
     digest = hashlib.sha256()
@@ -410,8 +494,9 @@ def build_training_set(
         digest.update(np.asarray(trial.labels, dtype=np.int8).tobytes())
         feats = extractor.batch(counts, trial.baseline_counts)
         x, y = shift_for_horizon(feats, np.asarray(trial.labels), tau_f_frames)
-        xs.append(x.astype(np.float32))
-        ys.append(y.astype(np.int64))
+        labelled = y >= 0  # -1: a frame nobody labelled (an unlabelled recording) is not trained on
+        xs.append(x[labelled].astype(np.float32))
+        ys.append(y[labelled].astype(np.int64))
     if not xs:
         raise FingersMarlError("trials is empty; training needs at least one trial")
     return np.concatenate(xs), np.concatenate(ys), digest.hexdigest()
@@ -450,6 +535,23 @@ class SlipPredictor:
 
     def extractor(self) -> FeatureExtractor:
         return FeatureExtractor(self.sensor, self.features)
+
+    def check_recording(self, channels: Iterable[str], frame_rate_hz: float) -> None:
+        """Raise a FingersMarlError if a recording lacks a channel this predictor reads, or runs at
+        another frame rate (its windows and horizon count frames) by more than ``RATE_TOLERANCE``."""
+        channels = tuple(channels)
+        lacking = [c for c in self.features.channels if c not in channels]
+        if lacking:
+            raise FingersMarlError(
+                f"the predictor reads channels {lacking} that the recording lacks (it has "
+                f"{list(channels)}); train one on the recording's channels"
+            )
+        rate = self.extractor().frame_rate_hz
+        if abs(float(frame_rate_hz) - rate) > RATE_TOLERANCE * rate:
+            raise FingersMarlError(
+                f"the predictor counts frames at {rate:g} Hz; the recording runs at "
+                f"{float(frame_rate_hz):g} Hz (train one for that rate, e.g. train --sim-to-real --rate-hz)"
+            )
 
     def predict_trial(self, counts: np.ndarray, baseline_counts: np.ndarray) -> np.ndarray:
         """Labels predicted for t + tau_f from every frame t of one trial (batch path)."""
@@ -621,7 +723,7 @@ def train_slip_predictor(
             raise FingersMarlError(
                 f"classifier='spectral' needs features kind='pac_band'; got kind={features.kind!r}"
             )
-        params = {"pdc_column": extractor.column("pdc"), "band_column": extractor.band_column} | params
+        params = spectral_parameters(extractor) | params
     model = make_classifier(classifier, seed=seed, **params).fit(x, y)
     info = {
         "n_rows": n_all,
