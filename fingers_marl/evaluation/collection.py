@@ -40,7 +40,6 @@ from fingers_marl.spec.hands import get_hand_spec
 from fingers_marl.spec.objects import FIXTURES, get_object_spec
 from fingers_marl.world import World
 
-
 #: ``CollectionProtocol.quick()``: the survey's length and the rest before it (seconds)
 QUICK_SURVEY_S, QUICK_REST_S = 2.0, 0.1
 
