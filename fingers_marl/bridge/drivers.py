@@ -18,10 +18,14 @@ from typing import Any
 import h5py
 import numpy as np
 
-from fingers_marl.errors import FingersMarlError
+from fingers_marl.errors import FingersMarlError, check_choice
 from fingers_marl.fingers_env import EnvConfig, FingersEnv
 from fingers_marl.layout import ObservationLayout
 from fingers_marl.sensors import get_sensor_spec
+from fingers_marl.spec.hands import get_hand_spec
+
+#: the sensor faults a simulated hand can switch on per finger (the sensor model's own)
+SENSOR_FAULTS = ("drop", "stick")
 
 
 @dataclass(frozen=True)
@@ -32,6 +36,7 @@ class FingerReading:
     frame_counts: np.ndarray  # raw sensor frame, shape (frame_len,), integer counts
     joint_positions_rad: np.ndarray  # the finger's actuated joints
     joint_velocities_rad_s: np.ndarray
+    delivered: bool = True  # False: the sensor lost this frame (it repeats the last one) or is silent
 
 
 @dataclass(frozen=True)
@@ -47,6 +52,33 @@ class HandInfo:
     def layout(self, finger: str) -> ObservationLayout:
         """How ``finger``'s reading reads as a finger agent's observation (raw counts, as the env's)."""
         return ObservationLayout(get_sensor_spec(self.sensor), self.n_joints[finger])
+
+    def velocity_limits_rad_s(self, finger: str) -> np.ndarray:
+        """Each actuated joint's velocity limit (the hand spec's): a command beyond it is refused."""
+        joints = get_hand_spec(self.hand).finger(finger).actuated_joints
+        return np.array([j.max_velocity_rad_s for j in joints])
+
+    def as_dict(self) -> dict:
+        """Plain numbers and strings, for the wire."""
+        return {"hand": self.hand, "sensor": self.sensor, "fingers": list(self.fingers),
+                "n_joints": dict(self.n_joints), "frame_period_s": self.frame_period_s}
+
+    @staticmethod
+    def from_dict(d: dict) -> HandInfo:
+        try:
+            info = HandInfo(hand=str(d["hand"]), sensor=str(d["sensor"]),
+                            fingers=tuple(map(str, d["fingers"])),
+                            n_joints={str(f): int(n) for f, n in d["n_joints"].items()},
+                            frame_period_s=float(d["frame_period_s"]))
+        except (KeyError, TypeError, ValueError, AttributeError) as error:
+            raise FingersMarlError(f"hand info {d!r} is not a hand's description ({error})") from None
+        get_hand_spec(info.hand), get_sensor_spec(info.sensor)  # names this version knows
+        return info
+
+    def only(self, fingers: tuple[str, ...]) -> HandInfo:
+        """The same hand seen through ``fingers`` alone."""
+        return HandInfo(self.hand, self.sensor, fingers, {f: self.n_joints[f] for f in fingers},
+                        self.frame_period_s)
 
 
 class HandDriver(ABC):
@@ -119,12 +151,29 @@ class SimHandDriver(HandDriver):
 
     def _readings(self, observations: dict[str, np.ndarray]) -> dict[str, FingerReading]:
         lay = self.env.layout
+        delivered = dict(zip(self.env.fingers, self._sensors().delivered, strict=True))
         return {finger: FingerReading(time_s=self._infos[agent]["time_s"],
                                       frame_counts=lay.frame_counts(observations[agent]).astype(self._dtype),
                                       joint_positions_rad=lay.joint_positions_rad(observations[agent]).astype(float),
                                       joint_velocities_rad_s=lay.joint_velocities_rad_s(observations[agent])
-                                      .astype(float))
+                                      .astype(float), delivered=bool(delivered[finger]))
                 for finger, agent in self._agent.items()}
+
+    def _sensors(self):
+        """The env's sensor array, one sensor per finger in the hand's order (the env has no public
+        handle on it yet; the sensor model's faults are switched here)."""
+        return self.env._rig.sensors
+
+    def set_sensor_fault(self, finger: str, fault: str, value: float | int | str) -> None:
+        """Switch a sensor fault on for ``finger`` (after :meth:`start`; a new start clears it):
+        ``drop`` loses each frame with probability ``value``, ``stick`` holds channel ``value``."""
+        self._require_started("set_sensor_fault")
+        check_choice("fault", fault, SENSOR_FAULTS)
+        sensor = self.info.fingers.index(check_choice("finger", finger, self.info.fingers))
+        if fault == "drop":
+            self._sensors().set_dropped_frames(float(value), [sensor])
+        else:
+            self._sensors().stick_channel(sensor, value)
 
     def start(self, seed: int | None = None) -> dict[str, FingerReading]:
         observations, self._infos = self.env.reset(seed=seed)
@@ -178,27 +227,43 @@ class ReplayHandDriver(HandDriver):
         path = Path(log_path)
         if not path.is_file():
             raise FingersMarlError(f"log_path={str(path)!r} is not a file; pass a bridge run's log (.h5)")
-        with h5py.File(path, "r") as f:
-            if "time_s" not in f:
-                raise FingersMarlError(f"log_path={str(path)!r} holds no frames (its run ended before "
-                                       "its first frame)")
-            drivers = sorted(f["drivers"])
-            if driver is None and len(drivers) == 1:
-                driver = drivers[0]
-            if driver not in drivers:
-                raise FingersMarlError(f"driver={driver!r} is not allowed; the log holds drivers {drivers}")
-            g = f["drivers"][driver]
-            fingers = tuple(g.attrs["fingers"].tolist())
-            self.info = HandInfo(hand=str(g.attrs["hand"]), sensor=str(g.attrs["sensor"]), fingers=fingers,
-                                 n_joints={fi: int(g[fi]["joint_positions_rad"].shape[1]) for fi in fingers},
-                                 frame_period_s=float(f.attrs["frame_period_s"]))
-            self._time = f["time_s"][()]
-            self._frames = {fi: g[fi]["frame_counts"][()] for fi in fingers}
-            self._q = {fi: g[fi]["joint_positions_rad"][()] for fi in fingers}
-            self._qd = {fi: g[fi]["joint_velocities_rad_s"][()] for fi in fingers}
-            self._baselines = {fi: g[fi].attrs["baseline_counts"] for fi in fingers}
+        try:
+            with h5py.File(path, "r") as f:
+                self._read(f, str(path), driver)
+        except FingersMarlError:
+            raise
+        except (OSError, KeyError, ValueError, TypeError, AttributeError) as error:
+            raise FingersMarlError(f"log_path={str(path)!r} is not a readable bridge log: corrupt or "
+                                   f"truncated ({error})") from None
         get_sensor_spec(self.info.sensor)  # a log of a sensor this version does not know fails here
         self._next = 0
+
+    def _read(self, f: h5py.File, path: str, driver: str | None) -> None:
+        if "drivers" not in f or "frame_period_s" not in f.attrs:
+            raise FingersMarlError(f"log_path={path!r} is an HDF5 file but not a bridge log (no drivers, "
+                                   "no frame period); pass a log that `fingers-marl bridge --log` wrote")
+        if "time_s" not in f:
+            raise FingersMarlError(f"log_path={path!r} holds no frames (its run ended before its first "
+                                   "frame)")
+        drivers = sorted(f["drivers"])
+        if driver is None and len(drivers) == 1:
+            driver = drivers[0]
+        if driver not in drivers:
+            raise FingersMarlError(f"driver={driver!r} is not allowed; the log holds drivers {drivers}")
+        g = f["drivers"][driver]
+        fingers = tuple(g.attrs["fingers"].tolist())
+        self.info = HandInfo(hand=str(g.attrs["hand"]), sensor=str(g.attrs["sensor"]), fingers=fingers,
+                             n_joints={fi: int(g[fi]["joint_positions_rad"].shape[1]) for fi in fingers},
+                             frame_period_s=float(f.attrs["frame_period_s"]))
+        self._time = f["time_s"][()]
+        self._frames = {fi: g[fi]["frame_counts"][()] for fi in fingers}
+        self._q = {fi: g[fi]["joint_positions_rad"][()] for fi in fingers}
+        self._qd = {fi: g[fi]["joint_velocities_rad_s"][()] for fi in fingers}
+        self._baselines = {fi: g[fi].attrs["baseline_counts"] for fi in fingers}
+        lengths = {len(self._time), *(len(v) for v in (*self._frames.values(), *self._q.values()))}
+        if len(lengths) != 1:
+            raise FingersMarlError(f"log_path={path!r} is truncated: its columns hold {sorted(lengths)} "
+                                   "frames")
 
     def _reading(self, k: int) -> dict[str, FingerReading]:
         return {fi: FingerReading(float(self._time[k]), self._frames[fi][k], self._q[fi][k], self._qd[fi][k])

@@ -1,213 +1,174 @@
-"""A hand server and its client: a hand driven from another process or machine.
+"""The client of a hand server: :class:`RemoteHandDriver`, a hand driven from another process or machine.
 
-:func:`serve_hand` puts any :class:`~fingers_marl.bridge.drivers.HandDriver` (a real hand's, or the
-simulated hand) on a socket; :class:`RemoteHandDriver` is the driver on the other end. The messages
-are ``(operation, payload)`` pairs over :mod:`multiprocessing.connection`, authenticated with a
-shared key (the payloads are pickled, so serve only on networks you trust):
+It speaks the :mod:`~fingers_marl.bridge.wire` layout to a :class:`~fingers_marl.bridge.server.HandServer`
+over a ZeroMQ DEALER socket. Every call has a timeout: a server that is not there, is lost, or is not
+a fingers-marl hand server is a :class:`~fingers_marl.errors.FingersMarlError`, never a hang. An
+exchange whose request or answer is lost is sent again after ``retry_s`` (the server answers a
+repeat without stepping twice), so lossy links cost frames, not the run.
 
-=============  ===============================  =========================================
-operation      payload                          answer
-=============  ===============================  =========================================
-``info``       None                             the driver's :class:`HandInfo`
-``start``      seed (int or None)               (readings, ground truth or None)
-``baseline``   None                             finger -> rest frame
-``exchange``   finger -> joint velocities       (readings, done, ground truth or None)
-``stats``      None                             the frame clock's ticks, late ticks, wall
-                                                time and real-time factor (None unclocked)
-``close``      None                             None; the server ends the connection
-=============  ===============================  =========================================
-
-Every answer is ``("ok", value)`` or ``("error", message)``; the client raises the message.
-
-Unclocked (the default), the hand steps once per exchange: client and hand in lockstep, as fast as
-both go, reproducible frame for frame. With ``realtime=True`` the hand runs on its own frame clock,
-as a real hand does: it steps every frame period with the newest commands it has, and an exchange
-hands over the client's commands and waits for the next frame. A client slower than the frame
-rate then misses frames (the readings' ``time_s`` shows the gaps) instead of slowing the hand.
+:class:`LinkFaults` injects packet loss and delay on the client's side of the link, for tests and
+``benchmarks/bridge_load.py``.
 """
 
 from __future__ import annotations
 
-import threading
 import time
-from collections.abc import Callable
-from multiprocessing.connection import Client, Connection, Listener
-from typing import Any
+from dataclasses import dataclass
 
 import numpy as np
+import zmq
 
 from fingers_marl.bridge.drivers import FingerReading, HandDriver, HandInfo
-from fingers_marl.errors import FingersMarlError
+from fingers_marl.bridge.server import HandServer, serve_hand
+from fingers_marl.bridge.wire import (
+    MAX_MESSAGE_BYTES,
+    PROTOCOL_VERSION,
+    Message,
+    WireError,
+    decode,
+    encode,
+    resolve_host,
+    session_key,
+)
+from fingers_marl.errors import FingersMarlError, check_positive
 
-#: the key a server and client share unless told another
-DEFAULT_AUTHKEY = b"fingers-marl"
+#: how long a call waits for its answer: long against a lockstep barrier (a lost client is dropped
+#: after 2 s), short enough that a lost server is told within seconds
+DEFAULT_TIMEOUT_S = 5.0
+#: ``start`` may reset a simulated scene (settling a grasp takes seconds)
+START_TIMEOUT_S = 60.0
+#: an exchange unanswered for this many frame periods is sent again (a lost packet either way)
+RETRY_FRAMES = 20
 
-
-class _Clock:
-    """A served hand on the frame clock: a thread steps the driver every frame period with the
-    newest commands (held until new ones come, as a real hand's controller holds them), whatever
-    the client does; an exchange leaves the client's commands and waits for the next frame."""
-
-    def __init__(self, driver: HandDriver) -> None:
-        self.driver = driver
-        self.period_s = driver.info.frame_period_s
-        self._lock = threading.Condition()
-        self._commands: dict[str, np.ndarray] = {}
-        self.ticks = 0  # frames stepped since start
-        self.late_ticks = 0  # ticks that came a whole period late
-        self._sent = 0  # the newest frame the client has (its tick)
-        self._readings: dict[str, FingerReading] = {}
-        self._truth = None
-        self._error: str | None = None
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-        self._started_at = 0.0
-
-    def start(self, seed: int | None) -> tuple[dict[str, FingerReading], Any]:
-        self.stop()
-        readings = self.driver.start(seed)
-        self._commands, self.ticks, self.late_ticks, self._sent = {}, 0, 0, 0
-        self._readings, self._truth, self._error = readings, self.driver.ground_truth(), None
-        self._stop.clear()
-        self._started_at = time.perf_counter()
-        self._thread = threading.Thread(target=self._run, name="hand clock", daemon=True)
-        self._thread.start()
-        return readings, self._truth
-
-    def _run(self) -> None:
-        next_tick = self._started_at + self.period_s
-        while not self._stop.is_set() and not self.driver.done:
-            wait = next_tick - time.perf_counter()
-            if wait > 0:
-                time.sleep(wait)
-            elif wait < -self.period_s:  # a whole period behind: count it, and keep time from now
-                self.late_ticks += 1
-                next_tick = time.perf_counter()
-            with self._lock:
-                commands = dict(self._commands)
-            try:
-                readings = self.driver.exchange(commands)
-            except FingersMarlError as error:
-                with self._lock:
-                    self._error = str(error)
-                    self._lock.notify_all()
-                return
-            with self._lock:
-                self._readings, self._truth = readings, self.driver.ground_truth()
-                self.ticks += 1
-                self._lock.notify_all()
-            next_tick += self.period_s
-
-    def exchange(self, commands: dict[str, np.ndarray]) -> tuple[dict[str, FingerReading], bool, Any]:
-        if self._thread is None:
-            raise FingersMarlError("exchange() before start(); call start() first")
-        with self._lock:
-            self._commands = commands
-            while self.ticks <= self._sent and self._error is None and self._thread.is_alive():
-                self._lock.wait(timeout=1.0)
-            if self._error is not None:
-                raise FingersMarlError(self._error)
-            self._sent = self.ticks
-            return self._readings, self.driver.done, self._truth
-
-    def stats(self) -> dict[str, float]:
-        wall = time.perf_counter() - self._started_at if self._thread is not None else 0.0
-        return {"ticks": self.ticks, "late_ticks": self.late_ticks, "wall_s": wall,
-                "realtime_factor": self.ticks * self.period_s / wall if wall > 0 else 0.0}
-
-    def stop(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=10)
+__all__ = ["LinkFaults", "RemoteHandDriver", "HandServer", "serve_hand"]
 
 
-def _answer(conn: Connection, driver: HandDriver, realtime: bool) -> None:
-    """Serve one client until it closes or goes away."""
-    clock = _Clock(driver) if realtime else None
-    try:
-        while True:
-            try:
-                operation, payload = conn.recv()
-            except EOFError:
-                return
-            try:
-                if operation == "info":
-                    value: Any = driver.info
-                elif operation == "start":
-                    value = clock.start(payload) if clock else (driver.start(payload), driver.ground_truth())
-                elif operation == "baseline":
-                    value = driver.baseline_counts()
-                elif operation == "exchange":
-                    value = (clock.exchange(driver.check_commands(payload)) if clock else
-                             (driver.exchange(payload), driver.done, driver.ground_truth()))
-                elif operation == "stats":
-                    value = clock.stats() if clock else None
-                elif operation == "close":
-                    conn.send(("ok", None))
-                    return
-                else:
-                    raise FingersMarlError(f"operation {operation!r} is not allowed; the operations are "
-                                           "info, start, baseline, exchange, stats, close")
-            except FingersMarlError as error:
-                conn.send(("error", str(error)))
-                continue
-            conn.send(("ok", value))
-    finally:
-        if clock is not None:
-            clock.stop()
+@dataclass
+class LinkFaults:
+    """Faults on the link, injected at the client: each message either way is lost with
+    ``loss_probability``, each request sent ``delay_s`` late."""
 
+    loss_probability: float = 0.0
+    delay_s: float = 0.0
+    seed: int = 0
 
-def serve_hand(driver: HandDriver, address: tuple[str, int] = ("127.0.0.1", 0), *,
-               authkey: bytes = DEFAULT_AUTHKEY, realtime: bool = False, clients: int | None = 1,
-               on_ready: Callable[[tuple[str, int]], None] | None = None) -> None:
-    """Serve ``driver`` to one client at a time, ``clients`` clients in all (None: until killed).
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.loss_probability < 1.0:
+            raise FingersMarlError(f"loss_probability={self.loss_probability!r} is not allowed; it must "
+                                   "be in [0, 1)")
+        check_positive("delay_s", self.delay_s, allow_zero=True)
+        self.rng = np.random.default_rng(self.seed)
+        self.lost = 0
 
-    Port 0 takes a free port; ``on_ready`` gets the bound address before the first client is awaited.
-    """
-    with Listener(address, authkey=authkey) as listener:
-        if on_ready is not None:
-            on_ready(listener.address)
-        served = 0
-        while clients is None or served < clients:
-            with listener.accept() as conn:
-                _answer(conn, driver, realtime)
-            served += 1
+    def drops(self) -> bool:
+        lost = bool(self.rng.random() < self.loss_probability)
+        self.lost += lost
+        return lost
 
 
 class RemoteHandDriver(HandDriver):
-    """The driver of a hand that :func:`serve_hand` serves elsewhere."""
+    """The driver of a hand that :func:`serve_hand` serves elsewhere, through ``fingers`` (default all)."""
 
-    def __init__(self, address: tuple[str, int], *, authkey: bytes = DEFAULT_AUTHKEY) -> None:
+    def __init__(self, address: tuple[str, int], *, key: bytes | None = None,
+                 fingers: tuple[str, ...] | None = None, timeout_s: float = DEFAULT_TIMEOUT_S,
+                 faults: LinkFaults | None = None) -> None:
+        host, port = address
+        self.address = f"{host}:{port}"
+        self._key = session_key(host, key)
+        self.timeout_s = check_positive("timeout_s", timeout_s)
+        self.faults = faults
+        self._ctx = zmq.Context()
+        self._socket = self._ctx.socket(zmq.DEALER)
+        self._socket.setsockopt(zmq.LINGER, 0)
+        self._socket.setsockopt(zmq.MAXMSGSIZE, MAX_MESSAGE_BYTES)
+        self._socket.connect(f"tcp://{resolve_host(host)}:{port}")
+        self._seq = 0
+        self._tick = 0
+        self._done, self._truth, self.holding = False, None, {}
         try:
-            self._conn = Client(tuple(address), authkey=authkey)
-        except (ConnectionError, OSError) as error:
-            raise FingersMarlError(f"address={address!r}: no hand server answers there ({error})") from None
-        self.info: HandInfo = self._call("info")
-        self._done = False
-        self._truth: dict | None = None
+            claim = None if fingers is None else list(fingers)
+            answer = self._call(Message("hello", body={"version": PROTOCOL_VERSION, "fingers": claim}))
+        except FingersMarlError as error:
+            self._shut()
+            raise FingersMarlError(f"address={self.address!r}: {error}") from None
+        self.info: HandInfo = HandInfo.from_dict(answer.body.get("info", {}))
+        self.retry_s = RETRY_FRAMES * self.info.frame_period_s
 
-    def _call(self, operation: str, payload: Any = None) -> Any:
-        self._conn.send((operation, payload))
-        status, value = self._conn.recv()
-        if status == "error":
-            raise FingersMarlError(f"hand server: {value}")
-        return value
+    # -- the link -------------------------------------------------------------------------------
+    def _send(self, message: Message) -> None:
+        if self.faults is not None:
+            if self.faults.delay_s:
+                time.sleep(self.faults.delay_s)
+            if self.faults.drops():
+                return
+        self._socket.send_multipart(encode(message, self._key))
 
-    def server_stats(self) -> dict[str, float] | None:
-        """The server's frame clock (ticks, late ticks, wall time, real-time factor); None unclocked."""
-        return self._call("stats")
+    def _receive(self, seq: int, wait_s: float) -> Message | None:
+        """The answer to request ``seq`` within ``wait_s``, else None (answers to older requests dropped)."""
+        end = time.monotonic() + wait_s
+        while (left := end - time.monotonic()) > 0:
+            if not self._socket.poll(left * 1e3):
+                return None
+            frames = self._socket.recv_multipart()
+            if self.faults is not None and self.faults.drops():
+                continue
+            try:
+                answer = decode(frames, self._key)
+            except WireError as error:
+                raise FingersMarlError(f"the server at {self.address} answers in a way this client cannot "
+                                       f"trust ({error}): another key on the two sides, or not a "
+                                       "fingers-marl hand server") from None
+            if answer.op == "error" and answer.seq in (seq, 0):
+                raise FingersMarlError(f"hand server: {answer.body.get('message')}")
+            if answer.seq == seq:
+                return answer
+        return None
+
+    def _call(self, message: Message, timeout_s: float | None = None,
+              retry_s: float | None = None) -> Message:
+        self._seq += 1
+        message.seq = self._seq
+        timeout_s = self.timeout_s if timeout_s is None else timeout_s
+        end = time.monotonic() + timeout_s
+        while (left := end - time.monotonic()) > 0:
+            self._send(message)
+            answer = self._receive(message.seq, min(left, retry_s or left))
+            if answer is not None:
+                return answer
+        raise FingersMarlError(f"no hand server answers at {self.address} within {timeout_s} s "
+                               f"({message.op}): none runs there, it was lost, or it is not a fingers-marl "
+                               "hand server")
+
+    # -- the driver -----------------------------------------------------------------------------
+    def _readings(self, answer: Message) -> dict[str, FingerReading]:
+        b, a = answer.body, answer.arrays
+        self._tick, self._done = int(b.get("tick", 0)), bool(b.get("done", False))
+        self._truth, self.holding = b.get("truth"), b.get("holding", {})
+        try:
+            return {f: FingerReading(float(b["time_s"][f]), a[f"{f}.frame"], a[f"{f}.q"], a[f"{f}.qd"],
+                                     bool(b["delivered"][f])) for f in self.info.fingers}
+        except (KeyError, TypeError) as error:
+            raise FingersMarlError(f"the server at {self.address} sent readings without {error}") from None
+
+    def server_stats(self) -> dict[str, float]:
+        """The hand's ticks, late ticks, wall time and real-time factor."""
+        return self._call(Message("stats")).body
+
+    def server_events(self) -> list[dict]:
+        """The watchdog's holds and resumes so far (every finger of the hand)."""
+        return self._call(Message("events")).body.get("events", [])
 
     def start(self, seed: int | None = None) -> dict[str, FingerReading]:
-        self._done = False
-        readings, self._truth = self._call("start", seed)
-        return readings
+        return self._readings(self._call(Message("start", body={"seed": seed}), START_TIMEOUT_S))
 
     def baseline_counts(self) -> dict[str, np.ndarray]:
-        return self._call("baseline")
+        arrays = self._call(Message("baseline")).arrays
+        return {f: arrays[f"{f}.baseline"] for f in self.info.fingers}
 
     def exchange(self, commands: dict[str, np.ndarray]) -> dict[str, FingerReading]:
-        readings, self._done, self._truth = self._call("exchange", self.check_commands(commands))
-        return readings
+        arrays = {f: np.asarray(q, dtype=np.float64) for f, q in self.check_commands(commands).items()}
+        message = Message("exchange", body={"tick": self._tick}, arrays=arrays)
+        return self._readings(self._call(message, retry_s=self.retry_s))
 
     @property
     def done(self) -> bool:
@@ -216,10 +177,15 @@ class RemoteHandDriver(HandDriver):
     def ground_truth(self) -> dict[str, dict[str, float]] | None:
         return self._truth
 
+    def _shut(self) -> None:
+        self._socket.close(0)
+        self._ctx.term()
+
     def close(self) -> None:
-        if not self._conn.closed:
-            try:
-                self._call("close")
-            except (EOFError, OSError):
-                pass
-            self._conn.close()
+        if self._socket.closed:
+            return
+        try:
+            self._call(Message("close"), timeout_s=min(self.timeout_s, 1.0))
+        except FingersMarlError:
+            pass  # the server is gone already: nothing to release
+        self._shut()
