@@ -112,6 +112,10 @@ class HandDriver(ABC):
     def close(self) -> None:
         """Release the hand."""
 
+    def events(self) -> list[dict]:
+        """The hand-side watchdog's holds and resumes so far (a served hand's), for the log."""
+        return []
+
     def check_commands(self, commands: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """Known fingers, the right lengths, finite values: else a FingersMarlError naming them."""
         checked = {}

@@ -154,9 +154,12 @@ class RemoteHandDriver(HandDriver):
         """The hand's ticks, late ticks, wall time and real-time factor."""
         return self._call(Message("stats")).body
 
-    def server_events(self) -> list[dict]:
-        """The watchdog's holds and resumes so far (every finger of the hand)."""
-        return self._call(Message("events")).body.get("events", [])
+    def events(self) -> list[dict]:
+        """The server's watchdog holds and resumes so far (every finger of the hand; [] if it is gone)."""
+        try:
+            return self._call(Message("events"), timeout_s=min(self.timeout_s, 1.0)).body.get("events", [])
+        except FingersMarlError:
+            return []
 
     def start(self, seed: int | None = None) -> dict[str, FingerReading]:
         return self._readings(self._call(Message("start", body={"seed": seed}), START_TIMEOUT_S))

@@ -3,7 +3,9 @@
 Each frame, every agent gets its own finger's reading (frame and joint angles, nothing else),
 returns its joint velocities, and every driver gets its fingers' commands and answers with the
 next frame. With ``realtime=True`` the runner keeps the frame clock on the wall clock (sleeping the
-rest of each period) and counts the frames whose work overran the period. Every frame is logged
+rest of each period). It counts the frames whose agents' decision took longer than a frame period
+(overruns: the agents' own deadline, whatever the hand does) and the frames a clocked hand made that no
+agent saw (skipped). Every frame is logged
 to an HDF5 file in chunks as the run goes (:class:`RunLog`), so a run that fails midway keeps what
 it did; :class:`~fingers_marl.bridge.drivers.ReplayHandDriver` plays such a log back.
 """
@@ -71,10 +73,10 @@ class RunReport:
     """What a run did and how well it kept time (times in ms)."""
 
     frames: int
-    stopped_by: str  # "frames" (all done) or "driver" (a driver could go on no longer)
+    stopped_by: str  # "frames" (all done), "driver" (a driver could go on no longer) or "interrupted"
     frame_period_ms: float
     realtime: bool
-    overruns: int  # frames whose agents + exchange took longer than the frame period
+    overruns: int  # frames whose agents' decision (all act() calls) took longer than the frame period
     skipped_frames: int  # frames the hands made that no agent saw (a clocked hand and slow agents)
     compute_ms_p50: float  # all agents' act() in one frame
     compute_ms_p99: float
@@ -162,21 +164,25 @@ class RunLog:
             rows.clear()
         self._file.flush()
 
-    def close(self, report: RunReport | None = None) -> None:
+    def close(self, report: RunReport | None = None, events: Mapping[str, list] | None = None) -> None:
+        """Write what is left, the report (None: the run failed) and each driver's watchdog events."""
         self.flush()
         if report is not None:
             self._file.attrs["report"] = json.dumps(report.as_dict())
+        self._file.attrs["watchdog_events"] = json.dumps(dict(events or {}))
         self._file.close()
 
 
 def read_log(path: str | Path) -> dict[str, Any]:
-    """A run's log as arrays: ``{"time_s", "compute_s", "exchange_s", "report", "drivers": {driver:
+    """A run's log as arrays: ``{"time_s", "compute_s", "exchange_s", "report", "watchdog_events",
+    "drivers": {driver:
     {finger: {"frame_counts", "joint_positions_rad", "joint_velocities_rad_s", "command_rad_s",
     "truth_*", "baseline_counts", "agent"}}}}``."""
     with h5py.File(path, "r") as f:
         out: dict[str, Any] = {k: f[k][()] for k in ("time_s", "compute_s", "exchange_s") if k in f}
         out["report"] = json.loads(f.attrs["report"]) if "report" in f.attrs else None
         out["finger_map"] = json.loads(f.attrs["finger_map"])
+        out["watchdog_events"] = json.loads(f.attrs.get("watchdog_events", "{}"))
         out["drivers"] = {}
         for name, g in f["drivers"].items():
             out["drivers"][name] = {finger: {**{k: fg[k][()] for k in fg},
@@ -244,11 +250,11 @@ class BridgeRunner:
 
         ``realtime`` paces the frames on the wall clock here, for drivers that answer at once (a
         simulated hand in this process, a replay, an unclocked server); a clocked hand paces itself.
+        A KeyboardInterrupt (Ctrl-C, or SIGTERM turned into one by the command line) ends the run
+        between frames with ``stopped_by="interrupted"``, its log closed and readable.
         """
         if isinstance(frames, bool) or not isinstance(frames, int) or frames < 1:
             raise FingersMarlError(f"frames={frames!r} is not allowed; it must be an integer >= 1")
-        from tqdm.auto import tqdm
-
         readings = {name: d.start(seed) for name, d in self.drivers.items()}
         baselines = {name: d.baseline_counts() for name, d in self.drivers.items()}
         layouts = {}
@@ -257,56 +263,77 @@ class BridgeRunner:
             layouts[agent] = self.drivers[name].info.layout(finger)
         log = (RunLog(log_path, self.drivers, self.finger_map, baselines, seed=seed, overwrite=overwrite)
                if log_path is not None else None)
-        period = self.frame_period_s
-        compute, exchange = np.zeros(frames), np.zeros(frames)
-        overruns, skipped, done, stopped_by, report = 0, 0, 0, "frames", None
-        previous_time = 0.0
-        start = time.perf_counter()
+        state, report = _Progress(frames), None
         try:
-            for k in tqdm(range(frames), desc="bridge", unit="frame", disable=not progress):
-                t0 = time.perf_counter()
-                frame_time = _frame_time(readings)
-                if k:
-                    skipped += max(0, round((frame_time - previous_time) / period) - 1)
-                previous_time = frame_time
-                commands: dict[str, dict[str, np.ndarray]] = {name: {} for name in self.drivers}
-                for agent, (name, finger) in self.finger_map.assignments.items():
-                    r = readings[name][finger]
-                    observation = layouts[agent].compose(r.frame_counts, r.joint_positions_rad,
-                                                         r.joint_velocities_rad_s)
-                    commands[name][finger] = self.agents[agent].act(observation)
-                t1 = time.perf_counter()
-                truth = ({name: d.ground_truth() for name, d in self.drivers.items()}  # at this frame
-                         if log is not None else {})
-                ending = any(d.done for d in self.drivers.values())  # nothing more to exchange
-                frame_readings = readings
-                if not ending:
-                    readings = {name: d.exchange(commands[name]) for name, d in self.drivers.items()}
-                t2 = time.perf_counter()
-                compute[k], exchange[k] = t1 - t0, t2 - t1
-                if log is not None:
-                    log.record(frame_readings, commands, truth, t1 - t0, t2 - t1)
-                done = k + 1
-                if ending:
-                    stopped_by = "driver"
-                    break
-                if t2 - t0 > period:
-                    overruns += 1
-                if realtime:
-                    wait = start + done * period - time.perf_counter()
-                    if wait > 0:
-                        time.sleep(wait)
-            wall = time.perf_counter() - start
-            report = RunReport(
-                frames=done, stopped_by=stopped_by, frame_period_ms=period * 1e3, realtime=realtime,
-                overruns=overruns, skipped_frames=skipped,
-                compute_ms_p50=float(np.median(compute[:done]) * 1e3),
-                compute_ms_p99=float(np.percentile(compute[:done], 99) * 1e3),
-                exchange_ms_p50=float(np.median(exchange[:done]) * 1e3),
-                exchange_ms_p99=float(np.percentile(exchange[:done], 99) * 1e3),
-                realtime_factor=(done + skipped) * period / wall if wall > 0 else float("inf"),
-                log_path=str(log.path) if log is not None else None)
+            try:
+                self._loop(state, readings, layouts, log, realtime, progress)
+            except KeyboardInterrupt:
+                state.stopped_by = "interrupted"
+            report = state.report(self.frame_period_s, realtime, log)
         finally:
             if log is not None:
-                log.close(report)
+                log.close(report, {name: d.events() for name, d in self.drivers.items()})
         return report
+
+    def _loop(self, state: _Progress, readings: dict, layouts: dict, log: RunLog | None, realtime: bool,
+              progress: bool) -> None:
+        from tqdm.auto import tqdm
+
+        period = self.frame_period_s
+        previous_time = 0.0
+        for k in tqdm(range(len(state.compute)), desc="bridge", unit="frame", disable=not progress):
+            t0 = time.perf_counter()
+            frame_time = _frame_time(readings)
+            if k:
+                state.skipped += max(0, round((frame_time - previous_time) / period) - 1)
+            previous_time = frame_time
+            commands: dict[str, dict[str, np.ndarray]] = {name: {} for name in self.drivers}
+            for agent, (name, finger) in self.finger_map.assignments.items():
+                r = readings[name][finger]
+                observation = layouts[agent].compose(r.frame_counts, r.joint_positions_rad,
+                                                     r.joint_velocities_rad_s)
+                commands[name][finger] = self.agents[agent].act(observation)
+            t1 = time.perf_counter()
+            truth = ({name: d.ground_truth() for name, d in self.drivers.items()}  # at this frame
+                     if log is not None else {})
+            ending = any(d.done for d in self.drivers.values())  # nothing more to exchange
+            frame_readings = readings
+            if not ending:
+                readings = {name: d.exchange(commands[name]) for name, d in self.drivers.items()}
+            t2 = time.perf_counter()
+            state.compute[k], state.exchange[k] = t1 - t0, t2 - t1
+            if log is not None:
+                log.record(frame_readings, commands, truth, t1 - t0, t2 - t1)
+            state.done = k + 1
+            state.overruns += t1 - t0 > period
+            if ending:
+                state.stopped_by = "driver"
+                return
+            if realtime:
+                wait = state.started + state.done * period - time.perf_counter()
+                if wait > 0:
+                    time.sleep(wait)
+
+
+class _Progress:
+    """A run's counts as it goes (so an interrupted run reports the frames it did)."""
+
+    def __init__(self, frames: int) -> None:
+        self.compute, self.exchange = np.zeros(frames), np.zeros(frames)
+        self.done, self.overruns, self.skipped, self.stopped_by = 0, 0, 0, "frames"
+        self.started = time.perf_counter()
+
+    def report(self, period: float, realtime: bool, log: RunLog | None) -> RunReport:
+        wall = time.perf_counter() - self.started
+        done = self.done
+        empty = np.zeros(1)  # an interrupted run before its first frame: times of zero
+        compute, exchange = (self.compute[:done], self.exchange[:done]) if done else (empty, empty)
+        return RunReport(
+            frames=done, stopped_by=self.stopped_by, frame_period_ms=period * 1e3, realtime=realtime,
+            overruns=int(self.overruns), skipped_frames=self.skipped,
+            compute_ms_p50=float(np.median(compute) * 1e3),
+            compute_ms_p99=float(np.percentile(compute, 99) * 1e3),
+            exchange_ms_p50=float(np.median(exchange) * 1e3),
+            exchange_ms_p99=float(np.percentile(exchange, 99) * 1e3),
+            realtime_factor=(done + self.skipped) * period / wall if wall > 0 else float("inf"),
+            log_path=str(log.path) if log is not None else None)
