@@ -122,21 +122,6 @@ def _model_usage(error, data_dir: str) -> FingersMarlError:
     return FingersMarlError(f"argument --controller {error.controller} (with --data-dir {data_dir}): {error}")
 
 
-def _check_can_serve(address: tuple[str, int]) -> None:
-    """The address can be bound (a free port on this host), tried as the server will bind it."""
-    import socket
-
-    probe = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-    try:
-        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        probe.bind(address)
-    except OSError as error:
-        raise FingersMarlError(f"argument --address: cannot serve on {address[0]}:{address[1]} "
-                               f"({error.strerror or error}); give a free port (0 takes any)") from None
-    finally:
-        probe.close()
-
-
 def _names(names: Sequence[str] | dict) -> str:
     """A table's names as a help text lists them: "a, b or c"."""
     names = list(names)
@@ -539,29 +524,136 @@ def _sim_driver(args: argparse.Namespace):
                          human=args.human)
 
 
+#: the hand server's address unless told another: loopback only
+DEFAULT_SERVE_ADDRESS = ("127.0.0.1", 6000)
+
+
+def _finger_value(text: str) -> tuple[str, str]:
+    """FINGER:VALUE (a sensor fault's finger and its probability or channel)."""
+    finger, _, value = text.partition(":")
+    if not finger or not value:
+        raise argparse.ArgumentTypeError(f"{text!r} is not allowed; it must be FINGER:VALUE")
+    return finger, value
+
+
+def _key_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--key-file", default=None,
+                        help="the shared key (at least 16 bytes; default: the FINGERS_MARL_BRIDGE_KEY "
+                        "variable, or on loopback a built-in key)")
+
+
+def _read_key(args: argparse.Namespace) -> bytes | None:
+    from fingers_marl.bridge.wire import read_key
+
+    try:
+        return read_key(args.key_file)
+    except FingersMarlError as error:
+        raise FingersMarlError(f"argument --key-file: {error}") from None
+
+
 def _serve_hand_configure(parser: argparse.ArgumentParser) -> None:
     _scene_arguments(parser, "the simulated hand's scene")
-    parser.add_argument("--address", type=_serve_address, default=("127.0.0.1", 6000),
-                        help="HOST:PORT to serve on (default 127.0.0.1:6000; port 0 takes a free one)")
+    parser.add_argument("--address", type=_serve_address, default=DEFAULT_SERVE_ADDRESS,
+                        help="HOST:PORT to serve on (default 127.0.0.1:6000; port 0 takes a free one; a "
+                        "non-loopback host needs --allow-remote and a key)")
+    parser.add_argument("--allow-remote", action="store_true",
+                        help="serve on an address other machines reach (needs a key; warns)")
+    _key_arguments(parser)
     parser.add_argument("--realtime", action="store_true",
                         help="run the hand on its own frame clock, stepping with the newest commands")
     parser.add_argument("--clients", type=_count, default=None, help="stop after this many clients "
                         "(default: serve until killed)")
+    parser.add_argument("--deadline-frames", type=_count, default=None,
+                        help="the watchdog: a finger whose newest command is this many frames old holds "
+                        "still (default 5)")
+    parser.add_argument("--lost-after", type=_finite_positive, default=None,
+                        help="a client silent this many seconds is lost, its fingers hold (default 2)")
+    parser.add_argument("--drop-frames", type=_finger_value, action="append", default=[],
+                        metavar="FINGER:P", help="that finger's sensor loses each frame with probability P")
+    parser.add_argument("--stick-channel", type=_finger_value, action="append", default=[],
+                        metavar="FINGER:CHANNEL", help="that finger's sensor channel (index or name) sticks")
+    parser.add_argument("--log-file", default=None, help="also write the server's log here")
+
+
+def _check_serve(args: argparse.Namespace):
+    """Scene, key, address and sensor faults, all before the scene takes seconds to build."""
+    from fingers_marl.bridge.wire import check_can_bind, session_key
+
+    fingers = _check_scene(args).fingers
+    host, port = args.address
+    try:
+        key = session_key(host, _read_key(args), allow_remote=args.allow_remote, serving=True)
+    except FingersMarlError as error:
+        raise FingersMarlError(f"argument --address {host}:{port}: {error}") from None
+    try:
+        check_can_bind(host, port)
+    except FingersMarlError as error:
+        raise FingersMarlError(f"argument --address: {error}") from None
+    faults = [(f, "drop", v) for f, v in args.drop_frames] + [(f, "stick", v) for f, v in args.stick_channel]
+    for finger, fault, value in faults:
+        flag = "--drop-frames" if fault == "drop" else "--stick-channel"
+        if finger not in fingers:
+            raise FingersMarlError(f"argument {flag}: finger {finger!r} is not allowed; the scene's fingers "
+                                   f"are {list(fingers)}")
+        if fault == "drop" and not (_is_number(value) and 0.0 <= float(value) <= 1.0):
+            raise FingersMarlError(f"argument {flag}: probability {value!r} is not allowed; it must be in "
+                                   "[0, 1]")
+    return key, faults
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _log_to(path: str | None) -> None:
+    """The bridge's log (connections, refused messages, watchdog holds) on stderr and in ``path``."""
+    import logging
+
+    handlers: list[logging.Handler] = [logging.StreamHandler(sys.stderr)]
+    if path is not None:
+        handlers.append(logging.FileHandler(path))
+    for handler in handlers:
+        handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
+    log = logging.getLogger("fingers_marl.bridge")
+    log.setLevel(logging.INFO)
+    for handler in handlers:
+        log.addHandler(handler)
+
+
+def _on_signals(handler: Callable) -> None:
+    """SIGINT and SIGTERM call ``handler`` (the main thread only: elsewhere signals stay as they are)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, handler)
+        signal.signal(signal.SIGTERM, handler)
 
 
 def _serve_hand_run(args: argparse.Namespace) -> int:
-    from fingers_marl.bridge import serve_hand
+    from fingers_marl.bridge import HandServer
 
-    _check_scene(args)
-    _check_can_serve(args.address)
+    key, faults = _check_serve(args)
+    _log_to(args.log_file)
     driver = _sim_driver(args)
-    fingers = ", ".join(driver.info.fingers)
-
-    def ready(address: tuple[str, int]) -> None:
-        print(f"serving {driver.info.hand} ({fingers}) on {address[0]}:{address[1]}", flush=True)
-
     try:
-        serve_hand(driver, args.address, realtime=args.realtime, clients=args.clients, on_ready=ready)
+        for fault in faults:
+            driver.set_sensor_fault(*fault)
+        options = {k: v for k, v in (("deadline_frames", args.deadline_frames),
+                                     ("lost_after_s", args.lost_after)) if v is not None}
+        server = HandServer(driver, args.address, key=key, allow_remote=args.allow_remote,
+                            realtime=args.realtime, clients=args.clients, **options)
+        _on_signals(lambda signum, frame: server.stop())
+        fingers = ", ".join(driver.info.fingers)
+
+        def ready(address: tuple[str, int]) -> None:
+            print(f"serving {driver.info.hand} ({fingers}) on {address[0]}:{address[1]}", flush=True)
+
+        server.serve(on_ready=ready)
     finally:
         driver.close()
     return 0
@@ -572,7 +664,8 @@ def _bridge_configure(parser: argparse.ArgumentParser) -> None:
     source.add_argument("--connect", type=_server_address,
                         help="drive the hand a `serve-hand` serves at HOST:PORT")
     source.add_argument("--replay", help="play a bridge log (.h5) back to the agents")
-    _scene_arguments(parser, "without --connect or --replay, a simulated hand in this process")
+    source.add_argument("--map", help="a TOML file assigning agents to drivers (addresses) and fingers")
+    _scene_arguments(parser, "without --connect, --replay or --map, a simulated hand in this process")
     parser.add_argument("--controller", choices=CONTROLLERS, default="slip",
                         help="every finger's agent: the paper's law (default), release, pressure or hold "
                         "(oracle and centralised use ground truth: refused)")
@@ -580,9 +673,16 @@ def _bridge_configure(parser: argparse.ArgumentParser) -> None:
                         help="reads the slip predictors in DATA_DIR/models")
     parser.add_argument("--frames", type=_count, default=2000, help="sensor frames to run (default 2000)")
     parser.add_argument("--seed", type=_non_negative, default=0)
-    parser.add_argument("--realtime", action="store_true", help="keep the frames on the wall clock")
+    parser.add_argument("--realtime", action="store_true",
+                        help="keep the frames on the wall clock (with --processes: the hand on its clock)")
+    parser.add_argument("--processes", action="store_true",
+                        help="one OS process per finger agent, each talking only to its own finger")
+    _key_arguments(parser)
+    parser.add_argument("--timeout", type=_finite_positive, default=None,
+                        help="seconds a call to a hand server waits for its answer (default 5)")
     parser.add_argument("--log", default=None,
-                        help="the run's HDF5 log (default DATA_DIR/bridge/run-SEED.h5)")
+                        help="the run's HDF5 log (default DATA_DIR/bridge/run-SEED.h5; with --processes a "
+                        "folder of one log per agent)")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing log")
 
 
@@ -595,42 +695,141 @@ def _check_bridge(args: argparse.Namespace, log: str) -> None:
     if args.replay and not Path(args.replay).is_file():
         raise FingersMarlError(f"argument --replay: {args.replay!r} is not a file; it must be a bridge "
                                "log (.h5) that `fingers-marl bridge --log` wrote")
-    if not args.connect and not args.replay:
+    if args.replay and args.processes:
+        raise FingersMarlError("argument --processes: not with --replay (a log has no fingers to run apart)")
+    if not args.connect and not args.replay and not args.map:
         _check_model(args.controller, _check_scene(args).sensor, args.data_dir)
+
+
+def _remote(address: tuple[str, int], args: argparse.Namespace, key: bytes | None, flag: str = "--connect"):
+    from fingers_marl.bridge import RemoteHandDriver
+
+    try:
+        return RemoteHandDriver(address, key=key, **({"timeout_s": args.timeout} if args.timeout else {}))
+    except FingersMarlError as error:
+        raise FingersMarlError(f"argument {flag}: {error}; start `fingers-marl serve-hand` there "
+                               "first") from None
+
+
+def _bridge_map(args: argparse.Namespace):
+    """The run's map: the --map file, or one driver (the served or simulated hand) with every finger."""
+    from fingers_marl.bridge.processes import load_bridge_map
+
+    try:
+        return load_bridge_map(args.map)
+    except FingersMarlError as error:
+        raise FingersMarlError(f"argument --map: {error}") from None
 
 
 def _bridge_run(args: argparse.Namespace) -> int:
     """Every finger of one hand on its own agent, through a driver; prints the run's report."""
     from pathlib import Path
 
-    from fingers_marl.bridge import BridgeRunner, RemoteHandDriver, ReplayHandDriver, finger_agents
     from fingers_marl.bridge.runner import check_bridge_controller
-    from fingers_marl.evaluation.stabilize import load_predictors
 
     check_bridge_controller(args.controller)  # before a simulated hand takes seconds to build
-    log = args.log or str(Path(args.data_dir) / "bridge" / f"run-{args.seed}.h5")
+    log = args.log or str(Path(args.data_dir) / "bridge" / (f"run-{args.seed}" if args.processes else
+                                                             f"run-{args.seed}.h5"))
     _check_bridge(args, log)
-    if args.connect:
-        try:
-            driver = RemoteHandDriver(args.connect)
-        except FingersMarlError as error:
-            raise FingersMarlError(f"argument --connect: {error}; start `fingers-marl serve-hand` there "
-                                   "first") from None
-    elif args.replay:
-        driver = ReplayHandDriver(args.replay)
+    key = _read_key(args)
+    _on_signals(_interrupt)
+    if args.processes:
+        return _bridge_processes(args, log, key)
+    report = _bridge_in_process(args, log, key)
+    print(json.dumps(report.as_dict()))
+    return 130 if report.stopped_by == "interrupted" else 0
+
+
+def _interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt  # the runner ends between frames, its log closed and readable
+
+
+def _bridge_in_process(args: argparse.Namespace, log: str, key: bytes | None):
+    from fingers_marl.bridge import BridgeRunner, FingerMap, ReplayHandDriver
+
+    if args.map:
+        bridge_map = _bridge_map(args)
+        drivers = {name: _remote(address, args, key, "--map")
+                   for name, (address, _) in bridge_map.drivers.items()}
+        finger_map = FingerMap({a: (d, f) for a, (d, f, _) in bridge_map.agents.items()})
+        controllers = {a: c or args.controller for a, (_, _, c) in bridge_map.agents.items()}
     else:
-        driver = _sim_driver(args)
+        driver = (_remote(args.connect, args, key) if args.connect else
+                  ReplayHandDriver(args.replay) if args.replay else _sim_driver(args))
+        drivers = {"hand": driver}
+        finger_map = FingerMap.every_finger(drivers)
+        controllers = dict.fromkeys(finger_map.assignments, args.controller)
     try:
-        predictor = None
-        if args.controller in PREDICTIVE_CONTROLLERS:
-            predictor = load_predictors(Path(args.data_dir) / "models").get(driver.info.sensor)
-        agents = finger_agents("hand", driver.info, args.controller, predictor)
-        report = BridgeRunner({"hand": driver}, agents).run(
+        agents = _agents(drivers, finger_map, controllers, args.data_dir)
+        return BridgeRunner(drivers, agents, finger_map).run(
             args.frames, seed=args.seed, realtime=args.realtime, log_path=log, overwrite=args.overwrite,
             progress=True)
     finally:
-        driver.close()
-    print(json.dumps(report.as_dict()))
+        for driver in drivers.values():
+            driver.close()
+
+
+def _agents(drivers: dict, finger_map, controllers: dict[str, str], data_dir: str) -> dict:
+    """Each mapped agent: its controller on its finger, with its sensor's predictor if it needs one."""
+    from pathlib import Path
+
+    from fingers_marl.bridge import finger_agents
+    from fingers_marl.bridge.runner import check_bridge_controller
+    from fingers_marl.evaluation.stabilize import load_predictors
+
+    for agent, controller in controllers.items():
+        try:
+            check_bridge_controller(controller)
+        except FingersMarlError as error:
+            raise FingersMarlError(f"argument --map: agent {agent!r}: {error}") from None
+    predictors = (load_predictors(Path(data_dir) / "models")
+                  if set(controllers.values()) & set(PREDICTIVE_CONTROLLERS) else {})
+    agents = {}
+    for agent, (name, finger) in finger_map.assignments.items():
+        info = drivers[name].info.only((finger,))
+        (made,) = finger_agents(name, info, controllers[agent], predictors.get(info.sensor)).values()
+        agents[agent] = made
+    return agents
+
+
+def _bridge_processes(args: argparse.Namespace, log_dir: str, key: bytes | None) -> int:
+    """One process per finger agent; a hand simulated here is served to them from a thread."""
+    import threading
+    from pathlib import Path
+
+    from fingers_marl.bridge import HandServer
+    from fingers_marl.bridge.processes import BridgeMap, run_finger_processes
+    from fingers_marl.bridge.remote import hand_info
+
+    server = driver = None
+    if args.map:
+        bridge_map = _bridge_map(args)
+    else:
+        if args.connect:
+            address = args.connect
+        else:
+            driver = _sim_driver(args)
+            server = HandServer(driver, ("127.0.0.1", 0), key=key, realtime=args.realtime)
+            threading.Thread(target=server.serve, name="hand server", daemon=True).start()
+            address = server.address
+        try:
+            info = hand_info(address, key=key)
+        except FingersMarlError as error:
+            raise FingersMarlError(f"argument --connect: {error}") from None
+        bridge_map = BridgeMap({"hand": (address, None)},
+                               {f"hand/{f}": ("hand", f, None) for f in info.fingers})
+    try:
+        results = run_finger_processes(bridge_map, controller=args.controller,
+                                       models_dir=str(Path(args.data_dir) / "models"), frames=args.frames,
+                                       seed=args.seed, log_dir=log_dir, key_file=args.key_file)
+    finally:
+        if server is not None:
+            server.stop()
+            driver.close()
+    print(json.dumps(results))
+    failed = {agent: r["error"] for agent, r in results.items() if "error" in r}
+    if failed:
+        raise FingersMarlError(f"finger processes failed: {failed}")
     return 0
 
 

@@ -152,6 +152,7 @@ class SimHandDriver(HandDriver):
         self._dtype = env.sensor_spec.dtype
         self._infos: dict[str, dict] = {}
         self._started = False
+        self.sensor_faults: list[tuple[str, str, float | int | str]] = []  # (finger, fault, value)
 
     def _readings(self, observations: dict[str, np.ndarray]) -> dict[str, FingerReading]:
         lay = self.env.layout
@@ -169,11 +170,17 @@ class SimHandDriver(HandDriver):
         return self.env._rig.sensors
 
     def set_sensor_fault(self, finger: str, fault: str, value: float | int | str) -> None:
-        """Switch a sensor fault on for ``finger`` (after :meth:`start`; a new start clears it):
-        ``drop`` loses each frame with probability ``value``, ``stick`` holds channel ``value``."""
-        self._require_started("set_sensor_fault")
+        """Switch a sensor fault on for ``finger``, now (if started) and at every later start:
+        ``drop`` loses each frame with probability ``value``, ``stick`` holds frame channel ``value``
+        (an index or a channel name) at the value it has next."""
         check_choice("fault", fault, SENSOR_FAULTS)
-        sensor = self.info.fingers.index(check_choice("finger", finger, self.info.fingers))
+        check_choice("finger", finger, self.info.fingers)
+        self.sensor_faults.append((finger, fault, value))
+        if self._started:
+            self._apply_fault(finger, fault, value)
+
+    def _apply_fault(self, finger: str, fault: str, value: float | int | str) -> None:
+        sensor = self.env.fingers.index(finger)
         if fault == "drop":
             self._sensors().set_dropped_frames(float(value), [sensor])
         else:
@@ -181,6 +188,8 @@ class SimHandDriver(HandDriver):
 
     def start(self, seed: int | None = None) -> dict[str, FingerReading]:
         observations, self._infos = self.env.reset(seed=seed)
+        for fault in self.sensor_faults:
+            self._apply_fault(*fault)
         self._baselines = {finger: self._infos[agent]["baseline_counts"].copy()
                            for finger, agent in self._agent.items()}
         self._started = True

@@ -40,7 +40,7 @@ START_TIMEOUT_S = 60.0
 #: an exchange unanswered for this many frame periods is sent again (a lost packet either way)
 RETRY_FRAMES = 20
 
-__all__ = ["LinkFaults", "RemoteHandDriver", "HandServer", "serve_hand"]
+__all__ = ["HandServer", "LinkFaults", "RemoteHandDriver", "hand_info", "serve_hand"]
 
 
 @dataclass
@@ -192,3 +192,12 @@ class RemoteHandDriver(HandDriver):
         except FingersMarlError:
             pass  # the server is gone already: nothing to release
         self._shut()
+
+
+def hand_info(address: tuple[str, int], *, key: bytes | None = None,
+              timeout_s: float = DEFAULT_TIMEOUT_S) -> HandInfo:
+    """What the server at ``address`` serves (every finger), without claiming a finger."""
+    probe = RemoteHandDriver(address, key=key, fingers=(), timeout_s=timeout_s)
+    info = probe.info
+    probe._shut()
+    return info

@@ -244,6 +244,9 @@ class HandServer:
         if version != PROTOCOL_VERSION:
             raise FingersMarlError(f"protocol version {version!r} is not allowed; this server speaks "
                                    f"{PROTOCOL_VERSION}")
+        if wanted == []:  # a look at the hand, no claim: not a client
+            self._send(identity, Message("hello", message.seq, {"info": self.info.as_dict()}))
+            return
         fingers = tuple(self.info.fingers) if wanted is None else tuple(wanted)
         unknown = [f for f in fingers if f not in self.info.fingers]
         if unknown or not fingers:
