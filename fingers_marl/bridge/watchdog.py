@@ -86,6 +86,8 @@ class Watchdog:
         """Take ``finger``'s command at hand tick ``tick``; returns why it was refused, else None."""
         a = np.asarray(qdot, dtype=float)
         n = self.n_joints[finger]
+        if self.holding[finger] == SENSOR_SILENT and self._silent_ticks[finger]:
+            return "its sensor is silent: the finger holds until a command after the sensor's next frame"
         if a.shape != (n,) or not np.isfinite(a).all():
             problem = f"{a.tolist()!r} is not {n} finite joint velocities (rad/s)"
         elif (np.abs(a) > self._limits[finger]).any():
