@@ -83,8 +83,9 @@ class Press(TipSpeedFinger):
         return self.speed
 
 
-def stalled_press(deadline_frames):
-    """One press command, then half a second with no other: the finger's normal force before and after."""
+def stalled_press(deadline_frames, zeros_from=None):
+    """One press command, then half a second with no other (or, from tick ``zeros_from``, explicit zero
+    commands): the finger's normal force before and after, and the watchdog's events."""
     driver = SimHandDriver(task="pin", hand="allegro", fingers=1, object="box")
     hand = GuardedHand(driver, deadline_frames)
     r = hand.start(seed=0)["index"]
@@ -94,7 +95,9 @@ def stalled_press(deadline_frames):
     command = agent.act(driver.info.layout("index").compose(r.frame_counts, r.joint_positions_rad,
                                                             r.joint_velocities_rad_s))
     assert hand.submit("index", command) is None and np.abs(command).max() > 0
-    for _ in range(STALL_FRAMES):
+    for tick in range(STALL_FRAMES):
+        if zeros_from is not None and tick >= zeros_from:
+            hand.submit("index", np.zeros_like(command))
         hand.tick()
     after = driver.ground_truth()["index"]["normal_force_n"]
     driver.close()
@@ -104,6 +107,8 @@ def stalled_press(deadline_frames):
 def test_a_stalled_client_no_longer_raises_its_fingers_force():
     before, unguarded, _ = stalled_press(deadline_frames=STALL_FRAMES + 1)  # the old hand: the press runs on
     same_before, guarded, events = stalled_press(deadline_frames=5)
+    _, stopped, _ = stalled_press(deadline_frames=STALL_FRAMES + 1, zeros_from=5)  # a client that stops
     assert before == same_before
-    assert unguarded - before > 4 * max(guarded - before, 0.01)  # the press ran on; the watchdog stopped it
+    assert guarded == stopped  # held exactly still from the deadline on, as if told to
+    assert unguarded - before > 2 * (guarded - before)  # the press ran on without the watchdog
     assert [(e.tick, e.action, e.reason) for e in events] == [(5, "hold", STALE)]

@@ -111,7 +111,7 @@ def test_an_address_is_checked_before_a_hand_is_built():
             check_can_bind("127.0.0.1", busy.getsockname()[1])
     finally:
         busy.close()
-    with pytest.raises(FingersMarlError, match="cannot serve on 192.0.2.7:6000"):  # TEST-NET: not this machine's
+    with pytest.raises(FingersMarlError, match="cannot serve on 192.0.2.7:6000"):  # TEST-NET: not ours
         check_can_bind("192.0.2.7", 6000)
     with pytest.raises(FingersMarlError, match="does not resolve"):
         check_can_bind("no-such-host.invalid", 6000)

@@ -313,7 +313,7 @@ class HandServer:
 
     def _answer(self, session: _Session) -> None:
         seq = session.pending.seq
-        session.pending = None
+        session.pending, session.last_seen_s = None, time.monotonic()  # its silence counts from now
         session.answered_tick = self.hand.tick_count
         session.last_answer = self._send(session.identity, self._frame_message("exchange", seq, session))
 
@@ -343,7 +343,9 @@ class HandServer:
 
     def _drop_lost_clients(self) -> None:
         now = time.monotonic()
-        for session in [s for s in self._sessions.values() if now - s.last_seen_s > self.lost_after_s]:
+        silent = [s for s in self._sessions.values()  # a client waiting for its answer is not silent
+                  if s.pending is None and now - s.last_seen_s > self.lost_after_s]
+        for session in silent:
             self._leave(session, CLIENT_LOST)
 
     # -- stepping the hand ----------------------------------------------------------------------
