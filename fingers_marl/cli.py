@@ -582,13 +582,13 @@ def _check_serve(args: argparse.Namespace):
     fingers = _check_scene(args).fingers
     host, port = args.address
     try:
-        key = session_key(host, _read_key(args), allow_remote=args.allow_remote, serving=True)
-    except FingersMarlError as error:
-        raise FingersMarlError(f"argument --address {host}:{port}: {error}") from None
-    try:
         check_can_bind(host, port)
     except FingersMarlError as error:
         raise FingersMarlError(f"argument --address: {error}") from None
+    try:
+        key = session_key(host, _read_key(args), allow_remote=args.allow_remote, serving=True)
+    except FingersMarlError as error:
+        raise FingersMarlError(f"argument --address {host}:{port}: {error}") from None
     faults = [(f, "drop", v) for f, v in args.drop_frames] + [(f, "stick", v) for f, v in args.stick_channel]
     for finger, fault, value in faults:
         flag = "--drop-frames" if fault == "drop" else "--stick-channel"

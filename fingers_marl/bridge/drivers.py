@@ -26,6 +26,13 @@ from fingers_marl.spec.hands import get_hand_spec
 
 #: the sensor faults a simulated hand can switch on per finger (the sensor model's own)
 SENSOR_FAULTS = ("drop", "stick")
+#: ``stick`` this and every channel of the sensor sticks: a frozen sensor
+STICK_ALL = "all"
+
+
+def _channel(value: int | str) -> int | str:
+    """A channel given as text on a command line: its index if it is a number, else its name."""
+    return int(value) if isinstance(value, str) and value.isdigit() else value
 
 
 @dataclass(frozen=True)
@@ -172,7 +179,7 @@ class SimHandDriver(HandDriver):
     def set_sensor_fault(self, finger: str, fault: str, value: float | int | str) -> None:
         """Switch a sensor fault on for ``finger``, now (if started) and at every later start:
         ``drop`` loses each frame with probability ``value``, ``stick`` holds frame channel ``value``
-        (an index or a channel name) at the value it has next."""
+        (an index or a channel name; ``all``: the whole sensor freezes) at the value it has next."""
         check_choice("fault", fault, SENSOR_FAULTS)
         check_choice("finger", finger, self.info.fingers)
         self.sensor_faults.append((finger, fault, value))
@@ -184,7 +191,10 @@ class SimHandDriver(HandDriver):
         if fault == "drop":
             self._sensors().set_dropped_frames(float(value), [sensor])
         else:
-            self._sensors().stick_channel(sensor, value)
+            sensors = self._sensors()
+            channels = range(sensors.spec.frame_len) if value == STICK_ALL else [_channel(value)]
+            for channel in channels:
+                sensors.stick_channel(sensor, channel)
 
     def start(self, seed: int | None = None) -> dict[str, FingerReading]:
         observations, self._infos = self.env.reset(seed=seed)

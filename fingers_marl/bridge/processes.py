@@ -111,10 +111,20 @@ def run_finger_processes(bridge_map: BridgeMap, *, controller: str, models_dir: 
                          log_dir: str | Path | None = None, key_file: str | None = None,
                          frame_period_s: float = SLOWEST_FRAME_PERIOD_S) -> dict:
     """Run every agent of the map in its own process; per agent its run report (or its error).
+    :func:`start_finger_processes` and :func:`collect` are its halves (a test kills one between).
 
     A driver's key is its map entry's key file, else ``key_file``, else the FINGERS_MARL_BRIDGE_KEY
     variable the processes inherit (else, on loopback, the built-in key). Logs: ``log_dir/AGENT.h5``.
     """
+    started = start_finger_processes(bridge_map, controller=controller, models_dir=models_dir, frames=frames,
+                                     seed=seed, log_dir=log_dir, key_file=key_file)
+    return collect(started, PROCESS_START_S + BUDGET_FACTOR * frames * frame_period_s)
+
+
+def start_finger_processes(bridge_map: BridgeMap, *, controller: str, models_dir: str, frames: int, seed: int,
+                           log_dir: str | Path | None = None,
+                           key_file: str | None = None) -> dict[str, subprocess.Popen]:
+    """One started process per agent of the map (see :func:`run_finger_processes`)."""
     started: dict[str, subprocess.Popen] = {}
     for agent, (driver, finger, own_controller) in bridge_map.agents.items():
         address, own_key_file = bridge_map.drivers[driver]
@@ -123,10 +133,10 @@ def run_finger_processes(bridge_map: BridgeMap, *, controller: str, models_dir: 
                            frames=frames, seed=seed, log=log, key_file=own_key_file or key_file)
         started[agent] = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                                           stderr=subprocess.PIPE, env=dict(os.environ), text=True)
-    return _collect(started, PROCESS_START_S + BUDGET_FACTOR * frames * frame_period_s)
+    return started
 
 
-def _collect(started: dict[str, subprocess.Popen], budget_s: float) -> dict:
+def collect(started: dict[str, subprocess.Popen], budget_s: float) -> dict:
     """Each process's last stdout line (its JSON report) or why it failed; none outlives the budget."""
     deadline, results = time.monotonic() + budget_s, {}
     first_end = None

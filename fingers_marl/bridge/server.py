@@ -266,7 +266,9 @@ class HandServer:
         if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
             raise FingersMarlError(f"seed={seed!r} is not allowed; it must be an integer >= 0 or null")
         if not self._running:
-            self.hand.start(seed)
+            self.hand.start(seed)  # seconds for a simulated scene: no client's silence while it ran
+            for other in self._sessions.values():
+                other.last_seen_s = time.monotonic()
             self._running, self.late_ticks = True, 0
             self._started_at = time.perf_counter()
             self._next_tick = self._started_at + self.info.frame_period_s

@@ -7,7 +7,9 @@ network. Per finger, each hand tick:
 - a command older than ``deadline_frames`` ticks (a stalled or slow client, lost packets),
 - a command that is not finite, has the wrong length or exceeds a joint's velocity limit,
 - a lost or closed client,
-- a sensor that has delivered no frame for ``deadline_frames`` ticks (dropped frames, unplugged),
+- a sensor that has delivered no new frame for ``deadline_frames`` ticks (dropped frames, unplugged,
+  or frozen: a frame equal to the last in every channel is no new frame, as a live sensor's noise
+  never repeats a whole frame),
 
 makes that finger hold still (zero joint velocity) and records why (:class:`WatchdogEvent`, also on
 the ``fingers_marl.bridge`` logger). The finger resumes only on a fresh valid command given after
@@ -152,9 +154,11 @@ class GuardedHand:
 
     def tick(self) -> dict[str, FingerReading]:
         """One hand step with the watchdog's commands; the new frame of every finger."""
-        for finger, reading in self.readings.items():
-            self.watchdog.sensor_delivered(finger, reading.delivered)
+        previous = self.readings
         self.readings = self.driver.exchange(self.watchdog.commands(self.tick_count))
+        for finger, reading in self.readings.items():
+            frozen = np.array_equal(reading.frame_counts, previous[finger].frame_counts)
+            self.watchdog.sensor_delivered(finger, reading.delivered and not frozen)
         self.tick_count += 1
         return self.readings
 
