@@ -5,36 +5,16 @@ from __future__ import annotations
 import logging
 import socket
 import threading
-from contextlib import contextmanager
 
 import numpy as np
 import pytest
 import zmq
+from bridge_cases import GRIP, PIN, QUICK_TIMEOUT_S, hold_runner, serving
 
-from fingers_marl.agents.baselines import HoldFinger
-from fingers_marl.bridge import BridgeRunner, FingerMap, HandServer, RemoteHandDriver, SimHandDriver, read_log
+from fingers_marl.bridge import HandServer, RemoteHandDriver, SimHandDriver, read_log
 from fingers_marl.bridge.watchdog import CLIENT_LOST
 from fingers_marl.bridge.wire import Message
 from fingers_marl.errors import FingersMarlError
-
-PIN = {"task": "pin", "hand": "allegro", "fingers": 1, "object": "box"}
-GRIP = {"task": "grip", "hand": "allegro", "fingers": 3, "object": "ball"}
-QUICK_TIMEOUT_S = 0.5  # a call to a server that is not there gives up this soon in the tests
-
-
-@contextmanager
-def serving(scene, **options):
-    """A simulated hand served from a thread of this process (stopped and closed at the end)."""
-    driver = SimHandDriver(**scene)
-    server = HandServer(driver, ("127.0.0.1", 0), **options)
-    thread = threading.Thread(target=server.serve, daemon=True)
-    thread.start()
-    try:
-        yield server
-    finally:
-        server.stop()
-        thread.join(timeout=30)
-        driver.close()
 
 
 def free_port():
@@ -80,10 +60,7 @@ def test_several_clients_each_see_and_command_only_their_own_fingers(tmp_path):
         runs = {}
 
         def run(name, driver):
-            agents = {f: HoldFinger(4) for f in driver.info.fingers}
-            mapping = FingerMap({f: ("hand", f) for f in agents})
-            runs[name] = BridgeRunner({"hand": driver}, agents, mapping).run(12, seed=1,
-                                                                             log_path=tmp_path / f"{name}.h5")
+            runs[name] = hold_runner(driver).run(12, seed=1, log_path=tmp_path / f"{name}.h5")
 
         side = threading.Thread(target=run, args=("thumb", thumb))
         side.start()

@@ -140,8 +140,11 @@ class GuardedHand:
         self.readings: dict[str, FingerReading] = {}
 
     def start(self, seed: int | None) -> dict[str, FingerReading]:
-        """Start the hand; every finger holds until its first command."""
+        """Start the hand; every finger holds until its first command. The events of earlier starts
+        are kept (their ticks count from their own start)."""
+        events = self.watchdog.events
         self.watchdog = Watchdog(self.driver.info.n_joints, self._limits, self.deadline_frames)
+        self.watchdog.events = events
         self.tick_count = 0
         self.readings = self.driver.start(seed)
         return self.readings
