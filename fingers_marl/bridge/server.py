@@ -61,6 +61,8 @@ LOG = logging.getLogger("fingers_marl.bridge")
 #: long against a frame (hundreds of periods) so a busy client is not dropped, short enough that the
 #: others wait no longer than a person notices
 DEFAULT_LOST_AFTER_S = 2.0
+#: frame-to-command latency is measured for commands answering one of the newest this many ticks
+TICK_TIMES_KEPT = 1000
 #: how often an idle server wakes to look for lost clients and a stop request
 IDLE_POLL_S = 0.05
 _MONITOR_EVENTS = {zmq.EVENT_ACCEPTED: "connection accepted", zmq.EVENT_DISCONNECTED: "connection closed",
@@ -142,6 +144,8 @@ class HandServer:
         self._running = False  # the hand started and not yet left by every client
         self.served = 0
         self.late_ticks = 0
+        self._tick_times: dict[int, float] = {}  # the newest ticks' wall times (frame-to-command latency)
+        self._latencies_s: list[float] = []
         self._started_at = self._next_tick = 0.0
 
     # -- the loop -------------------------------------------------------------------------------
@@ -271,6 +275,7 @@ class HandServer:
                 other.last_seen_s = time.monotonic()
             self._running, self.late_ticks = True, 0
             self._started_at = time.perf_counter()
+            self._tick_times, self._latencies_s = {0: self._started_at}, []
             self._next_tick = self._started_at + self.info.frame_period_s
         session.started, session.pending = True, None
         session.answered_tick = self.hand.tick_count
@@ -309,6 +314,8 @@ class HandServer:
             raise FingersMarlError("the hand can go on no longer (its episode ended); call start() again")
         for finger, qdot in message.arrays.items():
             self.hand.submit(finger, qdot)
+        if seen in self._tick_times:
+            self._latencies_s.append(time.perf_counter() - self._tick_times[seen])
         session.pending = message
         if self.realtime and isinstance(seen, int) and seen < self.hand.tick_count:
             self._answer(session)  # the client is behind: the newest frame at once
@@ -320,11 +327,20 @@ class HandServer:
         session.last_answer = self._send(session.identity, self._frame_message("exchange", seq, session))
 
     def _stats(self, session: _Session, message: Message) -> None:
-        wall = time.perf_counter() - self._started_at if self._running else 0.0
+        self._send(session.identity, Message("stats", message.seq, self.stats()))
+
+    def stats(self) -> dict:
+        """The hand's clock since its last start (ticks, late ticks, wall time, real-time factor) and
+        the frame-to-command latency: from a frame's tick to the command answering it coming in."""
+        wall = time.perf_counter() - self._started_at if self._started_at else 0.0
         ticks = self.hand.tick_count
-        self._send(session.identity, Message("stats", message.seq, {
+        latency = np.asarray(self._latencies_s or [np.nan]) * 1e6
+        return {
             "ticks": ticks, "late_ticks": self.late_ticks, "wall_s": wall,
-            "realtime_factor": ticks * self.info.frame_period_s / wall if wall > 0 else 0.0}))
+            "realtime_factor": ticks * self.info.frame_period_s / wall if wall > 0 else 0.0,
+            "commands": len(self._latencies_s),  # frame-to-command: a frame made to its command come
+            "latency_us_p50": None if not self._latencies_s else float(np.median(latency)),
+            "latency_us_p99": None if not self._latencies_s else float(np.percentile(latency, 99))}
 
     def _events(self, session: _Session, message: Message) -> None:
         self._send(session.identity, Message("events", message.seq,
@@ -358,11 +374,17 @@ class HandServer:
         self.hand.tick()
         return True
 
+    def _stamp_tick(self) -> None:
+        """The new tick's wall time, kept for the few ticks a command can still answer."""
+        self._tick_times[self.hand.tick_count] = time.perf_counter()
+        self._tick_times.pop(self.hand.tick_count - TICK_TIMES_KEPT, None)
+
     def _lockstep_step(self) -> None:
         started = [s for s in self._sessions.values() if s.started]
         if not self._running or not started or any(s.pending is None for s in started):
             return
         if self._step():
+            self._stamp_tick()
             for session in started:
                 self._answer(session)
 
@@ -373,6 +395,7 @@ class HandServer:
             self._next_tick = time.perf_counter()
         self._next_tick += period
         if self._step():
+            self._stamp_tick()
             for session in self._sessions.values():
                 if session.pending is not None:
                     self._answer(session)
