@@ -16,6 +16,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+import numpy as np
+
 from fingers_marl.errors import FingersMarlError
 
 
@@ -41,18 +43,22 @@ def run(args: argparse.Namespace) -> dict:
     from fingers_marl.agents.baselines import PREDICTIVE_CONTROLLERS
     from fingers_marl.bridge.drivers import HandInfo
     from fingers_marl.bridge.processes import parse_address
-    from fingers_marl.bridge.remote import RemoteHandDriver
+    from fingers_marl.bridge.remote import RemoteHandDriver, hand_info
     from fingers_marl.bridge.runner import BridgeRunner, FingerMap, finger_agents
     from fingers_marl.bridge.wire import read_key
     from fingers_marl.evaluation.stabilize import load_predictors
 
-    driver = RemoteHandDriver(parse_address(args.address, "--address"), key=read_key(args.key_file),
-                              fingers=(args.finger,))
+    address, key = parse_address(args.address, "--address"), read_key(args.key_file)
+    hand: HandInfo = hand_info(address, key=key)  # a look, no claim: the agent is made before it connects
+    if args.finger not in hand.fingers:
+        raise FingersMarlError(f"--finger {args.finger!r} is not allowed; the hand has {list(hand.fingers)}")
+    info = hand.only((args.finger,))
+    predictor = (load_predictors(Path(args.models)).get(info.sensor)
+                 if args.controller in PREDICTIVE_CONTROLLERS else None)
+    (agent,) = finger_agents("hand", info, args.controller, predictor).values()
+    agent.reset(np.zeros(info.layout(args.finger).sensor.frame_len))  # its ONNX session built now, not
+    driver = RemoteHandDriver(address, key=key, fingers=(args.finger,))  # while the hand waits for it
     try:
-        info: HandInfo = driver.info
-        predictor = (load_predictors(Path(args.models)).get(info.sensor)
-                     if args.controller in PREDICTIVE_CONTROLLERS else None)
-        (agent,) = finger_agents("hand", info, args.controller, predictor).values()
         one_finger = FingerMap({args.agent: ("hand", args.finger)})
         runner = BridgeRunner({"hand": driver}, {args.agent: agent}, one_finger)
         report = runner.run(args.frames, seed=args.seed, log_path=args.log, overwrite=True)

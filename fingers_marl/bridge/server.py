@@ -146,7 +146,7 @@ class HandServer:
         self.late_ticks = 0
         self._tick_times: dict[int, float] = {}  # the newest ticks' wall times (frame-to-command latency)
         self._latencies_s: list[float] = []
-        self._started_at = self._next_tick = 0.0
+        self._started_at = self._stopped_at = self._next_tick = 0.0
 
     # -- the loop -------------------------------------------------------------------------------
     def stop(self) -> None:
@@ -332,7 +332,8 @@ class HandServer:
     def stats(self) -> dict:
         """The hand's clock since its last start (ticks, late ticks, wall time, real-time factor) and
         the frame-to-command latency: from a frame's tick to the command answering it coming in."""
-        wall = time.perf_counter() - self._started_at if self._started_at else 0.0
+        end = time.perf_counter() if self._running else self._stopped_at
+        wall = end - self._started_at if self._started_at else 0.0
         ticks = self.hand.tick_count
         latency = np.asarray(self._latencies_s or [np.nan]) * 1e6
         return {
@@ -356,8 +357,9 @@ class HandServer:
         if self._running:
             self.hand.release(session.fingers, reason)
         LOG.log(logging.INFO if reason == CLIENT_CLOSED else logging.WARNING, "%s: %s", session.name, reason)
-        if not any(s.started for s in self._sessions.values()):
+        if self._running and not any(s.started for s in self._sessions.values()):
             self._running = False  # the next start starts the hand anew
+            self._stopped_at = time.perf_counter()
 
     def _drop_lost_clients(self) -> None:
         now = time.monotonic()
