@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from fingers_marl.agents.baselines import HoldFinger
+from fingers_marl.agents.inference import FastSlipInference
 from fingers_marl.agents.predictors import load_predictor
 from fingers_marl.agents.slip_control import SlipPredictiveFinger
 from fingers_marl.bridge import (
@@ -122,14 +123,14 @@ def decision_latency(log_path: str, models: str) -> dict:
     qd = columns["joint_velocities_rad_s"][:DECISION_FRAMES]
     observations = [agent.layout.compose(f, a, b) for f, a, b in zip(frames, q, qd, strict=True)]
     whole = timed_us(agent.act, observations)
-    label = timed_us(agent._inference.step, frames)
+    label = timed_us(FastSlipInference(agent.predictor, baseline).step, frames)
     grounded = [f - baseline for f in frames.astype(float)]
     normal = timed_us(lambda g: estimate_contact_normal(g, agent.spec), grounded)
     kinematics = timed_us(lambda a: agent.kinematics.joint_velocities_for(a, (0.0, 0.0, 1.0), 1e-3,
                                                                           agent.damping_m), q)
     parts = {"decision": whole, "label": label, "normal": normal, "kinematics": kinematics}
     p = {name: (float(np.median(t)), float(np.percentile(t, 99))) for name, t in parts.items()}
-    return {"frames": len(frames), "backend": agent._inference.backend,
+    return {"frames": len(frames), "backend": agent.backend,
             **{f"{name}_p50_us": round(v[0], 1) for name, v in p.items()},
             **{f"{name}_p99_us": round(v[1], 1) for name, v in p.items()}}
 

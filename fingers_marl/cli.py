@@ -639,7 +639,12 @@ def _serve_hand_run(args: argparse.Namespace) -> int:
 
     key, faults = _check_serve(args)
     _log_to(args.log_file)
-    driver = _sim_driver(args)
+    _on_signals(_interrupt)  # while the scene builds; the server's own stop once it serves
+    try:
+        driver = _sim_driver(args)
+    except KeyboardInterrupt:
+        print("fingers-marl serve-hand: interrupted while building the scene", file=sys.stderr)
+        return INTERRUPTED_EXIT
     try:
         for fault in faults:
             driver.set_sensor_fault(*fault)
@@ -733,11 +738,19 @@ def _bridge_run(args: argparse.Namespace) -> int:
     _check_bridge(args, log)
     key = _read_key(args)
     _on_signals(_interrupt)
-    if args.processes:
-        return _bridge_processes(args, log, key)
-    report = _bridge_in_process(args, log, key)
+    try:
+        if args.processes:
+            return _bridge_processes(args, log, key)
+        report = _bridge_in_process(args, log, key)
+    except KeyboardInterrupt:  # before the run began (a scene building, a server answering)
+        print("fingers-marl bridge: interrupted before the run began", file=sys.stderr)
+        return INTERRUPTED_EXIT
     print(json.dumps(report.as_dict()))
-    return 130 if report.stopped_by == "interrupted" else 0
+    return INTERRUPTED_EXIT if report.stopped_by == "interrupted" else 0
+
+
+#: the exit code of a command ended by Ctrl-C or SIGTERM (128 + SIGINT, as shells report it)
+INTERRUPTED_EXIT = 130
 
 
 def _interrupt(signum, frame) -> None:

@@ -79,7 +79,8 @@ class HandInfo:
                             frame_period_s=float(d["frame_period_s"]))
         except (KeyError, TypeError, ValueError, AttributeError) as error:
             raise FingersMarlError(f"hand info {d!r} is not a hand's description ({error})") from None
-        get_hand_spec(info.hand), get_sensor_spec(info.sensor)  # names this version knows
+        get_hand_spec(info.hand)  # names this version knows, else a clear error
+        get_sensor_spec(info.sensor)
         return info
 
     def only(self, fingers: tuple[str, ...]) -> HandInfo:

@@ -116,10 +116,10 @@ def decode(frames: list[bytes], key: bytes) -> Message:
         raise WireError(f"the header names {len(specs)} arrays and {len(payloads)} came (at most "
                         f"{MAX_ARRAYS})")
     return Message(header["op"], header["seq"], header["body"],
-                   {spec_name(spec): _array(spec, data) for spec, data in zip(specs, payloads, strict=True)})
+                   {_spec_name(spec): _array(spec, data) for spec, data in zip(specs, payloads, strict=True)})
 
 
-def spec_name(spec: Any) -> str:
+def _spec_name(spec: Any) -> str:
     if not isinstance(spec, dict) or not isinstance(spec.get("name"), str):
         raise WireError(f"array entry {spec!r} has no name")
     return spec["name"]
