@@ -118,7 +118,12 @@ def run_finger_processes(bridge_map: BridgeMap, *, controller: str, models_dir: 
     """
     started = start_finger_processes(bridge_map, controller=controller, models_dir=models_dir, frames=frames,
                                      seed=seed, log_dir=log_dir, key_file=key_file)
-    return collect(started, PROCESS_START_S + BUDGET_FACTOR * frames * frame_period_s)
+    try:
+        return collect(started, PROCESS_START_S + BUDGET_FACTOR * frames * frame_period_s)
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM here: each process ends its run, its log closed
+        for process in started.values():
+            process.terminate()
+        return collect(started, PROCESS_GRACE_S)
 
 
 def start_finger_processes(bridge_map: BridgeMap, *, controller: str, models_dir: str, frames: int, seed: int,
