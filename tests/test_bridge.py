@@ -185,6 +185,39 @@ def test_realtime_runs_keep_the_frame_clock(sim_log, monkeypatch):
     assert clock.now - 100.0 == pytest.approx(20 * 0.01)  # every frame on its 10 ms tick
 
 
+def test_overruns_count_the_agents_decision_not_a_slow_lockstep_hand(sim_log, monkeypatch):
+    """On a clock that moves only when told: a hand whose exchange takes two frame periods is no
+    overrun of the agents; agents whose decision takes two periods overrun every frame."""
+    import fingers_marl.bridge.runner as runner_module
+
+    class Clock:
+        now = 0.0
+
+        def perf_counter(self):
+            return self.now
+
+    clock = Clock()
+    monkeypatch.setattr(runner_module, "time", clock)
+    path, _ = sim_log
+    period = 0.01
+
+    class SlowHand(ReplayHandDriver):
+        def exchange(self, commands):
+            clock.now += 2 * period
+            return super().exchange(commands)
+
+    class SlowAgent(HoldFinger):
+        def act(self, observation):
+            clock.now += 2 * period
+            return super().act(observation)
+
+    one = FingerMap({"a": ("hand", "index")})
+    slow_hand = BridgeRunner({"hand": SlowHand(path)}, {"a": HoldFinger(4)}, one).run(20)
+    slow_agent = BridgeRunner({"hand": ReplayHandDriver(path)}, {"a": SlowAgent(4)}, one).run(20)
+    assert (slow_hand.frames, slow_hand.overruns) == (20, 0)
+    assert (slow_agent.frames, slow_agent.overruns) == (20, 20)
+
+
 def test_bad_maps_agents_and_commands_are_refused_by_name():
     driver = SimHandDriver(task="pin", hand="allegro", fingers=1, object="box")
     drivers = {"hand": driver}

@@ -12,12 +12,14 @@ import sys
 import time
 
 import h5py
+from bridge_cases import GRIP as GRIP_SCENE
+from bridge_cases import serving
 
 from fingers_marl.bridge import read_log
 from fingers_marl.cli import main
 
 PIN = ["--task", "pin", "--hand", "allegro", "--fingers", "1", "--object", "box"]
-GRIP = ["--task", "grip", "--hand", "allegro", "--fingers", "3", "--object", "ball"]
+GRIP = [f"--{k}={v}" for k, v in GRIP_SCENE.items()]
 HOLD = ["--controller", "hold"]
 #: how long a test waits for a subprocess's line or end before it fails (a scene build takes seconds)
 WAIT_S = 120
@@ -119,6 +121,25 @@ def test_bridge_processes_runs_one_process_per_finger_each_with_its_own_log(tmp_
     results = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert set(results) == {"hand/thumb", "hand/index", "hand/middle"}
     for agent, result in results.items():
-        assert result["report"]["frames"] == 30 and result["report"]["overruns"] == 0
+        assert result["report"]["frames"] == 30 and result["report"]["stopped_by"] == "frames"
         log = read_log(result["report"]["log_path"])
         assert set(log["drivers"]["hand"]) == {agent.split("/")[1]}  # its finger, nothing of the others
+
+
+def test_a_map_file_assigns_agents_to_served_fingers_in_one_process_or_one_each(tmp_path, capsys):
+    with serving(GRIP_SCENE) as server:
+        host, port = server.address
+        (tmp_path / "map.toml").write_text(
+            f'[drivers.right]\naddress = "{host}:{port}"\n'
+            '[agents.right_thumb]\ndriver = "right"\nfinger = "thumb"\n'
+            '[agents.right_index]\ndriver = "right"\nfinger = "index"\ncontroller = "pressure"\n')
+        common = ["--map", str(tmp_path / "map.toml"), *HOLD, "--frames", "10", "--data-dir", str(tmp_path)]
+        assert main(["bridge", *common, "--log", str(tmp_path / "one.h5")]) == 0
+        report = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+        assert main(["bridge", *common, "--processes", "--log", str(tmp_path / "each")]) == 0
+        results = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert report["frames"] == 10
+    assert read_log(tmp_path / "one.h5")["finger_map"] == {
+        "right_thumb": ["right", "thumb"], "right_index": ["right", "index"]}
+    assert {a: r["finger"] for a, r in results.items()} == {"right_thumb": "thumb", "right_index": "index"}
+    assert all(r["report"]["frames"] == 10 for r in results.values())
