@@ -37,11 +37,11 @@ from fingers_marl.errors import FingersMarlError, check_positive
 DEFAULT_TIMEOUT_S = 5.0
 #: ``start`` may reset a simulated scene (settling a grasp takes seconds)
 START_TIMEOUT_S = 60.0
-#: a call unanswered for this many frame periods is sent again (a lost packet either way; every
-#: operation is safe to repeat: the server answers a repeated exchange without stepping twice)
+#: an exchange unanswered for this many frame periods is sent again (a lost packet either way; the
+#: server answers a repeated exchange without stepping twice)
 RETRY_FRAMES = 20
-#: the same before the hand's frame period is known (the hello)
-HELLO_RETRY_S = 0.2
+#: any other call (all are safe to repeat) is sent again after this long
+CALL_RETRY_S = 0.2
 
 __all__ = ["HandServer", "LinkFaults", "RemoteHandDriver", "hand_info", "serve_hand"]
 
@@ -87,7 +87,6 @@ class RemoteHandDriver(HandDriver):
         self._socket.connect(f"tcp://{resolve_host(host)}:{port}")
         self._seq = 0
         self._tick = 0
-        self.retry_s = HELLO_RETRY_S
         self._done, self._truth, self.holding = False, None, {}
         try:
             claim = None if fingers is None else list(fingers)
@@ -128,14 +127,15 @@ class RemoteHandDriver(HandDriver):
                 return answer
         return None
 
-    def _call(self, message: Message, timeout_s: float | None = None) -> Message:
+    def _call(self, message: Message, timeout_s: float | None = None,
+              retry_s: float = CALL_RETRY_S) -> Message:
         self._seq += 1
         message.seq = self._seq
         timeout_s = self.timeout_s if timeout_s is None else timeout_s
         end = time.monotonic() + timeout_s
         while (left := end - time.monotonic()) > 0:
             self._send(message)
-            answer = self._receive(message.seq, min(left, self.retry_s))
+            answer = self._receive(message.seq, min(left, retry_s))
             if answer is not None:
                 return answer
         raise FingersMarlError(f"no hand server answers at {self.address} within {timeout_s} s "
@@ -174,7 +174,7 @@ class RemoteHandDriver(HandDriver):
     def exchange(self, commands: dict[str, np.ndarray]) -> dict[str, FingerReading]:
         arrays = {f: np.asarray(q, dtype=np.float64) for f, q in self.check_commands(commands).items()}
         message = Message("exchange", body={"tick": self._tick}, arrays=arrays)
-        return self._readings(self._call(message))
+        return self._readings(self._call(message, retry_s=self.retry_s))
 
     @property
     def done(self) -> bool:

@@ -221,17 +221,23 @@ class HandServer:
 
     def _send(self, identity: bytes, message: Message) -> list[bytes]:
         frames = encode(message, self._key)
+        self._send_frames(identity, frames)
+        return frames
+
+    def _send_frames(self, identity: bytes, frames: list[bytes]) -> None:
         try:
             self._socket.send_multipart([identity, *frames], zmq.NOBLOCK)
         except zmq.ZMQError as error:  # the peer is gone or not reading: its loss, not the server's
             LOG.warning("could not answer client %s (%s)", identity.hex(), error)
-        return frames
 
     def _handle(self, identity: bytes, message: Message) -> None:
         if message.op == "hello":
             self._hello(identity, message)
             return
         session = self._sessions.get(identity)
+        if session is None and message.op == "close":  # a repeated close: it is gone already
+            self._send(identity, Message("close", message.seq))
+            return
         if session is None:
             raise FingersMarlError(f"{message.op} from a client that has not said hello (or was dropped as "
                                    f"lost after {self.lost_after_s} s of silence); connect again")
@@ -256,6 +262,10 @@ class HandServer:
         if unknown or not fingers:
             raise FingersMarlError(f"fingers {list(fingers)!r} are not allowed; this hand has "
                                    f"{list(self.info.fingers)}")
+        known = self._sessions.get(identity)
+        if known is not None and known.fingers == fingers:  # a repeated hello (its answer was lost)
+            self._send(identity, Message("hello", message.seq, {"info": self.info.only(fingers).as_dict()}))
+            return
         taken = {f: s for s in self._sessions.values() if s.identity != identity for f in s.fingers}
         busy = [f for f in fingers if f in taken]
         if busy:
@@ -308,7 +318,7 @@ class HandServer:
                                    f"{list(session.fingers)}")
         seen = message.body.get("tick")
         if not self.realtime and seen == session.answered_tick - 1 and session.last_answer:
-            self._socket.send_multipart([session.identity, *session.last_answer])  # its answer was lost
+            self._send_frames(session.identity, session.last_answer)  # its answer was lost: again
             return
         if self.hand.driver.done:
             raise FingersMarlError("the hand can go on no longer (its episode ended); call start() again")
