@@ -1,8 +1,9 @@
 """The simulated Wessling hand served over the bridge, its five fingers driven from another process.
 
-The hand server (`fingers_marl.bridge.serve_hand` on the Wessling 5-finger cup grip, BioTac SP at
-1 kHz) runs in its own process, as it would on its own machine; this process runs the paper's
-slip-predictive law on every finger through a `RemoteHandDriver`. Two runs:
+The hand server (`fingers-marl serve-hand` on the Wessling 5-finger cup grip, BioTac SP at 1 kHz)
+runs in its own process, as it would on its own machine (its address read from its first line);
+this process runs the paper's slip-predictive law on every finger through a `RemoteHandDriver`.
+Two runs:
 
 - ``free``: the server answers as fast as it can; ``bridge_ratio`` = bridge frames per second /
   the same scene's env steps per second, measured in this run (what the socket and the runner cost);
@@ -20,15 +21,16 @@ from __future__ import annotations
 
 import argparse
 import json
-import multiprocessing as mp
 import os
+import subprocess
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
 from fingers_marl.agents.predictors import load_predictor, train_slip_predictor
-from fingers_marl.bridge import BridgeRunner, RemoteHandDriver, SimHandDriver, finger_agents, serve_hand
+from fingers_marl.bridge import BridgeRunner, RemoteHandDriver, finger_agents
 from fingers_marl.evaluation.datasets import synthetic_trial
 from fingers_marl.fingers_env import FingersEnv
 
@@ -36,10 +38,14 @@ SCENE = {"task": "grip", "hand": "wessling", "fingers": 5, "object": "cup"}
 SEED = 0
 
 
-def _serve(realtime: bool, ready: mp.Queue) -> None:
-    driver = SimHandDriver(**SCENE)
-    serve_hand(driver, realtime=realtime, on_ready=ready.put)
-    driver.close()
+def _serve(realtime: bool) -> tuple[subprocess.Popen, tuple[str, int]]:
+    """`fingers-marl serve-hand` for one client in a process of its own, and its address."""
+    scene = [f"--{key}={value}" for key, value in SCENE.items()]
+    command = [sys.executable, "-m", "fingers_marl.cli", "serve-hand", *scene, "--address", "127.0.0.1:0",
+               "--clients", "1", *(["--realtime"] if realtime else [])]
+    server = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    host, port = server.stdout.readline().split(" on ")[-1].strip().rsplit(":", 1)
+    return server, (host, int(port))
 
 
 def _env_steps_per_s(frames: int) -> float:
@@ -57,16 +63,13 @@ def _env_steps_per_s(frames: int) -> float:
 
 
 def _bridge_run(realtime: bool, frames: int, predictor) -> dict:
-    ready: mp.Queue = mp.get_context("spawn").Queue()
-    server = mp.get_context("spawn").Process(target=_serve, args=(realtime, ready), daemon=True)
-    server.start()
-    address = ready.get(timeout=120)
+    server, address = _serve(realtime)
     driver = RemoteHandDriver(address)
     agents = finger_agents("hand", driver.info, "slip", predictor)
     report = BridgeRunner({"hand": driver}, agents).run(frames, seed=SEED)
     stats = driver.server_stats()
     driver.close()
-    server.join(timeout=30)
+    server.wait(timeout=30)
     return {"report": report.as_dict(), "server": stats,
             "frames_per_s": report.realtime_factor / driver.info.frame_period_s}  # lockstep: none skipped
 
