@@ -91,9 +91,10 @@ def test_a_client_killed_mid_run_is_lost_its_fingers_hold_and_the_others_go_on(c
         for _ in range(5):
             readings = alive.exchange({"index": np.zeros(4), "middle": np.zeros(4)})
         assert set(readings) == {"index", "middle"} and not alive.done
-        events = alive.events()
+        assert alive.events() == []  # its own fingers held by nothing; the thumb's events are not its
         alive.close()
-    assert {(e["finger"], e["action"], e["reason"]) for e in events} >= {("thumb", "hold", CLIENT_LOST)}
+        events = server.hand.events
+    assert ("thumb", "hold", CLIENT_LOST) in {(e.finger, e.action, e.reason) for e in events}
     assert "client lost" in caplog.text
 
 

@@ -158,7 +158,7 @@ class RemoteHandDriver(HandDriver):
         return self._call(Message("stats")).body
 
     def events(self) -> list[dict]:
-        """The server's watchdog holds and resumes so far (every finger of the hand; [] if it is gone)."""
+        """The server's watchdog holds and resumes of this client's fingers ([] if the server is gone)."""
         try:
             return self._call(Message("events"), timeout_s=min(self.timeout_s, 1.0)).body.get("events", [])
         except FingersMarlError:

@@ -15,7 +15,8 @@ operation      request                            answer
 ``exchange``   [tick seen], arrays ``FINGER``     the next frame's readings, [truth, tick, done,
                (joint velocities, rad/s)          holding]
 ``stats``                                         [ticks, late_ticks, wall_s, realtime_factor]
-``events``                                        [events] the watchdog's holds and resumes
+``events``                                        [events] the watchdog's holds and resumes of
+                                                  the client's fingers
 ``close``                                         the client's fingers hold still; it is gone
 =============  =================================  ===============================================
 
@@ -354,8 +355,8 @@ class HandServer:
             "latency_us_p99": None if not self._latencies_s else float(np.percentile(latency, 99))}
 
     def _events(self, session: _Session, message: Message) -> None:
-        self._send(session.identity, Message("events", message.seq,
-                                             {"events": [e.as_dict() for e in self.hand.events]}))
+        mine = [e.as_dict() for e in self.hand.events if e.finger in session.fingers]  # no other finger's
+        self._send(session.identity, Message("events", message.seq, {"events": mine}))
 
     def _close(self, session: _Session, message: Message) -> None:
         self._send(session.identity, Message("close", message.seq))
