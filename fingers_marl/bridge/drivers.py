@@ -18,10 +18,21 @@ from typing import Any
 import h5py
 import numpy as np
 
-from fingers_marl.errors import FingersMarlError
+from fingers_marl.errors import FingersMarlError, check_choice
 from fingers_marl.fingers_env import EnvConfig, FingersEnv
 from fingers_marl.layout import ObservationLayout
 from fingers_marl.sensors import get_sensor_spec
+from fingers_marl.spec.hands import get_hand_spec
+
+#: the sensor faults a simulated hand can switch on per finger (the sensor model's own)
+SENSOR_FAULTS = ("drop", "stick")
+#: ``stick`` this and every channel of the sensor sticks: a frozen sensor
+STICK_ALL = "all"
+
+
+def _channel(value: int | str) -> int | str:
+    """A channel given as text on a command line: its index if it is a number, else its name."""
+    return int(value) if isinstance(value, str) and value.isdigit() else value
 
 
 @dataclass(frozen=True)
@@ -32,6 +43,7 @@ class FingerReading:
     frame_counts: np.ndarray  # raw sensor frame, shape (frame_len,), integer counts
     joint_positions_rad: np.ndarray  # the finger's actuated joints
     joint_velocities_rad_s: np.ndarray
+    delivered: bool = True  # False: the sensor lost this frame (it repeats the last one) or is silent
 
 
 @dataclass(frozen=True)
@@ -47,6 +59,34 @@ class HandInfo:
     def layout(self, finger: str) -> ObservationLayout:
         """How ``finger``'s reading reads as a finger agent's observation (raw counts, as the env's)."""
         return ObservationLayout(get_sensor_spec(self.sensor), self.n_joints[finger])
+
+    def velocity_limits_rad_s(self, finger: str) -> np.ndarray:
+        """Each actuated joint's velocity limit (the hand spec's): a command beyond it is refused."""
+        joints = get_hand_spec(self.hand).finger(finger).actuated_joints
+        return np.array([j.max_velocity_rad_s for j in joints])
+
+    def as_dict(self) -> dict:
+        """Plain numbers and strings, for the wire."""
+        return {"hand": self.hand, "sensor": self.sensor, "fingers": list(self.fingers),
+                "n_joints": dict(self.n_joints), "frame_period_s": self.frame_period_s}
+
+    @staticmethod
+    def from_dict(d: dict) -> HandInfo:
+        try:
+            info = HandInfo(hand=str(d["hand"]), sensor=str(d["sensor"]),
+                            fingers=tuple(map(str, d["fingers"])),
+                            n_joints={str(f): int(n) for f, n in d["n_joints"].items()},
+                            frame_period_s=float(d["frame_period_s"]))
+        except (KeyError, TypeError, ValueError, AttributeError) as error:
+            raise FingersMarlError(f"hand info {d!r} is not a hand's description ({error})") from None
+        get_hand_spec(info.hand)  # names this version knows, else a clear error
+        get_sensor_spec(info.sensor)
+        return info
+
+    def only(self, fingers: tuple[str, ...]) -> HandInfo:
+        """The same hand seen through ``fingers`` alone."""
+        return HandInfo(self.hand, self.sensor, fingers, {f: self.n_joints[f] for f in fingers},
+                        self.frame_period_s)
 
 
 class HandDriver(ABC):
@@ -79,6 +119,10 @@ class HandDriver(ABC):
     @abstractmethod
     def close(self) -> None:
         """Release the hand."""
+
+    def events(self) -> list[dict]:
+        """The hand-side watchdog's holds and resumes so far (a served hand's), for the log."""
+        return []
 
     def check_commands(self, commands: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """Known fingers, the right lengths, finite values: else a FingersMarlError naming them."""
@@ -116,18 +160,47 @@ class SimHandDriver(HandDriver):
         self._dtype = env.sensor_spec.dtype
         self._infos: dict[str, dict] = {}
         self._started = False
+        self.sensor_faults: list[tuple[str, str, float | int | str]] = []  # (finger, fault, value)
 
     def _readings(self, observations: dict[str, np.ndarray]) -> dict[str, FingerReading]:
         lay = self.env.layout
+        delivered = dict(zip(self.env.fingers, self._sensors().delivered, strict=True))
         return {finger: FingerReading(time_s=self._infos[agent]["time_s"],
                                       frame_counts=lay.frame_counts(observations[agent]).astype(self._dtype),
                                       joint_positions_rad=lay.joint_positions_rad(observations[agent]).astype(float),
                                       joint_velocities_rad_s=lay.joint_velocities_rad_s(observations[agent])
-                                      .astype(float))
+                                      .astype(float), delivered=bool(delivered[finger]))
                 for finger, agent in self._agent.items()}
+
+    def _sensors(self):
+        """The env's sensor array, one sensor per finger in the hand's order (the env has no public
+        handle on it yet; the sensor model's faults are switched here)."""
+        return self.env._rig.sensors
+
+    def set_sensor_fault(self, finger: str, fault: str, value: float | int | str) -> None:
+        """Switch a sensor fault on for ``finger``, now (if started) and at every later start:
+        ``drop`` loses each frame with probability ``value``, ``stick`` holds frame channel ``value``
+        (an index or a channel name; ``all``: the whole sensor freezes) at the value it has next."""
+        check_choice("fault", fault, SENSOR_FAULTS)
+        check_choice("finger", finger, self.info.fingers)
+        self.sensor_faults.append((finger, fault, value))
+        if self._started:
+            self._apply_fault(finger, fault, value)
+
+    def _apply_fault(self, finger: str, fault: str, value: float | int | str) -> None:
+        sensor = self.env.fingers.index(finger)
+        if fault == "drop":
+            self._sensors().set_dropped_frames(float(value), [sensor])
+        else:
+            sensors = self._sensors()
+            channels = range(sensors.spec.frame_len) if value == STICK_ALL else [_channel(value)]
+            for channel in channels:
+                sensors.stick_channel(sensor, channel)
 
     def start(self, seed: int | None = None) -> dict[str, FingerReading]:
         observations, self._infos = self.env.reset(seed=seed)
+        for fault in self.sensor_faults:
+            self._apply_fault(*fault)
         self._baselines = {finger: self._infos[agent]["baseline_counts"].copy()
                            for finger, agent in self._agent.items()}
         self._started = True
@@ -178,27 +251,43 @@ class ReplayHandDriver(HandDriver):
         path = Path(log_path)
         if not path.is_file():
             raise FingersMarlError(f"log_path={str(path)!r} is not a file; pass a bridge run's log (.h5)")
-        with h5py.File(path, "r") as f:
-            if "time_s" not in f:
-                raise FingersMarlError(f"log_path={str(path)!r} holds no frames (its run ended before "
-                                       "its first frame)")
-            drivers = sorted(f["drivers"])
-            if driver is None and len(drivers) == 1:
-                driver = drivers[0]
-            if driver not in drivers:
-                raise FingersMarlError(f"driver={driver!r} is not allowed; the log holds drivers {drivers}")
-            g = f["drivers"][driver]
-            fingers = tuple(g.attrs["fingers"].tolist())
-            self.info = HandInfo(hand=str(g.attrs["hand"]), sensor=str(g.attrs["sensor"]), fingers=fingers,
-                                 n_joints={fi: int(g[fi]["joint_positions_rad"].shape[1]) for fi in fingers},
-                                 frame_period_s=float(f.attrs["frame_period_s"]))
-            self._time = f["time_s"][()]
-            self._frames = {fi: g[fi]["frame_counts"][()] for fi in fingers}
-            self._q = {fi: g[fi]["joint_positions_rad"][()] for fi in fingers}
-            self._qd = {fi: g[fi]["joint_velocities_rad_s"][()] for fi in fingers}
-            self._baselines = {fi: g[fi].attrs["baseline_counts"] for fi in fingers}
+        try:
+            with h5py.File(path, "r") as f:
+                self._read(f, str(path), driver)
+        except FingersMarlError:
+            raise
+        except (OSError, KeyError, ValueError, TypeError, AttributeError) as error:
+            raise FingersMarlError(f"log_path={str(path)!r} is not a readable bridge log: corrupt or "
+                                   f"truncated ({error})") from None
         get_sensor_spec(self.info.sensor)  # a log of a sensor this version does not know fails here
         self._next = 0
+
+    def _read(self, f: h5py.File, path: str, driver: str | None) -> None:
+        if "drivers" not in f or "frame_period_s" not in f.attrs:
+            raise FingersMarlError(f"log_path={path!r} is an HDF5 file but not a bridge log (no drivers, "
+                                   "no frame period); pass a log that `fingers-marl bridge --log` wrote")
+        if "time_s" not in f:
+            raise FingersMarlError(f"log_path={path!r} holds no frames (its run ended before its first "
+                                   "frame)")
+        drivers = sorted(f["drivers"])
+        if driver is None and len(drivers) == 1:
+            driver = drivers[0]
+        if driver not in drivers:
+            raise FingersMarlError(f"driver={driver!r} is not allowed; the log holds drivers {drivers}")
+        g = f["drivers"][driver]
+        fingers = tuple(g.attrs["fingers"].tolist())
+        self.info = HandInfo(hand=str(g.attrs["hand"]), sensor=str(g.attrs["sensor"]), fingers=fingers,
+                             n_joints={fi: int(g[fi]["joint_positions_rad"].shape[1]) for fi in fingers},
+                             frame_period_s=float(f.attrs["frame_period_s"]))
+        self._time = f["time_s"][()]
+        self._frames = {fi: g[fi]["frame_counts"][()] for fi in fingers}
+        self._q = {fi: g[fi]["joint_positions_rad"][()] for fi in fingers}
+        self._qd = {fi: g[fi]["joint_velocities_rad_s"][()] for fi in fingers}
+        self._baselines = {fi: g[fi].attrs["baseline_counts"] for fi in fingers}
+        lengths = {len(self._time), *(len(v) for v in (*self._frames.values(), *self._q.values()))}
+        if len(lengths) != 1:
+            raise FingersMarlError(f"log_path={path!r} is truncated: its columns hold {sorted(lengths)} "
+                                   "frames")
 
     def _reading(self, k: int) -> dict[str, FingerReading]:
         return {fi: FingerReading(float(self._time[k]), self._frames[fi][k], self._q[fi][k], self._qd[fi][k])
