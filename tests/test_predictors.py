@@ -3,9 +3,12 @@ inference identical to scikit-learn, and the leave-one-object-out evaluation's o
 
 from __future__ import annotations
 
+import hashlib
 import json
+import pickle
 import warnings
 from dataclasses import replace
+from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +18,7 @@ from fingers_marl.agents.features import FeatureConfig
 from fingers_marl.agents.inference import FastSlipInference
 from fingers_marl.agents.predictors import (
     CLASSIFIERS,
+    MODEL_MAGIC,
     SlipClassifier,
     SlipPredictor,
     build_training_set,
@@ -234,6 +238,46 @@ def test_model_file_refuses_wrong_sensor_and_damage(
             load_predictor(bad)
     with pytest.raises(FingersMarlError, match="missing.fmslip.*cannot be read"):
         load_predictor(tmp_path / "missing.fmslip")
+
+
+def _with_payload(path: Path, name: str, data: bytes, *, version: int | None = None) -> bytes:
+    """The model file at ``path`` with payload ``name`` replaced (sizes and digests made right)."""
+    raw = path.read_bytes()
+    end = raw.index(b"\n", len(MODEL_MAGIC))
+    header = json.loads(raw[len(MODEL_MAGIC):end])
+    body = raw[end + 1:]
+    blobs = {e["name"]: body[e["offset"]:e["offset"] + e["size"]] for e in header["payloads"]}
+    blobs[name] = data
+    offset, entries = 0, []
+    for key, blob in blobs.items():
+        entries.append({"name": key, "offset": offset, "size": len(blob),
+                        "sha256": hashlib.sha256(blob).hexdigest()})
+        offset += len(blob)
+    header["payloads"] = entries
+    if version is not None:
+        header["format_version"] = version
+    return MODEL_MAGIC + json.dumps(header).encode() + b"\n" + b"".join(blobs.values())
+
+
+def test_a_model_file_builds_only_trusted_types_and_never_a_pickle(
+    saved_model: tuple[Path, SlipPredictor], tmp_path: Path
+) -> None:
+    import skops.io
+
+    path, _ = saved_model
+    foreign = tmp_path / "foreign.fmslip"  # a well-formed file whose classifier is some other type
+    foreign.write_bytes(_with_payload(path, "classifier", skops.io.dumps(Fraction(1, 3))))
+    with pytest.raises(FingersMarlError, match=r"foreign.fmslip' holds types this code does not trust: "
+                                               r"\['fractions.Fraction'\]"):
+        load_predictor(foreign)
+    pickled = tmp_path / "pickled.fmslip"  # the first format: the classifier was a pickle
+    pickled.write_bytes(_with_payload(path, "classifier", pickle.dumps(Fraction(1, 3)), version=1))
+    with pytest.raises(FingersMarlError, match="pickled.fmslip' has format_version=1.*retrain"):
+        load_predictor(pickled)
+    not_zip = tmp_path / "not_zip.fmslip"
+    not_zip.write_bytes(_with_payload(path, "classifier", pickle.dumps(Fraction(1, 3))))
+    with pytest.raises(FingersMarlError, match="not_zip.fmslip' is damaged: its classifier cannot be read"):
+        load_predictor(not_zip)
 
 
 def test_inference_accepts_a_sensor_grounding(

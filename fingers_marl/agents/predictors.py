@@ -16,11 +16,14 @@ Model file (one file, ``.fmslip``)::
 
     line 1   b"FINGERS-MARL-SLIP-PREDICTOR\\n"
     line 2   JSON header: format_version, metadata, payloads [{name, offset, size, sha256}]
-    rest     payloads back to back: "classifier" (joblib pickle), optionally "onnx" (ONNX model)
+    rest     payloads back to back: "classifier" (skops), optionally "onnx" (ONNX model)
 
 Loading checks the header, every payload's size and SHA-256 and the sensor, and raises a
-``FingersMarlError`` naming the file and what is wrong. The classifier payload is a pickle: load
-only model files you trust.
+``FingersMarlError`` naming the file and what is wrong. The classifier payload is written with
+skops (``skops.io``), which stores an object's state as data and on loading builds only types it
+is told to trust: skops's own list (scikit-learn's estimators, numpy) and
+:data:`TRUSTED_CLASSIFIER_TYPES`. A file naming any other type is refused, so a model file can
+never run code (a pickle could). Files of format version 1 held a pickle and are refused too.
 """
 
 from __future__ import annotations
@@ -29,10 +32,10 @@ import contextlib
 import functools
 import hashlib
 import inspect
-import io
 import json
 import subprocess
 import warnings
+import zipfile
 from abc import ABC, abstractmethod
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
@@ -40,7 +43,6 @@ from importlib import metadata as importlib_metadata
 from pathlib import Path
 from typing import Any, Protocol
 
-import joblib
 import numpy as np
 
 from fingers_marl.agents.features import (
@@ -118,7 +120,17 @@ def contact_test_for(extractor: FeatureExtractor) -> tuple[ContactTest, slice]:
 #: window or horizon within one frame of its length)
 RATE_TOLERANCE = 0.02
 MODEL_MAGIC = b"FINGERS-MARL-SLIP-PREDICTOR\n"
-MODEL_FORMAT_VERSION = 1
+MODEL_FORMAT_VERSION = 2  # 1: the classifier was a pickle (refused since)
+#: the types beyond skops's default trusted ones that a model file's classifier may hold: this
+#: module's wrappers and scikit-learn's tree internals (their state is arrays)
+TRUSTED_CLASSIFIER_TYPES = frozenset({
+    "fingers_marl.agents.predictors.SklearnSlipClassifier",
+    "fingers_marl.agents.predictors.SpectralBaseline",
+    "sklearn.tree._tree.Tree",
+    "sklearn.ensemble._hist_gradient_boosting.predictor.TreePredictor",
+})
+#: the classifier payload is a zip archive (skops): deflated at this level
+CLASSIFIER_COMPRESS_LEVEL = 6
 _MAX_HEADER_BYTES = 16 * 1024 * 1024
 
 
@@ -255,9 +267,7 @@ class SpectralBaseline(SlipClassifier):
         self.threshold_counts: float | None = None
 
     def _span(self) -> tuple[int, int, float]:
-        # models saved before the electrode contact test have neither attribute: one Pdc column
-        return (self.pdc_column, getattr(self, "contact_stop", self.pdc_column + 1),
-                getattr(self, "contact_sign", 1.0))
+        return self.pdc_column, self.contact_stop, self.contact_sign
 
     def _contact(self, features: np.ndarray) -> np.ndarray:
         first, stop, sign = self._span()
@@ -583,9 +593,10 @@ class SlipPredictor:
         """Write the model file (see the module docstring); the ONNX payload is added when convertible."""
         path = Path(path)
         payloads: list[tuple[str, bytes]] = []
-        buf = io.BytesIO()
-        joblib.dump(self.classifier, buf, compress=3)
-        payloads.append(("classifier", buf.getvalue()))
+        import skops.io as skops_io  # (0.7 s of imports: only where a model is written or read)
+
+        payloads.append(("classifier", skops_io.dumps(self.classifier, compression=zipfile.ZIP_DEFLATED,
+                                                      compresslevel=CLASSIFIER_COMPRESS_LEVEL)))
         onnx_note = "not requested"
         if include_onnx and not isinstance(self.classifier, SpectralBaseline):
             try:
@@ -613,6 +624,27 @@ class SlipPredictor:
                 fh.write(data)
         tmp.replace(path)  # a crash mid-write never leaves a half model under the real name
         return path
+
+
+def _load_classifier(data: bytes, where: str) -> SlipClassifier:
+    """The classifier payload, built only from trusted types (the module docstring)."""
+    import skops.io as skops_io
+
+    try:
+        needed = set(skops_io.get_untrusted_types(data=data))
+    except Exception as e:  # a damaged archive fails in many ways
+        raise FingersMarlError(f"{where} is damaged: its classifier cannot be read ({e})") from e
+    foreign = sorted(needed - TRUSTED_CLASSIFIER_TYPES)
+    if foreign:
+        raise FingersMarlError(f"{where} holds types this code does not trust: {foreign}; it was not "
+                               "written by `fingers-marl train`")
+    try:
+        classifier = skops_io.loads(data, trusted=sorted(needed))
+    except Exception as e:
+        raise FingersMarlError(f"{where} is damaged: its classifier cannot be read ({e})") from e
+    if not isinstance(classifier, SlipClassifier):
+        raise FingersMarlError(f"{where} holds a {type(classifier).__name__}, not a slip classifier")
+    return classifier
 
 
 def _sha256(data: bytes) -> str:
@@ -649,6 +681,11 @@ def load_predictor(path: str | Path, *, sensor: str | None = None) -> SlipPredic
         raise FingersMarlError(
             f"{where} has format_version={version}; this code reads up to {MODEL_FORMAT_VERSION}"
         )
+    if version < MODEL_FORMAT_VERSION:
+        raise FingersMarlError(
+            f"{where} has format_version={version}, whose classifier is a pickle (loading one can run "
+            "code); retrain it with `fingers-marl train`"
+        )
     body = memoryview(raw)[end + 1 :]
     blobs: dict[str, bytes] = {}
     for entry in entries:
@@ -679,10 +716,7 @@ def load_predictor(path: str | Path, *, sensor: str | None = None) -> SlipPredic
         )
     if "classifier" not in blobs:
         raise FingersMarlError(f"{where} is damaged: it has no classifier payload")
-    try:
-        classifier = joblib.load(io.BytesIO(blobs["classifier"]))
-    except Exception as e:  # unpickling errors come in many types
-        raise FingersMarlError(f"{where} is damaged: its classifier cannot be unpickled ({e})") from e
+    classifier = _load_classifier(blobs["classifier"], where)
     return SlipPredictor(
         features=FeatureConfig.from_dict(meta["features"]),
         sensor=model_sensor,
