@@ -11,6 +11,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import threading
 import time
 from dataclasses import asdict, fields
 
@@ -35,6 +36,7 @@ from fingers_marl.evaluation.sweep import (
     sweep,
     sweep_specs,
     trial_key,
+    worker_context,
 )
 
 #: a cheap trial: one Allegro finger pins the box and holds still (no predictor)
@@ -266,3 +268,10 @@ def test_a_worker_on_another_node_refuses_other_code_and_a_local_one_trusts_its_
     assert row["code_version"] == "0.0.0+gother"  # the key's version, whoever ran it
     sweep_module._start_worker({}, None, "0.0.0+gother", False)
     assert "error" not in sweep_module._WORKER
+
+
+def test_a_sweep_leaves_no_thread_behind_so_the_next_one_forks(tmp_path):
+    """Its progress bar starts no monitor thread, so a later sweep's workers start by fork."""
+    sweep([cheap(0)], tmp_path / "results.jsonl", workers=1, progress=True)
+    assert threading.active_count() == 1, [t.name for t in threading.enumerate()]
+    assert worker_context().get_start_method() == "fork"

@@ -277,11 +277,11 @@ class BridgeRunner:
 
     def _loop(self, state: _Progress, readings: dict, layouts: dict, log: RunLog | None, realtime: bool,
               progress: bool) -> None:
-        from tqdm.auto import tqdm
+        from fingers_marl.progress import ProgressBar
 
         period = self.frame_period_s
         previous_time = 0.0
-        for k in tqdm(range(len(state.compute)), desc="bridge", unit="frame", disable=not progress):
+        for k in ProgressBar(range(len(state.compute)), desc="bridge", unit="frame", disable=not progress):
             t0 = time.perf_counter()
             frame_time = _frame_time(readings)
             if k:

@@ -167,7 +167,7 @@ def trial_plans(hand: str, protocol: CollectionProtocol, seed: int) -> list[Tria
 def collect(hand: str, out_path: str | Path, *, protocol: CollectionProtocol | None = None, seed: int = 0,
             resume: bool = True, progress: bool = True) -> Path:
     """Run the protocol for ``hand`` into one HDF5 file; finished trials survive an interruption."""
-    from tqdm import tqdm
+    from fingers_marl.progress import ProgressBar
 
     protocol = protocol or CollectionProtocol()
     spec = get_hand_spec(hand)
@@ -181,7 +181,7 @@ def collect(hand: str, out_path: str | Path, *, protocol: CollectionProtocol | N
     plans = [plan for plan in trial_plans(hand, protocol, seed) if plan.trial_id not in done]
     mode = "a" if resume and out_path.exists() else "w"
     with DatasetWriter(out_path, hand=hand, sensor=sensor, mode=mode) as writer:
-        for plan in tqdm(plans, desc=f"collect {hand}", unit="trial", disable=not progress):
+        for plan in ProgressBar(plans, desc=f"collect {hand}", unit="trial", disable=not progress):
             # Simulate first, then write the fingers back to back: a trial is on disk whole or not at all
             # but for a window of milliseconds.
             for trial in list(run_trial(plan, protocol)):

@@ -37,7 +37,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from tqdm.auto import tqdm
 
 from fingers_marl.agents.features import (
     ALL_CHANNELS,
@@ -58,6 +57,7 @@ from fingers_marl.agents.predictors import (
 from fingers_marl.errors import FingersMarlError, check_choice
 from fingers_marl.evaluation.datasets import UNLABELLED, DatasetReader, Trial, iter_trials
 from fingers_marl.evaluation.labels import LABEL_NAMES, SLIP, label_agreement
+from fingers_marl.progress import ProgressBar
 
 #: the paper's horizons (issue 5), frames
 TAU_F_FRAMES: tuple[int, ...] = (0, 1, 2, 5, 10)
@@ -439,7 +439,7 @@ def _evaluate_sensor(
             jobs.append((fs, clf))
     n_fits = len(jobs) * len(folds) * len(config.tau_f_frames)
     rows: list[dict[str, Any]] = []
-    bar = tqdm(total=n_fits, desc=f"evaluate {sd.sensor}", disable=not config.progress, unit="fit")
+    bar = ProgressBar(total=n_fits, desc=f"evaluate {sd.sensor}", disable=not config.progress, unit="fit")
     for fs in feature_sets:
         extractor = FeatureExtractor(sd.sensor, fs)
         feats = None  # computed only if a job of this feature set is not in the checkpoint
@@ -479,7 +479,7 @@ def _fit_job(
     folds: list[tuple[str, tuple[str, ...], tuple[str, ...]]],
     xy: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]],
     config: EvaluationConfig,
-    bar: tqdm,
+    bar: ProgressBar,
 ) -> list[dict[str, Any]]:
     """Rows of one (features, tau_f, classifier): a fit per fold, its held-out objects, the pools."""
     fs = extractor.config
@@ -905,8 +905,8 @@ def train_from_datasets(
     """
     name = str(resolve_spec(sensor).name)
     features = for_recorded_data(features, dataset_paths, name)
-    trials = list(tqdm(iter_trials(dataset_paths, sensor=name, objects=objects), desc=f"train {name}: read",
-                       unit="trial", disable=not progress))
+    trials = list(ProgressBar(iter_trials(dataset_paths, sensor=name, objects=objects),
+                              desc=f"train {name}: read", unit="trial", disable=not progress))
     if not trials:
         raise FingersMarlError(f"dataset_paths hold no trials of sensor {name!r} on objects {list(objects)}")
     trees = (classifier_params or {}).get("n_estimators", RANDOM_FOREST_TREES)
@@ -960,7 +960,7 @@ def _forest_progress(trees: int, desc: str, enabled: bool) -> Iterator[None]:
     if not enabled or build is None:
         yield
         return
-    bar = tqdm(total=trees, desc=desc, unit="tree")
+    bar = ProgressBar(total=trees, desc=desc, unit="tree")
 
     def counted(*args: Any, **kwargs: Any) -> Any:
         tree = build(*args, **kwargs)

@@ -387,7 +387,7 @@ def sweep(specs: Iterable[TrialSpec], results_path: str | Path, models_dir: str 
     trial's FingersMarlError makes a not-built row; any other exception (a bug) stops the sweep, the
     rows written so far kept.
     """
-    from tqdm.auto import tqdm
+    from fingers_marl.progress import ProgressBar
 
     check_run(workers, backend, address)
     if models_dir is not None and not isinstance(models_dir, str | os.PathLike):
@@ -400,7 +400,7 @@ def sweep(specs: Iterable[TrialSpec], results_path: str | Path, models_dir: str 
         lines = (_ray_rows(todo, init, workers, address) if backend == "ray"
                  else _local_rows(todo, init, workers or default_workers()))
         counts = {"skipped": len(jobs) - len(todo), "not_built": 0}
-        with tqdm(total=len(todo), desc="sweep", unit="trial", disable=not progress or not todo,
+        with ProgressBar(total=len(todo), desc="sweep", unit="trial", disable=not progress or not todo,
                   postfix=counts) as bar:
             for line in lines:
                 row = results.append(line)
