@@ -405,35 +405,112 @@ def _stabilize_run(args: argparse.Namespace) -> int:
 
 
 def _reproduce_configure(parser: argparse.ArgumentParser) -> None:
+    from fingers_marl.evaluation.reproduce import PRESETS
+
+    parser.add_argument("--preset", choices=tuple(PRESETS), default="quick",
+                        help="quick: every learning step quick and a small sweep (minutes); paper: the full "
+                        "evaluation (fingers_marl.evaluation.reproduce lists both)")
+    parser.add_argument("--json", action="store_true", help="end with one line of the summary's JSON")
     parser.add_argument("--data-dir", default=DEFAULT_DATA_DIR, help="everything goes below DATA_DIR")
-    parser.add_argument("--quick", action="store_true", help="every step in its quick form")
-    parser.add_argument("--seed", type=_non_negative, default=0)
+    parser.add_argument("--seed", type=_non_negative, default=0, help="the collection's and training's seed")
+    parser.add_argument("--workers", type=_count, default=None, help="processes running trials (default: every core)")
     parser.add_argument("--skip-evaluation", action="store_true",
                         help="leave out the predictor evaluation (the longest step)")
 
 
+def _preset_specs(preset) -> list:
+    """The preset's trials, each grid built as `stabilize` builds its flags' (``_stabilize_specs``)."""
+    specs = []
+    for grid in preset.grids:
+        specs += _stabilize_specs(argparse.Namespace(
+            hand=list(grid.hands), fingers=list(grid.finger_counts), object=list(grid.objects),
+            human=list(preset.humans), controller=list(preset.controllers), seeds=preset.seeds,
+            seconds=preset.seconds, quick=False))
+    return specs
+
+
+def _reproduce_sweep(specs: list, args: argparse.Namespace) -> list:
+    """The preset's sweep into DATA_DIR/stabilize/results.jsonl (resuming), its rows in order."""
+    from pathlib import Path
+
+    from fingers_marl.evaluation.sweep import ModelError, sweep
+
+    try:
+        return sweep(specs, Path(args.data_dir) / "stabilize" / "results.jsonl", Path(args.data_dir) / "models",
+                     workers=args.workers)
+    except ModelError as error:
+        raise _model_usage(error, args.data_dir) from None
+
+
 def _reproduce_run(args: argparse.Namespace) -> int:
-    """collect -> train -> evaluate-predictor -> stabilize, each resuming what it finds done; each
-    step shows its own progress bars, and the step's number and time are printed around it."""
-    common = {"data_dir": args.data_dir, "quick": args.quick}
+    """collect -> train -> evaluate-predictor -> the sweep -> the report, each resuming what it finds
+    done; each step shows its own progress bars, and the step's number and time are printed around
+    it. With --json the last line is :func:`~fingers_marl.evaluation.reproduce.summarize_run`'s."""
+    from pathlib import Path
+
+    from fingers_marl.evaluation import report
+    from fingers_marl.evaluation.reproduce import get_preset, summarize_run
+
+    preset = get_preset(args.preset)
+    specs = _preset_specs(preset)  # checked before any work
+    common = {"data_dir": args.data_dir, "quick": preset.quick_learning}
+    out = Path(args.data_dir) / "stabilize"
+    done: dict[str, list] = {}
     steps = [
-        ("collect", _collect_run, argparse.Namespace(hand=None, seed=args.seed, restart=False, **common)),
-        ("train", _train_run, argparse.Namespace(features="raw_delta", tau_h=None, tau_f=DEFAULT_TAU_F_FRAMES,
-                                                 classifier="random_forest", seed=args.seed, **common)),
-        ("evaluate-predictor", _evaluate_run, argparse.Namespace(json=True, **common)),
-        ("stabilize", _stabilize_run, argparse.Namespace(hand=None, fingers=None, object=None, human=None,
-                                                         controller=None, seeds=DEFAULT_SWEEP_SEEDS,
-                                                         seconds=DEFAULT_SWEEP_SECONDS, workers=None,
-                                                         backend="pool", address=None, **common)),
+        ("collect", lambda: _collect_run(argparse.Namespace(hand=None, seed=args.seed, restart=False, **common))),
+        ("train", lambda: _train_run(argparse.Namespace(features="raw_delta", tau_h=None, tau_f=DEFAULT_TAU_F_FRAMES,
+                                                        classifier="random_forest", seed=args.seed, **common))),
+        ("evaluate-predictor", lambda: _evaluate_run(argparse.Namespace(json=True, **common))),
+        (f"stabilize ({len(specs)} trials)", lambda: done.setdefault("rows", _reproduce_sweep(specs, args))),
+        ("report", lambda: done.setdefault("report", report.write_run_report(
+            done["rows"], out, models_dir=Path(args.data_dir) / "models",
+            summary=summarize_run(done["rows"], None), note=f"the {preset.name} preset's sweep"))),
     ]
     steps = [step for step in steps if not (step[0] == "evaluate-predictor" and args.skip_evaluation)]
     started = time.monotonic()
-    for number, (name, run, step_args) in enumerate(steps, start=1):
+    for number, (name, run) in enumerate(steps, start=1):
         print(f"== fingers-marl {name} (step {number} of {len(steps)})", flush=True)
         step_started = time.monotonic()
-        run(step_args)
+        run()
         print(f"== {name} done in {time.monotonic() - step_started:.0f} s "
               f"({time.monotonic() - started:.0f} s in all)", flush=True)
+    summary = summarize_run(done["rows"], time.monotonic() - started)
+    print(f"report: {done['report']}", flush=True)
+    if args.json:
+        print(json.dumps(summary))
+    return 0
+
+
+def _report_configure(parser: argparse.ArgumentParser) -> None:
+    from fingers_marl.evaluation.report import DEFAULT_TRACED_TRIALS
+
+    parser.add_argument("run_dir", metavar="RUN_DIR",
+                        help="a sweep's directory (DATA_DIR/stabilize, with results.jsonl) or DATA_DIR")
+    parser.add_argument("--models", default=None, help="the models traced trials re-run with "
+                        "(default: the models directory beside the sweep's, DATA_DIR/models)")
+    parser.add_argument("--trials", type=_non_negative, default=DEFAULT_TRACED_TRIALS,
+                        help="trials re-run for their pressure traces (0: none; default %(default)s)")
+    parser.add_argument("--no-video", action="store_true", help="no GIF of the first traced trial")
+
+
+def _report_run(args: argparse.Namespace) -> int:
+    """report.md and its figures beside the sweep's results."""
+    from pathlib import Path
+
+    from fingers_marl.evaluation.report import find_results, load_rows, write_run_report
+
+    if args.models is not None and not Path(args.models).is_dir():
+        raise FingersMarlError(f"argument --models: {args.models!r} is not a directory; it must hold the "
+                               "SENSOR.model files `fingers-marl train` wrote")
+    try:
+        results = find_results(args.run_dir)
+        rows, note = load_rows(results)
+    except FingersMarlError as error:
+        raise FingersMarlError(f"argument RUN_DIR: {error}") from None
+    models = args.models or results.parent.parent / "models"
+    path = write_run_report(rows, results.parent, models_dir=models, traced=args.trials, video=not args.no_video,
+                            note=note)
+    print(json.dumps({"report": str(path), "rows": len(rows)}))
     return 0
 
 
@@ -646,8 +723,10 @@ COMMANDS: dict[str, tuple[str, Configure, Run]] = {
                            _evaluate_run),
     "stabilize": ("run every finger's slip-predictive controller: grips of 1..5 fingers, human pushes",
                   _stabilize_configure, _stabilize_run),
-    "reproduce": ("the paper end to end: collect, train, evaluate-predictor, stabilize",
-                  _reproduce_configure, _reproduce_run),
+    "reproduce": ("the paper end to end: collect, train, evaluate-predictor, the stabilisation sweep, "
+                  "the report", _reproduce_configure, _reproduce_run),
+    "report": ("one Markdown page of a sweep: success matrices, margins, latencies, traces, a GIF",
+               _report_configure, _report_run),
     "env": ("make a PettingZoo env, print its agents and spaces, run a few steps", _env_configure, _env_run),
     "describe": ("print a hand's fingers, joints, limits, masses and reach",
                  _describe_configure, _describe_run),

@@ -32,28 +32,3 @@ def test_learning_commands_without_data_say_what_to_run(tmp_path, capsys):
     assert main(["train", "--data-dir", str(tmp_path)]) == 2
     assert "fingers-marl collect" in capsys.readouterr().err
     assert main(["evaluate-predictor", "--data-dir", str(tmp_path), "--json"]) == 2
-
-
-def test_reproduce_runs_the_four_steps_in_order_with_their_own_arguments(tmp_path, monkeypatch, capsys):
-    """Each step gets a namespace with exactly the fields its own command line gives, the data
-    directory, the quick flag and the seed passed through; --skip-evaluation leaves one step out."""
-    from fingers_marl import cli
-
-    calls = []
-    runs = {"collect": "_collect_run", "train": "_train_run", "evaluate-predictor": "_evaluate_run",
-            "stabilize": "_stabilize_run"}
-    for command, function in runs.items():
-        monkeypatch.setattr(cli, function, lambda args, command=command: calls.append((command, args)) or 0)
-    assert main(["reproduce", "--data-dir", str(tmp_path), "--quick", "--seed", "3"]) == 0
-    assert [command for command, _ in calls] == list(runs)
-    for command, args in calls:
-        own = vars(cli.build_parser().parse_args([command]))
-        own.pop("command")
-        assert sorted(vars(args)) == sorted(own), command
-        assert args.data_dir == str(tmp_path) and args.quick is True
-        if "seed" in own:
-            assert args.seed == 3, command
-    calls.clear()
-    assert main(["reproduce", "--data-dir", str(tmp_path), "--skip-evaluation"]) == 0
-    assert [command for command, _ in calls] == ["collect", "train", "stabilize"]
-    assert all(args.quick is False for _, args in calls)

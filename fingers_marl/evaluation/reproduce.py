@@ -1,0 +1,242 @@
+"""``fingers-marl reproduce``: the presets of the paper's experiment and the one summary it ends with.
+
+A preset names what each step runs: the collection, the training and the predictor evaluation in
+their quick or full form, and the stabilisation sweep's grids (hands x finger counts x objects x
+disturbance profiles x controllers x seeds, each grid a cross product as ``fingers-marl stabilize``
+takes it). The command (``fingers_marl.cli``) runs the steps; :func:`summarize_run` turns the sweep's
+rows into the issue's figures (issue 17, "The main job").
+
+The presets (wall times on the shared 2-core machine; measured where a figure is given):
+
+=========  =========================================================  ========================
+preset     sweep                                                      wall time
+=========  =========================================================  ========================
+quick      Allegro 2 and 3 fingers on the can and the cup; Wessling   target <= 900 s with
+           3 fingers on the can and the cup; the PA-10 joint hold     collect, train and
+           of the box; profiles tap, push, twist; 6 controllers;      evaluate-predictor
+           2 seeds; 2 s episodes (252 trials)                         ``--quick`` (docs/results.md)
+paper      Allegro 1..4 fingers, Wessling 1..5, the PA-10 joint       target < 2 h; not yet
+           hold; every object; every profile; 6 controllers; 2        measured
+           seeds; 3 s episodes; the full collection and evaluation
+=========  =========================================================  ========================
+
+The quick grid keeps the cells where the disturbance calibration (docs/results.md, "Disturbance
+calibration") found ``hold`` dropping the object in 30..85 % of the trials and pressing able to save
+it (the Allegro 2- and 3-finger grips, the Wessling 3-finger grip), the compliant cup and the rigid
+can, and the joint hold with a human finger; ``pull`` is left out of it (on the Allegro can the thumb's
+torque caps the squeeze below what the pull needs, a cell no controller holds).
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from fingers_marl.agents.baselines import CONTROLLERS
+from fingers_marl.errors import check_choice
+from fingers_marl.spec.hands import get_hand_spec
+
+#: a cell is one ``centralised`` can hold when it holds at least this fraction of its trials (issue 17)
+FEASIBLE_HOLD_RATE = 0.95
+#: hold rates are compared in percentage points
+POINTS_PER_UNIT = 100.0
+#: the reaction latency is the BioTac's (the Allegro's and the PA-10's sensor), as in the paper
+LATENCY_SENSOR = "biotac"
+#: the controller of each figure (issue 17, "The main job")
+LAW, RELEASE, HOLD, CENTRALISED, ORACLE = "slip", "release", "hold", "centralised", "oracle"
+#: the row's field naming how a dropped object was lost (absent in rows of older sweeps)
+FAILURE_MODE = "failure_mode"
+#: the label of a dropped trial whose row names no failure mode
+UNRECORDED_MODE = "not recorded"
+
+
+@dataclass(frozen=True)
+class SweepGrid:
+    """One cross product of the sweep, as ``fingers-marl stabilize``'s flags give it."""
+
+    hands: tuple[str, ...]
+    finger_counts: tuple[int, ...]
+    objects: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class Preset:
+    """What each step of ``reproduce`` runs."""
+
+    name: str
+    quick_learning: bool  # collect, train and evaluate-predictor with --quick
+    grids: tuple[SweepGrid, ...]
+    humans: tuple[str, ...]
+    controllers: tuple[str, ...]
+    seeds: int
+    seconds: float
+
+
+#: the controllers every preset sweeps: the law, its variants, the baselines and the two upper bounds
+PRESET_CONTROLLERS = CONTROLLERS
+
+PRESETS: dict[str, Preset] = {
+    "quick": Preset(
+        "quick", quick_learning=True,
+        grids=(SweepGrid(("allegro",), (2, 3), ("can", "cup")), SweepGrid(("wessling",), (3,), ("can", "cup")),
+               SweepGrid(("pa10",), (1,), ("box",))),
+        humans=("tap", "push", "twist"), controllers=PRESET_CONTROLLERS, seeds=2, seconds=2.0),
+    "paper": Preset(
+        "paper", quick_learning=False,
+        grids=(SweepGrid(("allegro", "wessling", "pa10"), (1, 2, 3, 4, 5), ("ball", "box", "can", "cup")),),
+        humans=("none", "tap", "push", "pull", "twist", "random"), controllers=PRESET_CONTROLLERS, seeds=2,
+        seconds=3.0),
+}
+
+
+def get_preset(name: str) -> Preset:
+    check_choice("preset", name, PRESETS)
+    return PRESETS[name]
+
+
+# ------------------------------------------------------------------------------------------------
+# The summary: a pure function of the sweep's rows
+
+
+def _ran(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The rows of trials that ran (not-built rows carry no figures)."""
+    return [row for row in rows if row.get("success") is not None]
+
+
+def _median(values: list[float]) -> float | None:
+    return float(np.median(values)) if values else None
+
+
+def _cell_key(row: dict[str, Any]) -> tuple[str, int, str]:
+    return row["hand"], int(row["n_fingers"]), row["object_name"]
+
+
+def _settled_margins(rows: list[dict[str, Any]]) -> list[float]:
+    """Every finger's settled safety margin in the held trials of ``rows``."""
+    return [float(m) for row in _ran(rows) if row["success"] for m in row.get("safety_margin") or []]
+
+
+def _latencies_ms(rows: list[dict[str, Any]]) -> list[float]:
+    return [float(v) for row in _ran(rows) for finger in row.get("reaction_latency_ms") or [] for v in finger]
+
+
+def _failure_modes(rows: list[dict[str, Any]]) -> dict[str, int]:
+    """How the dropped trials of ``rows`` lost the object, counted (rows without the field: "not recorded")."""
+    modes = Counter(row.get(FAILURE_MODE) or UNRECORDED_MODE for row in _ran(rows) if not row["success"])
+    return dict(sorted(modes.items()))
+
+
+def figures_of(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """The figures of a set of trials (one cell of one controller, or every trial of a controller)."""
+    ran = _ran(rows)
+    per_profile: dict[str, list[bool]] = {}
+    for row in ran:
+        per_profile.setdefault(row["human"], []).append(bool(row["success"]))
+    slid = [float(v) for row in ran for v in row.get("slip_distance_mm") or []]
+    force = [float(v) for row in ran if row["success"] for v in row.get("settled_normal_force_n") or []]
+    return {
+        "trials": len(rows), "not_built": len(rows) - len(ran), "held": sum(bool(r["success"]) for r in ran),
+        "hold_rate": float(np.mean([bool(r["success"]) for r in ran])) if ran else None,
+        "hold_rate_by_profile": {p: float(np.mean(v)) for p, v in sorted(per_profile.items())},
+        "safety_margin_median": _median(_settled_margins(rows)),
+        "settled_force_mean_n": float(np.mean(force)) if force else None,
+        "slip_distance_median_mm": _median(slid),
+        "reaction_latency_median_ms": _median(_latencies_ms(rows)),
+        "failure_modes": _failure_modes(rows),
+    }
+
+
+def _infeasible(cell: tuple[str, int, str], rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """A cell ``centralised`` does not hold, with what its trials measured when they dropped the
+    object: how (the rows' failure modes) and under which disturbance profiles."""
+    hand, n, object_name = cell
+    ran = _ran(rows)
+    dropped = [row for row in ran if not row["success"]]
+    modes = _failure_modes(rows)
+    profiles = dict(sorted(Counter(row["human"] for row in dropped).items()))
+    if not rows:
+        reason = "no centralised trial in the sweep for this cell"
+    elif not ran:
+        reason = f"none of its {len(rows)} centralised trials could be built"
+    else:
+        how = ", ".join(f"{mode} {count}" for mode, count in modes.items())
+        under = ", ".join(f"{profile} {count}" for profile, count in profiles.items())
+        reason = f"centralised dropped {len(dropped)} of {len(ran)} trials; how: {how}; under: {under}"
+    return {"hand": hand, "n_fingers": n, "object": object_name,
+            "centralised_hold_rate": float(np.mean([bool(r["success"]) for r in ran])) if ran else None,
+            "failure_modes": modes, "dropped_by_profile": profiles, "reason": reason}
+
+
+def _mean_gap_points(cells: dict[tuple, dict[str, Any]], feasible: list[tuple], upper: str) -> float | None:
+    """Mean over the feasible cells of (``upper``'s hold rate - the law's), in points; cells either
+    controller has no trial in are left out."""
+    gaps = [cells[c][upper]["hold_rate"] - cells[c][LAW]["hold_rate"] for c in feasible
+            if cells[c].get(upper, {}).get("hold_rate") is not None
+            and cells[c].get(LAW, {}).get("hold_rate") is not None]
+    return float(np.mean(gaps)) * POINTS_PER_UNIT if gaps else None
+
+
+def summarize_run(rows: list[dict[str, Any]], wall_s: float | None) -> dict[str, Any]:
+    """The issue's figures from a sweep's rows (module docstring): every key present, None with its
+    reason under ``why`` where the rows cannot give it (a controller not swept, no feasible cell)."""
+    by_cell: dict[tuple, dict[str, list[dict[str, Any]]]] = {}
+    for row in rows:
+        by_cell.setdefault(_cell_key(row), {}).setdefault(row["controller"], []).append(row)
+    cells = {cell: {c: figures_of(members) for c, members in mine.items()} for cell, mine in by_cell.items()}
+    feasible = [cell for cell, mine in sorted(cells.items())
+                if (mine.get(CENTRALISED, {}).get("hold_rate") or 0.0) >= FEASIBLE_HOLD_RATE]
+    infeasible = [_infeasible(cell, by_cell[cell].get(CENTRALISED, [])) for cell in sorted(cells)
+                  if cell not in feasible]
+    law_rates = [cells[c][LAW]["hold_rate"] for c in feasible if cells[c].get(LAW, {}).get("hold_rate") is not None]
+    hold_rates = [cells[c][HOLD]["hold_rate"] for c in feasible
+                  if cells[c].get(HOLD, {}).get("hold_rate") is not None]
+    controller_rows = {c: [r for r in rows if r["controller"] == c] for c in CONTROLLERS}
+    at_rest = _settled_margins(controller_rows[LAW] + controller_rows[RELEASE])
+    biotac = [r for r in controller_rows[LAW] if _sensor(r["hand"]) == LATENCY_SENSOR]
+    summary = {
+        "wall_s": None if wall_s is None else round(float(wall_s), 1),
+        "hold_rate_min": min(law_rates) if law_rates else None,
+        "hold_rate_hold": float(np.mean(hold_rates)) if hold_rates else None,
+        "hold_rate_gap_to_centralised": _mean_gap_points(cells, feasible, CENTRALISED),
+        "hold_rate_gap_to_oracle": _mean_gap_points(cells, feasible, ORACLE),
+        "safety_margin_median_release": _median(_settled_margins(controller_rows[RELEASE])),
+        "safety_margin_min_at_rest": min(at_rest) if at_rest else None,
+        "reaction_latency_median_ms": _median(_latencies_ms(biotac)),
+        "feasible_cells": len(feasible),
+        "cells": [{"hand": h, "n_fingers": n, "object": o, "controller": c, **figures}
+                  for (h, n, o), mine in sorted(cells.items()) for c, figures in sorted(mine.items())],
+        "infeasible": infeasible,
+    }
+    summary["why"] = _why(summary, controller_rows, bool(cells), biotac)
+    return summary
+
+
+def _why(summary: dict[str, Any], controller_rows: dict[str, list[dict[str, Any]]], any_cell: bool,
+         biotac: list[dict[str, Any]]) -> dict[str, str]:
+    """For each figure that is None, why the rows cannot give it."""
+    def missing(controller: str) -> str | None:
+        if not _ran(controller_rows[controller]):
+            return f"no {controller!r} trial ran in the sweep"
+        return None
+
+    no_feasible = (missing(CENTRALISED) or ("the sweep has no cell" if not any_cell else
+                   f"no cell that 'centralised' holds in >= {FEASIBLE_HOLD_RATE:.0%} of its trials"))
+    reasons = {
+        "wall_s": "not timed",
+        "hold_rate_min": missing(LAW) or no_feasible,
+        "hold_rate_hold": missing(HOLD) or no_feasible,
+        "hold_rate_gap_to_centralised": missing(LAW) or no_feasible,
+        "hold_rate_gap_to_oracle": missing(ORACLE) or missing(LAW) or no_feasible,
+        "safety_margin_median_release": missing(RELEASE) or "no 'release' trial held the object",
+        "safety_margin_min_at_rest": "no 'slip' or 'release' trial held the object",
+        "reaction_latency_median_ms": (f"no 'slip' trial on a {LATENCY_SENSOR} hand" if not _ran(biotac)
+                                       else "no finger of a 'slip' trial on a BioTac hand reacted to a slip"),
+    }
+    return {key: reason for key, reason in reasons.items() if summary[key] is None}
+
+
+def _sensor(hand: str) -> str:
+    return get_hand_spec(hand).fingers[0].tip.sensor
