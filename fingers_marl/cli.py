@@ -413,7 +413,8 @@ def _reproduce_configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="end with one line of the summary's JSON")
     parser.add_argument("--data-dir", default=DEFAULT_DATA_DIR, help="everything goes below DATA_DIR")
     parser.add_argument("--seed", type=_non_negative, default=0, help="the collection's and training's seed")
-    parser.add_argument("--workers", type=_count, default=None, help="processes running trials (default: every core)")
+    parser.add_argument("--workers", type=_count, default=None,
+                        help="processes running the sweep's trials (default: every core)")
     parser.add_argument("--skip-evaluation", action="store_true",
                         help="leave out the predictor evaluation (the longest step)")
 
@@ -435,38 +436,50 @@ def _reproduce_sweep(specs: list, args: argparse.Namespace) -> list:
 
     from fingers_marl.evaluation.sweep import ModelError, sweep
 
+    data = Path(args.data_dir)
     try:
-        return sweep(specs, Path(args.data_dir) / "stabilize" / "results.jsonl", Path(args.data_dir) / "models",
-                     workers=args.workers)
+        return sweep(specs, data / "stabilize" / "results.jsonl", data / "models", workers=args.workers)
     except ModelError as error:
         raise _model_usage(error, args.data_dir) from None
+
+
+def _reproduce_steps(args: argparse.Namespace, preset, specs: list, done: dict) -> list:
+    """The steps as (name, run): the learning commands with the namespaces their own command lines
+    give, the sweep and the report (which put their rows and page into ``done``)."""
+    from pathlib import Path
+
+    from fingers_marl.evaluation import report
+    from fingers_marl.evaluation.reproduce import summarize_run
+
+    common = {"data_dir": args.data_dir, "quick": preset.quick_learning}
+    collect = argparse.Namespace(hand=None, seed=args.seed, restart=False, **common)
+    train = argparse.Namespace(features="raw_delta", tau_h=None, tau_f=DEFAULT_TAU_F_FRAMES,
+                               classifier="random_forest", seed=args.seed, **common)
+    evaluate = argparse.Namespace(json=True, **common)
+
+    def write_report() -> None:
+        rows = done["rows"]
+        done["report"] = report.write_run_report(
+            rows, Path(args.data_dir) / "stabilize", models_dir=Path(args.data_dir) / "models",
+            summary=summarize_run(rows, None), note=f"the {preset.name} preset's sweep")
+
+    steps = [("collect", lambda: _collect_run(collect)), ("train", lambda: _train_run(train)),
+             ("evaluate-predictor", lambda: _evaluate_run(evaluate)),
+             (f"stabilize ({len(specs)} trials)", lambda: done.update(rows=_reproduce_sweep(specs, args))),
+             ("report", write_report)]
+    return [step for step in steps if not (step[0] == "evaluate-predictor" and args.skip_evaluation)]
 
 
 def _reproduce_run(args: argparse.Namespace) -> int:
     """collect -> train -> evaluate-predictor -> the sweep -> the report, each resuming what it finds
     done; each step shows its own progress bars, and the step's number and time are printed around
     it. With --json the last line is :func:`~fingers_marl.evaluation.reproduce.summarize_run`'s."""
-    from pathlib import Path
-
-    from fingers_marl.evaluation import report
     from fingers_marl.evaluation.reproduce import get_preset, summarize_run
 
     preset = get_preset(args.preset)
     specs = _preset_specs(preset)  # checked before any work
-    common = {"data_dir": args.data_dir, "quick": preset.quick_learning}
-    out = Path(args.data_dir) / "stabilize"
-    done: dict[str, list] = {}
-    steps = [
-        ("collect", lambda: _collect_run(argparse.Namespace(hand=None, seed=args.seed, restart=False, **common))),
-        ("train", lambda: _train_run(argparse.Namespace(features="raw_delta", tau_h=None, tau_f=DEFAULT_TAU_F_FRAMES,
-                                                        classifier="random_forest", seed=args.seed, **common))),
-        ("evaluate-predictor", lambda: _evaluate_run(argparse.Namespace(json=True, **common))),
-        (f"stabilize ({len(specs)} trials)", lambda: done.setdefault("rows", _reproduce_sweep(specs, args))),
-        ("report", lambda: done.setdefault("report", report.write_run_report(
-            done["rows"], out, models_dir=Path(args.data_dir) / "models",
-            summary=summarize_run(done["rows"], None), note=f"the {preset.name} preset's sweep"))),
-    ]
-    steps = [step for step in steps if not (step[0] == "evaluate-predictor" and args.skip_evaluation)]
+    done: dict = {}
+    steps = _reproduce_steps(args, preset, specs, done)
     started = time.monotonic()
     for number, (name, run) in enumerate(steps, start=1):
         print(f"== fingers-marl {name} (step {number} of {len(steps)})", flush=True)
@@ -474,10 +487,9 @@ def _reproduce_run(args: argparse.Namespace) -> int:
         run()
         print(f"== {name} done in {time.monotonic() - step_started:.0f} s "
               f"({time.monotonic() - started:.0f} s in all)", flush=True)
-    summary = summarize_run(done["rows"], time.monotonic() - started)
     print(f"report: {done['report']}", flush=True)
     if args.json:
-        print(json.dumps(summary))
+        print(json.dumps(summarize_run(done["rows"], time.monotonic() - started)))
     return 0
 
 
@@ -508,8 +520,8 @@ def _report_run(args: argparse.Namespace) -> int:
     except FingersMarlError as error:
         raise FingersMarlError(f"argument RUN_DIR: {error}") from None
     models = args.models or results.parent.parent / "models"
-    path = write_run_report(rows, results.parent, models_dir=models, traced=args.trials, video=not args.no_video,
-                            note=note)
+    path = write_run_report(rows, results.parent, models_dir=models, traced=args.trials,
+                            video=not args.no_video, note=note)
     print(json.dumps({"report": str(path), "rows": len(rows)}))
     return 0
 

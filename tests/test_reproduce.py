@@ -13,8 +13,9 @@ from fingers_marl.errors import FingersMarlError
 from fingers_marl.evaluation.reproduce import PRESETS, get_preset, summarize_run
 
 
-def row(hand: str, n: int, obj: str, controller: str, success: bool | None, *, human: str = "push", seed: int = 0,
-        margin: tuple = (1.3,), latency: tuple = ((40.0,),), failure_mode: str | None = None) -> dict:
+def row(hand: str, n: int, obj: str, controller: str, success: bool | None, *, human: str = "push",
+        seed: int = 0, margin: tuple = (1.3,), latency: tuple = ((40.0,),),
+        failure_mode: str | None = None) -> dict:
     """A results row with the fields the summary and the report read (None success: not built)."""
     task = "joint_hold" if hand == "pa10" else "grip"
     name = f"{task}/{hand}/{n}/{obj}/{human}/{controller}/{seed}"
@@ -34,7 +35,8 @@ def row(hand: str, n: int, obj: str, controller: str, success: bool | None, *, h
 
 def two(hand, n, obj, controller, first, second, **kw) -> list[dict]:
     """Two seeds of one cell and controller."""
-    return [row(hand, n, obj, controller, first, seed=0, **kw), row(hand, n, obj, controller, second, seed=1, **kw)]
+    return [row(hand, n, obj, controller, first, seed=0, **kw),
+            row(hand, n, obj, controller, second, seed=1, **kw)]
 
 
 @pytest.fixture
@@ -119,10 +121,13 @@ def test_every_preset_is_a_sweep_stabilize_can_build():
     from fingers_marl.cli import _preset_specs
 
     quick = _preset_specs(get_preset("quick"))
-    assert len(quick) == 7 * 3 * 6 * 2  # the preset module's table: 7 cells, 3 profiles, 6 controllers, 2 seeds
+    assert len(quick) == 4 * 3 * 6 * 2  # the preset's table: 4 cells, 3 profiles, 6 controllers, 2 seeds
     assert {s.controller for s in quick} == set(PRESETS["quick"].controllers)
-    assert {(s.hand, s.n_fingers) for s in quick} == {("allegro", 2), ("allegro", 3), ("wessling", 3), ("pa10", 1)}
+    assert {(s.hand, s.n_fingers, s.object_name) for s in quick} == {
+        ("allegro", 3, "ball"), ("allegro", 3, "box"), ("wessling", 3, "can"), ("pa10", 1, "box")}
     assert {(s.hand, s.task) for s in quick if s.hand == "pa10"} == {("pa10", "joint_hold")}
+    paper = _preset_specs(get_preset("paper"))
+    assert len(paper) == 40 * 6 * 6 * 2  # (Allegro 1..4 + Wessling 1..5 + PA-10) x 4 objects
     with pytest.raises(FingersMarlError, match="preset='fast' is not allowed"):
         get_preset("fast")
 

@@ -115,9 +115,9 @@ def find_results(run_dir: str | Path) -> Path:
     for path in (run_dir / RESULTS_FILE, run_dir / STABILIZE_DIR / RESULTS_FILE):
         if path.is_file():
             return path
-    raise FingersMarlError(f"run_dir={str(run_dir)!r} has no {RESULTS_FILE} (nor {STABILIZE_DIR}/{RESULTS_FILE}); "
-                           "it must be a directory a sweep wrote: run `fingers-marl stabilize` or "
-                           "`fingers-marl reproduce` first")
+    raise FingersMarlError(f"run_dir={str(run_dir)!r} has no {RESULTS_FILE} (nor {STABILIZE_DIR}/"
+                           f"{RESULTS_FILE}); it must be a directory a sweep wrote: run `fingers-marl "
+                           "stabilize` or `fingers-marl reproduce` first")
 
 
 def load_rows(results_path: str | Path) -> tuple[list[dict[str, Any]], str]:
@@ -152,7 +152,8 @@ def choose_trials(rows: list[dict[str, Any]], count: int = DEFAULT_TRACED_TRIALS
             chosen += [row, next(r for r in ran if r["controller"] == "hold" and same(r) == same(row))]
             break
     joint = [r for r in ran if r["task"] == "joint_hold" and r["controller"] == "slip"]
-    fallback = [next((r for r in ran if not r["success"]), None), next((r for r in ran if r["success"]), None)]
+    fallback = [next((r for r in ran if not r["success"]), None),
+                next((r for r in ran if r["success"]), None)]
     for row in joint[:1] + fallback:
         if row is not None and all(row is not c for c in chosen):
             chosen.append(row)
@@ -191,12 +192,13 @@ def plot_success_by_profile(rows: list[dict[str, Any]], out_dir: Path) -> list[t
     written = []
     for profile in sorted({r["human"] for r in ran}):
         size = (PANEL_SIZE_IN[0] * len(controllers), PANEL_SIZE_IN[1] * max(1.0, len(grips) / 4))
-        figure, axes = plt.subplots(1, len(controllers), figsize=size, squeeze=False)
+        figure, axes = plt.subplots(1, len(controllers), figsize=size, squeeze=False, sharey=True)
         for ax, controller in zip(axes[0], controllers, strict=True):
             grid = np.full((len(grips), len(objects)), np.nan)
             for i, (hand, n) in enumerate(grips):
                 for j, name in enumerate(objects):
-                    cell = [r["success"] for r in ran if r["controller"] == controller and r["human"] == profile
+                    cell = [r["success"] for r in ran
+                            if (r["controller"], r["human"]) == (controller, profile)
                             and (r["hand"], r["n_fingers"], r["object_name"]) == (hand, n, name)]
                     if cell:
                         grid[i, j] = np.mean(cell)
@@ -204,10 +206,10 @@ def plot_success_by_profile(rows: list[dict[str, Any]], out_dir: Path) -> list[t
                                 color="white" if grid[i, j] < DARK_CELL_BELOW else "black")
             image = ax.imshow(grid, vmin=0, vmax=1, cmap="RdYlGn", aspect="auto")
             ax.set_xticks(range(len(objects)), objects)
-            ax.set_yticks(range(len(grips)), [f"{hand} {n}" for hand, n in grips])
             ax.set_title(controller)
+        axes[0][0].set_yticks(range(len(grips)), [f"{hand} {n}" for hand, n in grips])  # shared by the panels
         figure.colorbar(image, ax=axes[0].tolist(), shrink=0.8, label="held (fraction of seeds)")
-        figure.suptitle(f"disturbance profile {profile!r}: hand and finger count x object")
+        figure.suptitle(f"disturbance profile {profile!r}: hand and finger count x object", y=1.04)
         path = out_dir / f"success_{profile}.png"
         figure.savefig(path, dpi=FIGURE_DPI, bbox_inches="tight")
         plt.close(figure)
@@ -216,12 +218,14 @@ def plot_success_by_profile(rows: list[dict[str, Any]], out_dir: Path) -> list[t
 
 
 def _box(path: Path, data: dict[str, list[float]], ylabel: str, band: tuple[float, float], band_label: str,
-         title: str) -> Path:
-    """A box plot per controller (its sample size under its name) with a reference band."""
+         title: str, line: tuple[float, str] | None = None) -> Path:
+    """A box plot per controller (its sample size under its name) with a reference band and line."""
     plt = _pyplot()
     names = [name for name, values in data.items() if values]
     figure, ax = plt.subplots(figsize=(1.2 * max(len(names), 3) + 1.5, PANEL_SIZE_IN[1]))
     ax.axhspan(*band, color="tab:blue", alpha=0.12, label=band_label)
+    if line is not None:
+        ax.axhline(line[0], color="k", linestyle=":", label=line[1])
     if names:
         ax.boxplot([data[n] for n in names], showfliers=True)
         ax.set_xticks(range(1, len(names) + 1), [f"{n}\n({len(data[n])})" for n in names])
@@ -249,26 +253,27 @@ def plot_distributions(rows: list[dict[str, Any]], out_dir: Path) -> tuple[Path,
     latencies = {c: [float(v) for r in ran if r["controller"] == c for f in r.get("reaction_latency_ms") or []
                      for v in f] for c in controllers}
     low, high = HUMAN_SAFETY_MARGIN_RANGE
-    margin = _box(out_dir / "safety_margin.png", margins, "settled safety margin (force / least holding force)",
-                  (1.0 + low, 1.0 + high), "human margin", "settled safety margin per finger, held trials")
+    margin = _box(out_dir / "safety_margin.png", margins, "force / least holding force",
+                  (1.0 + low, 1.0 + high), "human margin", "settled safety margin per finger, held trials",
+                  (1.0, "holds just"))
     delay = tuple(1e3 * v for v in HUMAN_REFLEX_DELAY_RANGE_S)
     latency = _box(out_dir / "reaction_latency.png", latencies, "reaction latency (ms)", delay,
                    "human reflex delay", "from a true slip's onset to the finger's first force rise")
     return margin, latency
 
 
-def _figure(value: Any, digits: int = 3) -> str:
+def _figure(value: Any, style: str = ".3g") -> str:
     """A figure as the page shows it: rounded, or "-" for none."""
     if value is None:
         return "-"
-    return f"{value:.{digits}g}" if isinstance(value, float) else str(value)
+    return format(value, style) if isinstance(value, float) else str(value)
 
 
 def _headline_lines(summary: dict[str, Any]) -> list[str]:
     """The issue's figures (``reproduce --json``'s keys) as a table, each None with its reason."""
     lines = ["| figure | value | why none |", "|---|---|---|"]
     for key, value in summary.items():
-        if key in ("cells", "infeasible", "why"):
+        if key in ("wall_s", "cells", "infeasible", "why"):  # the run's time is reproduce's, not the page's
             continue
         lines.append(f"| `{key}` | {_figure(value)} | {summary['why'].get(key, '')} |")
     return lines
@@ -284,10 +289,10 @@ def _controller_lines(rows: list[dict[str, Any]]) -> list[str]:
     for controller in _controllers_in(rows):
         f = figures_of([r for r in rows if r["controller"] == controller])
         modes = ", ".join(f"{mode} {count}" for mode, count in f["failure_modes"].items()) or "-"
-        lines.append(f"| {controller} | {f['trials']} ({f['not_built']}) | {_figure(f['hold_rate'])} | "
-                     f"{_figure(f['safety_margin_median'])} | {_figure(f['settled_force_mean_n'])} | "
-                     f"{_figure(f['slip_distance_median_mm'])} | {_figure(f['reaction_latency_median_ms'])} | "
-                     f"{modes} |")
+        medians = ("safety_margin_median", "settled_force_mean_n", "slip_distance_median_mm",
+                   "reaction_latency_median_ms")
+        figures = [_figure(f["hold_rate"], ".2f")] + [_figure(f[key]) for key in medians]
+        lines.append(f"| {controller} | {f['trials']} ({f['not_built']}) | {' | '.join(figures)} | {modes} |")
     return lines
 
 
@@ -295,7 +300,7 @@ def _infeasible_lines(summary: dict[str, Any]) -> list[str]:
     if not summary["infeasible"]:
         return ["Every cell is one `centralised` holds."]
     return [f"- {c['hand']} {c['n_fingers']} finger(s), {c['object']}: held by `centralised` "
-            f"{_figure(c['centralised_hold_rate'])}; {c['reason']}" for c in summary["infeasible"]]
+            f"{_figure(c['centralised_hold_rate'], '.2f')}; {c['reason']}" for c in summary["infeasible"]]
 
 
 def _traced_lines(rows: list[dict[str, Any]], out_dir: Path, models_dir: str | Path | None, count: int,
@@ -308,18 +313,18 @@ def _traced_lines(rows: list[dict[str, Any]], out_dir: Path, models_dir: str | P
     for number, row in enumerate(choose_trials(rows, count)):
         folder = out_dir / "trials" / row["name"].replace("/", "_")
         stored = "held" if row["success"] else f"dropped at {row['dropped_at_s']:.2f} s"
-        lines.append(f"### {row['name']} ({stored})")
+        lines += [f"### {row['name']} ({stored})", ""]
         try:
             again = rerun_trial(row, folder, models_dir, video=video and number == 0, progress=progress)
         except FingersMarlError as error:
-            lines.append(f"Not re-run: {error}")
+            lines += [f"Not re-run: {error}", ""]
             continue
         if again["success"] != row["success"]:
-            lines.append(f"Re-run here, it was {'held' if again['success'] else 'dropped'}, not {stored} "
-                         "as in the sweep (another machine or library version).")
-        lines.append(f"![traces]({Path(again['traces']).relative_to(out_dir)})")
+            lines += [f"Re-run here, it was {'held' if again['success'] else 'dropped'}, not {stored} as in "
+                      "the sweep (another machine or library version).", ""]
+        lines += [f"![traces]({Path(again['traces']).relative_to(out_dir)})", ""]
         if "video" in again:
-            lines.append(f"![the trial]({Path(again['video']).relative_to(out_dir)})")
+            lines += [f"![the trial]({Path(again['video']).relative_to(out_dir)})", ""]
     return lines or ["No trial to trace."]
 
 

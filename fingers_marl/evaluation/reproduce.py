@@ -6,25 +6,29 @@ disturbance profiles x controllers x seeds, each grid a cross product as ``finge
 takes it). The command (``fingers_marl.cli``) runs the steps; :func:`summarize_run` turns the sweep's
 rows into the issue's figures (issue 17, "The main job").
 
-The presets (wall times on the shared 2-core machine; measured where a figure is given):
+The presets (wall times on the shared 2-core machine, 2026-12-18, load 2..3 from other work):
 
-=========  =========================================================  ========================
-preset     sweep                                                      wall time
-=========  =========================================================  ========================
-quick      Allegro 2 and 3 fingers on the can and the cup; Wessling   target <= 900 s with
-           3 fingers on the can and the cup; the PA-10 joint hold     collect, train and
-           of the box; profiles tap, push, twist; 6 controllers;      evaluate-predictor
-           2 seeds; 2 s episodes (252 trials)                         ``--quick`` (docs/results.md)
-paper      Allegro 1..4 fingers, Wessling 1..5, the PA-10 joint       target < 2 h; not yet
-           hold; every object; every profile; 6 controllers; 2        measured
-           seeds; 3 s episodes; the full collection and evaluation
-=========  =========================================================  ========================
+=========  ==========================================================  ==========================
+preset     sweep                                                       wall time
+=========  ==========================================================  ==========================
+quick      Allegro 3 fingers on the ball and the box, Wessling 3 on    collect 97 s, train 22 s,
+           the can, the PA-10 joint hold of the box (4 cells);         evaluate-predictor (see
+           profiles tap, push, pull; 6 controllers; 2 seeds; 2 s       docs/results.md); sweep
+           episodes: 144 trials (a trial costs 1..2 s of one core on   about 200 s (estimated
+           the Allegro and PA-10, 3..16 s on the Wessling)             from single trials)
+paper      Allegro 1..4 fingers, Wessling 1..5, the PA-10 joint hold;  target < 2 h; not measured
+           every object; every profile; 6 controllers; 2 seeds; 3 s    (the sweep alone: about
+           episodes (2880 trials, 144 of them the Wessling 4- and      1.5 h, from single trials)
+           5-finger ball, which cannot be built); the full collection
+           and evaluation
+=========  ==========================================================  ==========================
 
-The quick grid keeps the cells where the disturbance calibration (docs/results.md, "Disturbance
-calibration") found ``hold`` dropping the object in 30..85 % of the trials and pressing able to save
-it (the Allegro 2- and 3-finger grips, the Wessling 3-finger grip), the compliant cup and the rigid
-can, and the joint hold with a human finger; ``pull`` is left out of it (on the Allegro can the thumb's
-torque caps the squeeze below what the pull needs, a cell no controller holds).
+The quick grid keeps cells where the disturbance calibration (docs/results.md, "Disturbance
+calibration") found ``hold`` dropping the object often and a firmer grasp saving it (the Allegro
+tripod on the ball and box, the Wessling 3-finger can), and the joint hold with a human finger; it
+leaves out ``twist``, which on two-contact holds only the contacts' torsional friction resists (cells
+no controller that presses can hold), and the compliant cup, which the Allegro 3- and 4-finger grips
+drop under taps and pushes however firmly they start.
 """
 
 from __future__ import annotations
@@ -38,6 +42,7 @@ import numpy as np
 from fingers_marl.agents.baselines import CONTROLLERS
 from fingers_marl.errors import check_choice
 from fingers_marl.spec.hands import get_hand_spec
+from fingers_marl.spec.objects import OBJECTS
 
 #: a cell is one ``centralised`` can hold when it holds at least this fraction of its trials (issue 17)
 FEASIBLE_HOLD_RATE = 0.95
@@ -75,18 +80,20 @@ class Preset:
     seconds: float
 
 
+#: every object of the paper (training and test objects alike)
+OBJECTS_SWEPT = tuple(OBJECTS)
 #: the controllers every preset sweeps: the law, its variants, the baselines and the two upper bounds
 PRESET_CONTROLLERS = CONTROLLERS
 
 PRESETS: dict[str, Preset] = {
     "quick": Preset(
         "quick", quick_learning=True,
-        grids=(SweepGrid(("allegro",), (2, 3), ("can", "cup")), SweepGrid(("wessling",), (3,), ("can", "cup")),
+        grids=(SweepGrid(("allegro",), (3,), ("ball", "box")), SweepGrid(("wessling",), (3,), ("can",)),
                SweepGrid(("pa10",), (1,), ("box",))),
-        humans=("tap", "push", "twist"), controllers=PRESET_CONTROLLERS, seeds=2, seconds=2.0),
+        humans=("tap", "push", "pull"), controllers=PRESET_CONTROLLERS, seeds=2, seconds=2.0),
     "paper": Preset(
         "paper", quick_learning=False,
-        grids=(SweepGrid(("allegro", "wessling", "pa10"), (1, 2, 3, 4, 5), ("ball", "box", "can", "cup")),),
+        grids=(SweepGrid(("allegro", "wessling", "pa10"), (1, 2, 3, 4, 5), OBJECTS_SWEPT),),
         humans=("none", "tap", "push", "pull", "twist", "random"), controllers=PRESET_CONTROLLERS, seeds=2,
         seconds=3.0),
 }
@@ -124,7 +131,7 @@ def _latencies_ms(rows: list[dict[str, Any]]) -> list[float]:
 
 
 def _failure_modes(rows: list[dict[str, Any]]) -> dict[str, int]:
-    """How the dropped trials of ``rows`` lost the object, counted (rows without the field: "not recorded")."""
+    """How the dropped trials of ``rows`` lost the object, counted ("not recorded" for rows without it)."""
     modes = Counter(row.get(FAILURE_MODE) or UNRECORDED_MODE for row in _ran(rows) if not row["success"])
     return dict(sorted(modes.items()))
 
@@ -190,9 +197,8 @@ def summarize_run(rows: list[dict[str, Any]], wall_s: float | None) -> dict[str,
                 if (mine.get(CENTRALISED, {}).get("hold_rate") or 0.0) >= FEASIBLE_HOLD_RATE]
     infeasible = [_infeasible(cell, by_cell[cell].get(CENTRALISED, [])) for cell in sorted(cells)
                   if cell not in feasible]
-    law_rates = [cells[c][LAW]["hold_rate"] for c in feasible if cells[c].get(LAW, {}).get("hold_rate") is not None]
-    hold_rates = [cells[c][HOLD]["hold_rate"] for c in feasible
-                  if cells[c].get(HOLD, {}).get("hold_rate") is not None]
+    law_rates, hold_rates = ([cells[c][name]["hold_rate"] for c in feasible
+                              if cells[c].get(name, {}).get("hold_rate") is not None] for name in (LAW, HOLD))
     controller_rows = {c: [r for r in rows if r["controller"] == c] for c in CONTROLLERS}
     at_rest = _settled_margins(controller_rows[LAW] + controller_rows[RELEASE])
     biotac = [r for r in controller_rows[LAW] if _sensor(r["hand"]) == LATENCY_SENSOR]

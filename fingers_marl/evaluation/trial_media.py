@@ -72,7 +72,8 @@ def plot_traces(trace: TrialTrace, row: dict[str, Any], path: str | Path) -> Pat
     outcome = "held" if row["success"] else f"dropped at {row['dropped_at_s']:.2f} s"
     mode = f" ({row['failure_mode']})" if row.get("failure_mode") else ""
     axes[0].set_title(f"{row['hand']} {row['task']}, {row['n_fingers']} finger(s), {row['object_name']}, "
-                      f"human {row['human']}, controller {row['controller']}: {outcome}{mode}", fontsize="medium")
+                      f"human {row['human']}, controller {row['controller']}: {outcome}{mode}",
+                      fontsize="medium")
     figure.tight_layout()
     path = Path(path)
     figure.savefig(path, dpi=110)
@@ -135,8 +136,8 @@ class _TickingTimes(list):
         self._bar.update(max(0.0, float(time_s) - self._bar.n))
 
 
-def record_trial(spec: TrialSpec, out_dir: str | Path, predictors: dict[str, SlipPredictor] | None = None,
-                 *, law: ControlLaw | None = None, video: bool = True, progress: bool = False) -> dict[str, Any]:
+def record_trial(spec: TrialSpec, out_dir: str | Path, predictors: dict[str, SlipPredictor] | None = None, *,
+                 law: ControlLaw | None = None, video: bool = True, progress: bool = False) -> dict[str, Any]:
     """Run one trial with its traces (and video) recorded; writes ``traces.png``, ``trial.gif`` and
     ``trial.json`` into ``out_dir``; returns the trial's row with the files' paths.
 
