@@ -1,5 +1,22 @@
 """``fingers-marl reproduce``: the presets of the paper's experiment and the one summary it ends with.
 
+The summary's keys (:func:`summarize_run`; a cell is a hand x finger count x object, its trials
+every profile and seed of the sweep, not-built trials counted but never averaged in):
+
+* ``hold_rate_min``: the lowest ``slip`` hold rate over the feasible cells, those ``centralised``
+  holds in at least 95 % of their trials; ``hold_rate_hold``: ``hold``'s mean over the same cells;
+  ``hold_rate_gap_to_centralised`` / ``_to_oracle``: the mean over them of that controller's hold
+  rate minus ``slip``'s, in percentage points.
+* ``safety_margin_median_release``: the median settled margin (``run_trial``'s ``safety_margin``)
+  of every finger in the held ``release`` trials; ``safety_margin_min_at_rest``: the lowest settled
+  margin of any finger in a held ``slip`` or ``release`` trial (every cell: a held trial's margin is
+  its own, whether or not ``centralised`` holds the cell).
+* ``reaction_latency_median_ms``: the median over every reaction of every finger of the ``slip``
+  trials on BioTac hands (Allegro, PA-10).
+* ``cells``: per cell and controller its figures (:func:`figures_of`); ``infeasible``: the cells
+  that are not feasible, each with its trials' failure modes (the rows' ``failure_mode``) and the
+  profiles they dropped under; ``why``: for each figure that is None, why.
+
 A preset names what each step runs: the collection, the training and the predictor evaluation in
 their quick or full form, and the stabilisation sweep's grids (hands x finger counts x objects x
 disturbance profiles x controllers x seeds, each grid a cross product as ``fingers-marl stabilize``
