@@ -121,13 +121,14 @@ def test_every_preset_is_a_sweep_stabilize_can_build():
     from fingers_marl.cli import _preset_specs
 
     quick = _preset_specs(get_preset("quick"))
-    assert len(quick) == 4 * 3 * 6 * 2  # the preset's table: 4 cells, 3 profiles, 6 controllers, 2 seeds
+    assert len(quick) == 5 * 3 * 6 * 2  # the preset's table: 5 cells, 3 profiles, 6 controllers, 2 seeds
     assert {s.controller for s in quick} == set(PRESETS["quick"].controllers)
     assert {(s.hand, s.n_fingers, s.object_name) for s in quick} == {
-        ("allegro", 3, "ball"), ("allegro", 3, "box"), ("wessling", 3, "can"), ("pa10", 1, "box")}
-    assert {(s.hand, s.task) for s in quick if s.hand == "pa10"} == {("pa10", "joint_hold")}
+        ("wessling", 2, "box"), ("wessling", 2, "can"), ("wessling", 3, "box"), ("wessling", 3, "can"),
+        ("allegro", 3, "box")}
     paper = _preset_specs(get_preset("paper"))
     assert len(paper) == 40 * 6 * 6 * 2  # (Allegro 1..4 + Wessling 1..5 + PA-10) x 4 objects
+    assert {s.task for s in paper if s.hand == "pa10"} == {"joint_hold"}
     with pytest.raises(FingersMarlError, match="preset='fast' is not allowed"):
         get_preset("fast")
 

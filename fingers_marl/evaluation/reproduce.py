@@ -23,29 +23,31 @@ disturbance profiles x controllers x seeds, each grid a cross product as ``finge
 takes it). The command (``fingers_marl.cli``) runs the steps; :func:`summarize_run` turns the sweep's
 rows into the issue's figures (issue 17, "The main job").
 
-The presets (wall times on the shared 2-core machine, 2026-12-18, load 2..3 from other work):
+The presets (wall times on the shared 2-core machine, 2026-12-18, under other helpers' load):
 
-=========  ==========================================================  ==========================
+=========  ==========================================================  ============================
 preset     sweep                                                       wall time
-=========  ==========================================================  ==========================
-quick      Allegro 3 fingers on the ball and the box, Wessling 3 on    collect 97 s, train 22 s,
-           the can, the PA-10 joint hold of the box (4 cells);         evaluate-predictor (see
-           profiles tap, push, pull; 6 controllers; 2 seeds; 2 s       docs/results.md); sweep
-           episodes: 144 trials (a trial costs 1..2 s of one core on   about 200 s (estimated
-           the Allegro and PA-10, 3..16 s on the Wessling)             from single trials)
+=========  ==========================================================  ============================
+quick      Wessling 2 and 3 fingers on the box and the can, the        collect 97 / 250 s, train
+           Allegro tripod on the box (5 cells); profiles tap, push,    22 / 26 s, evaluate-predictor
+           pull; 6 controllers; 2 seeds; 2 s episodes: 180 trials (a   384 / 1279 s (load 2..4 /
+           Wessling trial costs 3..16 s of one core, an Allegro one    4..6); the sweep's 144
+           1..2 s)                                                     Wessling trials 876 s (load
+                                                                       6..10)
 paper      Allegro 1..4 fingers, Wessling 1..5, the PA-10 joint hold;  target < 2 h; not measured
            every object; every profile; 6 controllers; 2 seeds; 3 s    (the sweep alone: about
            episodes (2880 trials, 144 of them the Wessling 4- and      1.5 h, from single trials)
            5-finger ball, which cannot be built); the full collection
            and evaluation
-=========  ==========================================================  ==========================
+=========  ==========================================================  ============================
 
-The quick grid keeps cells where the disturbance calibration (docs/results.md, "Disturbance
-calibration") found ``hold`` dropping the object often and a firmer grasp saving it (the Allegro
-tripod on the ball and box, the Wessling 3-finger can), and the joint hold with a human finger; it
-leaves out ``twist``, which on two-contact holds only the contacts' torsional friction resists (cells
-no controller that presses can hold), and the compliant cup, which the Allegro 3- and 4-finger grips
-drop under taps and pushes however firmly they start.
+The quick grid was chosen on a first sweep (this machine, 2026-12-18, the quick predictors): on the
+four Wessling cells ``centralised`` held every trial while ``hold`` dropped 17..50 % of them, so they
+separate the controllers; the Allegro tripod on the box (which ``centralised`` drops in half of its
+trials: the thumb's torque caps the squeeze) is there for the BioTac's reaction latency. Left out:
+the Allegro tripod on the ball (every controller held the same 5 of 6 trials) and the PA-10 joint
+hold of the box (every controller dropped every trial), and ``twist``, which on two-contact holds
+only the contacts' torsional friction resists (docs/results.md, "Disturbance calibration").
 """
 
 from __future__ import annotations
@@ -105,8 +107,7 @@ PRESET_CONTROLLERS = CONTROLLERS
 PRESETS: dict[str, Preset] = {
     "quick": Preset(
         "quick", quick_learning=True,
-        grids=(SweepGrid(("allegro",), (3,), ("ball", "box")), SweepGrid(("wessling",), (3,), ("can",)),
-               SweepGrid(("pa10",), (1,), ("box",))),
+        grids=(SweepGrid(("wessling",), (2, 3), ("box", "can")), SweepGrid(("allegro",), (3,), ("box",))),
         humans=("tap", "push", "pull"), controllers=PRESET_CONTROLLERS, seeds=2, seconds=2.0),
     "paper": Preset(
         "paper", quick_learning=False,
