@@ -28,12 +28,11 @@ The presets (wall times on the shared 2-core machine, 2026-12-18, under other he
 =========  ==========================================================  ============================
 preset     sweep                                                       wall time
 =========  ==========================================================  ============================
-quick      Wessling 2 and 3 fingers on the box and the can, the        collect 97 / 250 s, train
-           Allegro tripod on the box (5 cells); profiles tap, push,    22 / 26 s, evaluate-predictor
-           pull; 6 controllers; 2 seeds; 2 s episodes: 180 trials (a   384 / 1279 s (load 2..4 /
-           Wessling trial costs 3..16 s of one core, an Allegro one    4..6); the sweep's 144
-           1..2 s)                                                     Wessling trials 876 s (load
-                                                                       6..10)
+quick      Wessling 2 and 3 fingers on the box and the can, the        1168 s (load 1.4..4.2):
+           Allegro tripod on the box (5 cells); profiles tap, push,    collect 84 s, train 20 s,
+           pull; 6 controllers; 2 seeds; 2 s episodes: 180 trials (a   evaluate-predictor 784 s,
+           Wessling trial costs 3..16 s of one core, an Allegro one    sweep 270 s, report 10 s
+           1..2 s)
 paper      Allegro 1..4 fingers, Wessling 1..5, the PA-10 joint hold;  target < 2 h; not measured
            every object; every profile; 6 controllers; 2 seeds; 3 s    (the sweep alone: about
            episodes (2880 trials, 144 of them the Wessling 4- and      1.5 h, from single trials)
