@@ -494,12 +494,19 @@ def _evaluate_configure(parser: argparse.ArgumentParser) -> None:
     _object_arguments(parser)
 
 
-def _evaluate_run(args: argparse.Namespace) -> int:
+def _evaluate_run(args: argparse.Namespace, tau_f_frames: tuple[int, ...] | None = None,
+                  classifiers: tuple[str, ...] | None = None) -> int:
+    """The command; ``tau_f_frames`` and ``classifiers`` (reproduce's presets) narrow its grid."""
+    from dataclasses import replace
     from pathlib import Path
 
     from fingers_marl.evaluation.predictor_eval import EvaluationConfig, evaluate_predictors
 
     config = _evaluation_objects(args, EvaluationConfig.quick() if args.quick else EvaluationConfig())
+    if tau_f_frames is not None:
+        config = replace(config, tau_f_frames=tau_f_frames)
+    if classifiers is not None:
+        config = replace(config, classifiers=classifiers)
     try:
         result = evaluate_predictors(_data_files(args), Path(args.data_dir) / "predictor_eval", config)
     except FingersMarlError as error:
@@ -666,7 +673,8 @@ def _reproduce_steps(args: argparse.Namespace, preset, specs: list, done: dict) 
             summary=summarize_run(rows, None), note=f"the {preset.name} preset's sweep")
 
     steps = [("collect", lambda: _collect_run(collect)), ("train", lambda: _train_run(train)),
-             ("evaluate-predictor", lambda: _evaluate_run(evaluate)),
+             ("evaluate-predictor", lambda: _evaluate_run(evaluate, preset.evaluation_tau_f_frames,
+                                                          preset.evaluation_classifiers)),
              (f"stabilize ({len(specs)} trials)", lambda: done.update(rows=_reproduce_sweep(specs, args))),
              ("report", write_report)]
     return [step for step in steps if not (step[0] == "evaluate-predictor" and args.skip_evaluation)]

@@ -96,6 +96,9 @@ class Preset:
     controllers: tuple[str, ...]
     seeds: int
     seconds: float
+    #: the predictor evaluation's horizons and classifiers (None: ``evaluate-predictor``'s own)
+    evaluation_tau_f_frames: tuple[int, ...] | None = None
+    evaluation_classifiers: tuple[str, ...] | None = None
 
 
 #: every object of the paper (training and test objects alike)
@@ -103,11 +106,19 @@ OBJECTS_SWEPT = tuple(OBJECTS)
 #: the controllers every preset sweeps: the law, its variants, the baselines and the two upper bounds
 PRESET_CONTROLLERS = CONTROLLERS
 
+#: the quick preset evaluates the predictors at the horizons the summary names (tau_f 0 and 10) and
+#: the control loop's (2), with the two simplest learned classifiers and the spectral baseline:
+#: 81 fits per sensor instead of the quick grid's 240 (its evaluate-predictor took 784 s of 1168)
+QUICK_EVALUATION_TAU_F_FRAMES = (0, 2, 10)
+QUICK_EVALUATION_CLASSIFIERS = ("logistic_regression", "random_forest", "spectral")
+
 PRESETS: dict[str, Preset] = {
     "quick": Preset(
         "quick", quick_learning=True,
         grids=(SweepGrid(("wessling",), (2, 3), ("box", "can")), SweepGrid(("allegro",), (3,), ("box",))),
-        humans=("tap", "push", "pull"), controllers=PRESET_CONTROLLERS, seeds=2, seconds=2.0),
+        humans=("tap", "push", "pull"), controllers=PRESET_CONTROLLERS, seeds=2, seconds=2.0,
+        evaluation_tau_f_frames=QUICK_EVALUATION_TAU_F_FRAMES,
+        evaluation_classifiers=QUICK_EVALUATION_CLASSIFIERS),
     "paper": Preset(
         "paper", quick_learning=False,
         grids=(SweepGrid(("allegro", "wessling", "pa10"), (1, 2, 3, 4, 5), OBJECTS_SWEPT),),
