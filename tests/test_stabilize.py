@@ -53,6 +53,17 @@ def test_the_slip_controller_drives_every_finger_and_only_presses(predictors):
     assert forces[-1].sum() >= 0.95 * forces[0].sum()
 
 
+def test_the_joint_hold_traces_its_human_finger_and_a_lone_grip_does_not():
+    trace = TrialTrace()
+    row = run_trial(TrialSpec("joint_hold", "pa10", 1, "box", "none", seed=0, controller="hold", seconds=0.3,
+                              settle_window_s=0.1), trace=trace)
+    assert len(trace.human_force_n) == row["steps"] and max(trace.human_force_n) > 0  # it presses too
+    lone = TrialTrace()
+    run_trial(TrialSpec("pin", "allegro", 1, "box", "none", seed=0, controller="hold", seconds=0.2,
+                        settle_window_s=0.1), trace=lone)
+    assert lone.human_force_n == []
+
+
 def test_slip_control_without_a_predictor_says_what_to_run():
     with pytest.raises(FingersMarlError, match="fingers-marl train"):
         run_trial(TrialSpec("pin", "allegro", 1, "box", "none", seed=0, seconds=0.3, settle_window_s=0.1))

@@ -90,6 +90,8 @@ class TrialTrace:
     normal_force_n: list[list[float]] = field(default_factory=list)
     slip: list[list[bool]] = field(default_factory=list)
     displacement_mm: list[float] = field(default_factory=list)
+    #: the joint hold's human finger: its contact's normal force per step (empty without one)
+    human_force_n: list[float] = field(default_factory=list)
     #: rendered frames per second of simulated time for a video of the trial (None: no frames)
     video_fps: float | None = None
     #: (time_s, (H, W, 3) uint8 image) pairs, when video_fps is set
@@ -144,6 +146,7 @@ def run_trial(spec: TrialSpec, predictors: dict[str, SlipPredictor] | None = Non
         # env steps between video frames (0: no video)
         video_every = (max(1, int(round(1.0 / (trace.video_fps * env.dt_s))))
                        if trace is not None and trace.video_fps else 0)
+        human_finger = next((a for a, role in env.human_role.items() if role == "finger"), None)
         dropped_at = None
         done = 0
         for k in range(steps):
@@ -157,6 +160,8 @@ def run_trial(spec: TrialSpec, predictors: dict[str, SlipPredictor] | None = Non
                 trace.normal_force_n.append(forces[k].tolist())
                 trace.slip.append(slips[k].tolist())
                 trace.displacement_mm.append(float(displacement[k]))
+                if human_finger is not None:
+                    trace.human_force_n.append(float(infos[human_finger]["normal_force_n"]))
                 if video_every and k % video_every == 0:
                     trace.video_frames.append((first["time_s"], env.render("rgb_array")))
             done = k + 1

@@ -54,7 +54,7 @@ def plot_traces(trace: TrialTrace, row: dict[str, Any], path: str | Path) -> Pat
         axes[1].plot(t, force[:, j], label=finger)
         moments = t[slip[:, j] > 0]
         axes[2].plot(moments, np.full(len(moments), j), "|", markersize=8)
-    human = getattr(trace, "human_force_n", None)  # the joint hold's human finger, when recorded
+    human = trace.human_force_n  # the joint hold's human finger (empty without one)
     if human:
         axes[1].plot(t, human, color="k", linewidth=1.2, label="human finger")
     axes[1].axhline(row["least_holding_force_n"], color="k", linestyle=":", label="least holding force")
