@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from fingers_marl.agents.humans import DISTURBANCE_PROFILES
+from fingers_marl.agents.humans import DISTURBANCE_PROFILES, HUMAN_SAFETY_MARGIN_RANGE
 from fingers_marl.constants import TASKS
 from fingers_marl.errors import FingersMarlError, check_choice, check_positive
 from fingers_marl.scenes.builders import GraspSettings, default_fingers
@@ -22,6 +22,9 @@ from fingers_marl.spec.objects import OBJECTS
 from fingers_marl.world import Camera, check_display
 
 RENDER_MODES = ("human", "rgb_array")
+#: how a scene's humans take part: run by their scripted policies as part of the environment, or as
+#: PettingZoo agents a user trains or controls
+HUMAN_MODES = ("scripted", "agents")
 #: the drop rule: the object moved more than 20 mm from where it was held (assumption: beyond any
 #: creep of a held grasp, well short of a fall)
 DROP_DISTANCE_M = 0.02
@@ -33,19 +36,44 @@ RELEASE_GRACE_S = 0.05
 DEFAULT_EPISODE_S = 5.0
 
 
+#: the human safety margin, the normal force over the least that holds: 10..40 % above it
+#: (Johansson & Westling; docs/sources.md section 4)
+HUMAN_MARGIN_BAND = (1.0 + HUMAN_SAFETY_MARGIN_RANGE[0], 1.0 + HUMAN_SAFETY_MARGIN_RANGE[1])
+
+
 @dataclass(frozen=True)
 class RewardWeights:
-    """Weights of the local reward terms (every term is <= 0; see :mod:`fingers_marl.tasks.rewards`)."""
+    """Weights of the local reward terms (:mod:`fingers_marl.tasks.base`).
+
+    Why these terms: holding is the task, so every step the object is still held pays ``hold``, and
+    a finger whose force sits in the human margin band pays ``margin`` more; slip and needless force
+    cost. ``hold`` is at least the most a step's penalties can take (``slip + excess_force *
+    excess_cap``), so a held step never pays less than 0 while the drop step pays ``-drop``: ending an
+    episode early is never better than holding on (a reward of penalties only taught learners to
+    drop the object sooner, issue 21).
+    """
 
     slip: float = 1.0  # times the fraction of the step's physics steps the finger slipped
     excess_force: float = 0.1  # times the excess normal force in units of the least holding force
     excess_cap: float = 10.0  # the excess is counted up to this many least holding forces
     drop: float = 10.0  # once, to every finger, when the object drops
+    hold: float = 2.0  # every step the object is still held, to every finger
+    margin: float = 0.5  # a finger whose mean normal force over the least holding force is in the band
+    margin_band: tuple[float, float] = HUMAN_MARGIN_BAND
 
     def __post_init__(self) -> None:
-        for name in ("slip", "excess_force", "drop"):
+        for name in ("slip", "excess_force", "drop", "margin"):
             check_positive(f"reward.{name}", getattr(self, name), allow_zero=True)
         check_positive("reward.excess_cap", self.excess_cap)
+        worst = self.slip + self.excess_force * self.excess_cap
+        if not self.hold >= worst:
+            raise FingersMarlError(f"reward.hold={self.hold!r} is not allowed; it must be at least slip + "
+                                   f"excess_force * excess_cap = {worst!r}, so a held step never pays "
+                                   "less than 0 and dropping early never pays")
+        low, high = self.margin_band
+        if not 1.0 <= low < high:
+            raise FingersMarlError(f"reward.margin_band={self.margin_band!r} is not allowed; it must be "
+                                   "(low, high) with 1 <= low < high")
 
 
 @dataclass(frozen=True)
@@ -60,10 +88,14 @@ class EnvConfig:
     fingers: int | tuple[str, ...] = 1
     object: str = "box"
     human: str = "none"  # the human hand's disturbance profile (fingers_marl.agents.humans)
+    humans: str = "scripted"  # "scripted": part of the environment; "agents": PettingZoo agents
     max_cycles: int | None = None  # None: DEFAULT_EPISODE_S of env steps
     render_mode: str | None = None
     physics_steps_per_step: int | None = None  # None: one sensor frame (BioTac 10, BioTac SP 1)
     ground_observations: bool = False  # subtract each sensor's rest baseline from its counts
+    #: observations and actions in [-1, 1] of each finger's own bounds (for learning; raw joint values
+    #: in the infos); False: raw units, the controllers' form
+    normalize: bool = False
     object_mass_kg: float | None = None  # None: the object table's mass
     randomize_object_mass: float = 0.0  # relative half-range: mass x U(1 - r, 1 + r)
     randomize_friction: float = 0.0  # relative half-range, per active fingertip's skin friction
@@ -84,6 +116,7 @@ class EnvConfig:
         check_choice("hand", self.hand, HANDS)
         check_choice("object", self.object, OBJECTS)
         check_choice("human", self.human, DISTURBANCE_PROFILES)
+        check_choice("humans", self.humans, HUMAN_MODES)
         check_choice("render_mode", self.render_mode, (None, *RENDER_MODES))
         if self.render_mode == "human":
             check_display("render_mode='human'")
@@ -111,7 +144,7 @@ class EnvConfig:
             if not isinstance(getattr(self, name), kind):
                 raise FingersMarlError(f"{name}={getattr(self, name)!r} is not allowed; "
                                        f"pass a {kind.__name__}")
-        for name in ("ground_observations", "randomize_sensor_baselines", "reuse_scenes"):
+        for name in ("ground_observations", "normalize", "randomize_sensor_baselines", "reuse_scenes"):
             if not isinstance(getattr(self, name), bool):
                 raise FingersMarlError(f"{name}={getattr(self, name)!r} is not allowed; "
                                        "it must be True or False")

@@ -275,6 +275,8 @@ ENV_NAME = "fingers_marl_v0"
 #: after 0.1 s of settling the first frames of a held pin still read as slip to the predictors.
 SENSOR_REST_S = 0.1
 SENSOR_SETTLE_S = 0.3
+#: the finger infos' names of the reward's terms, in the order of ``Task.reward_terms``
+REWARD_TERMS = ("reward_slip", "reward_excess_force", "reward_drop", "reward_hold", "reward_margin")
 
 
 def agent_name(hand: str, finger: str) -> str:
@@ -337,9 +339,12 @@ class FingersEnv(ParallelEnv):
         self.task = make_task(cfg, self.dt_s, self.physics_steps_per_step)
         self.finger_agents = [agent_name(cfg.hand, f) for f in self.fingers]
         self.agent_finger = dict(zip(self.finger_agents, self.fingers, strict=True))
-        self.human_agents = [f"human_{i}" for i in range(len(self.task.humans))]
-        self._humans = dict(zip(self.human_agents, self.task.humans, strict=True))
+        #: every human of the scene, by name; agents only with ``humans="agents"``
+        self._scene_humans = {f"human_{i}": human for i, human in enumerate(self.task.humans)}
+        self._humans = self._scene_humans if cfg.humans == "agents" else {}
+        self.human_agents = list(self._humans)
         self.human_role = {agent: human.role for agent, human in self._humans.items()}
+        self.human_infos: dict[str, dict[str, Any]] = {}
         self.possible_agents = self.finger_agents + self.human_agents
         self.agents: list[str] = []
         n_joints = len(self.hand_spec.finger(self.fingers[0]).actuated_joints)
@@ -352,39 +357,68 @@ class FingersEnv(ParallelEnv):
         self._np_random: np.random.Generator | None = None
         self._obs = None
 
+    # -- copies -------------------------------------------------------------------------------
+    def __getstate__(self) -> dict[str, Any]:
+        """A copy (``copy.deepcopy``, pickle, or cloudpickle, as SuperSuit's vector envs make theirs) is
+        this env as made, with its generator and spaces, and no world: it builds or takes its own at
+        its first ``reset()``. Copies that kept this env's world, or the worlds parked in its cache,
+        would step one PyBullet client between them and leave the same seed's trajectory (issue 21)."""
+        return {"config": self.config, "scene_cache": self.scene_cache, "max_cycles": self.max_cycles,
+                "np_random": self._np_random, "spaces": (self._obs_spaces, self._act_spaces)}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__init__(state["config"], scene_cache=state["scene_cache"])
+        self.max_cycles, self._np_random = state["max_cycles"], state["np_random"]
+        self._obs_spaces, self._act_spaces = state["spaces"]
+
     # -- spaces -------------------------------------------------------------------------------
     def _build_spaces(self) -> None:
+        """Every finger agent of a hand gets the same spaces, so one policy can serve them all: raw,
+        the envelope of the hand's fingers' bounds (each finger's values are clipped to its own);
+        with ``normalize``, [-1, 1] mapped onto each finger's own bounds."""
         lay = self.layout
         count_low = -COUNT_MAX if lay.grounded else COUNT_MIN
-        self._obs_spaces: dict[str, spaces.Box] = {}
-        self._act_spaces: dict[str, spaces.Box] = {}
-        for agent, finger in self.agent_finger.items():
-            joints = self.hand_spec.finger(finger).actuated_joints
-            lower = np.array([j.lower_rad for j in joints])
-            upper = np.array([j.upper_rad for j in joints])
+        every = self.hand_spec.fingers
+
+        def bounds(finger) -> tuple[np.ndarray, np.ndarray]:
+            joints = finger.actuated_joints
             vmax = np.array([j.max_velocity_rad_s for j in joints])
-            low = np.concatenate((np.full(lay.frame_len, count_low), lower, -vmax)).astype(np.float32)
-            high = np.concatenate((np.full(lay.frame_len, COUNT_MAX), upper, vmax)).astype(np.float32)
-            self._obs_spaces[agent] = spaces.Box(low, high, dtype=np.float32)
-            self._act_spaces[agent] = spaces.Box(-vmax.astype(np.float32), vmax.astype(np.float32),
-                                                 dtype=np.float32)
-        fingers = [self._obs_spaces[a] for a in self.finger_agents]
+            low = np.concatenate((np.full(lay.frame_len, count_low), [j.lower_rad for j in joints], -vmax))
+            high = np.concatenate((np.full(lay.frame_len, COUNT_MAX), [j.upper_rad for j in joints], vmax))
+            return low.astype(np.float32).astype(np.float64), high.astype(np.float32).astype(np.float64)
+
+        own = [bounds(self.hand_spec.finger(f)) for f in self.fingers]
+        low = np.stack([b[0] for b in own])  # (fingers, observation size): each finger's own bounds
+        high = np.stack([b[1] for b in own])
+        speed = high[:, lay.joint_velocities]
         # bounds as the float32 of the observation (so a clipped value is always inside)
-        self._obs_low = np.stack([s.low[lay.joints] for s in fingers]).astype(np.float64)
-        self._obs_high = np.stack([s.high[lay.joints] for s in fingers]).astype(np.float64)
-        self._act_low = np.stack([self._act_spaces[a].low for a in self.finger_agents]).astype(np.float64)
-        self._act_high = np.stack([self._act_spaces[a].high for a in self.finger_agents]).astype(np.float64)
+        self._obs_low, self._obs_high = low[:, lay.joints], high[:, lay.joints]
+        self._act_low, self._act_high = -speed, speed
+        if self.config.normalize:
+            self._obs_centre, self._obs_half = (high + low) / 2.0, (high - low) / 2.0
+            self._act_scale = speed
+            obs_space = spaces.Box(-1.0, 1.0, (lay.size,), np.float32)
+            act_space = spaces.Box(-1.0, 1.0, (lay.n_joints,), np.float32)
+        else:
+            envelope = [bounds(f) for f in every if len(f.actuated_joints) == lay.n_joints]
+            obs_space = spaces.Box(np.min([b[0] for b in envelope], axis=0).astype(np.float32),
+                                   np.max([b[1] for b in envelope], axis=0).astype(np.float32),
+                                   dtype=np.float32)
+            vmax = obs_space.high[lay.joint_velocities]
+            act_space = spaces.Box(-vmax, vmax, dtype=np.float32)
+        self._obs_spaces = {agent: obs_space for agent in self.finger_agents}
+        self._act_spaces = {agent: act_space for agent in self.finger_agents}
         for agent, human in self._humans.items():
             self._obs_spaces[agent] = human.observation_space
             self._act_spaces[agent] = human.action_space
         self._state_layout = self._make_state_layout(len(self.fingers))
         size = self._state_layout["_size"]
-        low = np.full(size, -np.inf, np.float32)
-        high = np.full(size, np.inf, np.float32)
+        state_low = np.full(size, -np.inf, np.float32)
+        state_high = np.full(size, np.inf, np.float32)
         sl = self._state_layout["observations"]
-        low[sl] = np.concatenate([s.low for s in fingers])
-        high[sl] = np.concatenate([s.high for s in fingers])
-        self.state_space = spaces.Box(low, high, dtype=np.float32)
+        state_low[sl] = np.tile(obs_space.low, len(self.fingers))
+        state_high[sl] = np.tile(obs_space.high, len(self.fingers))
+        self.state_space = spaces.Box(state_low, state_high, dtype=np.float32)
 
     def _make_state_layout(self, n: int) -> dict[str, Any]:
         widths = [("observations", n * self.layout.size), ("object_displacement_m", 3),
@@ -520,7 +554,7 @@ class FingersEnv(ParallelEnv):
         self._contact = step.contact
         task.after_step()
         self._reward_terms = terms = task.reward_terms(step)
-        rewards = {agent: s + e + d for agent, s, e, d in zip(self.finger_agents, *terms, strict=True)}
+        rewards = {agent: sum(parts) for agent, *parts in zip(self.finger_agents, *terms, strict=True)}
         for agent in self.human_agents:
             rewards[agent] = 0.0
         dropped = task.dropped
@@ -561,16 +595,19 @@ class FingersEnv(ParallelEnv):
             for agent in self.finger_agents:
                 self._check_action(agent, actions[agent], self.layout.n_joints)
         qdot = self._qdot
-        qdot[self._joint_index] = np.minimum(np.maximum(a, self._act_low), self._act_high)
+        if self.config.normalize:  # [-1, 1] of each joint's speed limit
+            qdot[self._joint_index] = np.minimum(np.maximum(a, -1.0), 1.0) * self._act_scale
+        else:
+            qdot[self._joint_index] = np.minimum(np.maximum(a, self._act_low), self._act_high)
         human_actions = {}
-        for agent, human in self._humans.items():
-            if agent in actions and actions[agent] is not None:
+        for agent, human in self._scene_humans.items():
+            if agent in self._humans and actions.get(agent) is not None:
                 human_actions[agent] = self._check_action(agent, actions[agent], human.action_space.shape[0])
             else:
                 human_actions[agent] = human.scripted_action(human.observe(self.task.time_s))
         world, scene = self._world, self._scene
         world.command_joint_velocities(qdot)
-        for agent, human in self._humans.items():
+        for agent, human in self._scene_humans.items():
             human.apply(world, scene, human_actions[agent])
 
     @staticmethod
@@ -598,6 +635,9 @@ class FingersEnv(ParallelEnv):
         joints = np.concatenate((q, qd))[self._obs_joints]
         np.maximum(joints, self._obs_low, out=joints)
         np.minimum(joints, self._obs_high, out=obs[:, lay.joints])
+        if self.config.normalize:
+            self._raw_joints = obs[:, lay.joints].copy()
+            obs = np.clip((obs - self._obs_centre) / self._obs_half, -1.0, 1.0).astype(np.float32)
         self._obs = obs
         out = {agent: obs[i] for i, agent in enumerate(self.finger_agents)}
         time_s = self.task.time_s
@@ -614,7 +654,7 @@ class FingersEnv(ParallelEnv):
         if reset:
             fraction = contact.slip.astype(float).tolist()
             mean_force = normal
-            terms = [[0.0] * len(normal)] * 3
+            terms = [[0.0] * len(normal)] * len(REWARD_TERMS)
         else:
             fraction = (self._step.slip_steps / steps).tolist()
             mean_force = (self._step.normal_force_sum_n / steps).tolist()
@@ -630,14 +670,21 @@ class FingersEnv(ParallelEnv):
                             "slip": fraction[i] > 0.0, "slip_fraction": fraction[i],
                             "slip_speed_mps": speed[i],
                             "normal_force_n": normal[i], "mean_normal_force_n": mean_force[i],
-                            "tangential_force_n": tangential[i], "reward_slip": terms[0][i],
-                            "reward_excess_force": terms[1][i], "reward_drop": terms[2][i]}
+                            "tangential_force_n": tangential[i],
+                            **{name: term[i] for name, term in zip(REWARD_TERMS, terms, strict=True)}}
             if reset:  # what a finger needs to ground its frames, as the env's own grounding does
                 infos[agent]["baseline_counts"] = self.sensor_grounding.baseline_counts[i].copy()
-        for agent, human in self._humans.items():
-            infos[agent] = {**common, **human.info()}
+            if self.config.normalize:  # the observation's joints in their own units
+                raw = self._raw_joints[i]
+                infos[agent]["joint_positions_rad"] = raw[:self.layout.n_joints].tolist()
+                infos[agent]["joint_velocities_rad_s"] = raw[self.layout.n_joints:].tolist()
+        self.human_infos = {}
+        for agent, human in self._scene_humans.items():
+            info = self.human_infos[agent] = {**common, **human.info()}
             if reset:  # what the episode drew for it: the hand's schedule, the finger's margin and delay
-                infos[agent].update(human.reset_info())
+                info.update(human.reset_info())
+            if agent in self._humans:
+                infos[agent] = info
         return infos
 
     def state(self) -> np.ndarray:

@@ -5,6 +5,12 @@ restores it at later resets of the same scene. When it closes, it parks the worl
 :class:`SceneCache`, where the next env of the same scene takes it instead of building. Restoring is
 bitwise the same as a fresh build (``World.snapshot``). Envs share :data:`DEFAULT_SCENE_CACHE` unless
 given their own.
+
+The worlds are this process's PyBullet clients, so a copy or pickle of a cache (SuperSuit's vector
+envs copy the env with cloudpickle) carries none of them: the shared cache stays the one cache of
+the process it is loaded in, any other comes out empty. Copies that shared parked worlds would take
+the same client and step one simulation between them (issue 21: a copied env's trajectory differed
+from a fresh build's from its first step).
 """
 
 from __future__ import annotations
@@ -63,6 +69,11 @@ class SceneCache:
         queue = self._idle.get(key)
         return queue.pop() if queue else None
 
+    def __reduce__(self) -> tuple:
+        if self is DEFAULT_SCENE_CACHE:
+            return (_default_scene_cache, ())
+        return (SceneCache, (self.max_idle_worlds,))
+
     def clear(self) -> None:
         """Close every idle world."""
         for queue in self._idle.values():
@@ -73,3 +84,8 @@ class SceneCache:
 
 #: the cache envs share by default (one per process)
 DEFAULT_SCENE_CACHE = SceneCache()
+
+
+def _default_scene_cache() -> SceneCache:
+    """The shared cache of the process that unpickles (see the module docstring)."""
+    return DEFAULT_SCENE_CACHE

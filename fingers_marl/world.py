@@ -237,6 +237,12 @@ class World:
         except Exception:  # interpreter shutdown: pybullet may already be gone
             pass
 
+    def __reduce_ex__(self, protocol: object) -> tuple:
+        """Refused: a copy would hold the same PyBullet client, so two owners would step one
+        simulation (and the first copy collected would disconnect it for the other)."""
+        raise FingersMarlError("a World cannot be copied or pickled: it holds a PyBullet client of this "
+                               "process; make a new World (a copied env makes its own at reset())")
+
     def set_solver_iterations(self, iterations: int) -> None:
         """Change the solver's iteration count from the next step on (keeps everything else)."""
         if not isinstance(iterations, numbers.Real) or isinstance(iterations, bool) \

@@ -122,7 +122,7 @@ def run_trial(spec: TrialSpec, predictors: dict[str, SlipPredictor] | None = Non
     grasp = GraspSettings(initial_force_ratio=spec.initial_force_ratio,
                           min_initial_force_n=spec.min_initial_force_n)
     env = FingersEnv(EnvConfig(task=spec.task, hand=spec.hand, fingers=spec.n_fingers,
-                               object=spec.object_name, human=spec.human, grasp=grasp))
+                               object=spec.object_name, human=spec.human, humans="agents", grasp=grasp))
     try:
         observations, infos = env.reset(seed=spec.seed)
         agents = env.finger_agents

@@ -6,7 +6,12 @@ is given the world and a random generator explicitly at every episode start
 (:meth:`Task.initialize_episode`), keeps its episode's ground truth, and never touches a finger
 agent's observation.
 
-Rewards are local to each finger: ``r = r_slip + r_excess + r_drop`` (every term <= 0):
+Rewards are local to each finger: ``r = r_hold + r_margin + r_slip + r_excess + r_drop``
+(weights and their rationale: :class:`~fingers_marl.config.RewardWeights`):
+
+* ``r_hold = hold`` on every step after which the object is still held (0 on the drop step);
+* ``r_margin = margin`` when the finger held and its mean normal force over the step lies within
+  ``margin_band`` times ``F_min`` (the human safety margin, 1.1..1.4), else 0;
 
 * ``r_slip = -slip * s``, ``s`` the fraction of the step's physics steps in which the finger's contact
   slid faster than the slip threshold (ground truth): range [-slip, 0];
@@ -117,11 +122,15 @@ class Task:
                         or self._untouched_steps * self.step_s > cfg.release_grace_s + _GRACE_ROUNDING_S)
 
     def reward_terms(self, step: RigStep) -> list[list[float]]:
-        """Per finger, the step's slip, excess-force and drop terms (Python floats: on a few fingers
-        cheaper than numpy calls)."""
+        """Per finger, the step's slip, excess-force, drop, hold and margin terms (Python floats: on a
+        few fingers cheaper than numpy calls)."""
         w = self.config.reward
         slip = [s * self._slip_scale for s in step.slip_steps.tolist()]
-        excess = [min(max(f * self._force_scale - 1.0, 0.0), w.excess_cap) * -w.excess_force
-                  for f in step.normal_force_sum_n.tolist()]
-        drop = -w.drop if self.dropped else 0.0
-        return [slip, excess, [drop] * len(slip)]
+        ratios = [f * self._force_scale for f in step.normal_force_sum_n.tolist()]
+        excess = [min(max(r - 1.0, 0.0), w.excess_cap) * -w.excess_force for r in ratios]
+        n = len(slip)
+        if self.dropped:
+            return [slip, excess, [-w.drop] * n, [0.0] * n, [0.0] * n]
+        low, high = w.margin_band
+        margin = [w.margin if low <= r <= high else 0.0 for r in ratios]
+        return [slip, excess, [0.0] * n, [w.hold] * n, margin]
