@@ -19,7 +19,7 @@ from fingers_marl.scenes.builders import GraspSettings, default_fingers
 from fingers_marl.scenes.grasps import GRASPS
 from fingers_marl.spec.hands import HANDS, get_hand_spec
 from fingers_marl.spec.objects import OBJECTS
-from fingers_marl.world import Camera, check_display
+from fingers_marl.world import Camera, PhysicsSettings, check_display
 
 RENDER_MODES = ("human", "rgb_array")
 #: how a scene's humans take part: run by their scripted policies as part of the environment, or as
@@ -92,6 +92,9 @@ class EnvConfig:
     max_cycles: int | None = None  # None: DEFAULT_EPISODE_S of env steps
     render_mode: str | None = None
     physics_steps_per_step: int | None = None  # None: one sensor frame (BioTac 10, BioTac SP 1)
+    #: env steps (decisions) per simulated second, the same on every hand; a whole number of physics
+    #: steps each; None: ``physics_steps_per_step``
+    control_rate_hz: float | None = None
     ground_observations: bool = False  # subtract each sensor's rest baseline from its counts
     #: observations and actions in [-1, 1] of each finger's own bounds (for learning; raw joint values
     #: in the infos); False: raw units, the controllers' form
@@ -128,6 +131,7 @@ class EnvConfig:
             if value is not None and (not isinstance(value, int | np.integer) or isinstance(value, bool)
                                       or value < 1):
                 raise FingersMarlError(f"{name}={value!r} is not allowed; it must be None or an integer >= 1")
+        self.control_physics_steps()
         if self.object_mass_kg is not None:
             check_positive("object_mass_kg", self.object_mass_kg)
         for name in ("randomize_object_mass", "randomize_friction"):
@@ -148,6 +152,22 @@ class EnvConfig:
             if not isinstance(getattr(self, name), bool):
                 raise FingersMarlError(f"{name}={getattr(self, name)!r} is not allowed; "
                                        "it must be True or False")
+
+    def control_physics_steps(self) -> int | None:
+        """Physics steps per env step that ``control_rate_hz`` asks for (None without one); checked."""
+        rate = self.control_rate_hz
+        if rate is None:
+            return None
+        if self.physics_steps_per_step is not None:
+            raise FingersMarlError(f"control_rate_hz={rate!r} and physics_steps_per_step="
+                                   f"{self.physics_steps_per_step!r} are not allowed together; give one")
+        check_positive("control_rate_hz", rate)
+        steps = 1.0 / (rate * PhysicsSettings().dt_s)
+        if steps < 1.0 - 1e-9 or abs(steps - round(steps)) > 1e-9:
+            raise FingersMarlError(f"control_rate_hz={rate!r} is not allowed; it must divide the "
+                                   f"{1.0 / PhysicsSettings().dt_s:g} Hz physics rate into whole steps "
+                                   "(e.g. 100, 200, 500)")
+        return int(round(steps))
 
     @property
     def sensor(self) -> str:

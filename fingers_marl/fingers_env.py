@@ -328,7 +328,8 @@ class FingersEnv(ParallelEnv):
         dt = PhysicsSettings().dt_s
         self.physics_dt_s = dt
         period_steps = max(1, int(round(self.sensor_spec.frame_period_us * 1e-6 / dt)))
-        self.physics_steps_per_step = cfg.physics_steps_per_step or period_steps
+        self.physics_steps_per_step = (cfg.physics_steps_per_step or cfg.control_physics_steps()
+                                       or period_steps)
         self.dt_s = self.physics_steps_per_step * dt
         self.max_cycles = cfg.max_cycles or int(round(DEFAULT_EPISODE_S / self.dt_s))
         self.metadata = {**type(self).metadata, "render_fps": max(1, int(round(1.0 / self.dt_s)))}
@@ -465,7 +466,8 @@ class FingersEnv(ParallelEnv):
         # four children, as always: the first once seeded the scene builder, which draws nothing;
         # keeping it keeps every seed's sensor and human draws what they were
         _, domain_rng, sensor_rng, human_rng = self._np_random.spawn(4)
-        mass = cfg.object_mass_kg if cfg.object_mass_kg is not None else self.object_spec.mass_kg
+        built_mass = cfg.object_mass_kg if cfg.object_mass_kg is not None else self.object_spec.mass_kg
+        mass = built_mass
         if cfg.randomize_object_mass:
             r = cfg.randomize_object_mass
             mass *= float(domain_rng.uniform(1.0 - r, 1.0 + r))
@@ -473,24 +475,27 @@ class FingersEnv(ParallelEnv):
         if cfg.randomize_friction:
             skin_mu = skin_mu * domain_rng.uniform(1.0 - cfg.randomize_friction, 1.0 + cfg.randomize_friction,
                                                    len(self.fingers))
-        scene = self._acquire_scene(mass)
+        scene = self._acquire_scene(built_mass)
         world = self._world
         self._scene = scene
+        if mass != built_mass:  # drawn per episode: set on the built grasp, no rebuild
+            world.set_mass(scene.object_id, mass)
         tips = {f.name: f for f in scene.hand.fingers}
         for finger, mu in zip(self.fingers, skin_mu, strict=True):
             world.set_lateral_friction(tips[finger].body, tips[finger].tip_link, float(mu))
         self._start_sensors(scene, sensor_rng)
-        self.task.initialize_episode(world, scene, skin_mu, human_rng, self.max_cycles * self.dt_s)
+        self.task.initialize_episode(world, scene, skin_mu, human_rng, self.max_cycles * self.dt_s,
+                                     object_mass_kg=mass)
         self.agents = self.possible_agents[:]
         return self._observe(), self._infos(reset=True)
 
     def _acquire_scene(self, mass_kg: float) -> Scene:
         """The scene, freshly built or restored from a saved state of the same build (not with the
-        GUI, nor when the mass is drawn per episode)."""
+        GUI)."""
         cfg = self.config
         key = self.task.scene_key(mass_kg)
         gui = self.render_mode == "human"
-        reuse = cfg.reuse_scenes and not gui and not cfg.randomize_object_mass
+        reuse = cfg.reuse_scenes and not gui
         if reuse:
             if self._saved is not None and self._saved.key == key:
                 return self._saved.restore()

@@ -117,7 +117,7 @@ class Camera:
 
 #: the world's own bookkeeping that a snapshot carries beside PyBullet's saveState
 _SNAPSHOT_FIELDS = ("_setpoints_rad", "_velocity_command_rad_s", "_joint_forces", "_wrenches", "time_s",
-                    "_contact", "_hand_points", "_joint_reads", "_friction")
+                    "_contact", "_hand_points", "_joint_reads", "_friction", "_mass_kg")
 
 
 @dataclass(frozen=True)
@@ -207,6 +207,8 @@ class World:
         self._setpoints_rad = np.zeros(0)
         self._velocity_command_rad_s = np.zeros(0)
         self._friction: dict[tuple[int, int], float] = {}
+        self._mass_kg: dict[int, float] = {}  # objects' masses, kept like friction (see restore)
+        self._inertia_per_kg: dict[int, tuple[float, float, float]] = {}
         self._static_bodies: set[int] = set()
         self._contact = ContactState.empty(0)
         self._hand_points: tuple = ()  # every contact point of the hand at the last physics step
@@ -277,6 +279,9 @@ class World:
         for (body, link), mu in snapshot.fields["_friction"].items():
             if self._friction.get((body, link)) != mu:  # saveState keeps poses, not dynamics
                 p.changeDynamics(body, link, lateralFriction=mu, physicsClientId=c)
+        for body, mass in snapshot.fields["_mass_kg"].items():
+            if self._mass_kg.get(body) != mass:
+                self._change_mass(body, mass)
         for name, value in snapshot.fields.items():
             setattr(self, name, _copy(value))
         if self.hand is not None:
@@ -429,6 +434,10 @@ class World:
             dynamics["localInertiaDiagonal"] = (lateral, lateral, mass * r * r)
         p.changeDynamics(body, -1, physicsClientId=c, **dynamics)
         self._cache_friction(body)
+        if mass > 0:
+            inertia = p.getDynamicsInfo(body, -1, physicsClientId=c)[2]
+            self._inertia_per_kg[body] = tuple(float(i) / mass for i in inertia)
+            self._mass_kg[body] = float(mass)
         return body
 
     def add_fixture(
@@ -470,6 +479,26 @@ class World:
         if not max_force_n >= 0:
             raise FingersMarlError(f"max_force_n={max_force_n!r} is not allowed; it must be >= 0")
         p.changeConstraint(constraint, maxForce=max_force_n, physicsClientId=self._client)
+
+    def set_mass(self, body: int, mass_kg: float) -> None:
+        """Change an object's mass on a built scene, its inertia scaled with it (domain randomisation
+        without rebuilding); :meth:`restore` puts the snapshot's mass back."""
+        if body not in self._mass_kg:
+            raise FingersMarlError(f"body={body!r} is not allowed; only objects added with a mass "
+                                   f"({sorted(self._mass_kg)}) can change it")
+        if not (isinstance(mass_kg, numbers.Real) and math.isfinite(mass_kg) and mass_kg > 0):
+            raise FingersMarlError(f"mass_kg={mass_kg!r} is not allowed; it must be a finite number > 0")
+        if self._mass_kg[body] != mass_kg:
+            self._change_mass(body, float(mass_kg))
+
+    def body_mass_kg(self, body: int) -> float:
+        """The body's mass as the simulator has it."""
+        return float(p.getDynamicsInfo(body, -1, physicsClientId=self._client)[0])
+
+    def _change_mass(self, body: int, mass_kg: float) -> None:
+        inertia = [i * mass_kg for i in self._inertia_per_kg[body]]
+        p.changeDynamics(body, -1, mass=mass_kg, localInertiaDiagonal=inertia, physicsClientId=self._client)
+        self._mass_kg[body] = mass_kg
 
     def set_lateral_friction(self, body: int, link: int, mu: float) -> None:
         """Change one link's friction (domain randomisation); keeps the cached value in step."""

@@ -13,6 +13,7 @@ import fingers_marl
 from fingers_marl.contact import ContactState
 from fingers_marl.errors import FingersMarlError
 from fingers_marl.fingers_env import EnvConfig, FingersEnv, RewardWeights
+from fingers_marl.scene_cache import SceneCache
 
 PIN_SP = {"task": "pin", "hand": "wessling", "object": "ball"}  # BioTac SP: 1 physics step per env step
 PIN_BT = {"task": "pin", "hand": "allegro", "object": "box"}  # BioTac: 10 physics steps per env step
@@ -128,9 +129,12 @@ def test_config_normalises_fingers_and_is_accepted_as_object_or_keywords():
     env = FingersEnv(config, max_cycles=7)
     assert env.config == dataclasses.replace(config, max_cycles=7) and env.max_cycles == 7
     assert env.possible_agents == ["thumb_0", "ring_3"]
-    assert FingersEnv(task="joint_hold", hand="pa10", human="push").possible_agents == [
+    assert FingersEnv(task="joint_hold", hand="pa10", human="push", humans="agents").possible_agents == [
         "finger_0", "human_0", "human_1"]
-    assert FingersEnv(task="pin", hand="allegro", human="random").possible_agents == ["index_1", "human_0"]
+    assert FingersEnv(task="pin", hand="allegro", human="random",
+                      humans="agents").possible_agents == ["index_1", "human_0"]
+    # scripted humans (the default) are part of the environment, not agents
+    assert FingersEnv(task="joint_hold", hand="pa10", human="push").possible_agents == ["finger_0"]
     with pytest.raises(dataclasses.FrozenInstanceError):
         config.task = "pin"
 
@@ -477,13 +481,13 @@ def test_joint_hold_with_the_human_finger_holds_every_object(obj):
         observations, _, terminations, _, infos = env.step(_still(env))
         assert not any(terminations.values())
     assert infos["finger_0"]["normal_force_n"] > 0
-    assert observations["human_0"][0] > 0  # the human fingertip's own contact force
+    assert env.human_infos["human_0"]["normal_force_n"] > 0  # the scripted human fingertip presses
     assert infos["finger_0"]["object_displacement_m"] < JOINT_HOLD_MAX_DRIFT_M
     env.close()
 
 
 def test_human_action_with_nan_is_refused_by_name():
-    env = FingersEnv(task="joint_hold", hand="pa10", object="ball")
+    env = FingersEnv(task="joint_hold", hand="pa10", object="ball", humans="agents")
     env.reset(seed=0)
     with pytest.raises(FingersMarlError, match="human_0.*NaN"):
         env.step({"finger_0": np.zeros(7), "human_0": np.array([np.nan])})
@@ -534,22 +538,29 @@ def test_a_drop_terminates_every_agent_with_the_drop_penalty():
         steps += 1
     assert terminations[agent] and not truncations[agent] and infos[agent]["dropped"]
     assert infos[agent]["reward_drop"] == -RewardWeights().drop
+    assert infos[agent]["reward_hold"] == 0.0 and infos[agent]["reward_margin"] == 0.0
     assert rewards[agent] <= -RewardWeights().drop
     assert steps < 50
 
 
 def test_rewards_are_the_sum_of_their_documented_terms_within_their_ranges():
-    env = _grip_env(human="tap")
+    env = _grip_env(human="tap", humans="agents")
     rng = np.random.default_rng(1)
     w = env.config.reward
+    low, high = w.margin_band
     for _ in range(30):
         if not env.agents:
             break
         _, rewards, _, _, infos = env.step(_small_actions(env, rng, scale=0.5))
         for agent in env.finger_agents:
             i = infos[agent]
-            terms = i["reward_slip"] + i["reward_excess_force"] + i["reward_drop"]
+            terms = (i["reward_slip"] + i["reward_excess_force"] + i["reward_drop"] + i["reward_hold"]
+                     + i["reward_margin"])
             assert rewards[agent] == pytest.approx(terms)
+            held = not i["dropped"]
+            assert i["reward_hold"] == (w.hold if held else 0.0) and rewards[agent] >= 0.0 or not held
+            ratio = i["mean_normal_force_n"] / i["least_holding_force_n"]
+            assert i["reward_margin"] == (w.margin if held and low <= ratio <= high else 0.0)
             assert -w.slip <= i["reward_slip"] <= 0
             assert i["reward_slip"] == pytest.approx(-w.slip * i["slip_fraction"])
             assert -w.excess_force * w.excess_cap <= i["reward_excess_force"] <= 0
@@ -559,6 +570,24 @@ def test_rewards_are_the_sum_of_their_documented_terms_within_their_ranges():
         for agent in env.human_agents:
             assert rewards[agent] == 0.0
     env.close()
+
+
+def test_holding_pays_so_ending_early_never_does():
+    """A held step pays at least 0 whatever the penalties, the drop step -drop (issue 21: a reward of
+    penalties only taught learners to drop the object sooner)."""
+    w = RewardWeights()
+    assert w.hold - w.slip - w.excess_force * w.excess_cap >= 0.0 > -w.drop
+    with pytest.raises(FingersMarlError, match=r"reward.hold=1.0 .* at least slip \+ excess_force"):
+        RewardWeights(hold=1.0)
+    with pytest.raises(FingersMarlError, match="reward.margin_band"):
+        RewardWeights(margin_band=(1.5, 1.1))
+    env = FingersEnv(**PIN_BT, max_cycles=20)
+    env.reset(seed=0)
+    held = 0.0
+    while env.agents:
+        _, rewards, _, _, _ = env.step(_still(env))
+        held += rewards[env.finger_agents[0]]
+    assert held >= 20 * w.hold  # a still pin holds, in the margin band or above it
 
 
 # -- ground truth, state ---------------------------------------------------------------------------
@@ -584,7 +613,8 @@ def test_ground_truth_is_in_infos_and_state():
 
 # -- humans ----------------------------------------------------------------------------------------
 def test_scripted_humans_act_when_their_actions_are_left_out():
-    env = FingersEnv(task="joint_hold", hand="pa10", object="ball", human="random", max_cycles=30)
+    env = FingersEnv(task="joint_hold", hand="pa10", object="ball", human="random", max_cycles=30,
+                     humans="agents")
     obs, infos = env.reset(seed=0)
     assert env.observation_space("human_0").shape == (3,) and env.action_space("human_0").shape == (1,)
     assert env.observation_space("human_1").shape == (7,) and env.action_space("human_1").shape == (6,)
@@ -605,7 +635,7 @@ def test_scripted_humans_act_when_their_actions_are_left_out():
 def test_a_given_human_action_is_applied_and_clipped():
     env = FingersEnv(**PIN_SP, human="none")
     assert env.human_agents == []
-    env = FingersEnv(**PIN_SP, human="random")
+    env = FingersEnv(**PIN_SP, human="random", humans="agents")
     env.reset(seed=0)
     wrench = np.array([50.0, 0.0, -1.0, 0.0, 0.0, 0.01])
     _, _, _, _, infos = env.step({**_still(env), "human_0": wrench})
@@ -631,7 +661,7 @@ def test_registry_ids_make_both_forms():
 
     par = pettingzoo.make("parallel", "fingers_marl/pin-v0", hand="wessling", object="ball")
     assert isinstance(par, FingersEnv) and par.config.task == "pin" and par.config.hand == "wessling"
-    aec = pettingzoo.make("aec", "fingers_marl/joint_hold-v0", object="ball", max_cycles=5)
+    aec = pettingzoo.make("aec", "fingers_marl/joint_hold-v0", object="ball", max_cycles=5, humans="agents")
     assert aec.possible_agents == ["finger_0", "human_0"] and aec.unwrapped.max_cycles == 5
     grip = pettingzoo.make("parallel", "fingers_marl/grip", hand="allegro", fingers=3)
     assert grip.possible_agents == ["thumb_0", "index_1", "middle_2"]
@@ -659,16 +689,23 @@ def test_returned_dicts_are_fresh_so_callers_may_write_into_them():
     assert env.agents == []
 
 
-def test_mass_randomisation_rebuilds_in_the_same_world():
-    env = FingersEnv(**PIN_SP, randomize_object_mass=0.3)
+def test_mass_randomisation_sets_the_drawn_mass_on_the_saved_scene_without_rebuilding():
+    """Issue 21: a rebuild per reset took 2.7 s; the drawn mass is now set on the restored grasp."""
+    env = FingersEnv(**PIN_SP, randomize_object_mass=0.3, scene_cache=SceneCache())
     env.reset(seed=1)
-    world = env._world
-    masses = set()
-    for seed in (2, 3):
-        env.reset(seed=seed)
-        masses.add(env._scene.object_mass_kg)
-        assert env._world is world and env._saved is None
-    assert len(masses) == 2
+    saved = env._saved
+    masses, per_kg, first = [], [], []
+    for seed in (2, 3, 2):
+        obs, infos = env.reset(seed=seed)
+        assert env._saved is saved  # restored, not rebuilt
+        masses.append(env._world.body_mass_kg(env._scene.object_id))
+        per_kg.append(infos["index_1"]["least_holding_force_n"] / masses[-1])
+        first.append(env.step(_still(env))[0]["index_1"])
+    nominal = env.object_spec.mass_kg
+    assert masses[0] != masses[1] and all(0.7 * nominal <= m <= 1.3 * nominal for m in masses)
+    assert masses[2] == masses[0]
+    np.testing.assert_array_equal(first[2], first[0])  # the same seed, the same episode
+    assert per_kg[1] == pytest.approx(per_kg[0])  # the least holding force follows the drawn mass
     env.close()
 
 

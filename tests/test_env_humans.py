@@ -237,7 +237,8 @@ def _still(env: FingersEnv) -> dict:
 
 
 def test_the_hands_schedule_and_the_fingers_draws_are_in_the_reset_infos_and_played():
-    env = FingersEnv(task="joint_hold", hand="pa10", object="box", human="random", max_cycles=40)
+    env = FingersEnv(task="joint_hold", hand="pa10", object="box", human="random", max_cycles=40,
+                     humans="agents")
     _, infos = env.reset(seed=4)
     finger, hand = infos["human_0"], infos["human_1"]
     assert HUMAN_SAFETY_MARGIN_RANGE[0] <= finger["safety_margin"] <= HUMAN_SAFETY_MARGIN_RANGE[1]

@@ -77,12 +77,15 @@ class Task:
         return (self.scene_name, cfg.hand, cfg.fingers, cfg.object, float(object_mass_kg), cfg.grasp)
 
     def initialize_episode(self, world: World, scene: Scene, skin_friction: np.ndarray,
-                           random_state: np.random.Generator, episode_s: float) -> None:
+                           random_state: np.random.Generator, episode_s: float, *,
+                           object_mass_kg: float | None = None) -> None:
         """A new episode of ``episode_s`` (its scripted humans plan that far) on a freshly built or
-        restored scene whose fingertips have ``skin_friction``."""
+        restored scene whose fingertips have ``skin_friction`` and whose object weighs
+        ``object_mass_kg`` (None: the mass it was built with)."""
         self.world, self.scene = world, scene
+        mass = scene.object_mass_kg if object_mass_kg is None else object_mass_kg
         mus = np.concatenate((self.partner_friction(), skin_friction)) * self.object_spec.lateral_friction
-        self.least_holding_force_n = least_holding_force_n(scene.object_mass_kg, mus)
+        self.least_holding_force_n = least_holding_force_n(mass, mus)
         w = self.config.reward
         self._slip_scale = -w.slip / self.physics_steps
         self._force_scale = 1.0 / (self.physics_steps * self.least_holding_force_n)
