@@ -9,11 +9,12 @@ joints; the fingers "talk" only through the object they hold (Veiga, Edin & Pete
 | AEC form           | `fingers_marl.env(...)`, `fingers_marl.raw_env(...)`                 |
 | Actions            | Continuous: velocities (rad/s) of the agent's own actuated joints    |
 | Parallel API       | Yes (native)                                                         |
-| Agents             | `thumb_0`, `index_1`, ... (PA-10: `finger_0`), then `human_0`, ...   |
-| Agents (count)     | 1..5 fingers, plus 0..2 humans                                       |
+| Agents             | `thumb_0`, `index_1`, ... (PA-10: `finger_0`); `humans="agents"`: then `human_0`, ... |
+| Agents (count)     | 1..5 fingers; plus 0..2 humans with `humans="agents"`                |
 | Action shape       | (4,) Allegro, (3,) Wessling, (7,) PA-10; humans (1,) or (6,)         |
 | Observation shape  | (52,) Allegro, (38,) Wessling, (58,) PA-10; humans (3,) or (7,)      |
-| Observation values | counts [0, 4095], joint limits, joint speed limits                   |
+| Observation values | counts [0, 4095], joint limits, joint speed limits; `normalize`: [-1, 1] |
+| Spaces             | the same for every finger agent of a hand (one shared policy)        |
 | State shape        | `env.state_space` (layout: `env.state_layout`)                       |
 
 Registry ids (registered by `import fingers_marl`): `fingers_marl/pin-v0`, `fingers_marl/grip-v0`,
@@ -48,6 +49,15 @@ each sensor's mean over rest frames taken before it touched the object. Each fin
 info carries its `baseline_counts`, so any client can ground its frames; `env.sensor_grounding` is
 the whole `fingers_marl.sensors.Grounding`. `env.layout` (a `fingers_marl.layout.ObservationLayout`)
 says where the frame, its channels and the joints sit: read observations through it.
+
+Every finger agent of a hand has the same observation and action space, so one policy can serve
+them all without a padding wrapper (SuperSuit's vector env and RLlib's shared policy check this): the
+bounds are the envelope of the hand's fingers' (the Allegro thumb's first joint, 0.26..1.40 rad,
+and the others', -0.47..0.47 rad, share -0.47..1.40), whichever fingers are active; each finger's
+values are clipped to its own limits. `normalize=True` maps each finger's own bounds onto [-1, 1]
+instead (counts, joints and speeds; actions are fractions of each joint's speed limit), the form
+for learning; the raw joint values are then in each finger's infos (`joint_positions_rad`,
+`joint_velocities_rad_s`). The controllers take the raw form.
 
 Allegro hand, BioTac (100 Hz frames), 4 actuated joints per finger, length 52:
 
@@ -92,7 +102,11 @@ not agents hold still.
 
 ## Human agents
 
-Present when the task has them, after the finger agents (policies: `fingers_marl.agents.humans`):
+The scene's humans are scripted by default (`humans="scripted"`): part of the environment, run by
+their policies (`fingers_marl.agents.humans`), seeded from the env's generator, and not agents, so a
+client that sends an action for every agent cannot drive them. Their infos, the reset's draws
+included, are in `env.human_infos` (by name, `human_0`, ...). With `humans="agents"` they are
+PettingZoo agents after the finger agents, for a user who trains or controls them:
 
 * the human finger of `joint_hold`: observation `[normal_force_n, tangential_force_n,
   slip_speed_mps]` of its own contact (forces in [0, 80] N, the tangential sliding speed in [0, 1]
@@ -111,14 +125,18 @@ Present when the task has them, after the finger agents (policies: `fingers_marl
   `ramp_s`, `force_n`, `torque_nm`) is drawn at reset for the episode's `max_cycles` and is in the
   hand's reset info as `schedule`.
 
-A human agent left out of the action dict is driven by its scripted policy, seeded from the env's
-generator; pass its action to drive it yourself. Human agents' rewards are always 0.
+A human agent left out of the action dict is driven by its scripted policy; pass its action to
+drive it yourself. Human agents' rewards are always 0.
 
 ## Rewards
 
-Local to each finger (`fingers_marl.tasks.base`): `r = r_slip + r_excess + r_drop` (every term <= 0;
-weights in `RewardWeights`, defaults in brackets):
+Local to each finger (`fingers_marl.tasks.base`): `r = r_hold + r_margin + r_slip + r_excess + r_drop`
+(weights in `RewardWeights`, defaults in brackets):
 
+* `r_hold = hold [2.0]` every step after which the object is still held (0 on the drop step);
+* `r_margin = margin [0.5]` when the object is held and the finger's mean normal force over the step
+  is within `margin_band [1.1, 1.4]` times `F_min`, the human safety margin (10..40 %,
+  docs/sources.md section 4), else 0;
 * `r_slip = -slip [1.0] * s`, `s` the fraction of the step's physics steps in which the finger's
   contact slid faster than 1 mm/s (ground truth): range [-1, 0];
 * `r_excess = -excess_force [0.1] * min(max(F - F_min, 0) / F_min, excess_cap [10])`, `F` the
@@ -126,9 +144,13 @@ weights in `RewardWeights`, defaults in brackets):
   the object: range [-1, 0];
 * `r_drop = -drop [10.0]` on the step the object drops, to every finger: range [-10, 0];
 
-so a step's reward lies in [-12, 0] with the defaults. `F_min = m g / sum(mu_i)` over the
-contacts (fingers, and the wall or the human finger), with the episode's mass and frictions.
-Every term is also in the finger's `infos` (`reward_slip`, `reward_excess_force`, `reward_drop`).
+`F_min = m g / sum(mu_i)` over the contacts (fingers, and the wall or the human finger), with the
+episode's mass and frictions. Why: holding is the task. `hold` is at least the most a step's
+penalties can take (`slip + excess_force * excess_cap`, checked), so a held step pays [0, 2.5] and
+the drop step -10 with the defaults: ending an episode early never pays more than holding on. (A
+reward of penalties alone taught SB3 and RLlib to drop the object sooner, issue 21.) Every term is
+in the finger's `infos` (`reward_hold`, `reward_margin`, `reward_slip`, `reward_excess_force`,
+`reward_drop`).
 
 ## Termination and truncation
 
@@ -146,10 +168,11 @@ is empty at the end of an episode; `step()` after that raises.
 `mean_normal_force_n`, `least_holding_force_n`, `object_position_m`, `object_orientation_xyzw`,
 `object_displacement_m`, `dropped`, and the reward terms. Human agents' infos carry the same object
 fields plus `applied_force_n`, `normal_force_n`, `tangential_force_n` and `slip_speed_mps` (finger)
-or `profile` and `applied_wrench` (hand); their reset infos add what the episode drew for them.
-`state()` (float32) concatenates every finger agent's observation, the object's displacement from
-its hold position, orientation, linear and angular velocity, each finger's normal and tangential
-force, slip speed and slip fraction, the least holding force and the humans' applied forces;
+or `profile` and `applied_wrench` (hand); their reset infos add what the episode drew for them
+(scripted humans: the same in `env.human_infos`). `state()` (float32) concatenates every finger
+agent's observation, the object's displacement from its hold position, orientation, linear and
+angular velocity, each finger's normal and tangential force, slip speed and slip fraction, the
+least holding force and the humans' applied forces;
 `env.state_layout` names the slices. None of this reaches an observation.
 
 ## Rates
@@ -158,7 +181,10 @@ Physics runs at 1 kHz with the hand's solver iterations (`HandSpec.solver_iterat
 Allegro and PA-10, 100 for the Wessling, whose coupled DIPs the world servos). An env step is one
 sensor frame by default: 10 physics steps with the BioTac (Allegro, PA-10), 1 with the BioTac SP
 (Wessling); `physics_steps_per_step` overrides it (frames then hold or are skipped as the sensor
-delivers them). `env.dt_s` is the step's simulated duration.
+delivers them). `control_rate_hz` sets the env steps per simulated second instead, the same on
+every hand (100: 10 physics steps a step, so a 5 s episode is 500 decisions on the Allegro and on the
+Wessling hand, whose default is 5,000); it must divide the 1 kHz physics rate. `env.dt_s` is the
+step's simulated duration.
 
 ## Reset and determinism
 
@@ -172,7 +198,17 @@ grasp takes simulated seconds, so the built scene is saved (`World.snapshot()`) 
 of the same scene restore it, bitwise identical to a fresh build; a closed env parks its world in
 its `scene_cache` (a `fingers_marl.scene_cache.SceneCache`, shared by default) for the next env of
 the same scene (`clear_scene_cache()` frees the shared one; `reuse_scenes=False` always rebuilds).
-A build takes simulated seconds of closing; a restore, mostly the sensors' tare and settling.
+A build takes simulated seconds of closing; a restore, mostly the sensors' tare and settling. A
+randomised mass is set on the restored scene (its inertia scaled with it), not rebuilt: the grasp
+closes once on the table's (or `object_mass_kg`'s) mass, then each episode's drawn mass and
+frictions apply from its first step, and `F_min` follows them.
+
+A copy of an env (`copy.deepcopy`, pickle, or cloudpickle, as SuperSuit's vector envs make theirs)
+is the env as made, with its generator and spaces, and no world: it builds or takes its own at its
+first `reset()`. (Copies that kept the worlds, their own or those parked in the cache, stepped one
+PyBullet client between them and left the fresh build's trajectory from the first step, issue 21;
+`World` now refuses to be copied, and a copied cache is empty or, for the shared one, the process's
+own.)
 
 ## Rendering
 
@@ -187,7 +223,8 @@ accepts a mode argument (RLlib passes one).
 
 ```python
 fingers_marl.parallel_env(task="pin", hand="allegro", fingers=1, object="box", human="none",
-    max_cycles=None, render_mode=None, physics_steps_per_step=None, ground_observations=False,
+    humans="scripted", max_cycles=None, render_mode=None, physics_steps_per_step=None,
+    control_rate_hz=None, ground_observations=False, normalize=False,
     object_mass_kg=None, randomize_object_mass=0.0, randomize_friction=0.0,
     randomize_sensor_baselines=True, drop_distance_m=0.02, release_grace_s=0.05,
     reward=RewardWeights(), render_width=320, render_height=240, camera=Camera(), reuse_scenes=True)
@@ -207,6 +244,8 @@ finger; the only hand for `joint_hold`).
 
 `human`: the human hand's disturbance profile, `none`, `tap`, `push`, `pull`, `twist` or `random`.
 
+`humans`: `scripted` (part of the environment) or `agents` (PettingZoo agents).
+
 `max_cycles`: env steps per episode; None: 5 s of simulated time. The env's `max_cycles` attribute
 may be changed between episodes.
 
@@ -214,19 +253,24 @@ may be changed between episodes.
 
 `physics_steps_per_step`: physics steps per env step; None: one sensor frame.
 
+`control_rate_hz`: env steps per simulated second (instead of `physics_steps_per_step`).
+
 `ground_observations`: subtract each sensor's rest baseline from its counts.
+
+`normalize`: observations and actions in [-1, 1] of each finger's own bounds.
 
 `object_mass_kg`: the object's mass; None: the object table's.
 
 `randomize_object_mass`, `randomize_friction`: relative half-ranges r of domain randomisation,
-mass x U(1 - r, 1 + r) and each active fingertip's skin friction x U(1 - r, 1 + r), per episode.
+mass x U(1 - r, 1 + r) and each active fingertip's skin friction x U(1 - r, 1 + r), per episode,
+set on the saved scene (no rebuild).
 
 `randomize_sensor_baselines`: True draws each sensor's rest values per episode; False uses the
 same sensor instances every episode (their noise sequence then repeats too).
 
 `drop_distance_m`, `release_grace_s`: the drop rule above.
 
-`reward`: `RewardWeights(slip, excess_force, excess_cap, drop)`.
+`reward`: `RewardWeights(slip, excess_force, excess_cap, drop, hold, margin, margin_band)`.
 
 `render_width`, `render_height`, `camera`: the rgb_array image.
 
