@@ -152,7 +152,7 @@ def test_a_run_that_fails_midway_keeps_its_log(tmp_path):
 
 def test_fingers_no_agent_drives_hold_still_and_the_scripted_human_acts(tmp_path):
     driver = SimHandDriver(task="joint_hold", hand="pa10", fingers=1, object="box")
-    assert driver.env.human_agents == ["human_0"]
+    assert [human.role for human in driver.env.task.humans] == ["finger"]  # scripted, not an agent
     report = BridgeRunner({"pa10": driver}, {}, FingerMap({})).run(20, seed=1, log_path=tmp_path / "h.h5")
     driver.close()
     log = read_log(tmp_path / "h.h5")["drivers"]["pa10"]
