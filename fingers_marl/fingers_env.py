@@ -423,7 +423,6 @@ class FingersEnv(ParallelEnv):
         with ``normalize``, [-1, 1] mapped onto each finger's own bounds."""
         lay = self.layout
         count_low = -COUNT_MAX if lay.grounded else COUNT_MIN
-        every = self.hand_spec.fingers
 
         def bounds(finger) -> tuple[np.ndarray, np.ndarray]:
             joints = finger.actuated_joints
@@ -445,7 +444,7 @@ class FingersEnv(ParallelEnv):
             obs_space = spaces.Box(-1.0, 1.0, (lay.size,), np.float32)
             act_space = spaces.Box(-1.0, 1.0, (lay.n_joints,), np.float32)
         else:
-            envelope = [bounds(f) for f in every if len(f.actuated_joints) == lay.n_joints]
+            envelope = [bounds(f) for f in self.hand_spec.fingers if len(f.actuated_joints) == lay.n_joints]
             obs_space = spaces.Box(np.min([b[0] for b in envelope], axis=0).astype(np.float32),
                                    np.max([b[1] for b in envelope], axis=0).astype(np.float32),
                                    dtype=np.float32)
