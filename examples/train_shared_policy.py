@@ -35,6 +35,10 @@ CONTROL_RATE_HZ = 100
 #: domain randomisation while training (relative half-ranges; assumption: the spread of the
 #: objects' tabled masses and the skins' frictions that one policy should cover)
 RANDOMIZE = {"randomize_object_mass": 0.2, "randomize_friction": 0.2}
+#: the initial exploration noise, log of the std in [-1, 1] action units: on this light grasp a still
+#: hand holds until the push (60..300 steps) while noise of std 1 (SB3's default) drops the object
+#: in 6 steps and of std 0.1 in 6..27 (measured, seeds 1..15), so exploration starts small
+LOG_STD_INIT = -2.0
 
 
 def env_config(object_name: str, *, train: bool = True) -> dict[str, Any]:
@@ -91,7 +95,7 @@ def train(env_steps: int, workers: int, envs_per_object: int = 1,
     n_steps = 256  # per vector entry between updates
     try:
         model = PPO("MlpPolicy", vec, n_steps=n_steps, batch_size=256, learning_rate=3e-4, gamma=0.99,
-                    seed=seed, verbose=0, device="cpu")
+                    policy_kwargs={"log_std_init": LOG_STD_INIT}, seed=seed, verbose=0, device="cpu")
         start = time.perf_counter()
         model.learn(total_timesteps=env_steps * fingers)
         seconds = time.perf_counter() - start
