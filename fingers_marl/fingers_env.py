@@ -9,11 +9,12 @@ joints; the fingers "talk" only through the object they hold (Veiga, Edin & Pete
 | AEC form           | `fingers_marl.env(...)`, `fingers_marl.raw_env(...)`                 |
 | Actions            | Continuous: velocities (rad/s) of the agent's own actuated joints    |
 | Parallel API       | Yes (native)                                                         |
-| Agents             | `thumb_0`, `index_1`, ... (PA-10: `finger_0`), then `human_0`, ...   |
-| Agents (count)     | 1..5 fingers, plus 0..2 humans                                       |
+| Agents             | `thumb_0`, `index_1`, ... (PA-10: `finger_0`); `humans="agents"`: then `human_0`, ... |
+| Agents (count)     | 1..5 fingers; plus 0..2 humans with `humans="agents"`                |
 | Action shape       | (4,) Allegro, (3,) Wessling, (7,) PA-10; humans (1,) or (6,)         |
 | Observation shape  | (52,) Allegro, (38,) Wessling, (58,) PA-10; humans (3,) or (7,)      |
-| Observation values | counts [0, 4095], joint limits, joint speed limits                   |
+| Observation values | counts [0, 4095], joint limits, joint speed limits; `normalize`: [-1, 1] |
+| Spaces             | the same for every finger agent of a hand (one shared policy)        |
 | State shape        | `env.state_space` (layout: `env.state_layout`)                       |
 
 Registry ids (registered by `import fingers_marl`): `fingers_marl/pin-v0`, `fingers_marl/grip-v0`,
@@ -48,6 +49,15 @@ each sensor's mean over rest frames taken before it touched the object. Each fin
 info carries its `baseline_counts`, so any client can ground its frames; `env.sensor_grounding` is
 the whole `fingers_marl.sensors.Grounding`. `env.layout` (a `fingers_marl.layout.ObservationLayout`)
 says where the frame, its channels and the joints sit: read observations through it.
+
+Every finger agent of a hand has the same observation and action space, so one policy can serve
+them all without a padding wrapper (SuperSuit's vector env and RLlib's shared policy check this): the
+bounds are the envelope of the hand's fingers' (the Allegro thumb's first joint, 0.26..1.40 rad,
+and the others', -0.47..0.47 rad, share -0.47..1.40), whichever fingers are active; each finger's
+values are clipped to its own limits. `normalize=True` maps each finger's own bounds onto [-1, 1]
+instead (counts, joints and speeds; actions are fractions of each joint's speed limit), the form
+for learning; the raw joint values are then in each finger's infos (`joint_positions_rad`,
+`joint_velocities_rad_s`). The controllers take the raw form.
 
 Allegro hand, BioTac (100 Hz frames), 4 actuated joints per finger, length 52:
 
@@ -92,7 +102,11 @@ not agents hold still.
 
 ## Human agents
 
-Present when the task has them, after the finger agents (policies: `fingers_marl.agents.humans`):
+The scene's humans are scripted by default (`humans="scripted"`): part of the environment, run by
+their policies (`fingers_marl.agents.humans`), seeded from the env's generator, and not agents, so a
+client that sends an action for every agent cannot drive them. Their infos, the reset's draws
+included, are in `env.human_infos` (by name, `human_0`, ...). With `humans="agents"` they are
+PettingZoo agents after the finger agents, for a user who trains or controls them:
 
 * the human finger of `joint_hold`: observation `[normal_force_n, tangential_force_n,
   slip_speed_mps]` of its own contact (forces in [0, 80] N, the tangential sliding speed in [0, 1]
@@ -111,14 +125,18 @@ Present when the task has them, after the finger agents (policies: `fingers_marl
   `ramp_s`, `force_n`, `torque_nm`) is drawn at reset for the episode's `max_cycles` and is in the
   hand's reset info as `schedule`.
 
-A human agent left out of the action dict is driven by its scripted policy, seeded from the env's
-generator; pass its action to drive it yourself. Human agents' rewards are always 0.
+A human agent left out of the action dict is driven by its scripted policy; pass its action to
+drive it yourself. Human agents' rewards are always 0.
 
 ## Rewards
 
-Local to each finger (`fingers_marl.tasks.base`): `r = r_slip + r_excess + r_drop` (every term <= 0;
-weights in `RewardWeights`, defaults in brackets):
+Local to each finger (`fingers_marl.tasks.base`): `r = r_hold + r_margin + r_slip + r_excess + r_drop`
+(weights in `RewardWeights`, defaults in brackets):
 
+* `r_hold = hold [2.0]` every step after which the object is still held (0 on the drop step);
+* `r_margin = margin [0.5]` when the object is held and the finger's mean normal force over the step
+  is within `margin_band [1.1, 1.4]` times `F_min`, the human safety margin (10..40 %,
+  docs/sources.md section 4), else 0;
 * `r_slip = -slip [1.0] * s`, `s` the fraction of the step's physics steps in which the finger's
   contact slid faster than 1 mm/s (ground truth): range [-1, 0];
 * `r_excess = -excess_force [0.1] * min(max(F - F_min, 0) / F_min, excess_cap [10])`, `F` the
@@ -126,9 +144,13 @@ weights in `RewardWeights`, defaults in brackets):
   the object: range [-1, 0];
 * `r_drop = -drop [10.0]` on the step the object drops, to every finger: range [-10, 0];
 
-so a step's reward lies in [-12, 0] with the defaults. `F_min = m g / sum(mu_i)` over the
-contacts (fingers, and the wall or the human finger), with the episode's mass and frictions.
-Every term is also in the finger's `infos` (`reward_slip`, `reward_excess_force`, `reward_drop`).
+`F_min = m g / sum(mu_i)` over the contacts (fingers, and the wall or the human finger), with the
+episode's mass and frictions. Why: holding is the task. `hold` is at least the most a step's
+penalties can take (`slip + excess_force * excess_cap`, checked), so a held step pays [0, 2.5] and
+the drop step -10 with the defaults: ending an episode early never pays more than holding on. (A
+reward of penalties alone taught SB3 and RLlib to drop the object sooner, issue 21.) Every term is
+in the finger's `infos` (`reward_hold`, `reward_margin`, `reward_slip`, `reward_excess_force`,
+`reward_drop`).
 
 ## Termination and truncation
 
@@ -146,10 +168,11 @@ is empty at the end of an episode; `step()` after that raises.
 `mean_normal_force_n`, `least_holding_force_n`, `object_position_m`, `object_orientation_xyzw`,
 `object_displacement_m`, `dropped`, and the reward terms. Human agents' infos carry the same object
 fields plus `applied_force_n`, `normal_force_n`, `tangential_force_n` and `slip_speed_mps` (finger)
-or `profile` and `applied_wrench` (hand); their reset infos add what the episode drew for them.
-`state()` (float32) concatenates every finger agent's observation, the object's displacement from
-its hold position, orientation, linear and angular velocity, each finger's normal and tangential
-force, slip speed and slip fraction, the least holding force and the humans' applied forces;
+or `profile` and `applied_wrench` (hand); their reset infos add what the episode drew for them
+(scripted humans: the same in `env.human_infos`). `state()` (float32) concatenates every finger
+agent's observation, the object's displacement from its hold position, orientation, linear and
+angular velocity, each finger's normal and tangential force, slip speed and slip fraction, the
+least holding force and the humans' applied forces;
 `env.state_layout` names the slices. None of this reaches an observation.
 
 ## Rates
@@ -158,7 +181,10 @@ Physics runs at 1 kHz with the hand's solver iterations (`HandSpec.solver_iterat
 Allegro and PA-10, 100 for the Wessling, whose coupled DIPs the world servos). An env step is one
 sensor frame by default: 10 physics steps with the BioTac (Allegro, PA-10), 1 with the BioTac SP
 (Wessling); `physics_steps_per_step` overrides it (frames then hold or are skipped as the sensor
-delivers them). `env.dt_s` is the step's simulated duration.
+delivers them). `control_rate_hz` sets the env steps per simulated second instead, the same on
+every hand (100: 10 physics steps a step, so a 5 s episode is 500 decisions on the Allegro and on the
+Wessling hand, whose default is 5,000); it must divide the 1 kHz physics rate. `env.dt_s` is the
+step's simulated duration.
 
 ## Reset and determinism
 
@@ -172,7 +198,17 @@ grasp takes simulated seconds, so the built scene is saved (`World.snapshot()`) 
 of the same scene restore it, bitwise identical to a fresh build; a closed env parks its world in
 its `scene_cache` (a `fingers_marl.scene_cache.SceneCache`, shared by default) for the next env of
 the same scene (`clear_scene_cache()` frees the shared one; `reuse_scenes=False` always rebuilds).
-A build takes simulated seconds of closing; a restore, mostly the sensors' tare and settling.
+A build takes simulated seconds of closing; a restore, mostly the sensors' tare and settling. A
+randomised mass is set on the restored scene (its inertia scaled with it), not rebuilt: the grasp
+closes once on the table's (or `object_mass_kg`'s) mass, then each episode's drawn mass and
+frictions apply from its first step, and `F_min` follows them.
+
+A copy of an env (`copy.deepcopy`, pickle, or cloudpickle, as SuperSuit's vector envs make theirs)
+is the env as made, with its generator and spaces, and no world: it builds or takes its own at its
+first `reset()`. (Copies that kept the worlds, their own or those parked in the cache, stepped one
+PyBullet client between them and left the fresh build's trajectory from the first step, issue 21;
+`World` now refuses to be copied, and a copied cache is empty or, for the shared one, the process's
+own.)
 
 ## Rendering
 
@@ -187,7 +223,8 @@ accepts a mode argument (RLlib passes one).
 
 ```python
 fingers_marl.parallel_env(task="pin", hand="allegro", fingers=1, object="box", human="none",
-    max_cycles=None, render_mode=None, physics_steps_per_step=None, ground_observations=False,
+    humans="scripted", max_cycles=None, render_mode=None, physics_steps_per_step=None,
+    control_rate_hz=None, ground_observations=False, normalize=False,
     object_mass_kg=None, randomize_object_mass=0.0, randomize_friction=0.0,
     randomize_sensor_baselines=True, drop_distance_m=0.02, release_grace_s=0.05,
     reward=RewardWeights(), render_width=320, render_height=240, camera=Camera(), reuse_scenes=True)
@@ -207,6 +244,8 @@ finger; the only hand for `joint_hold`).
 
 `human`: the human hand's disturbance profile, `none`, `tap`, `push`, `pull`, `twist` or `random`.
 
+`humans`: `scripted` (part of the environment) or `agents` (PettingZoo agents).
+
 `max_cycles`: env steps per episode; None: 5 s of simulated time. The env's `max_cycles` attribute
 may be changed between episodes.
 
@@ -214,19 +253,24 @@ may be changed between episodes.
 
 `physics_steps_per_step`: physics steps per env step; None: one sensor frame.
 
+`control_rate_hz`: env steps per simulated second (instead of `physics_steps_per_step`).
+
 `ground_observations`: subtract each sensor's rest baseline from its counts.
+
+`normalize`: observations and actions in [-1, 1] of each finger's own bounds.
 
 `object_mass_kg`: the object's mass; None: the object table's.
 
 `randomize_object_mass`, `randomize_friction`: relative half-ranges r of domain randomisation,
-mass x U(1 - r, 1 + r) and each active fingertip's skin friction x U(1 - r, 1 + r), per episode.
+mass x U(1 - r, 1 + r) and each active fingertip's skin friction x U(1 - r, 1 + r), per episode,
+set on the saved scene (no rebuild).
 
 `randomize_sensor_baselines`: True draws each sensor's rest values per episode; False uses the
 same sensor instances every episode (their noise sequence then repeats too).
 
 `drop_distance_m`, `release_grace_s`: the drop rule above.
 
-`reward`: `RewardWeights(slip, excess_force, excess_cap, drop)`.
+`reward`: `RewardWeights(slip, excess_force, excess_cap, drop, hold, margin, margin_band)`.
 
 `render_width`, `render_height`, `camera`: the rgb_array image.
 
@@ -275,6 +319,8 @@ ENV_NAME = "fingers_marl_v0"
 #: after 0.1 s of settling the first frames of a held pin still read as slip to the predictors.
 SENSOR_REST_S = 0.1
 SENSOR_SETTLE_S = 0.3
+#: the finger infos' names of the reward's terms, in the order of ``Task.reward_terms``
+REWARD_TERMS = ("reward_slip", "reward_excess_force", "reward_drop", "reward_hold", "reward_margin")
 
 
 def agent_name(hand: str, finger: str) -> str:
@@ -326,7 +372,8 @@ class FingersEnv(ParallelEnv):
         dt = PhysicsSettings().dt_s
         self.physics_dt_s = dt
         period_steps = max(1, int(round(self.sensor_spec.frame_period_us * 1e-6 / dt)))
-        self.physics_steps_per_step = cfg.physics_steps_per_step or period_steps
+        self.physics_steps_per_step = (cfg.physics_steps_per_step or cfg.control_physics_steps()
+                                       or period_steps)
         self.dt_s = self.physics_steps_per_step * dt
         self.max_cycles = cfg.max_cycles or int(round(DEFAULT_EPISODE_S / self.dt_s))
         self.metadata = {**type(self).metadata, "render_fps": max(1, int(round(1.0 / self.dt_s)))}
@@ -337,9 +384,12 @@ class FingersEnv(ParallelEnv):
         self.task = make_task(cfg, self.dt_s, self.physics_steps_per_step)
         self.finger_agents = [agent_name(cfg.hand, f) for f in self.fingers]
         self.agent_finger = dict(zip(self.finger_agents, self.fingers, strict=True))
-        self.human_agents = [f"human_{i}" for i in range(len(self.task.humans))]
-        self._humans = dict(zip(self.human_agents, self.task.humans, strict=True))
+        #: every human of the scene, by name; agents only with ``humans="agents"``
+        self._scene_humans = {f"human_{i}": human for i, human in enumerate(self.task.humans)}
+        self._humans = self._scene_humans if cfg.humans == "agents" else {}
+        self.human_agents = list(self._humans)
         self.human_role = {agent: human.role for agent, human in self._humans.items()}
+        self.human_infos: dict[str, dict[str, Any]] = {}
         self.possible_agents = self.finger_agents + self.human_agents
         self.agents: list[str] = []
         n_joints = len(self.hand_spec.finger(self.fingers[0]).actuated_joints)
@@ -352,39 +402,67 @@ class FingersEnv(ParallelEnv):
         self._np_random: np.random.Generator | None = None
         self._obs = None
 
+    # -- copies -------------------------------------------------------------------------------
+    def __getstate__(self) -> dict[str, Any]:
+        """A copy (``copy.deepcopy``, pickle, or cloudpickle, as SuperSuit's vector envs make theirs) is
+        this env as made, with its generator and spaces, and no world: it builds or takes its own at
+        its first ``reset()``. Copies that kept this env's world, or the worlds parked in its cache,
+        would step one PyBullet client between them and leave the same seed's trajectory (issue 21)."""
+        return {"config": self.config, "scene_cache": self.scene_cache, "max_cycles": self.max_cycles,
+                "np_random": self._np_random, "spaces": (self._obs_spaces, self._act_spaces)}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__init__(state["config"], scene_cache=state["scene_cache"])
+        self.max_cycles, self._np_random = state["max_cycles"], state["np_random"]
+        self._obs_spaces, self._act_spaces = state["spaces"]
+
     # -- spaces -------------------------------------------------------------------------------
     def _build_spaces(self) -> None:
+        """Every finger agent of a hand gets the same spaces, so one policy can serve them all: raw,
+        the envelope of the hand's fingers' bounds (each finger's values are clipped to its own);
+        with ``normalize``, [-1, 1] mapped onto each finger's own bounds."""
         lay = self.layout
         count_low = -COUNT_MAX if lay.grounded else COUNT_MIN
-        self._obs_spaces: dict[str, spaces.Box] = {}
-        self._act_spaces: dict[str, spaces.Box] = {}
-        for agent, finger in self.agent_finger.items():
-            joints = self.hand_spec.finger(finger).actuated_joints
-            lower = np.array([j.lower_rad for j in joints])
-            upper = np.array([j.upper_rad for j in joints])
+
+        def bounds(finger) -> tuple[np.ndarray, np.ndarray]:
+            joints = finger.actuated_joints
             vmax = np.array([j.max_velocity_rad_s for j in joints])
-            low = np.concatenate((np.full(lay.frame_len, count_low), lower, -vmax)).astype(np.float32)
-            high = np.concatenate((np.full(lay.frame_len, COUNT_MAX), upper, vmax)).astype(np.float32)
-            self._obs_spaces[agent] = spaces.Box(low, high, dtype=np.float32)
-            self._act_spaces[agent] = spaces.Box(-vmax.astype(np.float32), vmax.astype(np.float32),
-                                                 dtype=np.float32)
-        fingers = [self._obs_spaces[a] for a in self.finger_agents]
+            low = np.concatenate((np.full(lay.frame_len, count_low), [j.lower_rad for j in joints], -vmax))
+            high = np.concatenate((np.full(lay.frame_len, COUNT_MAX), [j.upper_rad for j in joints], vmax))
+            return low.astype(np.float32).astype(np.float64), high.astype(np.float32).astype(np.float64)
+
+        own = [bounds(self.hand_spec.finger(f)) for f in self.fingers]
+        low = np.stack([b[0] for b in own])  # (fingers, observation size): each finger's own bounds
+        high = np.stack([b[1] for b in own])
+        speed = high[:, lay.joint_velocities]
         # bounds as the float32 of the observation (so a clipped value is always inside)
-        self._obs_low = np.stack([s.low[lay.joints] for s in fingers]).astype(np.float64)
-        self._obs_high = np.stack([s.high[lay.joints] for s in fingers]).astype(np.float64)
-        self._act_low = np.stack([self._act_spaces[a].low for a in self.finger_agents]).astype(np.float64)
-        self._act_high = np.stack([self._act_spaces[a].high for a in self.finger_agents]).astype(np.float64)
+        self._obs_low, self._obs_high = low[:, lay.joints], high[:, lay.joints]
+        self._act_low, self._act_high = -speed, speed
+        if self.config.normalize:
+            self._obs_centre, self._obs_half = (high + low) / 2.0, (high - low) / 2.0
+            self._act_scale = speed
+            obs_space = spaces.Box(-1.0, 1.0, (lay.size,), np.float32)
+            act_space = spaces.Box(-1.0, 1.0, (lay.n_joints,), np.float32)
+        else:
+            envelope = [bounds(f) for f in self.hand_spec.fingers if len(f.actuated_joints) == lay.n_joints]
+            obs_space = spaces.Box(np.min([b[0] for b in envelope], axis=0).astype(np.float32),
+                                   np.max([b[1] for b in envelope], axis=0).astype(np.float32),
+                                   dtype=np.float32)
+            vmax = obs_space.high[lay.joint_velocities]
+            act_space = spaces.Box(-vmax, vmax, dtype=np.float32)
+        self._obs_spaces = {agent: obs_space for agent in self.finger_agents}
+        self._act_spaces = {agent: act_space for agent in self.finger_agents}
         for agent, human in self._humans.items():
             self._obs_spaces[agent] = human.observation_space
             self._act_spaces[agent] = human.action_space
         self._state_layout = self._make_state_layout(len(self.fingers))
         size = self._state_layout["_size"]
-        low = np.full(size, -np.inf, np.float32)
-        high = np.full(size, np.inf, np.float32)
+        state_low = np.full(size, -np.inf, np.float32)
+        state_high = np.full(size, np.inf, np.float32)
         sl = self._state_layout["observations"]
-        low[sl] = np.concatenate([s.low for s in fingers])
-        high[sl] = np.concatenate([s.high for s in fingers])
-        self.state_space = spaces.Box(low, high, dtype=np.float32)
+        state_low[sl] = np.tile(obs_space.low, len(self.fingers))
+        state_high[sl] = np.tile(obs_space.high, len(self.fingers))
+        self.state_space = spaces.Box(state_low, state_high, dtype=np.float32)
 
     def _make_state_layout(self, n: int) -> dict[str, Any]:
         widths = [("observations", n * self.layout.size), ("object_displacement_m", 3),
@@ -431,7 +509,8 @@ class FingersEnv(ParallelEnv):
         # four children, as always: the first once seeded the scene builder, which draws nothing;
         # keeping it keeps every seed's sensor and human draws what they were
         _, domain_rng, sensor_rng, human_rng = self._np_random.spawn(4)
-        mass = cfg.object_mass_kg if cfg.object_mass_kg is not None else self.object_spec.mass_kg
+        built_mass = cfg.object_mass_kg if cfg.object_mass_kg is not None else self.object_spec.mass_kg
+        mass = built_mass
         if cfg.randomize_object_mass:
             r = cfg.randomize_object_mass
             mass *= float(domain_rng.uniform(1.0 - r, 1.0 + r))
@@ -439,24 +518,27 @@ class FingersEnv(ParallelEnv):
         if cfg.randomize_friction:
             skin_mu = skin_mu * domain_rng.uniform(1.0 - cfg.randomize_friction, 1.0 + cfg.randomize_friction,
                                                    len(self.fingers))
-        scene = self._acquire_scene(mass)
+        scene = self._acquire_scene(built_mass)
         world = self._world
         self._scene = scene
+        if mass != built_mass:  # drawn per episode: set on the built grasp, no rebuild
+            world.set_mass(scene.object_id, mass)
         tips = {f.name: f for f in scene.hand.fingers}
         for finger, mu in zip(self.fingers, skin_mu, strict=True):
             world.set_lateral_friction(tips[finger].body, tips[finger].tip_link, float(mu))
         self._start_sensors(scene, sensor_rng)
-        self.task.initialize_episode(world, scene, skin_mu, human_rng, self.max_cycles * self.dt_s)
+        self.task.initialize_episode(world, scene, skin_mu, human_rng, self.max_cycles * self.dt_s,
+                                     object_mass_kg=mass)
         self.agents = self.possible_agents[:]
         return self._observe(), self._infos(reset=True)
 
     def _acquire_scene(self, mass_kg: float) -> Scene:
         """The scene, freshly built or restored from a saved state of the same build (not with the
-        GUI, nor when the mass is drawn per episode)."""
+        GUI)."""
         cfg = self.config
         key = self.task.scene_key(mass_kg)
         gui = self.render_mode == "human"
-        reuse = cfg.reuse_scenes and not gui and not cfg.randomize_object_mass
+        reuse = cfg.reuse_scenes and not gui
         if reuse:
             if self._saved is not None and self._saved.key == key:
                 return self._saved.restore()
@@ -520,7 +602,7 @@ class FingersEnv(ParallelEnv):
         self._contact = step.contact
         task.after_step()
         self._reward_terms = terms = task.reward_terms(step)
-        rewards = {agent: s + e + d for agent, s, e, d in zip(self.finger_agents, *terms, strict=True)}
+        rewards = {agent: sum(parts) for agent, *parts in zip(self.finger_agents, *terms, strict=True)}
         for agent in self.human_agents:
             rewards[agent] = 0.0
         dropped = task.dropped
@@ -561,16 +643,19 @@ class FingersEnv(ParallelEnv):
             for agent in self.finger_agents:
                 self._check_action(agent, actions[agent], self.layout.n_joints)
         qdot = self._qdot
-        qdot[self._joint_index] = np.minimum(np.maximum(a, self._act_low), self._act_high)
+        if self.config.normalize:  # [-1, 1] of each joint's speed limit
+            qdot[self._joint_index] = np.minimum(np.maximum(a, -1.0), 1.0) * self._act_scale
+        else:
+            qdot[self._joint_index] = np.minimum(np.maximum(a, self._act_low), self._act_high)
         human_actions = {}
-        for agent, human in self._humans.items():
-            if agent in actions and actions[agent] is not None:
+        for agent, human in self._scene_humans.items():
+            if agent in self._humans and actions.get(agent) is not None:
                 human_actions[agent] = self._check_action(agent, actions[agent], human.action_space.shape[0])
             else:
                 human_actions[agent] = human.scripted_action(human.observe(self.task.time_s))
         world, scene = self._world, self._scene
         world.command_joint_velocities(qdot)
-        for agent, human in self._humans.items():
+        for agent, human in self._scene_humans.items():
             human.apply(world, scene, human_actions[agent])
 
     @staticmethod
@@ -598,6 +683,9 @@ class FingersEnv(ParallelEnv):
         joints = np.concatenate((q, qd))[self._obs_joints]
         np.maximum(joints, self._obs_low, out=joints)
         np.minimum(joints, self._obs_high, out=obs[:, lay.joints])
+        if self.config.normalize:
+            self._raw_joints = obs[:, lay.joints].copy()
+            obs = np.clip((obs - self._obs_centre) / self._obs_half, -1.0, 1.0).astype(np.float32)
         self._obs = obs
         out = {agent: obs[i] for i, agent in enumerate(self.finger_agents)}
         time_s = self.task.time_s
@@ -614,7 +702,7 @@ class FingersEnv(ParallelEnv):
         if reset:
             fraction = contact.slip.astype(float).tolist()
             mean_force = normal
-            terms = [[0.0] * len(normal)] * 3
+            terms = [[0.0] * len(normal)] * len(REWARD_TERMS)
         else:
             fraction = (self._step.slip_steps / steps).tolist()
             mean_force = (self._step.normal_force_sum_n / steps).tolist()
@@ -630,14 +718,21 @@ class FingersEnv(ParallelEnv):
                             "slip": fraction[i] > 0.0, "slip_fraction": fraction[i],
                             "slip_speed_mps": speed[i],
                             "normal_force_n": normal[i], "mean_normal_force_n": mean_force[i],
-                            "tangential_force_n": tangential[i], "reward_slip": terms[0][i],
-                            "reward_excess_force": terms[1][i], "reward_drop": terms[2][i]}
+                            "tangential_force_n": tangential[i],
+                            **{name: term[i] for name, term in zip(REWARD_TERMS, terms, strict=True)}}
             if reset:  # what a finger needs to ground its frames, as the env's own grounding does
                 infos[agent]["baseline_counts"] = self.sensor_grounding.baseline_counts[i].copy()
-        for agent, human in self._humans.items():
-            infos[agent] = {**common, **human.info()}
+            if self.config.normalize:  # the observation's joints in their own units
+                raw = self._raw_joints[i]
+                infos[agent]["joint_positions_rad"] = raw[:self.layout.n_joints].tolist()
+                infos[agent]["joint_velocities_rad_s"] = raw[self.layout.n_joints:].tolist()
+        self.human_infos = {}
+        for agent, human in self._scene_humans.items():
+            info = self.human_infos[agent] = {**common, **human.info()}
             if reset:  # what the episode drew for it: the hand's schedule, the finger's margin and delay
-                infos[agent].update(human.reset_info())
+                info.update(human.reset_info())
+            if agent in self._humans:
+                infos[agent] = info
         return infos
 
     def state(self) -> np.ndarray:
