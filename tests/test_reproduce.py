@@ -10,7 +10,13 @@ import pytest
 
 from fingers_marl.cli import main
 from fingers_marl.errors import FingersMarlError
-from fingers_marl.evaluation.reproduce import PRESETS, get_preset, summarize_run
+from fingers_marl.evaluation.reproduce import (
+    PRESETS,
+    QUICK_EVALUATION_CLASSIFIERS,
+    QUICK_EVALUATION_TAU_F_FRAMES,
+    get_preset,
+    summarize_run,
+)
 
 
 def row(hand: str, n: int, obj: str, controller: str, success: bool | None, *, human: str = "push",
@@ -140,10 +146,13 @@ def test_reproduce_runs_its_steps_in_order_and_ends_with_the_summary(rows, tmp_p
     from fingers_marl import cli
     from fingers_marl.evaluation import report
 
-    calls = []
+    calls, grids = [], {}
     runs = {"collect": "_collect_run", "train": "_train_run", "evaluate-predictor": "_evaluate_run"}
     for command, function in runs.items():
-        monkeypatch.setattr(cli, function, lambda args, command=command: calls.append((command, args)) or 0)
+        def run(args, *grid, command=command):
+            grids[command] = grid  # the preset's horizons and classifiers, for evaluate-predictor
+            return calls.append((command, args)) or 0
+        monkeypatch.setattr(cli, function, run)
     monkeypatch.setattr(cli, "_reproduce_sweep", lambda specs, args: calls.append(("sweep", specs)) or rows)
     monkeypatch.setattr(report, "write_run_report",
                         lambda r, out, **kw: calls.append(("report", r)) or out / "report.md")
@@ -157,6 +166,7 @@ def test_reproduce_runs_its_steps_in_order_and_ends_with_the_summary(rows, tmp_p
         if "seed" in own:
             assert args.seed == 3, command
     assert calls[3][1] == cli._preset_specs(get_preset("quick")) and calls[4][1] is rows
+    assert grids["evaluate-predictor"] == (QUICK_EVALUATION_TAU_F_FRAMES, QUICK_EVALUATION_CLASSIFIERS)
     last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert last == {**summarize_run(rows, last["wall_s"]), "wall_s": last["wall_s"]}
     calls.clear()
