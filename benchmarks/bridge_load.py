@@ -27,7 +27,6 @@ import signal
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from contextlib import contextmanager
 from pathlib import Path
@@ -42,11 +41,11 @@ from fingers_marl.bridge import (
     BridgeRunner,
     FingerMap,
     GuardedHand,
-    HandServer,
     LinkFaults,
     RemoteHandDriver,
     SimHandDriver,
     read_log,
+    serving_in_thread,
 )
 from fingers_marl.bridge.processes import BridgeMap, collect, run_finger_processes, start_finger_processes
 from fingers_marl.bridge.watchdog import CLIENT_LOST, SENSOR_SILENT, STALE
@@ -71,14 +70,10 @@ DECISION_FRAMES = 5000
 @contextmanager
 def served(scene, **options):
     driver = SimHandDriver(**scene, max_cycles=options.pop("max_cycles", None))
-    server = HandServer(driver, ("127.0.0.1", 0), **options)
-    thread = threading.Thread(target=server.serve, daemon=True)
-    thread.start()
     try:
-        yield server
+        with serving_in_thread(driver, **options) as server:
+            yield server
     finally:
-        server.stop()
-        thread.join(timeout=30)
         driver.close()
 
 

@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import threading
 from contextlib import contextmanager
 
 from fingers_marl.agents.baselines import HoldFinger
-from fingers_marl.bridge import BridgeRunner, FingerMap, HandServer, SimHandDriver
+from fingers_marl.bridge import BridgeRunner, FingerMap, SimHandDriver, serving_in_thread
 
 PIN = {"task": "pin", "hand": "allegro", "fingers": 1, "object": "box"}
 GRIP = {"task": "grip", "hand": "allegro", "fingers": 3, "object": "ball"}
@@ -17,14 +16,10 @@ QUICK_TIMEOUT_S = 0.5  # a call to a server that is not there gives up this soon
 def serving(scene, **options):
     """A simulated hand served from a thread of this process (stopped and closed at the end)."""
     driver = SimHandDriver(**scene)
-    server = HandServer(driver, ("127.0.0.1", 0), **options)
-    thread = threading.Thread(target=server.serve, daemon=True)
-    thread.start()
     try:
-        yield server
+        with serving_in_thread(driver, **options) as server:
+            yield server
     finally:
-        server.stop()
-        thread.join(timeout=30)
         driver.close()
 
 

@@ -30,7 +30,7 @@ from fingers_marl.bridge.runner import (
     finger_agents,
     read_log,
 )
-from fingers_marl.bridge.server import HandServer, serve_hand
+from fingers_marl.bridge.server import HandServer, serve_hand, serving_in_thread
 from fingers_marl.bridge.watchdog import GuardedHand, Watchdog, WatchdogEvent
 
 __all__ = [
@@ -53,4 +53,5 @@ __all__ = [
     "finger_agents",
     "read_log",
     "serve_hand",
+    "serving_in_thread",
 ]

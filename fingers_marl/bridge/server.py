@@ -35,7 +35,8 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -109,6 +110,10 @@ class _Session:
     @property
     def name(self) -> str:
         return f"client {self.identity.hex()} ({', '.join(self.fingers)})"
+
+
+#: how long a served thread is given to end after its server is stopped
+SERVER_JOIN_TIMEOUT_S = 30.0
 
 
 class HandServer:
@@ -412,6 +417,21 @@ class HandServer:
             for session in self._sessions.values():
                 if session.pending is not None:
                     self._answer(session)
+
+
+@contextmanager
+def serving_in_thread(driver: HandDriver, address: tuple[str, int] = ("127.0.0.1", 0),
+                      **options) -> Iterator[HandServer]:
+    """``driver`` served from a thread of this process for the ``with`` block (tests, benchmarks):
+    the server stopped and its thread joined at the end; the driver stays the caller's to close."""
+    server = HandServer(driver, address, **options)
+    thread = threading.Thread(target=server.serve, daemon=True)
+    thread.start()
+    try:
+        yield server
+    finally:
+        server.stop()
+        thread.join(timeout=SERVER_JOIN_TIMEOUT_S)
 
 
 def serve_hand(driver: HandDriver, address: tuple[str, int] = ("127.0.0.1", 0), *,
