@@ -13,6 +13,7 @@ it did; :class:`~fingers_marl.bridge.drivers.ReplayHandDriver` plays such a log 
 from __future__ import annotations
 
 import json
+import os
 import time
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass
@@ -105,14 +106,27 @@ class RunLog:
             raise FingersMarlError(f"log_path={str(self.path)!r} exists; pass another path "
                                    "(or overwrite=True)")
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = h5py.File(self.path, "w")
+        # written under a partial name and moved into place once made: a log under its own name is a
+        # run that has begun (a run interrupted while its log is made leaves no log behind)
+        partial = self.path.with_name(self.path.name + ".partial")
+        self._columns: dict[str, list] = {}
+        self._datasets: dict[str, h5py.Dataset] = {}
+        self._file = h5py.File(partial, "w")
+        try:
+            self._write_header(drivers, finger_map, baselines, seed)
+        except BaseException:
+            self._file.close()
+            partial.unlink(missing_ok=True)
+            raise
+        os.replace(partial, self.path)
+
+    def _write_header(self, drivers: Mapping[str, HandDriver], finger_map: FingerMap,
+                      baselines: Mapping[str, Mapping[str, np.ndarray]], seed: int | None) -> None:
         f = self._file
         first = next(iter(drivers.values())).info
         f.attrs["frame_period_s"] = first.frame_period_s
         f.attrs["seed"] = -1 if seed is None else seed
         f.attrs["finger_map"] = json.dumps({a: list(df) for a, df in finger_map.assignments.items()})
-        self._columns: dict[str, list] = {}
-        self._datasets: dict[str, h5py.Dataset] = {}
         agent_of = {df: a for a, df in finger_map.assignments.items()}
         for name, driver in drivers.items():
             g = f.create_group(f"drivers/{name}")
@@ -261,11 +275,12 @@ class BridgeRunner:
         for agent, (name, finger) in self.finger_map.assignments.items():
             self.agents[agent].reset(baselines[name][finger])
             layouts[agent] = self.drivers[name].info.layout(finger)
-        log = (RunLog(log_path, self.drivers, self.finger_map, baselines, seed=seed, overwrite=overwrite)
-               if log_path is not None else None)
-        state, report = _Progress(frames), None
+        state, report, log = _Progress(frames), None, None
         try:
             try:
+                if log_path is not None:
+                    log = RunLog(log_path, self.drivers, self.finger_map, baselines, seed=seed,
+                                 overwrite=overwrite)
                 self._loop(state, readings, layouts, log, realtime, progress)
             except KeyboardInterrupt:
                 state.stopped_by = "interrupted"
