@@ -12,6 +12,8 @@ can follow.
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -55,6 +57,42 @@ def damped_least_squares(jacobian_m: np.ndarray, tip_velocity_mps: np.ndarray, d
         if not blocked.any():
             return qdot
         free &= ~blocked
+
+
+def damped_least_squares_columns(columns_m: Sequence[Sequence[float]], tip_velocity_mps: Sequence[float],
+                                 damping_m: float) -> list[float]:
+    """:func:`damped_least_squares` unweighted and with every joint free, in plain floats: the
+    Jacobian as its columns (one (x, y, z) per joint), the joint velocities as a list.
+
+    The finger agents' per-frame solve (1 kHz on the BioTac SP), where numpy's per-call cost on a
+    3 x n system is most of the time. It solves the same minimiser through the 3 x 3 system
+    ``qdot = J^T (J J^T + damping^2 I)^-1 v`` (the push-through identity; ``J J^T + damping^2 I`` is
+    symmetric positive definite for any damping > 0, so a Cholesky factorisation solves it stably);
+    the result equals :func:`damped_least_squares`'s up to floating-point rounding.
+    """
+    d2 = damping_m * damping_m
+    xx = xy = xz = yy = yz = zz = 0.0
+    for cx, cy, cz in columns_m:
+        xx += cx * cx
+        xy += cx * cy
+        xz += cx * cz
+        yy += cy * cy
+        yz += cy * cz
+        zz += cz * cz
+    # Cholesky L L^T of [[xx, xy, xz], [xy, yy, yz], [xz, yz, zz]] + d2 I, then two triangular solves
+    l11 = math.sqrt(xx + d2)
+    l21, l31 = xy / l11, xz / l11
+    l22 = math.sqrt(yy + d2 - l21 * l21)
+    l32 = (yz - l31 * l21) / l22
+    l33 = math.sqrt(zz + d2 - l31 * l31 - l32 * l32)
+    vx, vy, vz = tip_velocity_mps
+    w1 = vx / l11
+    w2 = (vy - l21 * w1) / l22
+    w3 = (vz - l31 * w1 - l32 * w2) / l33
+    y3 = w3 / l33
+    y2 = (w2 - l32 * y3) / l22
+    y1 = (w1 - l21 * y2 - l31 * y3) / l11
+    return [cx * y1 + cy * y2 + cz * y3 for cx, cy, cz in columns_m]
 
 
 def exact_or_damped(jacobian_m: np.ndarray, tip_velocity_mps: np.ndarray, damping_m: float,

@@ -3,17 +3,28 @@
 A finger agent may know its own finger (a robot knows its links), but nothing of the object or the
 other fingers: so the control law maps a tip-frame direction (the contact normal it estimates from
 its sensor) to its own joint velocities with this module, never with the simulator.
+
+The chain runs every frame of every finger's law (1 kHz on the BioTac SP) on 3 x 3 rotations and
+3-vectors, where numpy spends far more on each call than on its arithmetic: so it runs on plain
+floats (a rotation a row-major 9-tuple), each joint's constant parts computed once here. The
+results equal a numpy chain's up to floating-point rounding (numpy's BLAS sums a product in its own
+order, with fused multiply-adds where the CPU has them; here every sum runs left to right).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
 from fingers_marl.errors import FingersMarlError
 from fingers_marl.spec.hands import FingerSpec, origin_transform
-from fingers_marl.tip_velocity import damped_least_squares
+from fingers_marl.tip_velocity import damped_least_squares_columns
+
+Matrix = tuple[float, float, float, float, float, float, float, float, float]  # row-major 3 x 3
+Vector = tuple[float, float, float]
+IDENTITY: Matrix = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
 
 
 def _cross_matrix(axis: np.ndarray) -> np.ndarray:
@@ -22,18 +33,41 @@ def _cross_matrix(axis: np.ndarray) -> np.ndarray:
     return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
 
 
-class FingerKinematics:
-    """Tip pose and Jacobian of one finger in its base frame, as functions of its actuated joints.
+def _floats(array: np.ndarray) -> tuple[float, ...]:
+    return tuple(float(v) for v in np.ravel(array))
 
-    Runs every frame of every finger's law (1 kHz on the BioTac SP), so each joint's constant parts
-    are computed once here and a pose is a few 3x3 products per joint.
-    """
+
+def mat_vec(m: Matrix, v: Sequence[float]) -> Vector:
+    """m v."""
+    x, y, z = v
+    return (m[0] * x + m[1] * y + m[2] * z, m[3] * x + m[4] * y + m[5] * z, m[6] * x + m[7] * y + m[8] * z)
+
+
+def mat_mat(a: Matrix, b: Matrix) -> Matrix:
+    """a b."""
+    a0, a1, a2, a3, a4, a5, a6, a7, a8 = a
+    b0, b1, b2, b3, b4, b5, b6, b7, b8 = b
+    return (a0 * b0 + a1 * b3 + a2 * b6, a0 * b1 + a1 * b4 + a2 * b7, a0 * b2 + a1 * b5 + a2 * b8,
+            a3 * b0 + a4 * b3 + a5 * b6, a3 * b1 + a4 * b4 + a5 * b7, a3 * b2 + a4 * b5 + a5 * b8,
+            a6 * b0 + a7 * b3 + a8 * b6, a6 * b1 + a7 * b4 + a8 * b7, a6 * b2 + a7 * b5 + a8 * b8)
+
+
+def _turn(a: Matrix, ak: Matrix, ak2: Matrix, sin_a: float, versine_a: float) -> Matrix:
+    """a + sin_a ak + versine_a ak2, entry by entry (a joint's rotation at its angle)."""
+    a0, a1, a2, a3, a4, a5, a6, a7, a8 = a
+    k0, k1, k2, k3, k4, k5, k6, k7, k8 = ak
+    m0, m1, m2, m3, m4, m5, m6, m7, m8 = ak2
+    s, c = sin_a, versine_a
+    return (a0 + s * k0 + c * m0, a1 + s * k1 + c * m1, a2 + s * k2 + c * m2,
+            a3 + s * k3 + c * m3, a4 + s * k4 + c * m4, a5 + s * k5 + c * m5,
+            a6 + s * k6 + c * m6, a7 + s * k7 + c * m7, a8 + s * k8 + c * m8)
+
+
+class FingerKinematics:
+    """Tip pose and Jacobian of one finger in its base frame, as functions of its actuated joints."""
 
     def __init__(self, finger: FingerSpec) -> None:
         self.finger = finger
-        origins = [origin_transform(j.origin_xyz_m, j.origin_rpy_rad) for j in finger.joints]
-        axes = [np.asarray(j.axis, dtype=float) / np.linalg.norm(j.axis) for j in finger.joints]
-        tip = origin_transform(finger.tip.origin_xyz_m, finger.tip.origin_rpy_rad)
         actuated = [j.name for j in finger.actuated_joints]
         self.n_joints = len(actuated)
         # per joint: its offset, and with A its origin rotation and K its axis' cross matrix, A, A K, A K^2
@@ -41,52 +75,68 @@ class FingerKinematics:
         # before the turn (A axis), and the actuated joint whose angle it takes (a coupled joint its
         # driver's, 1:1)
         self._joints = []
-        for o, axis, joint in zip(origins, axes, finger.joints, strict=True):
+        for joint in finger.joints:
+            o = origin_transform(joint.origin_xyz_m, joint.origin_rpy_rad)
+            axis = np.asarray(joint.axis, dtype=float) / np.linalg.norm(joint.axis)
             a, k = o[:3, :3], _cross_matrix(axis)
-            self._joints.append((o[:3, 3].copy(), a.copy(), a @ k, a @ k @ k, a @ axis,
-                                 actuated.index(joint.coupled_to or joint.name)))
-        self._tip_rotation, self._tip_offset = tip[:3, :3].copy(), tip[:3, 3].copy()
-        # column k of the Jacobian sums the columns of the joints that take actuated joint k's angle
-        self._to_actuated = np.zeros((len(finger.joints), self.n_joints))
-        for row, joint in enumerate(self._joints):
-            self._to_actuated[row, joint[5]] = 1.0
+            self._joints.append((_floats(o[:3, 3]), _floats(a), _floats(a @ k), _floats(a @ k @ k),
+                                 _floats(a @ axis), actuated.index(joint.coupled_to or joint.name)))
+        tip = origin_transform(finger.tip.origin_xyz_m, finger.tip.origin_rpy_rad)
+        self._tip_rotation, self._tip_offset = _floats(tip[:3, :3]), _floats(tip[:3, 3])
 
-    def _chain(self, q_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Tip position and rotation, and every joint's axis and origin, finger base frame."""
+    def check(self, q_rad: np.ndarray) -> np.ndarray:
+        """``q_rad`` as a float array of this finger's actuated joints, else an error naming both."""
         q = np.asarray(q_rad, dtype=float)
         if q.shape != (self.n_joints,):
             raise FingersMarlError(f"q_rad has shape {q.shape}; finger {self.finger.name!r} has "
                                    f"{self.n_joints} actuated joints")
-        angles = q.tolist()
-        rotation, position = np.eye(3), np.zeros(3)
+        return q
+
+    def chain(self, angles_rad: Sequence[float]) -> tuple[Vector, Matrix, list[Vector]]:
+        """Tip position, tip rotation and the linear Jacobian's columns (one per actuated joint), finger
+        base frame, from the actuated joints' angles as floats (unchecked: :meth:`check` first)."""
+        rotation, position = IDENTITY, (0.0, 0.0, 0.0)
         axes, origins = [], []
         for offset, a, ak, ak2, a_axis, column in self._joints:
-            position = position + rotation @ offset
+            ox, oy, oz = mat_vec(rotation, offset)
+            position = (position[0] + ox, position[1] + oy, position[2] + oz)
             origins.append(position)
-            axes.append(rotation @ a_axis)
-            angle = angles[column]
-            rotation = rotation @ (a + math.sin(angle) * ak + (1.0 - math.cos(angle)) * ak2)
-        position = position + rotation @ self._tip_offset
-        return position, rotation @ self._tip_rotation, np.array(axes), np.array(origins)
+            axes.append(mat_vec(rotation, a_axis))
+            angle = angles_rad[column]
+            rotation = mat_mat(rotation, _turn(a, ak, ak2, math.sin(angle), 1.0 - math.cos(angle)))
+        ox, oy, oz = mat_vec(rotation, self._tip_offset)
+        tx, ty, tz = tip = (position[0] + ox, position[1] + oy, position[2] + oz)
+        columns = [[0.0, 0.0, 0.0] for _ in range(self.n_joints)]
+        for (ax, ay, az), (px, py, pz), joint in zip(axes, origins, self._joints, strict=True):
+            rx, ry, rz = tx - px, ty - py, tz - pz  # from the joint to the tip; its column is axis x r
+            col = columns[joint[5]]  # joints coupled to one actuated joint add up
+            col[0] += ay * rz - az * ry
+            col[1] += az * rx - ax * rz
+            col[2] += ax * ry - ay * rx
+        return tip, mat_mat(rotation, self._tip_rotation), columns
 
     def tip_pose(self, q_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Tip position (3,) and tip rotation (3, 3), finger base frame."""
-        position, rotation, _, _ = self._chain(q_rad)
-        return position, rotation
+        position, rotation, _ = self.chain(self.check(q_rad).tolist())
+        return np.array(position), np.reshape(rotation, (3, 3))
 
     def jacobian(self, q_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Linear Jacobian (3, n_joints) of the tip and the tip rotation, finger base frame."""
-        tip, rotation, axes, origins = self._chain(q_rad)
-        r = tip - origins  # (n, 3): from each joint to the tip
-        # axis x r, row by row (np.cross costs several times this on a few rows)
-        columns = axes[:, [1, 2, 0]] * r[:, [2, 0, 1]] - axes[:, [2, 0, 1]] * r[:, [1, 2, 0]]
-        return columns.T @ self._to_actuated, rotation
+        _, rotation, columns = self.chain(self.check(q_rad).tolist())
+        return np.array(columns).T, np.reshape(rotation, (3, 3))
 
     def joint_velocities_for(self, q_rad: np.ndarray, tip_direction_tip: np.ndarray, speed_mps: float,
                              damping_m: float) -> np.ndarray:
-        """Joint velocities moving the tip at ``speed_mps`` along a direction given in the tip frame:
-        the shared :func:`~fingers_marl.tip_velocity.damped_least_squares` on this model's Jacobian,
-        so a stretched finger slows down rather than racing its joints."""
-        linear, rotation = self.jacobian(q_rad)
-        velocity = rotation @ (np.asarray(tip_direction_tip, dtype=float) * speed_mps)
-        return damped_least_squares(linear, velocity, damping_m)
+        """Joint velocities moving the tip at ``speed_mps`` along a direction given in the tip frame."""
+        direction = np.asarray(tip_direction_tip, dtype=float).tolist()
+        return np.array(self.velocities(self.check(q_rad).tolist(), direction, speed_mps, damping_m))
+
+    def velocities(self, angles_rad: Sequence[float], tip_direction_tip: Sequence[float], speed_mps: float,
+                   damping_m: float) -> list[float]:
+        """:meth:`joint_velocities_for` on floats (unchecked; the control law's per-frame call): the
+        shared damped least squares (:func:`~fingers_marl.tip_velocity.damped_least_squares_columns`)
+        on this model's Jacobian, so a stretched finger slows down rather than racing its joints."""
+        _, rotation, columns = self.chain(angles_rad)
+        dx, dy, dz = tip_direction_tip
+        velocity = mat_vec(rotation, (dx * speed_mps, dy * speed_mps, dz * speed_mps))
+        return damped_least_squares_columns(columns, velocity, damping_m)

@@ -29,7 +29,8 @@ from fingers_marl.agents.kinematics import FingerKinematics
 from fingers_marl.constants import PAD_NORMAL_TIP
 from fingers_marl.errors import FingersMarlError
 from fingers_marl.layout import ObservationLayout
-from fingers_marl.sensors import SensorSpec, estimate_contact_normal, get_sensor_spec
+from fingers_marl.sensors import SensorSpec, get_sensor_spec
+from fingers_marl.sensors.normal import ContactNormalEstimator
 from fingers_marl.spec.hands import FingerSpec
 
 #: a joint whose own estimated set-point lead exceeds this is stalled (at its torque limit): it is
@@ -61,22 +62,31 @@ class TipSpeedFinger:
                                    f"allowed for finger {finger.name!r}, which has a {self.spec.name!r} "
                                    f"and {n} actuated joints")
         self.kinematics = FingerKinematics(finger)
+        self.normal_estimator = ContactNormalEstimator(self.spec)
         self.damping_m = damping_m
         self.contact_pdc_counts = contact_pdc_counts
         self.frame_period_s = 1.0 / self.spec.frame_rate_hz
-        self._limits = np.array([j.max_velocity_rad_s for j in finger.actuated_joints])
+        self._limits = [float(j.max_velocity_rad_s) for j in finger.actuated_joints]
         self._pdc = self.spec.channel_slices["pdc"].start
         self.max_lead_rad = max_lead_rad
+        # the layout's places and this finger's frame buffers, made once (act runs at the frame rate)
+        self._frame_part, self._q_part = lay.frame, lay.joint_positions
+        self._frame_counts, self._grounded = np.zeros(lay.frame_len), np.zeros(lay.frame_len)
         self._baseline: np.ndarray | None = None
         #: per joint: the set-point's estimated lead over the measured angle (rad), the last command
-        #: and the angles it was given at
-        self.lead_rad = np.zeros(n)
+        #: and the angles it was given at (plain floats: a handful per joint per frame)
+        self._lead = [0.0] * n
         self.stalled = False  # a joint ran past the lead bound: no pressing until they all follow
-        self._command = np.zeros(n)
-        self._q: np.ndarray | None = None
+        self._command = [0.0] * n
+        self._q: list[float] | None = None
         #: the last frame's grounded Pdc (counts) and commanded tip speed (m/s, > 0 presses)
         self.grounded_pdc = 0.0
         self.tip_speed = 0.0
+
+    @property
+    def lead_rad(self) -> np.ndarray:
+        """Per joint: the set-point's estimated lead over the measured angle (rad)."""
+        return np.array(self._lead)
 
     def reset(self, baseline_counts: np.ndarray) -> None:
         """A new episode with this finger's own rest baseline (its grounding)."""
@@ -85,9 +95,10 @@ class TipSpeedFinger:
             raise FingersMarlError(f"baseline_counts has shape {baseline.shape}; {self.spec.name} frames "
                                    f"have {self.spec.frame_len} values")
         self._baseline = baseline
-        self.lead_rad[:] = 0.0
+        n = len(self._lead)
+        self._lead = [0.0] * n
         self.stalled = False
-        self._command[:] = 0.0
+        self._command = [0.0] * n
         self._q = None
         self.grounded_pdc = 0.0
         self.tip_speed = 0.0
@@ -97,24 +108,30 @@ class TipSpeedFinger:
         """A subclass's own reset (its state back to the episode's start)."""
 
     def act(self, observation: np.ndarray) -> np.ndarray:
-        """Joint velocities (rad/s) for this frame, within the joints' limits."""
+        """Joint velocities (rad/s) for this frame, within the joints' limits.
+
+        The frame and its grounding go to :meth:`tip_speed_mps` in this finger's own buffers, valid for
+        the call (copy them to keep them); the joints' part runs on plain floats."""
         if self._baseline is None:
             raise FingersMarlError("call reset(baseline_counts) before act(): the controller grounds "
                                    "its frames")
-        frame_counts = np.asarray(self.layout.frame_counts(observation), dtype=float)
-        joint_positions_rad = self.layout.joint_positions_rad(observation)
+        frame_counts, grounded = self._frame_counts, self._grounded
         if self.layout.grounded:
-            grounded, frame_counts = frame_counts, frame_counts + self._baseline
+            grounded[:] = observation[self._frame_part]
+            np.add(grounded, self._baseline, out=frame_counts)
         else:
-            grounded = frame_counts - self._baseline
-        self.grounded_pdc = float(grounded[self._pdc])
+            frame_counts[:] = observation[self._frame_part]
+            np.subtract(frame_counts, self._baseline, out=grounded)
+        q = observation[self._q_part].tolist()
+        self.grounded_pdc = grounded.item(self._pdc)
         speed = self.tip_speed = float(self.tip_speed_mps(frame_counts, grounded))
-        normal = (estimate_contact_normal(grounded, self.spec)
+        normal = (self.normal_estimator.estimate(grounded)
                   if self.grounded_pdc > self.contact_pdc_counts else PAD_NORMAL_TIP)
-        qdot = self.kinematics.joint_velocities_for(joint_positions_rad, normal, speed, self.damping_m)
-        return self._without_windup(np.clip(qdot, -self._limits, self._limits), joint_positions_rad, speed)
+        qdot = self.kinematics.velocities(q, normal, speed, self.damping_m)
+        qdot = [min(max(v, -limit), limit) for v, limit in zip(qdot, self._limits, strict=True)]
+        return np.array(self._without_windup(qdot, q, speed))
 
-    def _without_windup(self, qdot: np.ndarray, q: np.ndarray, speed_mps: float) -> np.ndarray:
+    def _without_windup(self, qdot: list[float], q: list[float], speed_mps: float) -> list[float]:
         """``qdot`` without servo windup. The lead estimate advances by the last command and the motion
         since, and is read in each joint's pressing direction (the sign its command takes for a press).
         A joint past ``max_lead_rad`` ahead has its set-point drawn back to the bound and stalls the
@@ -122,25 +139,36 @@ class TipSpeedFinger:
         every joint leads by less than half the bound again. A joint that lags more than the bound
         behind (a back-off unwinding a lead the finger did not know of, such as the grasp's own
         closing left) is left to go on; its estimate is clipped to the bound."""
-        q = np.asarray(q, dtype=float)
+        period = self.frame_period_s
+        lead = self._lead
         if self._q is not None:
-            self.lead_rad += self._command * self.frame_period_s - (q - self._q)
-        self._q = q.copy()
+            lead = [ld + (c * period - (a - b))
+                    for ld, c, a, b in zip(lead, self._command, q, self._q, strict=True)]
+        self._q = q
         bound = self.max_lead_rad
-        pressing = np.sign(qdot) * np.sign(speed_mps)  # +1 where the joint's command presses
-        ahead = self.lead_rad * pressing
-        over = ahead > bound
-        if over.any():
+        speed_sign = _sign(speed_mps)
+        pressing = [_sign(v) * speed_sign for v in qdot]  # +1 where the joint's command presses
+        ahead = [ld * p for ld, p in zip(lead, pressing, strict=True)]
+        over = [a > bound for a in ahead]
+        if any(over):
             self.stalled = True
-        elif self.stalled and ahead.max() < bound / 2:
+        elif self.stalled and max(ahead) < bound / 2:
             self.stalled = False
         if self.stalled and speed_mps > 0:
-            qdot = np.zeros_like(qdot)
-        if over.any():
-            unwind = np.clip(-(self.lead_rad - pressing * bound) / self.frame_period_s, -self._limits,
-                             self._limits)
-            qdot = np.where(over, unwind, qdot)
-        behind = ahead < -bound
-        self.lead_rad = np.where(behind, -pressing * bound, self.lead_rad)
+            qdot = [0.0] * len(qdot)
+        if any(over):
+            qdot = [min(max(-(ld - p * bound) / period, -limit), limit) if o else v
+                    for v, ld, p, o, limit in zip(qdot, lead, pressing, over, self._limits, strict=True)]
+        self._lead = [-p * bound if a < -bound else ld
+                      for ld, p, a in zip(lead, pressing, ahead, strict=True)]
         self._command = qdot
         return qdot
+
+
+def _sign(x: float) -> float:
+    """``np.sign`` of one float: 1, -1, 0, or NaN for NaN."""
+    if x > 0:
+        return 1.0
+    if x < 0:
+        return -1.0
+    return 0.0 if x == 0 else x

@@ -67,6 +67,30 @@ def _templates(name: str, params: ModelParameters) -> tuple[np.ndarray, np.ndarr
     return t, normals
 
 
+class ContactNormalEstimator:
+    """The estimate for one sensor, one grounded frame at a time (the control law's per-frame call).
+
+    Templates, channel slice and scratch buffers are made once here, so a frame costs the template
+    scores, the top-k selection and a few float operations; the result equals
+    :func:`estimate_contact_normal`'s bit for bit (the same numpy calls on the same numbers).
+    """
+
+    def __init__(self, spec: SensorSpec | str, params: ModelParameters = DEFAULT_PARAMETERS) -> None:
+        self.spec = get_sensor_spec(spec) if isinstance(spec, str) else spec
+        self._templates, self._normals = _templates(self.spec.name, params)
+        self._electrodes = self.spec.channel_slices["electrodes"]
+        self._drop = np.zeros(self._electrodes.stop - self._electrodes.start)
+        self._scores = np.zeros(self._templates.shape[0])
+
+    def estimate(self, grounded_frame: np.ndarray) -> tuple[float, float, float]:
+        """Outward contact normal (unit, tip frame) of one grounded frame (frame_len,) float64."""
+        if not np.isfinite(grounded_frame).all():
+            raise FingersMarlError("grounded_frame holds NaN or inf")
+        drop = np.negative(grounded_frame[self._electrodes], out=self._drop)
+        np.maximum(drop, 0.0, out=drop)
+        return _normal_of_drop(drop, self._templates, self._normals, self._scores)
+
+
 def estimate_contact_normal(grounded_frame: np.ndarray, spec: SensorSpec | str,
                             params: ModelParameters = DEFAULT_PARAMETERS) -> np.ndarray:
     """Outward contact normal (unit, tip frame) from grounded frame(s).
@@ -82,7 +106,8 @@ def estimate_contact_normal(grounded_frame: np.ndarray, spec: SensorSpec | str,
         raise FingersMarlError("grounded_frame holds NaN or inf")
     templates, normals = _templates(spec.name, params)
     if g.ndim == 1:
-        return _estimate_one(np.maximum(-g[spec.channel_slices["electrodes"]], 0.0), templates, normals)
+        drop = np.maximum(-g[spec.channel_slices["electrodes"]], 0.0)
+        return np.array(_normal_of_drop(drop, templates, normals))
     drop = np.maximum(-g[:, spec.channel_slices["electrodes"]], 0.0)
     scores = drop @ templates.T  # (n, n_points)
     top = np.argpartition(-scores, TOP_K, axis=1)[:, :TOP_K]
@@ -93,12 +118,16 @@ def estimate_contact_normal(grounded_frame: np.ndarray, spec: SensorSpec | str,
     return np.where(no_signal[:, None], np.array(PAD_NORMAL_TIP), est / np.where(norm > 0, norm, 1.0))
 
 
-def _estimate_one(drop: np.ndarray, templates: np.ndarray, normals: np.ndarray) -> np.ndarray:
-    """The same estimate for one frame (the control law's per-frame call: half the batch path's cost)."""
+def _normal_of_drop(drop: np.ndarray, templates: np.ndarray, normals: np.ndarray,
+                    scores: np.ndarray | None = None) -> tuple[float, float, float]:
+    """One frame's estimate from its electrode drops; ``scores`` optional scratch (n_points,)."""
     if drop.max() < NO_CONTACT_DROP_COUNTS:
-        return np.array(PAD_NORMAL_TIP)
-    scores = templates @ drop
+        return PAD_NORMAL_TIP
+    scores = np.matmul(templates, drop, out=scores)
     top = np.argpartition(scores, -TOP_K)[-TOP_K:]
     est = scores[top] @ normals[top]
     norm = math.sqrt(est @ est)
-    return est / norm if norm > 0 else np.array(PAD_NORMAL_TIP)
+    if not norm > 0:
+        return PAD_NORMAL_TIP
+    x, y, z = est.tolist()
+    return x / norm, y / norm, z / norm
