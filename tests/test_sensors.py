@@ -24,6 +24,7 @@ from fingers_marl.sensors import (
     load_real_rest_frames,
 )
 from fingers_marl.sensors import scripted as S
+from fingers_marl.sensors.normal import ContactNormalEstimator
 
 SENSORS = ("biotac", "biotac_sp")
 
@@ -327,6 +328,9 @@ def test_contact_normal_from_one_frame_within_20_degrees_median(name):
     assert np.median(err) <= 20.0
     one = estimate_contact_normal(g[-1][0], spec)
     np.testing.assert_allclose(one, est[0])
+    estimator = ContactNormalEstimator(spec)  # the control law's per-frame estimator: the same bits
+    for frame in g[-1]:
+        np.testing.assert_array_equal(estimator.estimate(frame), estimate_contact_normal(frame, spec))
     # no contact: the pad normal
     np.testing.assert_allclose(estimate_contact_normal(np.zeros(spec.frame_len), spec), (0, 0, -1))
 

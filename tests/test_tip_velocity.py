@@ -4,7 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from fingers_marl.tip_velocity import JointRange, damped_least_squares, exact_or_damped
+from fingers_marl.tip_velocity import (
+    JointRange,
+    damped_least_squares,
+    damped_least_squares_columns,
+    exact_or_damped,
+)
 
 #: a planar three-joint finger's Jacobian (m per rad) at a bent pose: rows x, y, z of the tip
 JACOBIAN_M = np.array([[0.08, 0.05, 0.02], [0.00, 0.00, 0.00], [-0.03, -0.04, -0.02]])
@@ -39,3 +44,17 @@ def test_exact_where_the_joints_can_follow_damped_where_they_would_race() -> Non
     np.testing.assert_array_equal(
         exact_or_damped(JACOBIAN_M, TIP_VELOCITY_MPS, DAMPING_M, slow, margin_rad=1e-3),
         damped_least_squares(JACOBIAN_M, TIP_VELOCITY_MPS, DAMPING_M, joints=slow))
+
+
+def test_the_plain_float_solve_is_the_same_minimiser() -> None:
+    """The agents' per-frame solve (3 x 3 through the push-through identity) equals the numpy one up to
+    rounding, for fingers of one to seven joints and a Jacobian with a zero row."""
+    rng = np.random.default_rng(0)
+    for n_joints in (1, 3, 4, 7):
+        for _ in range(20):
+            jacobian = rng.normal(scale=0.08, size=(3, n_joints))
+            jacobian[1] *= rng.integers(0, 2)
+            velocity = rng.normal(scale=0.01, size=3)
+            np.testing.assert_allclose(
+                damped_least_squares_columns(jacobian.T.tolist(), velocity.tolist(), DAMPING_M),
+                damped_least_squares(jacobian, velocity, DAMPING_M), rtol=1e-9, atol=1e-15)
