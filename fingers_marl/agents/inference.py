@@ -58,15 +58,18 @@ class OnnxClassifier:
             raise FingersMarlError(f"the ONNX model's label output is {label_output.type}; expected "
                                    "tensor(int64) (class codes 0, 1, 2)")
         self._outputs = [label_output.name]
-        self._label = ort.OrtValue.ortvalue_from_shape_and_type([1], np.int64, "cpu")
+        self._row = self._x[0]
+        # the label is written straight into this array (no OrtValue to convert per call)
+        self._label = np.zeros(1, dtype=np.int64)
         self._binding = self.session.io_binding()
         self._binding.bind_cpu_input(inp.name, self._x)
-        self._binding.bind_ortvalue_output(label_output.name, self._label)
+        self._binding.bind_output(label_output.name, "cpu", element_type=np.int64, shape=[1],
+                                  buffer_ptr=self._label.ctypes.data)
 
     def predict_one(self, feature_vector: np.ndarray) -> int:
-        np.copyto(self._x[0], feature_vector, casting="same_kind")
+        np.copyto(self._row, feature_vector, casting="same_kind")
         self.session.run_with_iobinding(self._binding)
-        return int(self._label.numpy()[0])
+        return self._label.item(0)
 
     def predict(self, features: np.ndarray) -> np.ndarray:
         x = np.ascontiguousarray(features, dtype=self._x.dtype)

@@ -24,7 +24,6 @@ from fingers_marl.tip_velocity import damped_least_squares_columns
 
 Matrix = tuple[float, float, float, float, float, float, float, float, float]  # row-major 3 x 3
 Vector = tuple[float, float, float]
-IDENTITY: Matrix = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
 
 
 def _cross_matrix(axis: np.ndarray) -> np.ndarray:
@@ -95,9 +94,12 @@ class FingerKinematics:
     def chain(self, angles_rad: Sequence[float]) -> tuple[Vector, Matrix, list[Vector]]:
         """Tip position, tip rotation and the linear Jacobian's columns (one per actuated joint), finger
         base frame, from the actuated joints' angles as floats (unchecked: :meth:`check` first)."""
-        rotation, position = IDENTITY, (0.0, 0.0, 0.0)
-        axes, origins = [], []
-        for offset, a, ak, ak2, a_axis, column in self._joints:
+        # the first joint sits in the base frame: its offset and axis as they are, its turn the rotation
+        offset, a, ak, ak2, a_axis, column = self._joints[0]
+        angle = angles_rad[column]
+        rotation = _turn(a, ak, ak2, math.sin(angle), 1.0 - math.cos(angle))
+        position, origins, axes = offset, [offset], [a_axis]
+        for offset, a, ak, ak2, a_axis, column in self._joints[1:]:
             ox, oy, oz = mat_vec(rotation, offset)
             position = (position[0] + ox, position[1] + oy, position[2] + oz)
             origins.append(position)

@@ -150,13 +150,14 @@ class TipSpeedFinger:
         pressing = [_sign(v) * speed_sign for v in qdot]  # +1 where the joint's command presses
         ahead = [ld * p for ld, p in zip(lead, pressing, strict=True)]
         over = [a > bound for a in ahead]
-        if any(over):
+        any_over = any(over)
+        if any_over:
             self.stalled = True
         elif self.stalled and max(ahead) < bound / 2:
             self.stalled = False
         if self.stalled and speed_mps > 0:
             qdot = [0.0] * len(qdot)
-        if any(over):
+        if any_over:
             qdot = [min(max(-(ld - p * bound) / period, -limit), limit) if o else v
                     for v, ld, p, o, limit in zip(qdot, lead, pressing, over, self._limits, strict=True)]
         self._lead = [-p * bound if a < -bound else ld
