@@ -139,27 +139,25 @@ class TipSpeedFinger:
         every joint leads by less than half the bound again. A joint that lags more than the bound
         behind (a back-off unwinding a lead the finger did not know of, such as the grasp's own
         closing left) is left to go on; its estimate is clipped to the bound."""
-        period = self.frame_period_s
-        lead = self._lead
-        if self._q is not None:
-            lead = [ld + (c * period - (a - b))
-                    for ld, c, a, b in zip(lead, self._command, q, self._q, strict=True)]
-        self._q = q
-        bound = self.max_lead_rad
+        period, bound, limits = self.frame_period_s, self.max_lead_rad, self._limits
+        previous, self._q = self._q, q
+        lead = self._lead if previous is None else [
+            ld + (c * period - (a - b))
+            for ld, c, a, b in zip(self._lead, self._command, q, previous, strict=True)]
         speed_sign = _sign(speed_mps)
         pressing = [_sign(v) * speed_sign for v in qdot]  # +1 where the joint's command presses
         ahead = [ld * p for ld, p in zip(lead, pressing, strict=True)]
-        over = [a > bound for a in ahead]
-        any_over = any(over)
-        if any_over:
+        if any([a > bound for a in ahead]):  # a joint is over the bound
             self.stalled = True
-        elif self.stalled and max(ahead) < bound / 2:
-            self.stalled = False
-        if self.stalled and speed_mps > 0:
-            qdot = [0.0] * len(qdot)
-        if any_over:
-            qdot = [min(max(-(ld - p * bound) / period, -limit), limit) if o else v
-                    for v, ld, p, o, limit in zip(qdot, lead, pressing, over, self._limits, strict=True)]
+            if speed_mps > 0:
+                qdot = [0.0] * len(qdot)
+            qdot = [min(max(-(ld - p * bound) / period, -limit), limit) if a > bound else v
+                    for v, ld, p, a, limit in zip(qdot, lead, pressing, ahead, limits, strict=True)]
+        else:
+            if self.stalled and max(ahead) < bound / 2:
+                self.stalled = False
+            if self.stalled and speed_mps > 0:
+                qdot = [0.0] * len(qdot)
         self._lead = [-p * bound if a < -bound else ld
                       for ld, p, a in zip(lead, pressing, ahead, strict=True)]
         self._command = qdot
