@@ -30,6 +30,8 @@ RUNS = [
     ("disturbance_calibration.py", ["--hands", "pa10", "--objects", "box", "--profiles", "none", "tap",
                                     "--seeds", "1", "--seconds", "0.5"],
      {"drop_rate", "cells", "unbuildable"}),
+    ("decision_latency.py", ["--frames", "300"],
+     {"decision_p50_us", "decision_p99_us", "reference_decision_p99_us", "labels_equal", "frames_differing"}),
 ]
 
 
