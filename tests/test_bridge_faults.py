@@ -4,10 +4,12 @@ affected finger holds still and the log says why."""
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
 import time
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -115,3 +117,28 @@ def test_a_killed_hand_server_is_a_clear_error_for_its_client():
         driver.close()
     finally:
         server.kill()
+
+
+def test_a_sigterm_mid_run_ends_it_between_frames_its_log_as_long_as_its_report(tmp_path):
+    """The signal comes inside a frame (from an agent's decision); that frame ends and is logged,
+    the next one does not begin, and the handlers the run took are given back."""
+    driver = SimHandDriver(**PIN)
+    try:
+        runner = hold_runner(driver)
+        (finger,) = runner.agents
+        hold, decisions = runner.agents[finger], []
+
+        def act(observation):
+            decisions.append(len(decisions))
+            if len(decisions) == 3:
+                os.kill(os.getpid(), signal.SIGTERM)
+            return hold.act(observation)
+
+        runner.agents[finger] = SimpleNamespace(reset=hold.reset, act=act)
+        before = signal.getsignal(signal.SIGTERM)
+        report = runner.run(50, seed=0, log_path=tmp_path / "run.h5")
+    finally:
+        driver.close()
+    assert report.stopped_by == "interrupted" and report.frames == 3 == len(decisions)
+    assert len(read_log(tmp_path / "run.h5")["time_s"]) == 3
+    assert signal.getsignal(signal.SIGTERM) is before

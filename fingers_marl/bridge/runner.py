@@ -14,8 +14,11 @@ from __future__ import annotations
 
 import json
 import os
+import signal
+import threading
 import time
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -193,7 +196,9 @@ def read_log(path: str | Path) -> dict[str, Any]:
     {finger: {"frame_counts", "joint_positions_rad", "joint_velocities_rad_s", "command_rad_s",
     "truth_*", "baseline_counts", "agent"}}}}``."""
     with h5py.File(path, "r") as f:
-        out: dict[str, Any] = {k: f[k][()] for k in ("time_s", "compute_s", "exchange_s") if k in f}
+        # a run that ended before its first frame has none of them: empty arrays
+        out: dict[str, Any] = {k: f[k][()] if k in f else np.zeros(0) for k in ("time_s", "compute_s",
+                                                                                "exchange_s")}
         out["report"] = json.loads(f.attrs["report"]) if "report" in f.attrs else None
         out["finger_map"] = json.loads(f.attrs["finger_map"])
         out["watchdog_events"] = json.loads(f.attrs.get("watchdog_events", "{}"))
@@ -264,8 +269,10 @@ class BridgeRunner:
 
         ``realtime`` paces the frames on the wall clock here, for drivers that answer at once (a
         simulated hand in this process, a replay, an unclocked server); a clocked hand paces itself.
-        A KeyboardInterrupt (Ctrl-C, or SIGTERM turned into one by the command line) ends the run
-        between frames with ``stopped_by="interrupted"``, its log closed and readable.
+        SIGINT (Ctrl-C) or SIGTERM while the frames run ends the run between two frames with
+        ``stopped_by="interrupted"``, its log closed, readable and as long as the report says (in
+        the main thread the run takes both signals for its frames, and gives them back after); a
+        KeyboardInterrupt raised in it otherwise ends it the same way, at that point of its frame.
         """
         if isinstance(frames, bool) or not isinstance(frames, int) or frames < 1:
             raise FingersMarlError(f"frames={frames!r} is not allowed; it must be an integer >= 1")
@@ -278,10 +285,11 @@ class BridgeRunner:
         state, report, log = _Progress(frames), None, None
         try:
             try:
-                if log_path is not None:
-                    log = RunLog(log_path, self.drivers, self.finger_map, baselines, seed=seed,
-                                 overwrite=overwrite)
-                self._loop(state, readings, layouts, log, realtime, progress)
+                with _stop_on_signals() as stop:
+                    if log_path is not None:
+                        log = RunLog(log_path, self.drivers, self.finger_map, baselines, seed=seed,
+                                     overwrite=overwrite)
+                    self._loop(state, readings, layouts, log, realtime, progress, stop)
             except KeyboardInterrupt:
                 state.stopped_by = "interrupted"
             report = state.report(self.frame_period_s, realtime, log)
@@ -291,12 +299,15 @@ class BridgeRunner:
         return report
 
     def _loop(self, state: _Progress, readings: dict, layouts: dict, log: RunLog | None, realtime: bool,
-              progress: bool) -> None:
+              progress: bool, stop: threading.Event) -> None:
         from fingers_marl.progress import ProgressBar
 
         period = self.frame_period_s
         previous_time = 0.0
         for k in ProgressBar(range(len(state.compute)), desc="bridge", unit="frame", disable=not progress):
+            if stop.is_set():
+                state.stopped_by = "interrupted"
+                return
             t0 = time.perf_counter()
             frame_time = _frame_time(readings)
             if k:
@@ -328,6 +339,24 @@ class BridgeRunner:
                 wait = state.started + state.done * period - time.perf_counter()
                 if wait > 0:
                     time.sleep(wait)
+
+
+@contextmanager
+def _stop_on_signals() -> Iterator[threading.Event]:
+    """An event that SIGINT and SIGTERM set while the block runs (the main thread only: elsewhere
+    signals cannot be taken, and the event is never set); the previous handlers come back after."""
+    stop = threading.Event()
+    if threading.current_thread() is not threading.main_thread():
+        yield stop
+        return
+    previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+    for sig in previous:
+        signal.signal(sig, lambda signum, frame: stop.set())
+    try:
+        yield stop
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 class _Progress:
