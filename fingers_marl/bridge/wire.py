@@ -11,9 +11,9 @@ A message is a ZeroMQ multipart message of frames (docs/bridge.md has the full c
 
 The body holds JSON numbers, strings, booleans, null, lists and objects; arrays are little-endian
 numbers of the dtypes in :data:`ARRAY_DTYPES`. Nothing in a message becomes code or an object of a
-class it names, and nothing is evaluated: a message that
-does not parse as this layout, fails its HMAC or is larger than :data:`MAX_MESSAGE_BYTES` is
-refused with a :class:`WireError` (the server logs it and goes on).
+class it names, and nothing is evaluated: a message that does not parse as this layout, fails its
+HMAC or is larger than :data:`MAX_MESSAGE_BYTES` is refused with a :class:`WireError` (the server
+logs it and goes on).
 """
 
 from __future__ import annotations
