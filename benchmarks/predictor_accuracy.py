@@ -7,7 +7,8 @@ held out, tau_f in {0, 1, 2, 5, 10} frames) into ``DIR/predictor_eval_HANDS/``. 
 per hand, the selected predictor per sensor, and a final JSON line::
 
     {"biotac": {"macro_f1_tau0", "slip_f1_tau10", "beats_spectral_all_horizons"},
-     "biotac_sp": {...}, "targets": {...}, "meets_targets": {...}}
+     "biotac_sp": {...}, "targets": {...}, "meets_targets": {sensor: {"met", "per_target",
+     "not_measurable"}}}
 
 Issue 5's targets: macro-F1 >= 0.85 at tau_f = 0 and slip-class F1 >= 0.70 at tau_f = 10 frames on
 held-out objects, and the best learned predictor beating the spectral baseline at every horizon.
@@ -34,10 +35,25 @@ HANDS = ("allegro", "wessling")
 TARGETS = {"macro_f1_tau0": 0.85, "slip_f1_tau10": 0.70, "beats_spectral_all_horizons": True}
 
 
-def meets(summary: dict) -> bool:
-    return (summary["macro_f1_tau0"] >= TARGETS["macro_f1_tau0"]
-            and summary["slip_f1_tau10"] >= TARGETS["slip_f1_tau10"]
-            and summary["beats_spectral_all_horizons"] is True)
+def meets(summary: dict) -> dict:
+    """Each target against a sensor's summary: met or not where the figure is there; a figure the data
+    cannot support (listed under the summary's ``omitted``, with why) is not measurable, never a pass.
+
+    Returns ``{"met": True | False | None, "per_target": {name: bool}, "not_measurable": {name: why}}``:
+    ``met`` is False when a measured target fails, None ("not measurable") when none fails but some
+    could not be measured, True only when every target was measured and met.
+    """
+    omitted = summary.get("omitted", {})
+    per_target, not_measurable = {}, {}
+    for name, target in TARGETS.items():
+        if name not in summary:
+            not_measurable[name] = omitted.get(name, "the summary neither gives this figure nor says why")
+        elif isinstance(target, bool):
+            per_target[name] = summary[name] is target
+        else:
+            per_target[name] = summary[name] >= target
+    met = False if not all(per_target.values()) else None if not_measurable else True
+    return {"met": met, "per_target": per_target, "not_measurable": not_measurable}
 
 
 def main() -> None:
