@@ -467,6 +467,7 @@ def _import_configure(parser: argparse.ArgumentParser) -> None:
                         help="frames averaged when grounding on a sequence's start (default 5)")
     parser.add_argument("--data-dir", default=DEFAULT_DATA_DIR, help="writes DATA_DIR/real/NAME.h5")
     parser.add_argument("--out", default=None, help="the dataset file to write instead")
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing dataset file")
 
 
 def _import_run(args: argparse.Namespace) -> int:
@@ -479,6 +480,10 @@ def _import_run(args: argparse.Namespace) -> int:
     if args.rest is not None and not Path(args.rest).is_file():
         raise FingersMarlError(f"argument --rest: {args.rest!r} is not a file")
     out = Path(args.out) if args.out else Path(args.data_dir) / "real" / f"{Path(args.file).stem}.h5"
+    if out.exists() and not args.overwrite:
+        flag = "--out" if args.out else "--data-dir"
+        raise FingersMarlError(f"argument {flag}: {str(out)!r} exists; give another {flag} or pass "
+                               "--overwrite to replace it")
     summary = import_recording(args.file, out, sensor=args.sensor, rate_hz=args.rate_hz, rest_path=args.rest,
                                objects_column=args.objects_column,
                                baseline_frames=args.baseline_frames or DEFAULT_BASELINE_FRAMES)

@@ -267,6 +267,29 @@ def test_import_train_sim_to_real_and_evaluate_from_the_command_line(real_like, 
     assert json.loads(capsys.readouterr().out)["biotac_sp"]["objects"] == ["bottle", "box", "can"]
 
 
+def test_import_refuses_to_overwrite_a_dataset_unless_told(real_like, tmp_path, capsys):
+    rec, _ = real_like
+    argv = ["import", str(rec), "--sensor", "biotac_sp", "--rate-hz", "93", "--data-dir", str(tmp_path)]
+    assert main(argv) == 0
+    written = tmp_path / "real" / "rec.h5"
+    before = written.read_bytes()
+    capsys.readouterr()
+    assert main([*argv, "--rate-hz", "50"]) == 2
+    err = capsys.readouterr().err
+    assert "argument --data-dir" in err and str(written) in err and "--overwrite" in err
+    assert written.read_bytes() == before  # untouched
+    other = tmp_path / "other.h5"
+    other.write_bytes(b"mine")
+    assert main([*argv, "--out", str(other)]) == 2
+    err = capsys.readouterr().err
+    assert "argument --out" in err and str(other) in err and "--overwrite" in err
+    assert other.read_bytes() == b"mine"
+    assert main([*argv, "--rate-hz", "50", "--overwrite"]) == 0
+    assert json.loads(capsys.readouterr().out)["frame_rate_hz"] == 50.0
+    with DatasetReader(written) as reader:
+        assert reader.frame_rate_hz == 50.0
+
+
 @pytest.mark.parametrize("argv, expected", [
     (["import", "{rec}", "--sensor", "biotac_sp", "--rate-hz", "0"],
      "argument --rate-hz: '0' is not allowed"),
