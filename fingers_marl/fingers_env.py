@@ -186,6 +186,18 @@ every hand (100: 10 physics steps a step, so a 5 s episode is 500 decisions on t
 Wessling hand, whose default is 5,000); it must divide the 1 kHz physics rate. `env.dt_s` is the
 step's simulated duration.
 
+## Sensor faults
+
+`env.inject_sensor_fault(finger, fault, value)` switches a fault of the sensor model
+(`fingers_marl.sensors.BioTacArray`) on for one finger's sensor, from the next frame until the next
+`reset()` (each reset makes new sensors): `"drop"` loses each frame with probability `value` (a lost
+frame repeats the last delivered one), `"stick"` holds frame channel `value` (its index, or its name
+in `sensor_spec.channel_names`, such as `"e7"`) at the value it reads next, for ever; `"stick"` with
+`"all"` freezes the whole sensor. `env.sensor_delivered` says which fingers' sensors delivered the
+newest frame (what a hand's driver knows of its sensors, not ground truth of the world). The
+bridge's `SimHandDriver.set_sensor_fault` uses them. The faults' draws come from the sensors' own
+generator, so switching one on changes no other finger's frames.
+
 ## Reset and determinism
 
 `reset(seed=...)` seeds the env's own `numpy.random.Generator`; `reset()` without a seed carries it
@@ -312,6 +324,10 @@ __all__ = ["Camera", "EnvConfig", "FingersEnv", "RewardWeights", "agent_name", "
            "parallel_env", "raw_env"]
 
 ENV_NAME = "fingers_marl_v0"
+#: the sensor faults :meth:`FingersEnv.inject_sensor_fault` switches on (the sensor model's own)
+SENSOR_FAULTS = ("drop", "stick")
+#: ``stick`` this: every channel of the sensor sticks (a frozen sensor)
+STICK_ALL = "all"
 #: before an episode the sensors are tared on rest frames (no contact) for this long, then they run
 #: on the held contact for SENSOR_SETTLE_S so that their lags and the Pac high-pass have settled, as
 #: on a real hand whose sensors touched the object while the grasp closed (assumptions; the world
@@ -756,6 +772,46 @@ class FingersEnv(ParallelEnv):
             (name, _), = human.state_fields
             s[lay[name]] = human.state()
         return s
+
+    # -- sensor faults ------------------------------------------------------------------------
+    def check_sensor_fault(self, finger: str, fault: str, value: float | int | str) -> None:
+        """Raise unless ``inject_sensor_fault(finger, fault, value)`` is allowed (no reset needed)."""
+        check_choice("finger", finger, self.fingers)
+        check_choice("fault", fault, SENSOR_FAULTS)
+        names = self.sensor_spec.channel_names
+        if fault == "drop":
+            ok = not isinstance(value, bool) and isinstance(value, int | float) and 0.0 <= value <= 1.0
+            allowed = "the probability of losing a frame, in [0, 1]"
+        else:
+            ok = value == STICK_ALL or value in names or (
+                isinstance(value, int) and not isinstance(value, bool) and 0 <= value < len(names))
+            allowed = (f"a channel index 0..{len(names) - 1}, a channel name ({names[0]}, ...) or "
+                       f"{STICK_ALL!r}")
+        if not ok:
+            raise FingersMarlError(f"value={value!r} is not allowed for fault {fault!r}; give {allowed}")
+
+    def inject_sensor_fault(self, finger: str, fault: str, value: float | int | str) -> None:
+        """Switch ``fault`` on for ``finger``'s sensor until the next reset (module docstring, "Sensor
+        faults"): ``"drop"`` with a probability in [0, 1], ``"stick"`` with a channel index, a channel
+        name or ``"all"``."""
+        if self._scene is None:
+            raise FingersMarlError("inject_sensor_fault() before reset(); call reset() first")
+        self.check_sensor_fault(finger, fault, value)
+        sensors, sensor = self._rig.sensors, self.fingers.index(finger)
+        if fault == "drop":
+            sensors.set_dropped_frames(float(value), [sensor])
+            return
+        channels = range(self.sensor_spec.frame_len) if value == STICK_ALL else [value]
+        for channel in channels:
+            sensors.stick_channel(sensor, channel)
+
+    @property
+    def sensor_delivered(self) -> np.ndarray:
+        """Per finger (in ``fingers`` order), whether its sensor delivered the newest frame (False:
+        the frame was dropped and repeats the last one, or the sensor is silent)."""
+        if self._scene is None:
+            raise FingersMarlError("sensor_delivered before reset(); call reset() first")
+        return self._rig.sensors.delivered.copy()
 
     # -- rendering and life cycle ---------------------------------------------------------------
     def render(self, mode: str | None = None) -> np.ndarray | None:

@@ -80,6 +80,18 @@ def test_a_sensor_that_drops_or_freezes_holds_its_finger_the_others_go_on(fault,
     assert [(e.finger, e.reason) for e in hand.events] == [("index", SENSOR_SILENT)]
 
 
+def test_a_sensor_fault_is_checked_when_set_and_text_values_are_read_as_on_a_command_line():
+    driver = SimHandDriver(**GRIP)
+    with pytest.raises(FingersMarlError, match="value='e20' is not allowed for fault 'stick'"):
+        driver.set_sensor_fault("index", "stick", "e20")  # before start: no episode needed to refuse it
+    with pytest.raises(FingersMarlError, match="finger='ring'"):
+        driver.set_sensor_fault("ring", "drop", 0.5)
+    driver.set_sensor_fault("index", "drop", "0.25")
+    driver.set_sensor_fault("thumb", "stick", "23")
+    assert driver.sensor_faults == [("index", "drop", 0.25), ("thumb", "stick", 23)]
+    driver.close()
+
+
 def test_a_killed_finger_process_is_lost_and_the_other_fingers_finish(tmp_path):
     with serving(GRIP, lost_after_s=0.5) as server:
         agents = {f"hand/{f}": ("hand", f, None) for f in ("thumb", "index", "middle")}

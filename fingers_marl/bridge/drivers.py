@@ -18,21 +18,24 @@ from typing import Any
 import h5py
 import numpy as np
 
-from fingers_marl.errors import FingersMarlError, check_choice
+from fingers_marl.errors import FingersMarlError
 from fingers_marl.fingers_env import EnvConfig, FingersEnv
 from fingers_marl.layout import ObservationLayout
 from fingers_marl.sensors import get_sensor_spec
 from fingers_marl.spec.hands import get_hand_spec
 
-#: the sensor faults a simulated hand can switch on per finger (the sensor model's own)
-SENSOR_FAULTS = ("drop", "stick")
-#: ``stick`` this and every channel of the sensor sticks: a frozen sensor
-STICK_ALL = "all"
 
-
-def _channel(value: int | str) -> int | str:
-    """A channel given as text on a command line: its index if it is a number, else its name."""
-    return int(value) if isinstance(value, str) and value.isdigit() else value
+def _fault_value(fault: str, value: float | int | str) -> float | int | str:
+    """A fault's value given as text on a command line: a drop's probability as a number, a stuck
+    channel's index if it is a number, else as given (a channel name, ``all``)."""
+    if not isinstance(value, str):
+        return value
+    if fault == "drop":
+        try:
+            return float(value)
+        except ValueError:
+            return value  # the env names it
+    return int(value) if value.isdigit() else value
 
 
 @dataclass(frozen=True)
@@ -164,7 +167,7 @@ class SimHandDriver(HandDriver):
 
     def _readings(self, observations: dict[str, np.ndarray]) -> dict[str, FingerReading]:
         lay = self.env.layout
-        delivered = dict(zip(self.env.fingers, self._sensors().delivered, strict=True))
+        delivered = dict(zip(self.env.fingers, self.env.sensor_delivered, strict=True))
         return {finger: FingerReading(time_s=self._infos[agent]["time_s"],
                                       frame_counts=lay.frame_counts(observations[agent]).astype(self._dtype),
                                       joint_positions_rad=lay.joint_positions_rad(observations[agent]).astype(float),
@@ -172,35 +175,21 @@ class SimHandDriver(HandDriver):
                                       .astype(float), delivered=bool(delivered[finger]))
                 for finger, agent in self._agent.items()}
 
-    def _sensors(self):
-        """The env's sensor array, one sensor per finger in the hand's order (the env has no public
-        handle on it yet; the sensor model's faults are switched here)."""
-        return self.env._rig.sensors
-
     def set_sensor_fault(self, finger: str, fault: str, value: float | int | str) -> None:
-        """Switch a sensor fault on for ``finger``, now (if started) and at every later start:
-        ``drop`` loses each frame with probability ``value``, ``stick`` holds frame channel ``value``
-        (an index or a channel name; ``all``: the whole sensor freezes) at the value it has next."""
-        check_choice("fault", fault, SENSOR_FAULTS)
-        check_choice("finger", finger, self.info.fingers)
-        self.sensor_faults.append((finger, fault, value))
+        """Switch a sensor fault on for ``finger``, now (if started) and at every later start
+        (``FingersEnv.inject_sensor_fault``: ``drop`` loses each frame with probability ``value``,
+        ``stick`` holds frame channel ``value``, an index or a channel name, at the value it has
+        next; ``all``: the whole sensor freezes). Values may be text, as on a command line."""
+        value = _fault_value(fault, value)
+        self.env.check_sensor_fault(finger, fault, value)
         if self._started:
-            self._apply_fault(finger, fault, value)
-
-    def _apply_fault(self, finger: str, fault: str, value: float | int | str) -> None:
-        sensor = self.env.fingers.index(finger)
-        if fault == "drop":
-            self._sensors().set_dropped_frames(float(value), [sensor])
-        else:
-            sensors = self._sensors()
-            channels = range(sensors.spec.frame_len) if value == STICK_ALL else [_channel(value)]
-            for channel in channels:
-                sensors.stick_channel(sensor, channel)
+            self.env.inject_sensor_fault(finger, fault, value)
+        self.sensor_faults.append((finger, fault, value))
 
     def start(self, seed: int | None = None) -> dict[str, FingerReading]:
         observations, self._infos = self.env.reset(seed=seed)
         for fault in self.sensor_faults:
-            self._apply_fault(*fault)
+            self.env.inject_sensor_fault(*fault)
         self._baselines = {finger: self._infos[agent]["baseline_counts"].copy()
                            for finger, agent in self._agent.items()}
         self._started = True
