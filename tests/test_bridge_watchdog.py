@@ -8,9 +8,22 @@ import pytest
 from fingers_marl.agents.slip_control import ControlLaw
 from fingers_marl.agents.tip_control import TipSpeedFinger
 from fingers_marl.bridge import GuardedHand, SimHandDriver, Watchdog
-from fingers_marl.bridge.watchdog import CLIENT_LOST, INVALID, NO_COMMAND, SENSOR_SILENT, STALE
+from fingers_marl.bridge.watchdog import (
+    CLIENT_LOST,
+    INVALID,
+    NO_COMMAND,
+    SENSOR_SILENT,
+    SENSOR_STUCK,
+    STALE,
+    STUCK_CHANNEL_FRAMES,
+    STUCK_CHANNEL_RULE,
+)
+from fingers_marl.contact import ContactState
 from fingers_marl.errors import FingersMarlError
+from fingers_marl.sensors import BioTacArray, get_sensor_spec
+from fingers_marl.sensors.scripted import load_ramp, press
 from fingers_marl.spec.hands import get_hand_spec
+from fingers_marl.spec.sensors import load_real_rest_frames
 
 LIMITS = {"index": np.array([1.0, 1.0]), "thumb": np.array([1.0, 1.0])}
 MOVE = np.array([0.5, -0.5])
@@ -112,3 +125,145 @@ def test_a_stalled_client_no_longer_raises_its_fingers_force():
     assert guarded == stopped  # held exactly still from the deadline on, as if told to
     assert unguarded - before > 2 * (guarded - before)  # the press ran on without the watchdog
     assert [(e.tick, e.action, e.reason) for e in events] == [(5, "hold", STALE)]
+
+
+# --------------------------------------------------------------------------------- a stuck channel
+
+
+def longest_unchanged(frames: np.ndarray) -> int:
+    """The most frames in a row in which any one column kept its value."""
+    longest = 0
+    run = np.zeros(frames.shape[1], dtype=int)
+    for same in frames[1:] == frames[:-1]:
+        run = np.where(same, run + 1, 0)
+        longest = max(longest, int(run.max()))
+    return longest
+
+
+def model_frames(sensor: str, seed: int, contacts) -> np.ndarray:
+    """The sensor model's frames, one sensor, on the given contact states (one a millisecond)."""
+    array = BioTacArray(get_sensor_spec(sensor), 1, np.random.default_rng(seed))
+    frames = [array.step(c, 1e-3) for c in contacts]
+    return np.array([f[0] for f in frames if f is not None])
+
+
+def watched(sensor: str, frames: np.ndarray) -> np.ndarray:
+    spec = get_sensor_spec(sensor)
+    return np.concatenate([frames[:, spec.channel_slices[c]] for c in STUCK_CHANNEL_RULE.channels], axis=1)
+
+
+def test_the_stuck_channel_rule_is_what_the_shipped_recording_and_the_sensor_model_show():
+    rule = STUCK_CHANNEL_RULE
+    assert STUCK_CHANNEL_FRAMES == 21 and rule.repeat_probability ** STUCK_CHANNEL_FRAMES < 1e-9
+    real = load_real_rest_frames()
+    for s in range(real["electrodes"].shape[1]):
+        electrodes, pac = real["electrodes"][:, s], real["pac0"][:, s:s + 1]
+        assert (electrodes[1:] == electrodes[:-1]).mean() <= rule.repeat_probability
+        assert longest_unchanged(electrodes) == [5, 8, 6][s] and longest_unchanged(pac) <= 2
+    assert longest_unchanged(real["pdc"]) == 864  # why Pdc is not watched
+    for sensor in ("biotac", "biotac_sp"):
+        rest = watched(sensor, model_frames(sensor, 0, [ContactState.empty(1)] * 20000))
+        assert (rest[1:] == rest[:-1]).mean() <= rule.repeat_probability
+        assert longest_unchanged(rest) < STUCK_CHANNEL_FRAMES
+
+
+def feed(w: Watchdog, frames: np.ndarray, finger: str = "index", stuck_from: int | None = None,
+         channel: int = 0) -> list:
+    """Each frame to ``w`` as ``finger``'s, a command every tick; from ``stuck_from`` on ``channel``
+    keeps the value it had then. Returns ``finger``'s holding reason at every tick."""
+    holding = []
+    for tick, frame in enumerate(frames):
+        frame = frame.copy()
+        if stuck_from is not None and tick >= stuck_from:
+            frame[channel] = frames[stuck_from][channel]
+        w.sensor_frame(finger, frame)
+        w.submit(finger, MOVE, tick)
+        w.commands(tick)
+        holding.append(w.holding[finger])
+    return holding
+
+
+def test_one_stuck_electrode_holds_its_finger_and_it_resumes_when_the_channel_moves():
+    spec = get_sensor_spec("biotac")
+    frames = model_frames("biotac", 1, press(spec, 1, 2.0, 1.0))
+    e7 = spec.channel_names.index("e7")
+    w = Watchdog({"index": 2, "thumb": 2}, LIMITS, sensor="biotac")
+    stuck_from, moves_at = 20, 20 + STUCK_CHANNEL_FRAMES + 10
+    holding = feed(w, frames[:moves_at], stuck_from=stuck_from, channel=e7)
+    trips = stuck_from + STUCK_CHANNEL_FRAMES
+    assert holding[:trips] == [None] * trips and set(holding[trips:]) == {SENSOR_STUCK}
+    (event,) = w.events
+    assert (event.tick, event.finger, event.action, event.reason) == (trips, "index", "hold", SENSOR_STUCK)
+    assert event.detail == f"channel e7 (frame index {e7}) unchanged for {STUCK_CHANNEL_FRAMES} new frames"
+    assert "e7" in w.submit("index", MOVE, moves_at)  # refused while it is stuck
+    assert w.holding["thumb"] == NO_COMMAND  # the other finger is not touched by it
+    w.sensor_frame("index", frames[moves_at])  # e7 moves again
+    assert w.submit("index", MOVE, moves_at) is None
+    assert np.array_equal(w.commands(moves_at)["index"], MOVE)
+    assert (w.events[-1].action, w.events[-1].reason) == ("resume", SENSOR_STUCK)
+
+
+def test_a_frozen_frame_is_a_silent_sensor_not_a_stuck_channel():
+    frames = model_frames("biotac", 2, [ContactState.empty(1)] * 500)
+    w = Watchdog({"index": 2}, {"index": LIMITS["index"]}, sensor="biotac")
+    holding = feed(w, np.concatenate([frames[:10], np.repeat(frames[10:11], 40, axis=0)]))
+    silent_from = 10 + w.deadline_frames  # frame 10 is the last new one
+    assert holding[:silent_from] == [None] * silent_from and set(holding[silent_from:]) == {SENSOR_SILENT}
+    assert [e.reason for e in w.events] == [SENSOR_SILENT]
+
+
+@pytest.mark.parametrize("sensor", ["biotac", "biotac_sp"])
+def test_ordinary_noise_never_trips_the_stuck_channel_check(sensor):
+    spec = get_sensor_spec(sensor)
+    runs = [[ContactState.empty(1)] * 20000, press(spec, 1, 3.0, 10.0), load_ramp(spec, 1, 2.0, 5.0)]
+    for seed, contacts in enumerate(runs):
+        w = Watchdog({"index": 2}, {"index": LIMITS["index"]}, sensor=sensor)
+        assert set(feed(w, model_frames(sensor, seed, contacts))) == {None}, (seed, w.events)
+
+
+def test_the_real_recordings_noise_never_trips_it():
+    """The shipped recording's live sensors as BioTac SP frames: its electrodes, and its two Pac
+    samples a frame in the frame's Pac slots in turn (it has no more)."""
+    real, spec = load_real_rest_frames(), get_sensor_spec("biotac_sp")
+    sl = spec.channel_slices
+    for s in range(real["electrodes"].shape[1]):
+        frames = np.zeros((real["electrodes"].shape[0], spec.frame_len), dtype=int)
+        frames[:, sl["electrodes"]] = real["electrodes"][:, s]
+        pac = np.stack([real["pac0"][:, s], real["pac1"][:, s]], axis=1)
+        frames[:, sl["pac"]] = pac[:, np.arange(sl["pac"].stop - sl["pac"].start) % 2]
+        for name in ("pdc", "tdc", "tac"):
+            frames[:, sl[name]] = real[name][:, s:s + 1]
+        w = Watchdog({"index": 2}, {"index": LIMITS["index"]}, sensor="biotac_sp")
+        assert set(feed(w, frames)) == {None}, w.events
+
+
+def test_a_stuck_electrode_on_the_simulated_hand_holds_that_finger_the_others_go_on():
+    driver = SimHandDriver(task="grip", hand="allegro", fingers=3, object="ball")
+    driver.set_sensor_fault("index", "stick", "e7")
+    hand = GuardedHand(driver)
+    hand.start(seed=0)
+    for _ in range(STUCK_CHANNEL_FRAMES + 3):
+        for finger in driver.info.fingers:
+            hand.submit(finger, np.zeros(4))
+        hand.tick()
+    driver.close()
+    assert hand.watchdog.holding == {"thumb": None, "index": SENSOR_STUCK, "middle": None}
+    assert [(e.finger, e.reason) for e in hand.events] == [("index", SENSOR_STUCK)]
+    assert "channel e7" in hand.events[0].detail
+
+
+def test_a_held_grip_never_trips_it():
+    driver = SimHandDriver(task="grip", hand="allegro", fingers=3, object="ball")
+    hand = GuardedHand(driver)
+    hand.start(seed=3)
+    for _ in range(200):  # 2 s of frames
+        for finger in driver.info.fingers:
+            hand.submit(finger, np.zeros(4))
+        hand.tick()
+    driver.close()
+    assert hand.events == [] and set(hand.watchdog.holding.values()) == {None}
+
+
+def test_a_stuck_frame_count_must_be_a_count():
+    with pytest.raises(FingersMarlError, match="stuck_frames=0 is not allowed"):
+        Watchdog({"index": 2}, {"index": LIMITS["index"]}, sensor="biotac", stuck_frames=0)
