@@ -16,12 +16,12 @@ import pytest
 from fingers_marl.agents.features import resolve_spec
 from fingers_marl.errors import FingersMarlError
 from fingers_marl.evaluation.datasets import (
+    UNLABELLED,
     DatasetReader,
     DatasetWriter,
     SyntheticConfig,
     Trial,
     export_csv,
-    import_csv,
     iter_trials,
     synthetic_trial,
 )
@@ -33,6 +33,7 @@ from fingers_marl.evaluation.labels import (
     automatic_labels,
     label_agreement,
 )
+from fingers_marl.evaluation.real_data import DEFAULT_BASELINE_FRAMES, import_csv, import_recording
 
 SHORT = SyntheticConfig(duration_s=1.0, no_contact_s=0.2)
 
@@ -219,12 +220,24 @@ def test_csv_round_trip(tmp_path: Path, sensor: str) -> None:
         "ring",
         "real",
     )
-    rest = t.counts[t.labels == NO_CONTACT][:50]
-    assert np.allclose(back.baseline_counts, rest.mean(axis=0))
+    first = t.counts[:DEFAULT_BASELINE_FRAMES]
+    assert (t.labels[:DEFAULT_BASELINE_FRAMES] == NO_CONTACT).all()  # its first frames are at rest
+    assert np.allclose(back.baseline_counts, first.mean(axis=0))
     assert back.meta.frame_rate_hz == resolve_spec(sensor).frame_rate_hz  # the sensor's unless told
     assert import_csv(csv_path, tmp_path / "slow.h5", sensor=sensor, frame_rate_hz=93.0) == 1
     with DatasetReader(tmp_path / "slow.h5") as r:
         assert r.frame_rate_hz == 93.0 and next(r.iter_trials()).meta.frame_rate_hz == 93.0
+
+
+def test_unlabelled_frames_export_empty_and_import_unlabelled(tmp_path: Path) -> None:
+    t = trial("biotac", 4)
+    t = Trial(t.meta, t.counts, t.baseline_counts, np.full(t.n_frames, UNLABELLED, dtype=np.int8),
+              t.true_slip, t.fingertip_pos_m)
+    export_csv(t, tmp_path / "none.csv")
+    summary = import_recording(tmp_path / "none.csv", tmp_path / "none.h5", sensor="biotac", rate_hz=100.0)
+    assert summary.label_kind == "none"
+    with DatasetReader(tmp_path / "none.h5") as r:
+        assert (next(r.iter_trials()).labels == UNLABELLED).all()
 
 
 def test_csv_minimal_columns_names_and_trials(tmp_path: Path) -> None:
@@ -234,14 +247,36 @@ def test_csv_minimal_columns_names_and_trials(tmp_path: Path) -> None:
         rows.append(f"{'a' if k < 3 else 'b'}," + ",".join(["2000"] * len(names)) + f",{lab}")
     path = tmp_path / "min.csv"
     path.write_text("\n".join(rows) + "\n")
-    assert import_csv(path, tmp_path / "min.h5", sensor="biotac", object_name="mug") == 2
+    assert import_csv(path, tmp_path / "min.h5", sensor="biotac") == 2
     with DatasetReader(tmp_path / "min.h5") as r:
         a, b = list(r.iter_trials())
     assert a.labels.tolist() == [0, 1, 2] and b.labels.tolist() == [0, 1]
-    assert np.all(a.true_slip == -1) and np.isnan(a.fingertip_pos_m).all() and a.meta.object_name == "mug"
+    assert np.all(a.true_slip == -1) and np.isnan(a.fingertip_pos_m).all() and a.meta.object_name == "unknown"
     path.write_text(rows[0].replace(",e7", "") + "\n")
-    with pytest.raises(FingersMarlError, match=r"lacks columns \['e7'\]"):
+    with pytest.raises(FingersMarlError, match=r"partly present; columns \['e7'\] are missing"):
         import_csv(path, tmp_path / "bad.h5", sensor="biotac")
     path.write_text(rows[0] + "\n" + rows[1].replace("no_contact", "sliding") + "\n")
-    with pytest.raises(FingersMarlError, match="row 2: label='sliding' is not allowed"):
+    with pytest.raises(FingersMarlError, match="row 2, column 'label': label 'sliding' is not allowed"):
         import_csv(path, tmp_path / "bad2.h5", sensor="biotac")
+
+
+def test_csv_ground_truth_columns_are_checked_by_row_and_column(tmp_path: Path) -> None:
+    names = resolve_spec("biotac_sp").channel_names
+    header = ",".join([*names, "true_slip", "x_m", "y_m", "z_m"])
+    good = ",".join(["2000"] * len(names))
+    path = tmp_path / "truth.csv"
+    path.write_text(f"{header}\n{good},1,0.01,nan,\n{good},,0.02,0.0,-1e-3\n")
+    import_recording(path, tmp_path / "truth.h5", sensor="biotac_sp", rate_hz=1000.0)
+    with DatasetReader(tmp_path / "truth.h5") as r:
+        (t,) = list(r.iter_trials())
+    assert t.true_slip.tolist() == [1, -1]
+    assert np.array_equal(t.fingertip_pos_m, [[0.01, np.nan, np.nan], [0.02, 0.0, -1e-3]], equal_nan=True)
+    for bad, message in ((f"{good},yes,0,0,0", "row 2, column 'true_slip': value 'yes'"),
+                         (f"{good},0,inf,0,0", "row 2, column 'x_m': value 'inf'"),
+                         (f"{good},0,0,far,0", "row 2, column 'y_m': value 'far'")):
+        path.write_text(f"{header}\n{bad}\n")
+        with pytest.raises(FingersMarlError, match=message):
+            import_recording(path, tmp_path / "bad.h5", sensor="biotac_sp", rate_hz=1000.0)
+    path.write_text(",".join([*names, "x_m", "y_m"]) + f"\n{good},0,0\n")
+    with pytest.raises(FingersMarlError, match="position is only partly present"):
+        import_recording(path, tmp_path / "bad.h5", sensor="biotac_sp", rate_hz=1000.0)

@@ -1,7 +1,8 @@
 """Evaluation: automatic labels, tactile datasets (HDF5), predictor training and evaluation.
 
 Public names: label codes and :func:`automatic_labels`, :func:`label_agreement`;
-:class:`DatasetWriter`, :class:`DatasetReader`, :func:`iter_trials`, :func:`import_csv`,
+:class:`DatasetWriter`, :class:`DatasetReader`, :func:`iter_trials`, :func:`import_recording` (a
+CSV recording in; ``import_csv`` is its old name, a thin call of it), :func:`export_csv`,
 :class:`Trial`, :class:`TrialMeta`; :func:`evaluate_predictors`, :class:`EvaluationConfig`,
 :func:`train_from_datasets`. Data collection with the simulator lives in ``collection``; stabilisation
 trials in ``stabilize``, sweeps of them (process pool or Ray, resumable) in ``sweep``, their tables and
@@ -14,7 +15,6 @@ from fingers_marl.evaluation.datasets import (
     Trial,
     TrialMeta,
     export_csv,
-    import_csv,
     iter_trials,
     synthetic_trial,
 )
@@ -28,6 +28,7 @@ from fingers_marl.evaluation.labels import (
     label_agreement,
 )
 from fingers_marl.evaluation.predictor_eval import EvaluationConfig, evaluate_predictors, train_from_datasets
+from fingers_marl.evaluation.real_data import import_csv, import_recording
 
 __all__ = [
     "CONTACT",
@@ -44,6 +45,7 @@ __all__ = [
     "evaluate_predictors",
     "export_csv",
     "import_csv",
+    "import_recording",
     "iter_trials",
     "label_agreement",
     "synthetic_trial",

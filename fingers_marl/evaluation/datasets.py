@@ -401,141 +401,12 @@ def iter_trials(
 
 
 # ----------------------------------------------------------------------------------------------
-# CSV import of recorded real sensor data
-
-
-def _label_code(value: str, row: int, path: Path) -> int:
-    v = value.strip().lower()
-    if v in ("0", "1", "2"):
-        return int(v)
-    if v in LABEL_NAMES:
-        return LABEL_NAMES.index(v)
-    raise FingersMarlError(
-        f"{str(path)!r} row {row}: label={value!r} is not allowed; use 0/1/2 or one of {list(LABEL_NAMES)}"
-    )
-
-
-def import_csv(
-    csv_path: str | Path,
-    out_path: str | Path,
-    *,
-    sensor: str,
-    hand: str = "real",
-    object_name: str = "unknown",
-    finger: str = "unknown",
-    baseline_frames: int = 50,
-    mode: str = "w",
-    frame_rate_hz: float | None = None,
-) -> int:
-    """Import recorded real sensor data into the dataset format; returns the number of trials written.
-
-    Columns (header row required, any order, extra columns ignored):
-
-    - one column per frame value, named as the sensor spec's ``channel_names``: for "biotac"
-      ``pdc, pac_0 .. pac_21, e1 .. e19, tdc, tac``; for "biotac_sp" ``pdc, pac_0 .. pac_4,
-      e1 .. e24, tdc, tac``; raw integer counts 0..4095, one row per frame at the sensor's rate;
-    - ``label``: 0/1/2 or ``no_contact`` / ``contact`` / ``slip``;
-    - optional ``trial``: rows with the same value form one trial (contiguous); default one trial;
-    - optional ``object`` and ``finger`` per row (else the arguments); ``true_slip`` (0/1, else
-      unknown -1); ``x_m, y_m, z_m`` fingertip position in metres (else NaN).
-
-    The grounding baseline of a trial is the mean of its first ``baseline_frames`` rows labelled
-    no_contact (the sensor at rest), or of its first rows if none is. ``frame_rate_hz``: the
-    recording's rate (default the sensor's). For recordings of some channels only, or with a
-    separate rest recording, use ``fingers_marl.evaluation.real_data.import_recording``.
-    """
-    csv_path = Path(csv_path)
-    spec = resolve_spec(sensor)
-    check_positive("baseline_frames", baseline_frames)
-    names = list(spec.channel_names)
-    try:
-        handle = open(csv_path, newline="")
-    except OSError as e:
-        raise FingersMarlError(f"csv_path={str(csv_path)!r} cannot be read ({e})") from e
-    written = 0
-    rate = float(frame_rate_hz if frame_rate_hz is not None else spec.frame_rate_hz)
-    with handle, DatasetWriter(out_path, hand=hand, sensor=spec.name, mode=mode,
-                               frame_rate_hz=rate) as writer:
-        reader = csv.DictReader(handle)
-        header = reader.fieldnames or []
-        missing = [c for c in [*names, "label"] if c not in header]
-        if missing:
-            raise FingersMarlError(
-                f"{str(csv_path)!r} lacks columns {missing[:6]}{'...' if len(missing) > 6 else ''}; "
-                f"sensor {spec.name!r} needs {names[0]}..{names[-1]} and 'label'"
-            )
-        has_pos = all(c in header for c in ("x_m", "y_m", "z_m"))
-        rows: list[dict[str, str]] = []
-        current: str | None = None
-        for i, row in enumerate(reader, start=2):
-            key = row.get("trial", "") or ""
-            if rows and key != current:
-                _write_csv_trial(writer, spec, rows, names, has_pos, hand, object_name, finger,
-                                 baseline_frames, csv_path, rate)
-                written += 1
-                rows = []
-            current = key
-            row["_line"] = str(i)
-            rows.append(row)
-        if rows:
-            _write_csv_trial(writer, spec, rows, names, has_pos, hand, object_name, finger,
-                             baseline_frames, csv_path, rate)
-            written += 1
-    return written
-
-
-def _write_csv_trial(
-    writer: DatasetWriter,
-    spec: Any,
-    rows: list[dict[str, str]],
-    names: list[str],
-    has_pos: bool,
-    hand: str,
-    object_name: str,
-    finger: str,
-    baseline_frames: int,
-    path: Path,
-    frame_rate_hz: float,
-) -> None:
-    try:
-        counts = np.array([[int(float(r[c])) for c in names] for r in rows], dtype=np.int64)
-    except ValueError as e:
-        raise FingersMarlError(
-            f"{str(path)!r} near row {rows[0]['_line']}: a channel value is not a number ({e})"
-        ) from e
-    if counts.min() < 0 or counts.max() > 4095:
-        raise FingersMarlError(
-            f"{str(path)!r}: channel counts span {counts.min()}..{counts.max()}; allowed 0..4095"
-        )
-    labels = np.array([_label_code(r["label"], int(r["_line"]), path) for r in rows], dtype=np.int8)
-    true_slip = np.array(
-        [
-            int(r["true_slip"]) if r.get("true_slip", "") not in ("", None) else TRUE_SLIP_UNKNOWN
-            for r in rows
-        ],
-        dtype=np.int8,
-    )
-    if has_pos:
-        pos = np.array([[float(r["x_m"]), float(r["y_m"]), float(r["z_m"])] for r in rows])
-    else:
-        pos = np.full((len(rows), 3), np.nan)
-    rest = np.nonzero(labels == NO_CONTACT)[0][:baseline_frames]
-    if rest.size == 0:
-        rest = np.arange(min(baseline_frames, len(rows)))
-    meta = TrialMeta(
-        hand=hand,
-        sensor=str(spec.name),
-        finger=rows[0].get("finger") or finger,
-        object_name=rows[0].get("object") or object_name,
-        frame_rate_hz=frame_rate_hz,
-        source="csv",
-        trial_id=rows[0].get("trial", "") or "",
-    )
-    writer.append(Trial(meta, counts.astype(np.int16), counts[rest].mean(axis=0), labels, true_slip, pos))
+# CSV export (``fingers_marl.evaluation.real_data.import_recording`` reads it back)
 
 
 def export_csv(trial: Trial, csv_path: str | Path) -> None:
-    """Write one trial in the ``import_csv`` format (for round trips and for sharing recordings)."""
+    """Write one trial in the CSV format ``real_data.import_recording`` reads (docs/real_data.md),
+    with its ground truth (for round trips and for sharing recordings); unlabelled frames empty."""
     spec = resolve_spec(trial.meta.sensor)
     names = list(spec.channel_names)
     with open(csv_path, "w", newline="") as fh:
@@ -549,7 +420,7 @@ def export_csv(trial: Trial, csv_path: str | Path) -> None:
                     trial.meta.object_name,
                     trial.meta.finger,
                     *trial.counts[t].tolist(),
-                    int(trial.labels[t]),
+                    "" if trial.labels[t] == UNLABELLED else int(trial.labels[t]),
                     slip,
                     *(repr(float(v)) for v in trial.fingertip_pos_m[t]),
                 ]

@@ -9,7 +9,10 @@ A recording is a CSV with a header row and one row per frame, in time order:
 - optional ``sequence`` (or ``trial``): rows with one value form one sequence, contiguous;
 - optional object column (``--objects-column``, default ``object``), ``finger``;
 - optional ``label``: ``slip``, ``stable`` or ``contact``, ``no_contact`` (or 0/1/2); a label
-  constant over each sequence is stored as a per-sequence label, else per frame; none: unlabelled.
+  constant over each sequence is stored as a per-sequence label, else per frame; none: unlabelled;
+- optional ``true_slip`` (1 slipping, 0 not, empty unknown) and ``x_m``, ``y_m``, ``z_m`` (the
+  fingertip's position in metres, ``nan`` or empty unknown): ground truth where a recording has it,
+  as :func:`~fingers_marl.evaluation.datasets.export_csv` writes it.
 
 Grounding (the baseline subtracted from every frame before features): the mean of a separately
 recorded rest file in the same format (``rest_path``: the sensor untouched), or, said so in the file's
@@ -49,6 +52,8 @@ LABEL_WORDS: dict[str, int] = {
 }
 #: what a sequence column may be called (the first one found is used)
 SEQUENCE_COLUMNS: tuple[str, ...] = ("sequence", "trial")
+#: the fingertip position's columns, metres (optional ground truth)
+POSITION_COLUMNS: tuple[str, str, str] = ("x_m", "y_m", "z_m")
 DEFAULT_OBJECTS_COLUMN = "object"
 #: a column named like an electrode or a Pac sample (of any sensor)
 _CHANNEL_LIKE = re.compile(r"e[0-9]+|pac_[0-9]+")
@@ -84,6 +89,8 @@ class _Columns:
     objects: str | None
     finger: str | None
     label: str | None
+    true_slip: str | None = None
+    position: tuple[str, str, str] | None = None  # the x_m, y_m, z_m columns
 
 
 def _read_columns(header: list[str], spec: Any, path: Path, objects_column: str) -> _Columns:
@@ -127,7 +134,14 @@ def _read_columns(header: list[str], spec: Any, path: Path, objects_column: str)
             f"{str(path)!r} row 1 (header): --objects-column {objects_column!r} is not a column; "
             f"the header has {header[:12]}"
         )
-    return _Columns(channels, frame_columns, sequence, objects, have.get("finger"), have.get("label"))
+    position = [have.get(c) for c in POSITION_COLUMNS]
+    if any(position) and not all(position):
+        raise FingersMarlError(
+            f"{str(path)!r} row 1 (header): the fingertip position is only partly present; it needs all of "
+            f"{list(POSITION_COLUMNS)} (metres) or none"
+        )
+    return _Columns(channels, frame_columns, sequence, objects, have.get("finger"), have.get("label"),
+                    have.get("true_slip"), tuple(position) if all(position) else None)
 
 
 def _count(value: str | None, row: int, column: str, path: Path) -> int:
@@ -155,6 +169,32 @@ def _label(value: str | None, row: int, column: str, path: Path) -> int:
     return LABEL_WORDS[v]
 
 
+def _true_slip(value: str | None, row: int, column: str, path: Path) -> int:
+    v = (value or "").strip()
+    if v == "":
+        return TRUE_SLIP_UNKNOWN
+    if v not in ("0", "1"):
+        raise FingersMarlError(
+            f"{str(path)!r} row {row}, column {column!r}: value {value!r} is not allowed; "
+            "true_slip is 1 (slipping), 0 (not) or empty (unknown)"
+        )
+    return int(v)
+
+
+def _metres(value: str | None, row: int, column: str, path: Path) -> float:
+    v = (value or "").strip()
+    try:
+        number = float(v) if v else float("nan")
+    except ValueError:
+        number = float("inf")
+    if np.isinf(number):
+        raise FingersMarlError(
+            f"{str(path)!r} row {row}, column {column!r}: value {value!r} is not allowed; "
+            "a position is a finite number of metres, or nan or empty (unknown)"
+        )
+    return number
+
+
 @dataclass
 class _Sequence:
     key: str
@@ -163,6 +203,21 @@ class _Sequence:
     finger: str
     frames: list[list[int]] = field(default_factory=list)
     labels: list[int] = field(default_factory=list)
+    true_slip: list[int] = field(default_factory=list)
+    positions_m: list[list[float]] = field(default_factory=list)
+
+    def read(self, row: dict[str, str], row_no: int, cols: _Columns, spec: Any, path: Path) -> None:
+        """Append one CSV row: its frame, label and what ground truth it has."""
+        frame = [0] * spec.frame_len
+        for i, column in cols.frame_columns.items():
+            frame[i] = _count(row.get(column), row_no, column, path)
+        self.frames.append(frame)
+        self.labels.append(_label(row.get(cols.label), row_no, cols.label, path)
+                           if cols.label else UNLABELLED)
+        self.true_slip.append(_true_slip(row.get(cols.true_slip), row_no, cols.true_slip, path)
+                              if cols.true_slip else TRUE_SLIP_UNKNOWN)
+        self.positions_m.append([_metres(row.get(c), row_no, c, path) for c in cols.position]
+                                if cols.position else [float("nan")] * 3)
 
 
 def _open(path: Path, what: str) -> Any:
@@ -196,12 +251,7 @@ def _sequences(path: Path, spec: Any, objects_column: str, what: str) -> tuple[_
                     obj = (row.get(cols.objects) or "").strip() if cols.objects else ""
                     fin = (row.get(cols.finger) or "").strip() if cols.finger else ""
                     current = _Sequence(key, row_no, obj or "unknown", fin or "unknown")
-                frame = [0] * spec.frame_len
-                for i, column in cols.frame_columns.items():
-                    frame[i] = _count(row.get(column), row_no, column, path)
-                current.frames.append(frame)
-                current.labels.append(_label(row.get(cols.label), row_no, cols.label, path)
-                                      if cols.label else UNLABELLED)
+                current.read(row, row_no, cols, spec, path)
             if current is None:
                 raise FingersMarlError(f"{what}={str(path)!r} has a header but no frame rows")
             yield current
@@ -255,14 +305,31 @@ def import_recording(
             baseline = rest if rest is not None else counts[:baseline_frames].mean(axis=0)
             meta = TrialMeta(hand=hand, sensor=str(spec.name), finger=seq.finger, object_name=seq.object_name,
                              frame_rate_hz=float(rate_hz), source="csv", trial_id=seq.key)
-            n_t = counts.shape[0]
             writer.append(Trial(meta, counts, np.asarray(baseline, dtype=np.float64),
                                 np.asarray(seq.labels, dtype=np.int8),
-                                np.full(n_t, TRUE_SLIP_UNKNOWN, dtype=np.int8), np.full((n_t, 3), np.nan)))
+                                np.asarray(seq.true_slip, dtype=np.int8),
+                                np.asarray(seq.positions_m, dtype=np.float64)))
             summary.n_trials += 1
-            summary.n_frames += n_t
+            summary.n_frames += counts.shape[0]
             summary.objects[seq.object_name] = summary.objects.get(seq.object_name, 0) + 1
     return summary
+
+
+def import_csv(
+    csv_path: str | Path,
+    out_path: str | Path,
+    *,
+    sensor: str,
+    hand: str = "real",
+    frame_rate_hz: float | None = None,
+    baseline_frames: int = DEFAULT_BASELINE_FRAMES,
+) -> int:
+    """The old name of :func:`import_recording`, kept as a thin call of it: the recording's frames
+    at ``frame_rate_hz`` (default the sensor's own rate), each sequence grounded on its first
+    ``baseline_frames`` frames; returns the number of trials written."""
+    rate_hz = resolve_spec(sensor).frame_rate_hz if frame_rate_hz is None else frame_rate_hz
+    return import_recording(csv_path, out_path, sensor=sensor, rate_hz=rate_hz, hand=hand,
+                            baseline_frames=baseline_frames).n_trials
 
 
 def _grounding(rest_path: str | Path | None, baseline_frames: int) -> dict[str, Any]:
