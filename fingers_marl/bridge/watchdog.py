@@ -103,10 +103,11 @@ class Watchdog:
                  stuck_frames: int = STUCK_CHANNEL_FRAMES) -> None:
         """``sensor`` (a sensor spec name) switches the stuck-channel check on for its
         :data:`STUCK_CHANNEL_RULE` channels; frames come through :meth:`sensor_frame`."""
-        for name, value in (("deadline_frames", deadline_frames), ("stuck_frames", stuck_frames)):
+        for name, value, unit in (("deadline_frames", deadline_frames, "hand ticks"),
+                                  ("stuck_frames", stuck_frames, "new sensor frames")):
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise FingersMarlError(f"{name}={value!r} is not allowed; it must be an integer >= 1 "
-                                       "(hand ticks)")
+                                       f"({unit})")
         self.deadline_frames, self.stuck_frames = deadline_frames, stuck_frames
         self.n_joints = dict(n_joints)
         self._limits = {f: np.asarray(v, dtype=float) for f, v in velocity_limits_rad_s.items()}
@@ -140,9 +141,8 @@ class Watchdog:
         n = self.n_joints[finger]
         if self.holding[finger] == SENSOR_SILENT and self._silent_ticks[finger]:
             return "its sensor is silent: the finger holds until a command after the sensor's next frame"
-        if self.holding[finger] == SENSOR_STUCK and self._stuck_channel(finger):
-            return (f"its sensor's {self._stuck_channel(finger)}: the finger holds until a command after "
-                    "the channel moves again")
+        if self.holding[finger] == SENSOR_STUCK and (stuck := self._stuck_channel(finger)):
+            return f"its sensor's {stuck}: the finger holds until a command after the channel moves again"
         if a.shape != (n,) or not np.isfinite(a).all():
             problem = f"{a.tolist()!r} is not {n} finite joint velocities (rad/s)"
         elif (np.abs(a) > self._limits[finger]).any():
