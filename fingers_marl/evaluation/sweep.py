@@ -8,10 +8,11 @@ and its trial runs again. One sweep at a time may write a results file (an advis
 
 Backends (the results file is the same either way):
 
-* ``pool`` (default): a process pool here, ``workers`` processes (default: every core this process
-  may use). Workers are forked when this process runs no other thread (they start in milliseconds,
-  with its imports), else spawned; each loads the predictors once and is torch-free. ``workers=1``
-  runs the trials in this process.
+* ``pool`` (default): ``workers`` processes here (default: every core this process may use), each
+  kept on one scene's trials while it has any (:mod:`~fingers_marl.evaluation.scene_pool`: a worker
+  builds a scene once and restores it after). Workers are forked when this process runs no other
+  thread (they start in milliseconds, with its imports), else spawned; each loads the predictors once
+  and is torch-free. ``workers=1`` runs the trials in this process.
 * ``ray``: ``ray.util.multiprocessing.Pool`` on the cluster at ``address`` (None: a Ray started
   here; ``"auto"``: the cluster this machine belongs to), ``workers`` processes (default: the
   cluster's CPUs). Ray is the optional extra ``fingers-marl[ray]``, imported only then. Every node
@@ -42,7 +43,6 @@ import multiprocessing
 import os
 import threading
 from collections.abc import Iterable, Iterator
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -52,6 +52,7 @@ from fingers_marl.agents.predictors import code_version, load_predictor
 from fingers_marl.config import EnvConfig
 from fingers_marl.constants import SWEEP_BACKENDS
 from fingers_marl.errors import FingersMarlError, check_choice
+from fingers_marl.evaluation.scene_pool import SceneTask, scene_results
 from fingers_marl.evaluation.stabilize import ControllerParameters, TrialSpec, run_trial
 from fingers_marl.scenes.builders import sweep_task
 
@@ -306,20 +307,28 @@ def worker_context() -> multiprocessing.context.BaseContext:
     return multiprocessing.get_context("spawn")
 
 
+def _run_task(arguments: dict[str, Any]) -> str:
+    """:func:`_run_job` of a job sent as JSON (:mod:`~fingers_marl.evaluation.scene_pool`)."""
+    return _run_job(_Job(arguments["key"], TrialSpec(**arguments["spec"]), arguments["predictor"]))
+
+
+def _scene_of(spec: TrialSpec) -> tuple:
+    """What a worker builds once and restores for every later trial of it (``Task.scene_key``)."""
+    return (spec.task, spec.hand, spec.n_fingers, spec.object_name, spec.initial_force_ratio,
+            spec.min_initial_force_n)
+
+
 def _local_rows(jobs: list[_Job], init: tuple, workers: int) -> Iterator[str]:
-    """The rows of ``jobs`` as they end. The pool's workers start here, before the caller's progress
-    bar starts a thread (:func:`worker_context`)."""
+    """The rows of ``jobs`` as they end, a scene's trials kept on one worker where they can be
+    (:mod:`~fingers_marl.evaluation.scene_pool`). The workers start here, before the caller's
+    progress bar starts a thread (:func:`worker_context`)."""
     init = (*init, False)
     if workers == 1 or len(jobs) <= 1:
         return _rows_here(jobs, init)
-    pool = ProcessPoolExecutor(max_workers=min(workers, len(jobs)), initializer=_start_worker,
-                               initargs=init, mp_context=worker_context())
-    try:
-        futures = [pool.submit(_run_job, job) for job in jobs]
-    except BaseException:
-        pool.shutdown(wait=True, cancel_futures=True)
-        raise
-    return _pool_rows(pool, futures)
+    tasks = [SceneTask(_scene_of(job.spec), {"key": job.key, "spec": asdict(job.spec),
+                                             "predictor": job.predictor}, job.spec.key) for job in jobs]
+    return scene_results(tasks, workers=workers, start=_start_worker, start_args=init, run=_run_task,
+                         context=worker_context())
 
 
 def _rows_here(jobs: list[_Job], init: tuple) -> Iterator[str]:
@@ -327,14 +336,6 @@ def _rows_here(jobs: list[_Job], init: tuple) -> Iterator[str]:
         _start_worker(*init)
     for job in jobs:
         yield _run_job(job)
-
-
-def _pool_rows(pool: ProcessPoolExecutor, futures: list) -> Iterator[str]:
-    try:
-        for future in as_completed(futures):
-            yield future.result()
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _ray_rows(jobs: list[_Job], init: tuple, workers: int | None,
