@@ -112,7 +112,7 @@ def main() -> None:
                 wall, used = _timed_sweep(specs, Path(scratch) / f"{round_}-{workers}.jsonl", workers)
                 walls[workers].append(wall)
                 cores[workers].append(used)
-                print(f"round {round_ + 1}: {workers} process(es) {wall:.2f} s for {args.trials} trials, "
+                print(f"round {round_ + 1}: {workers} process(es) {wall:.2f} s for {len(specs)} trials, "
                       f"{used:.2f} cores used on average", flush=True)
     start = _pool_start_s(args.workers)
     serial, parallel = min(walls[1]), min(walls[args.workers])
