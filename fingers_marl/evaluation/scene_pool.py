@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import multiprocessing
+import signal
 import traceback
 from collections import deque
 from collections.abc import Callable, Hashable, Iterator, Sequence
@@ -51,7 +52,9 @@ class _Worker:
 
 def _serve(conn: Connection, start: Callable[..., None], start_args: tuple,
            run: Callable[[dict[str, Any]], str]) -> None:
-    """A worker: ``start(*start_args)`` once, then ``run`` each task it is sent until an empty message."""
+    """A worker: ``start(*start_args)`` once, then ``run`` each task it is sent until an empty message.
+    Ctrl-C is the parent's to handle (it stops the workers), so a worker ignores SIGINT."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     start(*start_args)
     while True:
         message = conn.recv_bytes()
