@@ -44,6 +44,7 @@ import numpy as np
 from fingers_marl.agents.inference import FastSlipInference
 from fingers_marl.agents.predictors import load_predictor, train_slip_predictor
 from fingers_marl.agents.slip_control import SlipPredictiveFinger
+from fingers_marl.agents.tip_control import NOISE_COMMAND_RAD_S
 from fingers_marl.constants import PAD_NORMAL_TIP
 from fingers_marl.evaluation.datasets import SyntheticConfig, synthetic_trial
 from fingers_marl.sensors.normal import estimate_contact_normal
@@ -92,7 +93,7 @@ class ReferenceFinger(SlipPredictiveFinger):
             self._ref_lead += self._ref_command * self.frame_period_s - (q - self._ref_q)
         self._ref_q = q.copy()
         bound, lim = self.max_lead_rad, self._ref_limits
-        pressing = np.sign(qdot) * np.sign(speed)
+        pressing = np.where(np.abs(qdot) <= NOISE_COMMAND_RAD_S, 0.0, np.sign(qdot)) * np.sign(speed)
         ahead = self._ref_lead * pressing
         over = ahead > bound
         if over.any():
@@ -127,10 +128,10 @@ def reference_joint_velocities(finger: ReferenceFinger, q: np.ndarray, normal, s
     return damped_least_squares(linear, velocity, finger.damping_m)
 
 
-def timed_us(call, items) -> tuple[np.ndarray, list]:
-    """Each call's wall time (us) and result, the garbage collector off while timing."""
+def timed_us(call, items, clock=time.perf_counter_ns) -> tuple[np.ndarray, list]:
+    """Each call's time (us) on ``clock`` (ns; default wall time) and result, the garbage collector
+    off while timing."""
     times, results = np.empty(len(items)), []
-    clock = time.perf_counter_ns
     gc.collect()
     gc.disable()
     try:
@@ -197,6 +198,8 @@ def main() -> None:
             finger.act(o)
         finger.reset(baseline)
         times[name], actions[name] = timed_us(finger.act, obs)
+        finger.reset(baseline)  # again on this thread's CPU time: the time the machine's load took out
+        times[f"{name}_cpu"], _ = timed_us(finger.act, obs, time.thread_time_ns)
     labels = {}
     for name, finger in (("label", agent), ("reference_label", reference)):
         times[name], labels[name] = timed_us(FastSlipInference(finger.predictor, baseline).step, frames)
@@ -218,6 +221,7 @@ def main() -> None:
         "target_p99_us": TARGET_P99_US, "met": s["decision_p99_us"] <= TARGET_P99_US,
         "speedup_p50": round(s["reference_decision_p50_us"] / s["decision_p50_us"], 2),
         "speedup_p99": round(s["reference_decision_p99_us"] / s["decision_p99_us"], 2),
+        "met_cpu": s["decision_cpu_p99_us"] <= TARGET_P99_US,
         **s,
         "labels_equal": labels["label"] == labels["reference_label"],
         "normals_equal": bool(np.array_equal(normals, np.array(reference_normals))),

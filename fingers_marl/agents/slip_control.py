@@ -155,10 +155,13 @@ class LawFinger(TipSpeedFinger):
         self.law = law.for_frame_rate(self.spec.frame_rate_hz)
         self.l_value = 0.0
         self.last_label = NO_CONTACT
+        #: the speed at l = _speed_l, kept while l stays (held without contact or at a bound): no exp
+        self._speed_l, self._speed_mps = self.l_value, self.law.speed_mps(self.l_value)
 
     def start_episode(self, baseline_counts: np.ndarray) -> None:
         self.l_value = 0.0
         self.last_label = NO_CONTACT
+        self._speed_l, self._speed_mps = self.l_value, self.law.speed_mps(self.l_value)
 
     def label(self, frame_counts: np.ndarray, grounded_counts: np.ndarray) -> int:
         """This frame's label (NO_CONTACT, CONTACT or SLIP)."""
@@ -167,7 +170,9 @@ class LawFinger(TipSpeedFinger):
     def tip_speed_mps(self, frame_counts: np.ndarray, grounded_counts: np.ndarray) -> float:
         label = self.last_label = self.label(frame_counts, grounded_counts)
         self.l_value = self.law.update(self.l_value, label)
-        return self.law.speed_mps(self.l_value)
+        if self.l_value != self._speed_l:
+            self._speed_l, self._speed_mps = self.l_value, self.law.speed_mps(self.l_value)
+        return self._speed_mps
 
 
 class SlipPredictiveFinger(LawFinger):

@@ -40,6 +40,20 @@ from fingers_marl.spec.hands import FingerSpec
 #: a back-off must make before the force falls (assumption from that measurement: twice the first)
 MAX_SERVO_LEAD_RAD = 2e-4
 
+#: a joint command within this of zero (rad/s) presses neither way for the anti-windup: a joint whose
+#: exact command is zero (the Wessling abduction pressing along the pad normal) gets rounding noise of
+#: either sign, and its lead read in that sign decided stalls at random (17 of 119 recorded synthetic
+#: runs differed between two ways of rounding the same law). The scales it sits between:
+#:
+#:   rounding noise of an exact zero command (recorded)                              ~1e-20 rad/s
+#:   float64 eps x the largest command (2 mm/s tip speed over a 5 cm lever)           ~1e-17 rad/s
+#:   this threshold                                                                    1e-9 rad/s
+#:   the law's slowest press (beta exp(l_min) = 0.67 um/s over a 0.2 m lever)          3e-6 rad/s
+#:
+#: and in a 60 s run a command below it moves its set-point by less than 6e-8 rad, 3e-4 of
+#: MAX_SERVO_LEAD_RAD, so its sign says nothing about a lead (assumption from that arithmetic)
+NOISE_COMMAND_RAD_S = 1e-9
+
 
 class TipSpeedFinger:
     """One finger's controller: its own observation in, its own joint velocities (rad/s) out.
@@ -128,40 +142,46 @@ class TipSpeedFinger:
         normal = (self.normal_estimator.estimate(grounded)
                   if self.grounded_pdc > self.contact_pdc_counts else PAD_NORMAL_TIP)
         qdot = self.kinematics.velocities(q, normal, speed, self.damping_m)
-        qdot = [min(max(v, -limit), limit) for v, limit in zip(qdot, self._limits, strict=True)]
         return np.array(self._without_windup(qdot, q, speed))
 
     def _without_windup(self, qdot: list[float], q: list[float], speed_mps: float) -> list[float]:
-        """``qdot`` without servo windup. The lead estimate advances by the last command and the motion
-        since, and is read in each joint's pressing direction (the sign its command takes for a press).
-        A joint past ``max_lead_rad`` ahead has its set-point drawn back to the bound and stalls the
-        finger: it presses no further (its other joints would only back-drive the stalled one) until
-        every joint leads by less than half the bound again. A joint that lags more than the bound
-        behind (a back-off unwinding a lead the finger did not know of, such as the grasp's own
-        closing left) is left to go on; its estimate is clipped to the bound."""
-        period, bound, limits = self.frame_period_s, self.max_lead_rad, self._limits
+        """``qdot`` within the joints' speed limits and without servo windup. The lead estimate advances
+        by the last command and the motion since, and is read in each joint's pressing direction (the
+        sign its command takes for a press; none for a command within :data:`NOISE_COMMAND_RAD_S` of
+        zero). A joint past ``max_lead_rad`` ahead has its set-point drawn back to the bound and stalls
+        the finger: it presses no further (its other joints would only back-drive the stalled one)
+        until every joint leads by less than half the bound again. A joint that lags more than the
+        bound behind (a back-off unwinding a lead the finger did not know of, such as the grasp's own
+        closing left) is left to go on; its estimate is clipped to the bound. One pass per joint on
+        plain floats (the law's per-frame call)."""
+        period, bound, noise = self.frame_period_s, self.max_lead_rad, NOISE_COMMAND_RAD_S
         previous, self._q = self._q, q
-        lead = self._lead if previous is None else [
-            ld + (c * period - (a - b))
-            for ld, c, a, b in zip(self._lead, self._command, q, previous, strict=True)]
         speed_sign = _sign(speed_mps)
-        pressing = [_sign(v) * speed_sign for v in qdot]  # +1 where the joint's command presses
-        ahead = [ld * p for ld, p in zip(lead, pressing, strict=True)]
-        if any([a > bound for a in ahead]):  # a joint is over the bound
+        commands, leads, aheads, over = [], [], [], []
+        for j, v in enumerate(qdot):
+            limit = self._limits[j]
+            v = min(max(v, -limit), limit)
+            lead = self._lead[j]
+            if previous is not None:
+                lead += self._command[j] * period - (q[j] - previous[j])
+            pressing = 0.0 if -noise <= v <= noise else _sign(v) * speed_sign  # +1 where v presses
+            ahead = lead * pressing
+            if ahead > bound:  # over the bound: draw the set-point back to it
+                over.append(j)
+                v = min(max(-(lead - pressing * bound) / period, -limit), limit)
+            elif ahead < -bound:
+                lead = -pressing * bound
+            aheads.append(ahead)
+            commands.append(v)
+            leads.append(lead)
+        if over:
             self.stalled = True
-            if speed_mps > 0:
-                qdot = [0.0] * len(qdot)
-            qdot = [min(max(-(ld - p * bound) / period, -limit), limit) if a > bound else v
-                    for v, ld, p, a, limit in zip(qdot, lead, pressing, ahead, limits, strict=True)]
-        else:
-            if self.stalled and max(ahead) < bound / 2:
-                self.stalled = False
-            if self.stalled and speed_mps > 0:
-                qdot = [0.0] * len(qdot)
-        self._lead = [-p * bound if a < -bound else ld
-                      for ld, p, a in zip(lead, pressing, ahead, strict=True)]
-        self._command = qdot
-        return qdot
+        elif self.stalled and max(aheads) < bound / 2:
+            self.stalled = False
+        if self.stalled and speed_mps > 0:  # no pressing: only the joints drawn back move
+            commands = [v if j in over else 0.0 for j, v in enumerate(commands)]
+        self._lead, self._command = leads, commands
+        return commands
 
 
 def _sign(x: float) -> float:

@@ -72,7 +72,11 @@ class ContactNormalEstimator:
 
     Templates, channel slice and scratch buffers are made once here, so a frame costs the template
     scores, the top-k selection and a few float operations; the result equals
-    :func:`estimate_contact_normal`'s bit for bit (the same numpy calls on the same numbers).
+    :func:`estimate_contact_normal`'s bit for bit: the scores, the selection and the weighted mean are
+    the same numpy calls on the same numbers. Only the checks are cheaper, on floats, with the same
+    outcome: the frame's sum is finite unless a value is NaN or inf (or the sum overflows: then the
+    full check runs), and the largest drop is below the contact threshold exactly when the negated
+    smallest electrode value is.
     """
 
     def __init__(self, spec: SensorSpec | str, params: ModelParameters = DEFAULT_PARAMETERS) -> None:
@@ -81,14 +85,21 @@ class ContactNormalEstimator:
         self._electrodes = self.spec.channel_slices["electrodes"]
         self._drop = np.zeros(self._electrodes.stop - self._electrodes.start)
         self._scores = np.zeros(self._templates.shape[0])
+        self._top_normals = np.zeros((TOP_K, 3))
 
     def estimate(self, grounded_frame: np.ndarray) -> tuple[float, float, float]:
         """Outward contact normal (unit, tip frame) of one grounded frame (frame_len,) float64."""
-        if not np.isfinite(grounded_frame).all():
+        values = grounded_frame.tolist()  # the checks on floats: a numpy reduction costs more
+        if not math.isfinite(sum(values)) and not np.isfinite(grounded_frame).all():
             raise FingersMarlError("grounded_frame holds NaN or inf")
+        if -min(values[self._electrodes]) < NO_CONTACT_DROP_COUNTS:  # max(max(-e, 0)) below it
+            return PAD_NORMAL_TIP
         drop = np.negative(grounded_frame[self._electrodes], out=self._drop)
         np.maximum(drop, 0.0, out=drop)
-        return _normal_of_drop(drop, self._templates, self._normals, self._scores)
+        scores = np.matmul(self._templates, drop, out=self._scores)
+        top = np.argpartition(scores, -TOP_K)[-TOP_K:]
+        est = scores[top] @ np.take(self._normals, top, axis=0, out=self._top_normals)
+        return _unit(est)
 
 
 def estimate_contact_normal(grounded_frame: np.ndarray, spec: SensorSpec | str,
@@ -125,7 +136,11 @@ def _normal_of_drop(drop: np.ndarray, templates: np.ndarray, normals: np.ndarray
         return PAD_NORMAL_TIP
     scores = np.matmul(templates, drop, out=scores)
     top = np.argpartition(scores, -TOP_K)[-TOP_K:]
-    est = scores[top] @ normals[top]
+    return _unit(scores[top] @ normals[top])
+
+
+def _unit(est: np.ndarray) -> tuple[float, float, float]:
+    """``est`` (3,) scaled to unit length, or the pad normal if it has none."""
     norm = math.sqrt(est @ est)
     if not norm > 0:
         return PAD_NORMAL_TIP
