@@ -9,7 +9,7 @@ from fingers_marl.agents.baselines import CONTROLLERS, GROUND_TRUTH_CONTROLLERS
 from fingers_marl.agents.predictors import train_slip_predictor
 from fingers_marl.agents.pressure import PID, PIDGains, PressureFinger, PressureParameters
 from fingers_marl.agents.slip_control import ControlLaw, OracleFinger, ReleaseFinger, ReleaseParameters
-from fingers_marl.agents.tip_control import MAX_SERVO_LEAD_RAD
+from fingers_marl.agents.tip_control import MAX_SERVO_LEAD_RAD, NOISE_COMMAND_RAD_S
 from fingers_marl.bridge import HandInfo, check_bridge_controller, finger_agents
 from fingers_marl.cli import main
 from fingers_marl.constants import CONTACT, CONTACT_THRESHOLD_COUNTS, SLIP
@@ -201,6 +201,75 @@ def test_a_blocked_finger_stops_pressing_instead_of_winding_up_its_servos():
     assert speeds[0] > 0 and max(speeds[-5:]) <= 0  # pressing stopped once the lead reached the bound
     assert np.abs(finger.lead_rad).max() <= MAX_SERVO_LEAD_RAD + 1e-9
     assert finger.tip_speed > 0  # the law still asks for a press; the servos get none
+
+
+def _numpy_windup(state: dict, qdot, q, speed: float, period: float, bound: float, limits) -> np.ndarray:
+    """The anti-windup written the straightforward way, in numpy (``state``: lead, command, q, stalled)."""
+    qdot = np.clip(np.asarray(qdot), -limits, limits)
+    if state["q"] is not None:
+        state["lead"] = state["lead"] + (state["command"] * period - (q - state["q"]))
+    state["q"] = q.copy()
+    lead = state["lead"]
+    pressing = np.where(np.abs(qdot) <= NOISE_COMMAND_RAD_S, 0.0, np.sign(qdot)) * np.sign(speed)
+    ahead = lead * pressing
+    over = ahead > bound
+    if over.any():
+        state["stalled"] = True
+    elif state["stalled"] and ahead.max() < bound / 2:
+        state["stalled"] = False
+    if state["stalled"] and speed > 0:
+        qdot = np.zeros_like(qdot)
+    qdot = np.where(over, np.clip(-(lead - pressing * bound) / period, -limits, limits), qdot)
+    state["lead"] = np.where(ahead < -bound, -pressing * bound, lead)
+    state["command"] = qdot
+    return qdot
+
+
+def test_the_anti_windup_on_floats_equals_a_numpy_reference_bit_for_bit():
+    """Joints that follow, lag or stall, commands of rounding noise, near the threshold and beyond
+    the limits, speeds of either sign and zero: commands, leads and stalls as numpy's."""
+    finger = OracleFinger(INDEX)
+    finger.reset(np.full(finger.spec.frame_len, 2000.0))
+    rng = np.random.default_rng(3)
+    limits, n = np.array(finger._limits), len(finger._limits)
+    state = {"lead": np.zeros(n), "command": np.zeros(n), "q": None, "stalled": False}
+    q = Q.copy()
+    tiny = (0.0, -0.0, 1e-20, -1e-20, NOISE_COMMAND_RAD_S, -NOISE_COMMAND_RAD_S, 2 * NOISE_COMMAND_RAD_S)
+    stalls = 0
+    for _ in range(3000):
+        qdot = rng.normal(0.0, 0.3, n) * rng.choice([1e-3, 1.0, 20.0], n)
+        qdot = np.where(rng.random(n) < 0.3, rng.choice(tiny, n), qdot)
+        speed = float(rng.choice([-1e-3, 0.0, 1e-3, 2e-3]))
+        expected = _numpy_windup(state, qdot, q, speed, finger.frame_period_s, finger.max_lead_rad, limits)
+        got = finger._without_windup(qdot.tolist(), q.tolist(), speed)
+        np.testing.assert_array_equal(got, expected)
+        np.testing.assert_array_equal(finger.lead_rad, state["lead"])
+        assert finger.stalled == state["stalled"]
+        stalls += finger.stalled
+        q = q + np.array(got) * finger.frame_period_s * rng.choice([0.0, 0.5, 1.0], n)  # some do not follow
+    assert 0 < stalls < 3000  # the run went through stalls and out of them
+
+
+@pytest.mark.parametrize("noise_rad_s", [1e-20, -1e-20, 0.0])
+def test_a_noise_level_command_presses_neither_way_whatever_its_sign(noise_rad_s):
+    """A joint whose exact command is zero gets rounding noise of either sign; with its lead past the
+    bound, its sign once decided a stall. Now it stalls nothing and keeps its lead, either sign;
+    a command above NOISE_COMMAND_RAD_S still reads as a press (it stalls) or a back-off."""
+    finger = OracleFinger(INDEX)
+    lead = 5 * MAX_SERVO_LEAD_RAD
+    outcomes = {}
+    for command in (noise_rad_s, 10 * NOISE_COMMAND_RAD_S, -10 * NOISE_COMMAND_RAD_S):
+        finger.reset(np.full(finger.spec.frame_len, 2000.0))
+        q = Q.tolist()
+        finger._without_windup([lead / finger.frame_period_s, 0.0, 0.0, 0.0], q, 1e-3)  # joint 0 ...
+        qdot = finger._without_windup([command, 1e-3, 1e-3, 1e-3], q, 1e-3)  # ... did not follow
+        outcomes[command] = (finger.stalled, qdot, finger.lead_rad[0])
+    stalled, qdot, kept = outcomes[noise_rad_s]
+    assert not stalled and qdot == [noise_rad_s, 1e-3, 1e-3, 1e-3] and kept == pytest.approx(lead)
+    stalled, qdot, _ = outcomes[10 * NOISE_COMMAND_RAD_S]  # a press: stalled, its set-point drawn back
+    assert stalled and qdot[1:] == [0.0, 0.0, 0.0] and qdot[0] < 0
+    stalled, qdot, clipped = outcomes[-10 * NOISE_COMMAND_RAD_S]  # a back-off: goes on, its lead clipped
+    assert not stalled and qdot[0] == -10 * NOISE_COMMAND_RAD_S and clipped == MAX_SERVO_LEAD_RAD
 
 
 def test_the_pressure_baseline_moves_no_faster_than_the_law():

@@ -9,6 +9,7 @@ import pickle
 import numpy as np
 import pytest
 
+from fingers_marl.constants import PAD_NORMAL_TIP
 from fingers_marl.contact import ContactState
 from fingers_marl.errors import FingersMarlError
 from fingers_marl.sensors import (
@@ -24,7 +25,7 @@ from fingers_marl.sensors import (
     load_real_rest_frames,
 )
 from fingers_marl.sensors import scripted as S
-from fingers_marl.sensors.normal import ContactNormalEstimator
+from fingers_marl.sensors.normal import NO_CONTACT_DROP_COUNTS, ContactNormalEstimator
 
 SENSORS = ("biotac", "biotac_sp")
 
@@ -333,6 +334,36 @@ def test_contact_normal_from_one_frame_within_20_degrees_median(name):
         np.testing.assert_array_equal(estimator.estimate(frame), estimate_contact_normal(frame, spec))
     # no contact: the pad normal
     np.testing.assert_allclose(estimate_contact_normal(np.zeros(spec.frame_len), spec), (0, 0, -1))
+
+
+@pytest.mark.parametrize("name", SENSORS)
+def test_the_per_frame_normal_estimator_keeps_the_reference_bits_at_its_edges(name):
+    """The estimator's cheaper checks (on floats) decide as the reference's do: frames at the contact
+    threshold and either side of it, without contact, with finite values whose sum overflows, and
+    frames holding NaN or inf in any channel (refused)."""
+    spec = get_sensor_spec(name)
+    rng = np.random.default_rng(4)
+    electrodes = spec.channel_slices["electrodes"]
+    estimator = ContactNormalEstimator(spec)
+    frames = []
+    for least in (-NO_CONTACT_DROP_COUNTS, -NO_CONTACT_DROP_COUNTS - 0.0625, -29.9375, 0.0, -400.0):
+        frame = rng.normal(0.0, 10.0, spec.frame_len)
+        frame[electrodes] = np.minimum(rng.uniform(-25.0, 40.0, electrodes.stop - electrodes.start), 0.0)
+        frame[electrodes.start + int(rng.integers(electrodes.stop - electrodes.start))] = least
+        frames.append(frame)
+    huge = np.full(spec.frame_len, 1e308)  # finite, but its sum overflows: the full check runs, passes
+    huge[electrodes] = frames[-1][electrodes]
+    frames.append(huge)
+    for frame in frames:
+        np.testing.assert_array_equal(estimator.estimate(frame), estimate_contact_normal(frame, spec))
+    # a drop of exactly the threshold is a contact, 1/16 count less is none
+    assert estimator.estimate(frames[0]) != PAD_NORMAL_TIP and estimator.estimate(frames[2]) == PAD_NORMAL_TIP
+    for channel in (spec.channel_slices["pdc"].start, electrodes.start, spec.frame_len - 1):
+        for bad in (np.nan, np.inf, -np.inf):
+            frame = np.zeros(spec.frame_len)
+            frame[channel] = bad
+            with pytest.raises(FingersMarlError, match="NaN or inf"):
+                estimator.estimate(frame)
 
 
 # ---------------------------------------------------------------- faults

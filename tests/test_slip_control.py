@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from fingers_marl.agents.predictors import train_slip_predictor
-from fingers_marl.agents.slip_control import ControlLaw, SlipPredictiveFinger
+from fingers_marl.agents.slip_control import ControlLaw, LawFinger, SlipPredictiveFinger
 from fingers_marl.errors import FingersMarlError
 from fingers_marl.evaluation.datasets import synthetic_trial
 from fingers_marl.evaluation.labels import CONTACT, NO_CONTACT, SLIP
@@ -43,6 +43,21 @@ def test_l_moves_at_the_same_rate_per_second_at_any_frame_rate():
     assert law.for_frame_rate(law.frame_rate_hz) == law
     with pytest.raises(FingersMarlError, match="frame_rate_hz=0"):
         ControlLaw(frame_rate_hz=0)
+
+
+def test_the_speed_kept_while_l_holds_is_the_laws_speed_at_every_frame():
+    """l held (no contact, or at a bound) keeps the last speed instead of a new exp: it must be the
+    speed the law gives at that l, frame by frame, through slips, contacts, holds and both bounds."""
+    finger = LawFinger(get_hand_spec("wessling").finger("index"))
+    finger.reset(np.zeros(finger.spec.frame_len))
+    labels = [SLIP] * 40 + [NO_CONTACT] * 5 + [CONTACT] * 900 + [NO_CONTACT] * 5 + [SLIP, CONTACT] * 20
+    finger.label = lambda *_: labels[len(seen)]  # scripted labels in the predictor's place
+    seen = []
+    for _ in labels:
+        speed = finger.tip_speed_mps(finger._frame_counts, finger._grounded)
+        seen.append(finger.l_value)
+        assert speed == finger.law.speed_mps(finger.l_value)
+    assert max(seen) == finger.law.l_max and min(seen) == finger.law.l_min
 
 
 def test_the_finger_presses_along_its_pad_and_harder_after_predicted_slip(biotac_predictor):

@@ -51,17 +51,6 @@ def mat_mat(a: Matrix, b: Matrix) -> Matrix:
             a6 * b0 + a7 * b3 + a8 * b6, a6 * b1 + a7 * b4 + a8 * b7, a6 * b2 + a7 * b5 + a8 * b8)
 
 
-def _turn(a: Matrix, ak: Matrix, ak2: Matrix, sin_a: float, versine_a: float) -> Matrix:
-    """a + sin_a ak + versine_a ak2, entry by entry (a joint's rotation at its angle)."""
-    a0, a1, a2, a3, a4, a5, a6, a7, a8 = a
-    k0, k1, k2, k3, k4, k5, k6, k7, k8 = ak
-    m0, m1, m2, m3, m4, m5, m6, m7, m8 = ak2
-    s, c = sin_a, versine_a
-    return (a0 + s * k0 + c * m0, a1 + s * k1 + c * m1, a2 + s * k2 + c * m2,
-            a3 + s * k3 + c * m3, a4 + s * k4 + c * m4, a5 + s * k5 + c * m5,
-            a6 + s * k6 + c * m6, a7 + s * k7 + c * m7, a8 + s * k8 + c * m8)
-
-
 class FingerKinematics:
     """Tip pose and Jacobian of one finger in its base frame, as functions of its actuated joints."""
 
@@ -93,29 +82,50 @@ class FingerKinematics:
 
     def chain(self, angles_rad: Sequence[float]) -> tuple[Vector, Matrix, list[Vector]]:
         """Tip position, tip rotation and the linear Jacobian's columns (one per actuated joint), finger
-        base frame, from the actuated joints' angles as floats (unchecked: :meth:`check` first)."""
+        base frame, from the actuated joints' angles as floats (unchecked: :meth:`check` first).
+
+        Written out entry by entry on locals (r0..r8 the rotation so far, row-major; b0..b8 a joint's
+        turn A + sin(a) A K + (1 - cos(a)) A K^2): the same sums in the same order as :func:`mat_vec`
+        and :func:`mat_mat` on tuples, without a tuple per product."""
         # the first joint sits in the base frame: its offset and axis as they are, its turn the rotation
         offset, a, ak, ak2, a_axis, column = self._joints[0]
-        angle = angles_rad[column]
-        rotation = _turn(a, ak, ak2, math.sin(angle), 1.0 - math.cos(angle))
-        position, origins, axes = offset, [offset], [a_axis]
-        for offset, a, ak, ak2, a_axis, column in self._joints[1:]:
-            ox, oy, oz = mat_vec(rotation, offset)
-            position = (position[0] + ox, position[1] + oy, position[2] + oz)
-            origins.append(position)
-            axes.append(mat_vec(rotation, a_axis))
-            angle = angles_rad[column]
-            rotation = mat_mat(rotation, _turn(a, ak, ak2, math.sin(angle), 1.0 - math.cos(angle)))
-        ox, oy, oz = mat_vec(rotation, self._tip_offset)
-        tx, ty, tz = tip = (position[0] + ox, position[1] + oy, position[2] + oz)
+        s, c = math.sin(angles_rad[column]), 1.0 - math.cos(angles_rad[column])
+        a0, a1, a2, a3, a4, a5, a6, a7, a8 = a
+        k0, k1, k2, k3, k4, k5, k6, k7, k8 = ak
+        m0, m1, m2, m3, m4, m5, m6, m7, m8 = ak2
+        r0, r1, r2 = a0 + s * k0 + c * m0, a1 + s * k1 + c * m1, a2 + s * k2 + c * m2
+        r3, r4, r5 = a3 + s * k3 + c * m3, a4 + s * k4 + c * m4, a5 + s * k5 + c * m5
+        r6, r7, r8 = a6 + s * k6 + c * m6, a7 + s * k7 + c * m7, a8 + s * k8 + c * m8
+        px, py, pz = offset
+        origins, axes = [offset], [a_axis]
+        for (x, y, z), a, ak, ak2, (ux, uy, uz), column in self._joints[1:]:
+            px, py, pz = (px + (r0 * x + r1 * y + r2 * z), py + (r3 * x + r4 * y + r5 * z),
+                          pz + (r6 * x + r7 * y + r8 * z))
+            origins.append((px, py, pz))
+            axes.append((r0 * ux + r1 * uy + r2 * uz, r3 * ux + r4 * uy + r5 * uz,
+                         r6 * ux + r7 * uy + r8 * uz))
+            s, c = math.sin(angles_rad[column]), 1.0 - math.cos(angles_rad[column])
+            a0, a1, a2, a3, a4, a5, a6, a7, a8 = a
+            k0, k1, k2, k3, k4, k5, k6, k7, k8 = ak
+            m0, m1, m2, m3, m4, m5, m6, m7, m8 = ak2
+            b0, b1, b2 = a0 + s * k0 + c * m0, a1 + s * k1 + c * m1, a2 + s * k2 + c * m2
+            b3, b4, b5 = a3 + s * k3 + c * m3, a4 + s * k4 + c * m4, a5 + s * k5 + c * m5
+            b6, b7, b8 = a6 + s * k6 + c * m6, a7 + s * k7 + c * m7, a8 + s * k8 + c * m8
+            r0, r1, r2, r3, r4, r5, r6, r7, r8 = (
+                r0 * b0 + r1 * b3 + r2 * b6, r0 * b1 + r1 * b4 + r2 * b7, r0 * b2 + r1 * b5 + r2 * b8,
+                r3 * b0 + r4 * b3 + r5 * b6, r3 * b1 + r4 * b4 + r5 * b7, r3 * b2 + r4 * b5 + r5 * b8,
+                r6 * b0 + r7 * b3 + r8 * b6, r6 * b1 + r7 * b4 + r8 * b7, r6 * b2 + r7 * b5 + r8 * b8)
+        x, y, z = self._tip_offset
+        tx, ty, tz = tip = (px + (r0 * x + r1 * y + r2 * z), py + (r3 * x + r4 * y + r5 * z),
+                            pz + (r6 * x + r7 * y + r8 * z))
         columns = [[0.0, 0.0, 0.0] for _ in range(self.n_joints)]
-        for (ax, ay, az), (px, py, pz), joint in zip(axes, origins, self._joints, strict=True):
-            rx, ry, rz = tx - px, ty - py, tz - pz  # from the joint to the tip; its column is axis x r
+        for (ax, ay, az), (qx, qy, qz), joint in zip(axes, origins, self._joints, strict=True):
+            rx, ry, rz = tx - qx, ty - qy, tz - qz  # from the joint to the tip; its column is axis x r
             col = columns[joint[5]]  # joints coupled to one actuated joint add up
             col[0] += ay * rz - az * ry
             col[1] += az * rx - ax * rz
             col[2] += ax * ry - ay * rx
-        return tip, mat_mat(rotation, self._tip_rotation), columns
+        return tip, mat_mat((r0, r1, r2, r3, r4, r5, r6, r7, r8), self._tip_rotation), columns
 
     def tip_pose(self, q_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Tip position (3,) and tip rotation (3, 3), finger base frame."""
