@@ -10,13 +10,17 @@ This benchmark times, in one process on the same observations:
   for every 3-vector and 3 x 3 product, ``np.linalg.solve`` for the damped least squares, the
   public ``estimate_contact_normal``, numpy for the servo anti-windup): the path before issue 18;
 - the parts of each: ``label`` (features and ONNX forest), ``normal``, ``kinematics`` (chain and
-  solve), and their reference twins.
+  solve), and their reference twins;
+- each decision again on the thread's CPU time (``decision_cpu_*``, ``met_cpu``): on a shared
+  machine the wall time's tail holds the time other processes took the core; the CPU time's does not
+  (it still holds the caches they emptied).
 
 It checks the two decisions agree: the labels exactly, the joint velocities up to floating-point
 rounding (``max_action_difference``, relative to the largest command), and counts the frames where
-they differ by more (``frames_differing``): a joint whose exact command is zero (the Wessling
-abduction pressing along the pad normal) gets rounding noise of either sign, and the anti-windup
-reads that sign, so the two paths can stall a finger on different frames.
+they differ by more (``frames_differing``). Both anti-windups take a command within
+``NOISE_COMMAND_RAD_S`` of zero as no press: before that threshold, a joint whose exact command is
+zero (the Wessling abduction pressing along the pad normal) got rounding noise of either sign, the
+anti-windup read that sign, and the two paths stalled the finger on different frames (132 of 5000).
 
 The predictor: ``--models DIR`` (DIR/biotac_sp.model, as `fingers-marl train` writes it), else a
 30-tree forest (`train --quick`'s size, raw_delta features, tau_f 2 frames) trained here on
@@ -25,8 +29,8 @@ angles: a slow sweep through the middle of the Wessling index finger's range.
 
     python benchmarks/decision_latency.py [--models DIR] [--frames 5000]
 
-The last line is JSON: decision_p50_us, decision_p99_us, the parts, the reference's figures, the
-speed-up and the agreement.
+The last line is JSON: decision_p50_us, decision_p99_us (wall time), their CPU-time twins, the
+parts, the reference's figures, the speed-up and the agreement.
 """
 
 from __future__ import annotations

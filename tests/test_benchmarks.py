@@ -31,7 +31,8 @@ RUNS = [
                                     "--seeds", "1", "--seconds", "0.5"],
      {"drop_rate", "cells", "unbuildable"}),
     ("decision_latency.py", ["--frames", "300"],
-     {"decision_p50_us", "decision_p99_us", "reference_decision_p99_us", "labels_equal", "frames_differing"}),
+     {"decision_p50_us", "decision_p99_us", "decision_cpu_p99_us", "reference_decision_p99_us",
+      "labels_equal", "frames_differing"}),
 ]
 
 
