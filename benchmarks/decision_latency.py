@@ -52,7 +52,7 @@ from fingers_marl.agents.tip_control import NOISE_COMMAND_RAD_S
 from fingers_marl.constants import PAD_NORMAL_TIP
 from fingers_marl.evaluation.datasets import SyntheticConfig, synthetic_trial
 from fingers_marl.sensors.normal import estimate_contact_normal
-from fingers_marl.spec.hands import get_hand_spec
+from fingers_marl.spec.hands import FingerSpec, get_hand_spec, origin_transform
 from fingers_marl.tip_velocity import damped_least_squares
 
 TARGET_P99_US = 100.0  # issue 18
@@ -73,13 +73,7 @@ class ReferenceFinger(SlipPredictiveFinger):
         n = self.kinematics.n_joints
         self._ref_lead, self._ref_command, self._ref_q = np.zeros(n), np.zeros(n), None
         self._ref_limits = np.array(self._limits)
-        k = self.kinematics
-        self._ref_joints = [(np.array(o), *(np.reshape(m, (3, 3)) for m in (a, ak, ak2)), np.array(axis),
-                             column) for o, a, ak, ak2, axis, column in k._joints]
-        self._ref_tip = np.reshape(k._tip_rotation, (3, 3)), np.array(k._tip_offset)
-        self._ref_to_actuated = np.zeros((len(k._joints), k.n_joints))
-        for row, joint in enumerate(k._joints):
-            self._ref_to_actuated[row, joint[5]] = 1.0
+        self._ref_joints, self._ref_tip, self._ref_to_actuated = reference_chain(self.finger)
 
     def act(self, observation: np.ndarray) -> np.ndarray:
         frame_counts = np.asarray(self.layout.frame_counts(observation), dtype=float)
@@ -112,6 +106,22 @@ class ReferenceFinger(SlipPredictiveFinger):
         self._ref_lead = np.where(ahead < -bound, -pressing * bound, self._ref_lead)
         self._ref_command = qdot
         return qdot
+
+
+def reference_chain(finger: FingerSpec):
+    """Per joint, from the spec in numpy: its offset, A, A K, A K^2 (A its origin rotation, K its axis'
+    cross matrix), A axis and its actuated joint; the tip's rotation and offset; the coupling matrix."""
+    actuated = [j.name for j in finger.actuated_joints]
+    joints, to_actuated = [], np.zeros((len(finger.joints), len(actuated)))
+    for row, joint in enumerate(finger.joints):
+        o = origin_transform(joint.origin_xyz_m, joint.origin_rpy_rad)
+        x, y, z = np.asarray(joint.axis, dtype=float) / np.linalg.norm(joint.axis)
+        a, k = o[:3, :3], np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+        column = actuated.index(joint.coupled_to or joint.name)
+        joints.append((o[:3, 3], a, a @ k, a @ k @ k, a @ np.array([x, y, z]), column))
+        to_actuated[row, column] = 1.0
+    tip = origin_transform(finger.tip.origin_xyz_m, finger.tip.origin_rpy_rad)
+    return joints, (tip[:3, :3], tip[:3, 3]), to_actuated
 
 
 def reference_joint_velocities(finger: ReferenceFinger, q: np.ndarray, normal, speed: float) -> np.ndarray:

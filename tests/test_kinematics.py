@@ -58,40 +58,56 @@ def test_wrong_joint_count_is_refused():
         kinematics.tip_pose(np.zeros(3))
 
 
-def _tuple_chain(kinematics: FingerKinematics, angles: list[float]):
-    """The chain composed of :func:`mat_vec` and :func:`mat_mat` on tuples (the form before it was
-    written out on locals): the reference for the written-out one, sum for sum."""
-    rotation, position, origins, axes = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0), None, [], []
-    for offset, a, ak, ak2, a_axis, column in kinematics._joints:
-        if position is None:  # the first joint: in the base frame as it is
+def _tuple_chain(finger, angles: list[float]):
+    """The chain as it was before it was written out: each joint's constants from the spec in numpy,
+    its turn A + sin(a) A K + (1 - cos(a)) A K^2 summed entry by entry, composed with :func:`mat_vec`
+    and :func:`mat_mat` on tuples. The reference for the written-out chain, sum for sum."""
+    actuated = [j.name for j in finger.actuated_joints]
+    rotation, position, origins, axes, columns_of = None, None, [], [], []
+    for joint in finger.joints:
+        o = origin_transform(joint.origin_xyz_m, joint.origin_rpy_rad)
+        x, y, z = np.asarray(joint.axis, dtype=float) / np.linalg.norm(joint.axis)
+        a, k = o[:3, :3], np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+        offset, a_axis = tuple(o[:3, 3].tolist()), tuple((a @ np.array([x, y, z])).tolist())
+        if rotation is None:  # the first joint: in the base frame as it is
             position, axis = offset, a_axis
         else:
-            position = tuple(p + o for p, o in zip(position, mat_vec(rotation, offset), strict=True))
+            position = tuple(p + d for p, d in zip(position, mat_vec(rotation, offset), strict=True))
             axis = mat_vec(rotation, a_axis)
         origins.append(position)
         axes.append(axis)
+        column = actuated.index(joint.coupled_to or joint.name)
+        columns_of.append(column)
         s, c = math.sin(angles[column]), 1.0 - math.cos(angles[column])
-        turn = tuple(x + s * k + c * m for x, k, m in zip(a, ak, ak2, strict=True))
-        rotation = turn if len(origins) == 1 else mat_mat(rotation, turn)
-    tip = tuple(p + o for p, o in zip(position, mat_vec(rotation, kinematics._tip_offset), strict=True))
-    columns = [[0.0, 0.0, 0.0] for _ in range(kinematics.n_joints)]
-    for (ax, ay, az), origin, joint in zip(axes, origins, kinematics._joints, strict=True):
-        rx, ry, rz = (t - o for t, o in zip(tip, origin, strict=True))
-        col = columns[joint[5]]
+        a_k, a_k2 = (a @ k).ravel().tolist(), (a @ k @ k).ravel().tolist()
+        turn = tuple(e + s * f + c * g for e, f, g in zip(a.ravel().tolist(), a_k, a_k2, strict=True))
+        rotation = turn if rotation is None else mat_mat(rotation, turn)
+    tip_pose = origin_transform(finger.tip.origin_xyz_m, finger.tip.origin_rpy_rad)
+    tip = tuple(p + d for p, d in zip(position, mat_vec(rotation, tip_pose[:3, 3].tolist()), strict=True))
+    columns = [[0.0, 0.0, 0.0] for _ in actuated]
+    for (ax, ay, az), origin, column in zip(axes, origins, columns_of, strict=True):
+        rx, ry, rz = (t - d for t, d in zip(tip, origin, strict=True))
+        col = columns[column]
         col[0] += ay * rz - az * ry
         col[1] += az * rx - ax * rz
         col[2] += ax * ry - ay * rx
-    return tip, mat_mat(rotation, kinematics._tip_rotation), columns
+    return tip, mat_mat(rotation, tuple(tip_pose[:3, :3].ravel().tolist())), columns
 
 
 @pytest.mark.parametrize("hand", ["allegro", "wessling", "pa10"])
 def test_the_written_out_chain_gives_the_tuple_chains_bits(hand):
+    """Bit for bit (signed zeros included) on every finger of the hand, a coordinate-axis joint's
+    few-operation turn included (every Allegro and Wessling joint; the PA10's are dense)."""
     rng = np.random.default_rng(8)
     for finger in get_hand_spec(hand).fingers:
         kinematics = FingerKinematics(finger)
-        for _ in range(200):
-            angles = rng.uniform(-2.0, 2.0, kinematics.n_joints).tolist()
+        special = [0.0, -0.0, np.pi, -np.pi / 2, 1e-300]  # exact zeros and signed zeros in the turns
+        for k in range(300):
+            angles = rng.uniform(-2.0, 2.0, kinematics.n_joints)
+            if k % 3 == 0:
+                angles = np.where(rng.random(kinematics.n_joints) < 0.5, rng.choice(special), angles)
+            angles = angles.tolist()
             tip, rotation, columns = kinematics.chain(angles)
-            ref_tip, ref_rotation, ref_columns = _tuple_chain(kinematics, angles)
+            ref_tip, ref_rotation, ref_columns = _tuple_chain(finger, angles)
             got = [v.hex() for v in (*tip, *rotation, *(x for c in columns for x in c))]
             assert got == [v.hex() for v in (*ref_tip, *ref_rotation, *(x for c in ref_columns for x in c))]

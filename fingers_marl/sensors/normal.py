@@ -97,8 +97,8 @@ class ContactNormalEstimator:
         drop = np.negative(grounded_frame[self._electrodes], out=self._drop)
         np.maximum(drop, 0.0, out=drop)
         scores = np.matmul(self._templates, drop, out=self._scores)
-        top = np.argpartition(scores, -TOP_K)[-TOP_K:]
-        est = scores[top] @ np.take(self._normals, top, axis=0, out=self._top_normals)
+        top = scores.argpartition(-TOP_K)[-TOP_K:]  # np.argpartition's own method: no wrapper per call
+        est = scores[top] @ self._normals.take(top, axis=0, out=self._top_normals)
         return _unit(est)
 
 
