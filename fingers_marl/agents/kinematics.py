@@ -99,7 +99,7 @@ def _joint_turn(a: Matrix, ak: Matrix, ak2: Matrix, axis: Vector) -> tuple[Turn,
     positive: every Allegro and Wessling joint) turns by the identity plus sin(a) K plus
     (1 - cos(a)) K^2 with K's entries 0 and +-1 and K^2's 0 and -1, whose dense sums are exactly
     1.0, 0.0, 1.0 - c, 0.0 + s or 0.0 - s (x + +-0.0 is x, and +0.0 where x is a zero; x * 1.0 is x):
-    those few operations give the dense sums' bits with a tenth of the work."""
+    those few operations give the dense sums' bits (36 operations each turn otherwise)."""
     positive_identity = all(x == y and math.copysign(1.0, x) > 0 for x, y in zip(a, _IDENTITY, strict=True))
     for unit, turn in _AXIS_TURNS.items():
         for sign in (1.0, -1.0):

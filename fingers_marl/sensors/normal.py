@@ -96,10 +96,7 @@ class ContactNormalEstimator:
             return PAD_NORMAL_TIP
         drop = np.negative(grounded_frame[self._electrodes], out=self._drop)
         np.maximum(drop, 0.0, out=drop)
-        scores = np.matmul(self._templates, drop, out=self._scores)
-        top = scores.argpartition(-TOP_K)[-TOP_K:]  # np.argpartition's own method: no wrapper per call
-        est = scores[top] @ self._normals.take(top, axis=0, out=self._top_normals)
-        return _unit(est)
+        return _normal_of_drop(drop, self._templates, self._normals, self._scores, self._top_normals)
 
 
 def estimate_contact_normal(grounded_frame: np.ndarray, spec: SensorSpec | str,
@@ -118,6 +115,8 @@ def estimate_contact_normal(grounded_frame: np.ndarray, spec: SensorSpec | str,
     templates, normals = _templates(spec.name, params)
     if g.ndim == 1:
         drop = np.maximum(-g[spec.channel_slices["electrodes"]], 0.0)
+        if drop.max() < NO_CONTACT_DROP_COUNTS:
+            return np.array(PAD_NORMAL_TIP)
         return np.array(_normal_of_drop(drop, templates, normals))
     drop = np.maximum(-g[:, spec.channel_slices["electrodes"]], 0.0)
     scores = drop @ templates.T  # (n, n_points)
@@ -130,13 +129,14 @@ def estimate_contact_normal(grounded_frame: np.ndarray, spec: SensorSpec | str,
 
 
 def _normal_of_drop(drop: np.ndarray, templates: np.ndarray, normals: np.ndarray,
-                    scores: np.ndarray | None = None) -> tuple[float, float, float]:
-    """One frame's estimate from its electrode drops; ``scores`` optional scratch (n_points,)."""
-    if drop.max() < NO_CONTACT_DROP_COUNTS:
-        return PAD_NORMAL_TIP
+                    scores: np.ndarray | None = None,
+                    top_normals: np.ndarray | None = None) -> tuple[float, float, float]:
+    """One frame's estimate from its electrode drops (a contact: the largest at least
+    ``NO_CONTACT_DROP_COUNTS``); ``scores`` (n_points,) and ``top_normals`` (TOP_K, 3) optional
+    scratch. ndarray methods, not numpy's functions: the same calls without a wrapper each."""
     scores = np.matmul(templates, drop, out=scores)
-    top = np.argpartition(scores, -TOP_K)[-TOP_K:]
-    return _unit(scores[top] @ normals[top])
+    top = scores.argpartition(-TOP_K)[-TOP_K:]
+    return _unit(scores[top] @ normals.take(top, axis=0, out=top_normals))
 
 
 def _unit(est: np.ndarray) -> tuple[float, float, float]:
