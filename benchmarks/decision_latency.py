@@ -1,16 +1,17 @@
 """One finger's whole decision (`SlipPredictiveFinger.act`), beside a straightforward numpy reference.
 
-Issue 18 asks one finger's decision (features, the trained predictor through ONNX, the contact
+Issue 18 asks one finger's decision (features, the trained predictor, the contact
 normal, the kinematics) for p99 <= 100 us on one core, so five fingers fit in a core's millisecond.
 This benchmark times, in one process on the same observations:
 
-- ``decision``: ``SlipPredictiveFinger.act`` as the package runs it (plain floats for the joints'
-  part, the normal estimator's buffers made once);
-- ``reference_decision``: the same law on the same predictor written the straightforward way (numpy
-  for every 3-vector and 3 x 3 product, ``np.linalg.solve`` for the damped least squares, the
-  public ``estimate_contact_normal``, numpy for the servo anti-windup): the path before issue 18;
-- the parts of each: ``label`` (features and ONNX forest), ``normal``, ``kinematics`` (chain and
-  solve), and their reference twins;
+- ``decision``: ``SlipPredictiveFinger.act`` as the package runs it (the forest walked in compiled
+  code, plain floats for the joints' part, the normal estimator's buffers made once);
+- ``reference_decision``: the same law on the same predictor written the straightforward way (the
+  forest through onnxruntime, numpy for every 3-vector and 3 x 3 product, ``np.linalg.solve`` for
+  the damped least squares, the public ``estimate_contact_normal``, numpy for the servo
+  anti-windup): the path before issue 18;
+- the parts of each: ``label`` (features and forest; the reference's through ONNX), ``normal``,
+  ``kinematics`` (chain and solve), and their reference twins;
 - each decision again on the thread's CPU time (``decision_cpu_*``, ``met_cpu``): on a shared
   machine the wall time's tail holds the time other processes took the core; the CPU time's does not
   (it still holds the caches they emptied).
@@ -202,7 +203,7 @@ def main() -> None:
                  else quick_predictor(args.seed))
     setup_s = time.perf_counter() - t0
     spec = get_hand_spec(HAND).finger(FINGER)
-    agent, reference = SlipPredictiveFinger(spec, predictor), ReferenceFinger(spec, predictor)
+    agent, reference = SlipPredictiveFinger(spec, predictor), ReferenceFinger(spec, predictor, backend="onnx")
     baseline, frames, q, obs = observations(agent, args.frames, args.seed)
     grounded = [f - baseline for f in frames.astype(float)]
     times, actions = {}, {}
@@ -216,7 +217,8 @@ def main() -> None:
         times[f"{name}_cpu"], _ = timed_us(finger.act, obs, time.thread_time_ns)
     labels = {}
     for name, finger in (("label", agent), ("reference_label", reference)):
-        times[name], labels[name] = timed_us(FastSlipInference(finger.predictor, baseline).step, frames)
+        inference = FastSlipInference(finger.predictor, baseline, backend=finger.backend)
+        times[name], labels[name] = timed_us(inference.step, frames)
     times["normal"], normals = timed_us(agent.normal_estimator.estimate, grounded)
     times["reference_normal"], reference_normals = timed_us(lambda g: estimate_contact_normal(g, SENSOR),
                                                            grounded)

@@ -20,7 +20,9 @@ import numpy as np
 from fingers_marl.agents.predictors import SlipPredictor, SpectralBaseline
 from fingers_marl.errors import FingersMarlError, check_choice
 
-BACKENDS: tuple[str, ...] = ("onnx", "sklearn", "auto")
+BACKENDS: tuple[str, ...] = ("fast", "forest", "onnx", "sklearn", "auto")
+#: scikit-learn forests whose trees the compiled walk (:class:`ForestClassifier`) runs
+FOREST_TYPES: tuple[str, ...] = ("RandomForestClassifier", "ExtraTreesClassifier")
 
 
 def session_options() -> Any:
@@ -76,17 +78,100 @@ class OnnxClassifier:
         return np.asarray(self.session.run(self._outputs, {next(iter(self._feed)): x})[0], dtype=np.int64)
 
 
+_FOREST_WALK: Any = None  # the compiled walk, made on first use (numba compiles it in this process)
+
+
+def _forest_walk() -> Any:
+    """The forest's probabilities for one float32 feature vector, compiled once per process.
+
+    scikit-learn's own arithmetic (``ForestClassifier.predict_proba``, ``n_jobs=1``): a node sends
+    the vector left when ``x[feature] <= threshold`` (float32 against float64) or, for NaN, where
+    the tree sends missing values; the leaves' class fractions are summed in float64 in the trees'
+    order from zero and divided by the number of trees. No on-disk cache: compiled code is never
+    loaded from a file."""
+    global _FOREST_WALK
+    if _FOREST_WALK is None:
+        import numba
+
+        @numba.njit(cache=False, nogil=True)
+        def walk(x, roots, feature, threshold, left, right, missing_left, values, out):
+            out[:] = 0.0
+            for root in roots:
+                node = root
+                while left[node] >= 0:
+                    v = x[feature[node]]
+                    if v != v:
+                        node = left[node] if missing_left[node] else right[node]
+                    elif v <= threshold[node]:
+                        node = left[node]
+                    else:
+                        node = right[node]
+                for k in range(out.shape[0]):
+                    out[k] += values[node, k]
+            for k in range(out.shape[0]):
+                out[k] /= roots.shape[0]
+            return out
+
+        _FOREST_WALK = walk
+    return _FOREST_WALK
+
+
+class ForestClassifier:
+    """A scikit-learn random forest (or extra trees) labelling one feature vector at a time in
+    compiled code (numba): its trees' arrays laid end to end, the walk of :func:`_forest_walk`.
+
+    Its probabilities are ``predict_proba``'s bit for bit (the same comparisons, the same float64
+    sums in the same order), so its label is ``predict``'s (the first largest probability's class).
+    Against onnxruntime's forest (float32 sums) it saves the session's per-call work and about 320 KB
+    of node and leaf tables that the normal estimate's templates evicted every frame.
+    """
+
+    def __init__(self, forest: Any, n_features: int) -> None:
+        if type(forest).__name__ not in FOREST_TYPES or getattr(forest, "n_outputs_", 1) != 1:
+            raise FingersMarlError(f"the compiled forest runs {', '.join(FOREST_TYPES)} with one output; "
+                                   f"got {type(forest).__name__}")
+        trees = [e.tree_ for e in forest.estimators_]
+        starts = np.cumsum([0] + [t.node_count for t in trees[:-1]])
+        n_classes = int(forest.n_classes_)
+
+        def joined(part: str, dtype: type) -> np.ndarray:
+            return np.ascontiguousarray(np.concatenate([getattr(t, part) for t in trees]), dtype=dtype)
+
+        def children(part: str) -> np.ndarray:
+            return np.concatenate([np.where(getattr(t, part) >= 0, getattr(t, part) + start, -1)
+                                   for t, start in zip(trees, starts, strict=True)]).astype(np.int64)
+
+        values = np.ascontiguousarray(np.concatenate([t.value[:, 0, :n_classes] for t in trees]))
+        self._arrays = (np.asarray(starts, dtype=np.int64), joined("feature", np.int64),
+                        joined("threshold", np.float64), children("children_left"),
+                        children("children_right"), joined("missing_go_to_left", np.bool_), values)
+        self._classes = [int(c) for c in forest.classes_]
+        self._x = np.zeros(int(n_features), dtype=np.float32)
+        self._proba = np.zeros(n_classes)
+        self._walk = _forest_walk()
+
+    def predict_proba_one(self, feature_vector: np.ndarray) -> np.ndarray:
+        """The class probabilities (n_classes,) in ``classes_`` order (an internal buffer)."""
+        np.copyto(self._x, feature_vector, casting="same_kind")
+        return self._walk(self._x, *self._arrays, self._proba)
+
+    def predict_one(self, feature_vector: np.ndarray) -> int:
+        return self._classes[int(self.predict_proba_one(feature_vector).argmax())]
+
+
 class FastSlipInference:
     """One finger's slip decision per frame: ``step(frame_counts) -> label`` (0, 1, 2).
 
     ``baseline`` is this finger's own rest frame (frame_len,) counts, or a
-    ``fingers_marl.sensors.Grounding`` whose row ``sensor_index`` is used. ``backend``: "onnx"
-    (fast, raises if the classifier cannot be converted), "sklearn" (reference, slow), "auto" (ONNX,
-    else scikit-learn with a warning). The spectral baseline always runs its own allocation-free rule.
+    ``fingers_marl.sensors.Grounding`` whose row ``sensor_index`` is used. ``backend``: "fast" (a
+    scikit-learn forest through :class:`ForestClassifier`, any other classifier through ONNX),
+    "forest" (the compiled forest, raises for another classifier), "onnx" (raises if the classifier
+    cannot be converted), "sklearn" (reference, slow), "auto" ("fast", else scikit-learn with a
+    warning). The spectral baseline always runs its own allocation-free rule.
     """
 
     def __init__(
-        self, predictor: SlipPredictor, baseline: Any, *, sensor_index: int = 0, backend: str = "onnx"
+        self, predictor: SlipPredictor, baseline: Any, *, sensor_index: int = 0, backend: str = "fast"
     ) -> None:
         check_choice("backend", backend, BACKENDS)
         self.predictor = predictor
@@ -100,14 +185,20 @@ class FastSlipInference:
             self.backend = "native"
             self._classify = clf.predict_one
             return
-        if backend in ("onnx", "auto"):
+        estimator = getattr(clf, "estimator", None)
+        if backend == "forest" or (backend in ("fast", "auto") and type(estimator).__name__ in FOREST_TYPES):
+            self._forest = ForestClassifier(estimator, self.extractor.dim)
+            self.backend = "forest"
+            self._classify = self._forest.predict_one
+            return
+        if backend in ("fast", "onnx", "auto"):
             try:
                 self._onnx = OnnxClassifier(predictor.onnx_bytes(), self.extractor.dim)
                 self.backend = "onnx"
                 self._classify = self._onnx.predict_one
                 return
             except FingersMarlError as e:
-                if backend == "onnx":
+                if backend != "auto":
                     raise
                 warnings.warn(f"falling back to scikit-learn predict (slow): {e}", stacklevel=2)
         self.backend = "sklearn"

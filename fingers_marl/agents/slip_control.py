@@ -181,7 +181,7 @@ class SlipPredictiveFinger(LawFinger):
     those sit in the observation (by default the env's for this finger, ungrounded)."""
 
     def __init__(self, finger: FingerSpec, predictor: SlipPredictor, law: ControlLaw | None = None,
-                 *, backend: str = "onnx", layout: ObservationLayout | None = None) -> None:
+                 *, backend: str = "fast", layout: ObservationLayout | None = None) -> None:
         sensor = predictor.sensor
         if sensor != finger.tip.sensor:
             raise FingersMarlError(f"predictor for sensor {sensor!r} cannot drive finger {finger.name!r}, "
@@ -210,7 +210,7 @@ class ReleaseFinger(SlipPredictiveFinger):
     lets go."""
 
     def __init__(self, finger: FingerSpec, predictor: SlipPredictor, law: ControlLaw | None = None,
-                 release: ReleaseParameters | None = None, *, backend: str = "onnx",
+                 release: ReleaseParameters | None = None, *, backend: str = "fast",
                  layout: ObservationLayout | None = None) -> None:
         super().__init__(finger, predictor, law, backend=backend, layout=layout)
         self.release = release or ReleaseParameters()
