@@ -13,9 +13,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from sklearn.ensemble import ExtraTreesClassifier, RandomForestClassifier
 
 from fingers_marl.agents.features import FeatureConfig
-from fingers_marl.agents.inference import FastSlipInference
+from fingers_marl.agents.inference import FastSlipInference, ForestClassifier
 from fingers_marl.agents.predictors import (
     CLASSIFIERS,
     MODEL_MAGIC,
@@ -139,10 +140,40 @@ def test_fast_inference_labels_equal_sklearn_predict(sensor: str, name: str, fea
     )
     expected = p.classifier.predict(p.extractor().batch(test.counts, test.baseline_counts).astype(np.float32))
     fast = FastSlipInference(p, test.baseline_counts)
-    assert fast.backend == ("native" if name == "spectral" else "onnx")
+    assert fast.backend == {"spectral": "native", "random_forest": "forest"}.get(name, "onnx")
     got = np.array([fast.step(frame) for frame in test.counts])
     assert len(got) >= 300 and np.array_equal(got, expected)
     assert len(np.unique(expected)) >= 2  # the comparison covers more than one class
+    if name == "random_forest":  # the forest through ONNX (the path before the compiled walk): the same
+        onnx = FastSlipInference(p, test.baseline_counts, backend="onnx")
+        assert onnx.backend == "onnx" and [onnx.step(frame) for frame in test.counts] == got.tolist()
+
+
+@pytest.mark.parametrize("forest_type", [RandomForestClassifier, ExtraTreesClassifier])
+def test_the_compiled_forest_gives_predict_probas_bits_missing_values_included(forest_type) -> None:
+    """Trees grown on features with missing values (NaN goes where each node learnt to send it) and
+    classes given as 0 and 2 only: probabilities bit for bit, labels as ``predict``'s."""
+    rng = np.random.default_rng(11)
+    x = rng.normal(size=(600, 12)).astype(np.float32)
+    y = np.where(x[:, 0] + 0.5 * x[:, 3] > 0.2, 2, 0)
+    x[rng.random(x.shape) < 0.1] = np.nan
+    forest = forest_type(n_estimators=15, random_state=0).fit(x, y)
+    walk = ForestClassifier(forest, x.shape[1])
+    probe = rng.normal(size=(400, 12)).astype(np.float32)
+    probe[rng.random(probe.shape) < 0.2] = np.nan
+    proba = np.array([walk.predict_proba_one(row).copy() for row in probe])
+    assert np.array_equal(proba, forest.predict_proba(probe))
+    assert [walk.predict_one(row) for row in probe] == forest.predict(probe).tolist()
+    assert set(forest.predict(probe)) == {0, 2}
+
+
+def test_the_forest_backend_refuses_another_classifier(biotac_trials: list[Trial]) -> None:
+    p = train_slip_predictor(biotac_trials, "biotac", classifier="gradient_boosting",
+                             classifier_params=SMALL["gradient_boosting"], max_rows=2000)
+    baseline = biotac_trials[0].baseline_counts
+    assert FastSlipInference(p, baseline).backend == "onnx"  # "fast": ONNX where no forest
+    with pytest.raises(FingersMarlError, match="compiled forest runs RandomForestClassifier"):
+        FastSlipInference(p, baseline, backend="forest")
 
 
 def test_conversion_failure_is_a_clear_error(biotac_trials: list[Trial]) -> None:
