@@ -4,10 +4,14 @@ scikit-learn's ``predict`` on one sample costs milliseconds (docs/sources.md sec
 50-tree forest, the whole 1 kHz budget); the same forest through onnxruntime with one thread takes
 about 11 us median. So the feature window is updated in place (``IncrementalFeatures``) and the
 classifier runs as an ONNX graph (``predictors.classifier_to_onnx``, skl2onnx) in a single-threaded,
-sequential session.
+sequential session; a scikit-learn forest (what ``fingers-marl train`` makes) runs faster still as
+its own trees walked in compiled code (:class:`ForestClassifier`, numba: 8 us against ONNX's 12 at
+the median, and 10 against 19 inside the whole decision, whose normal estimate evicts onnxruntime's
+tables from the cache).
 
 Labels equal scikit-learn's: features are multiples of 1/16 count, exact in float32, so the float32
-tree ensemble takes the same branches; linear models run in double precision.
+tree ensemble takes the same branches; linear models run in double precision; the compiled forest
+does scikit-learn's own arithmetic, so its probabilities are ``predict_proba``'s bit for bit.
 """
 
 from __future__ import annotations
@@ -149,6 +153,7 @@ class ForestClassifier:
         self._x = np.zeros(int(n_features), dtype=np.float32)
         self._proba = np.zeros(n_classes)
         self._walk = _forest_walk()
+        self.predict_proba_one(self._x)  # numba compiles on the first call: here, not on a live frame
 
     def predict_proba_one(self, feature_vector: np.ndarray) -> np.ndarray:
         """The class probabilities (n_classes,) in ``classes_`` order (an internal buffer)."""
