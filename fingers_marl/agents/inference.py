@@ -86,13 +86,14 @@ _FOREST_WALK: Any = None  # the compiled walk, made on first use (numba compiles
 
 
 def _forest_walk() -> Any:
-    """The forest's probabilities for one float32 feature vector, compiled once per process.
+    """The forest's probabilities for one feature vector, and the first largest one's index (as
+    ``np.argmax``), compiled once per process.
 
-    scikit-learn's own arithmetic (``ForestClassifier.predict_proba``, ``n_jobs=1``): a node sends
-    the vector left when ``x[feature] <= threshold`` (float32 against float64) or, for NaN, where
-    the tree sends missing values; the leaves' class fractions are summed in float64 in the trees'
-    order from zero and divided by the number of trees. No on-disk cache: compiled code is never
-    loaded from a file."""
+    scikit-learn's own arithmetic (``ForestClassifier.predict_proba``, ``n_jobs=1``): the vector in
+    float32 (numpy's rounding), a node sends it left when ``x[feature] <= threshold`` (float32
+    against float64) or, for NaN, where the tree sends missing values; the leaves' class fractions
+    are summed in float64 in the trees' order from zero and divided by the number of trees. No
+    on-disk cache: compiled code is never loaded from a file."""
     global _FOREST_WALK
     if _FOREST_WALK is None:
         import numba
@@ -103,7 +104,7 @@ def _forest_walk() -> Any:
             for root in roots:
                 node = root
                 while left[node] >= 0:
-                    v = x[feature[node]]
+                    v = np.float32(x[feature[node]])
                     if v != v:
                         node = left[node] if missing_left[node] else right[node]
                     elif v <= threshold[node]:
@@ -112,9 +113,12 @@ def _forest_walk() -> Any:
                         node = right[node]
                 for k in range(out.shape[0]):
                     out[k] += values[node, k]
+            best = 0
             for k in range(out.shape[0]):
                 out[k] /= roots.shape[0]
-            return out
+                if out[k] > out[best]:
+                    best = k
+            return best
 
         _FOREST_WALK = walk
     return _FOREST_WALK
@@ -150,18 +154,18 @@ class ForestClassifier:
                         joined("threshold", np.float64), children("children_left"),
                         children("children_right"), joined("missing_go_to_left", np.bool_), values)
         self._classes = [int(c) for c in forest.classes_]
-        self._x = np.zeros(int(n_features), dtype=np.float32)
         self._proba = np.zeros(n_classes)
         self._walk = _forest_walk()
-        self.predict_proba_one(self._x)  # numba compiles on the first call: here, not on a live frame
+        self.predict_one(np.zeros(int(n_features)))  # numba compiles on the first call: here, not live
 
     def predict_proba_one(self, feature_vector: np.ndarray) -> np.ndarray:
         """The class probabilities (n_classes,) in ``classes_`` order (an internal buffer)."""
-        np.copyto(self._x, feature_vector, casting="same_kind")
-        return self._walk(self._x, *self._arrays, self._proba)
+        self.predict_one(feature_vector)
+        return self._proba
 
     def predict_one(self, feature_vector: np.ndarray) -> int:
-        return self._classes[int(self.predict_proba_one(feature_vector).argmax())]
+        """The label of one float64 feature vector (float32 vectors are taken too)."""
+        return self._classes[self._walk(feature_vector, *self._arrays, self._proba)]
 
 
 class FastSlipInference:
