@@ -5,16 +5,18 @@ other fingers: so the control law maps a tip-frame direction (the contact normal
 its sensor) to its own joint velocities with this module, never with the simulator.
 
 The chain runs every frame of every finger's law (1 kHz on the BioTac SP) on 3 x 3 rotations and
-3-vectors, where numpy spends far more on each call than on its arithmetic: so it runs on plain
-floats (a rotation a row-major 9-tuple), each joint's constant parts computed once here. The
-results equal a numpy chain's up to floating-point rounding (numpy's BLAS sums a product in its own
-order, with fused multiply-adds where the CPU has them; here every sum runs left to right).
+3-vectors, where numpy spends far more on each call than on its arithmetic: so it runs in compiled
+code (numba, :func:`_compiled_chain`), each joint's constant parts computed once here, every sum
+left to right as on Python floats (:func:`mat_vec`, :func:`mat_mat`). The results equal a numpy
+chain's up to floating-point rounding (numpy's BLAS sums a product in its own order, with fused
+multiply-adds where the CPU has them).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -32,10 +34,6 @@ def _cross_matrix(axis: np.ndarray) -> np.ndarray:
     return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
 
 
-def _floats(array: np.ndarray) -> tuple[float, ...]:
-    return tuple(float(v) for v in np.ravel(array))
-
-
 def mat_vec(m: Matrix, v: Sequence[float]) -> Vector:
     """m v."""
     x, y, z = v
@@ -51,61 +49,72 @@ def mat_mat(a: Matrix, b: Matrix) -> Matrix:
             a6 * b0 + a7 * b3 + a8 * b6, a6 * b1 + a7 * b4 + a8 * b7, a6 * b2 + a7 * b5 + a8 * b8)
 
 
-Turn = Callable[[float, float], Matrix]  # (sin a, 1 - cos a) -> a joint's rotation at angle a
+_COMPILED_CHAIN: Any = None  # compiled on first use, once per process
 
 
-def _dense_turn(a: Matrix, ak: Matrix, ak2: Matrix) -> Turn:
-    """A joint's rotation A + sin(a) A K + (1 - cos(a)) A K^2, entry by entry."""
-    a0, a1, a2, a3, a4, a5, a6, a7, a8 = a
-    k0, k1, k2, k3, k4, k5, k6, k7, k8 = ak
-    m0, m1, m2, m3, m4, m5, m6, m7, m8 = ak2
+def _compiled_chain() -> Any:
+    """The chain in compiled code (numba), on the constants :class:`FingerKinematics` lays out.
 
-    def turn(s: float, c: float) -> Matrix:
-        return (a0 + s * k0 + c * m0, a1 + s * k1 + c * m1, a2 + s * k2 + c * m2,
-                a3 + s * k3 + c * m3, a4 + s * k4 + c * m4, a5 + s * k5 + c * m5,
-                a6 + s * k6 + c * m6, a7 + s * k7 + c * m7, a8 + s * k8 + c * m8)
-    return turn
+    Every sum as :func:`mat_vec` and :func:`mat_mat` write it, left to right, and each joint's turn
+    A + sin(a) A K + (1 - cos(a)) A K^2 entry by entry: numba keeps IEEE order (no fast-math, so no
+    fused multiply-adds) and calls the C library's sin and cos as Python does, so the results are
+    those of the chain on Python floats bit for bit (tested). No on-disk cache: compiled code is
+    never loaded from a file."""
+    global _COMPILED_CHAIN
+    if _COMPILED_CHAIN is None:
+        import numba
 
+        @numba.njit(cache=False, nogil=True)
+        def chain(angles, offsets, a, ak, ak2, a_axes, driver, tip_rotation, tip_offset, tip, rot, cols):
+            n = offsets.shape[0]
+            r, b, turned = np.empty(9), np.empty(9), np.empty(9)
+            origins, axes = np.empty((n, 3)), np.empty((n, 3))
+            for j in range(n):
+                if j == 0:  # the first joint sits in the base frame: its offset and axis as they are
+                    px, py, pz = offsets[0, 0], offsets[0, 1], offsets[0, 2]
+                    axes[0, 0], axes[0, 1], axes[0, 2] = a_axes[0, 0], a_axes[0, 1], a_axes[0, 2]
+                else:
+                    x, y, z = offsets[j, 0], offsets[j, 1], offsets[j, 2]
+                    px = px + (r[0] * x + r[1] * y + r[2] * z)
+                    py = py + (r[3] * x + r[4] * y + r[5] * z)
+                    pz = pz + (r[6] * x + r[7] * y + r[8] * z)
+                    x, y, z = a_axes[j, 0], a_axes[j, 1], a_axes[j, 2]
+                    axes[j, 0] = r[0] * x + r[1] * y + r[2] * z
+                    axes[j, 1] = r[3] * x + r[4] * y + r[5] * z
+                    axes[j, 2] = r[6] * x + r[7] * y + r[8] * z
+                origins[j, 0], origins[j, 1], origins[j, 2] = px, py, pz
+                angle = np.float64(angles[driver[j]])
+                s, c = math.sin(angle), 1.0 - math.cos(angle)
+                for i in range(9):
+                    b[i] = a[j, i] + s * ak[j, i] + c * ak2[j, i]
+                if j == 0:  # its turn is the rotation
+                    r[:] = b
+                else:
+                    for row in range(3):
+                        for col in range(3):
+                            turned[3 * row + col] = (r[3 * row] * b[col] + r[3 * row + 1] * b[3 + col]
+                                                     + r[3 * row + 2] * b[6 + col])
+                    r[:] = turned
+            x, y, z = tip_offset[0], tip_offset[1], tip_offset[2]
+            tip[0] = tx = px + (r[0] * x + r[1] * y + r[2] * z)
+            tip[1] = ty = py + (r[3] * x + r[4] * y + r[5] * z)
+            tip[2] = tz = pz + (r[6] * x + r[7] * y + r[8] * z)
+            cols[:] = 0.0
+            for j in range(n):  # axis x (tip - joint); joints coupled to one actuated joint add up
+                ax, ay, az = axes[j, 0], axes[j, 1], axes[j, 2]
+                rx, ry, rz = tx - origins[j, 0], ty - origins[j, 1], tz - origins[j, 2]
+                k = driver[j]
+                cols[k, 0] += ay * rz - az * ry
+                cols[k, 1] += az * rx - ax * rz
+                cols[k, 2] += ax * ry - ay * rx
+            for row in range(3):
+                for col in range(3):
+                    t = tip_rotation
+                    rot[3 * row + col] = (r[3 * row] * t[col] + r[3 * row + 1] * t[3 + col]
+                                          + r[3 * row + 2] * t[6 + col])
 
-def _turn_x(s: float, c: float) -> Matrix:
-    if s != s:  # a NaN angle: every entry NaN, as the dense sums give
-        return (s,) * 9
-    d = 1.0 - c
-    return (1.0, 0.0, 0.0, 0.0, d, 0.0 - s, 0.0, 0.0 + s, d)
-
-
-def _turn_y(s: float, c: float) -> Matrix:
-    if s != s:
-        return (s,) * 9
-    d = 1.0 - c
-    return (d, 0.0, 0.0 + s, 0.0, 1.0, 0.0, 0.0 - s, 0.0, d)
-
-
-def _turn_z(s: float, c: float) -> Matrix:
-    if s != s:
-        return (s,) * 9
-    d = 1.0 - c
-    return (d, 0.0 - s, 0.0, 0.0 + s, d, 0.0, 0.0, 0.0, 1.0)
-
-
-_AXIS_TURNS = {(1.0, 0.0, 0.0): _turn_x, (0.0, 1.0, 0.0): _turn_y, (0.0, 0.0, 1.0): _turn_z}
-_IDENTITY: Matrix = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
-
-
-def _joint_turn(a: Matrix, ak: Matrix, ak2: Matrix, axis: Vector) -> tuple[Turn, float]:
-    """The joint's turn and the factor its sine takes (-1 about a negative axis).
-
-    A joint about a coordinate axis from an unrotated origin (A exactly the identity, its zeros
-    positive: every Allegro and Wessling joint) turns by the identity plus sin(a) K plus
-    (1 - cos(a)) K^2 with K's entries 0 and +-1 and K^2's 0 and -1, whose dense sums are exactly
-    1.0, 0.0, 1.0 - c, 0.0 + s or 0.0 - s (x + +-0.0 is x, and +0.0 where x is a zero; x * 1.0 is x):
-    those few operations give the dense sums' bits (36 operations each turn otherwise)."""
-    positive_identity = all(x == y and math.copysign(1.0, x) > 0 for x, y in zip(a, _IDENTITY, strict=True))
-    for unit, turn in _AXIS_TURNS.items():
-        for sign in (1.0, -1.0):
-            if positive_identity and axis == tuple(sign * u for u in unit):
-                return turn, sign
-    return _dense_turn(a, ak, ak2), 1.0
+        _COMPILED_CHAIN = chain
+    return _COMPILED_CHAIN
 
 
 class FingerKinematics:
@@ -115,20 +124,24 @@ class FingerKinematics:
         self.finger = finger
         actuated = [j.name for j in finger.actuated_joints]
         self.n_joints = len(actuated)
-        # per joint: its offset; with A its origin rotation and K its axis' cross matrix, its turn
-        # A (I + sin(a) K + (1 - cos(a)) K^2) as a function of sin(a) (times sine_sign) and 1 - cos(a)
-        # (:func:`_joint_turn`); its axis in the frame before the turn (A axis); and the actuated joint
-        # whose angle it takes (a coupled joint its driver's, 1:1)
-        self._joints = []
+        # per joint (rows): its offset; with A its origin rotation and K its axis' cross matrix, A,
+        # A K, A K^2 row-major (the joint's frame then turns by A (I + sin(a) K + (1 - cos(a)) K^2));
+        # its axis in the frame before the turn (A axis); and the actuated joint whose angle it takes
+        # (a coupled joint its driver's, 1:1). Then the tip's rotation and offset, and the outputs.
+        rows = []
         for joint in finger.joints:
             o = origin_transform(joint.origin_xyz_m, joint.origin_rpy_rad)
             axis = np.asarray(joint.axis, dtype=float) / np.linalg.norm(joint.axis)
             a, k = o[:3, :3], _cross_matrix(axis)
-            turn, sine_sign = _joint_turn(_floats(a), _floats(a @ k), _floats(a @ k @ k), _floats(axis))
-            self._joints.append((_floats(o[:3, 3]), turn, sine_sign, _floats(a @ axis),
-                                 actuated.index(joint.coupled_to or joint.name)))
+            rows.append((o[:3, 3], a.ravel(), (a @ k).ravel(), (a @ k @ k).ravel(), a @ axis))
         tip = origin_transform(finger.tip.origin_xyz_m, finger.tip.origin_rpy_rad)
-        self._tip_rotation, self._tip_offset = _floats(tip[:3, :3]), _floats(tip[:3, 3])
+        driver = [actuated.index(joint.coupled_to or joint.name) for joint in finger.joints]
+        self._constants = (*(np.ascontiguousarray([row[i] for row in rows], dtype=float) for i in range(5)),
+                           np.array(driver, dtype=np.int64), np.ascontiguousarray(tip[:3, :3].ravel()),
+                           np.ascontiguousarray(tip[:3, 3]))
+        self._tip, self._rotation, self._columns = np.zeros(3), np.zeros(9), np.zeros((self.n_joints, 3))
+        self._chain = _compiled_chain()
+        self.chain([0.0] * self.n_joints)  # numba compiles on the first call: here, not on a live frame
 
     def check(self, q_rad: np.ndarray) -> np.ndarray:
         """``q_rad`` as a float array of this finger's actuated joints, else an error naming both."""
@@ -138,42 +151,12 @@ class FingerKinematics:
                                    f"{self.n_joints} actuated joints")
         return q
 
-    def chain(self, angles_rad: Sequence[float]) -> tuple[Vector, Matrix, list[Vector]]:
+    def chain(self, angles_rad: Sequence[float]) -> tuple[Vector, Matrix, list[list[float]]]:
         """Tip position, tip rotation and the linear Jacobian's columns (one per actuated joint), finger
-        base frame, from the actuated joints' angles as floats (unchecked: :meth:`check` first).
-
-        Written out entry by entry on locals (r0..r8 the rotation so far, row-major; b0..b8 a joint's
-        turn): the same sums in the same order as :func:`mat_vec` and :func:`mat_mat` on tuples,
-        without a tuple per product."""
-        # the first joint sits in the base frame: its offset and axis as they are, its turn the rotation
-        offset, turn, sine_sign, a_axis, column = self._joints[0]
-        angle = angles_rad[column]
-        r0, r1, r2, r3, r4, r5, r6, r7, r8 = turn(math.sin(angle) * sine_sign, 1.0 - math.cos(angle))
-        px, py, pz = offset
-        origins, axes = [offset], [a_axis]
-        for (x, y, z), turn, sine_sign, (ux, uy, uz), column in self._joints[1:]:
-            px, py, pz = (px + (r0 * x + r1 * y + r2 * z), py + (r3 * x + r4 * y + r5 * z),
-                          pz + (r6 * x + r7 * y + r8 * z))
-            origins.append((px, py, pz))
-            axes.append((r0 * ux + r1 * uy + r2 * uz, r3 * ux + r4 * uy + r5 * uz,
-                         r6 * ux + r7 * uy + r8 * uz))
-            angle = angles_rad[column]
-            b0, b1, b2, b3, b4, b5, b6, b7, b8 = turn(math.sin(angle) * sine_sign, 1.0 - math.cos(angle))
-            r0, r1, r2, r3, r4, r5, r6, r7, r8 = (
-                r0 * b0 + r1 * b3 + r2 * b6, r0 * b1 + r1 * b4 + r2 * b7, r0 * b2 + r1 * b5 + r2 * b8,
-                r3 * b0 + r4 * b3 + r5 * b6, r3 * b1 + r4 * b4 + r5 * b7, r3 * b2 + r4 * b5 + r5 * b8,
-                r6 * b0 + r7 * b3 + r8 * b6, r6 * b1 + r7 * b4 + r8 * b7, r6 * b2 + r7 * b5 + r8 * b8)
-        x, y, z = self._tip_offset
-        tx, ty, tz = tip = (px + (r0 * x + r1 * y + r2 * z), py + (r3 * x + r4 * y + r5 * z),
-                            pz + (r6 * x + r7 * y + r8 * z))
-        columns = [[0.0, 0.0, 0.0] for _ in range(self.n_joints)]
-        for (ax, ay, az), (qx, qy, qz), joint in zip(axes, origins, self._joints, strict=True):
-            rx, ry, rz = tx - qx, ty - qy, tz - qz  # from the joint to the tip; its column is axis x r
-            col = columns[joint[4]]  # joints coupled to one actuated joint add up
-            col[0] += ay * rz - az * ry
-            col[1] += az * rx - ax * rz
-            col[2] += ax * ry - ay * rx
-        return tip, mat_mat((r0, r1, r2, r3, r4, r5, r6, r7, r8), self._tip_rotation), columns
+        base frame, from the actuated joints' angles (unchecked: :meth:`check` first)."""
+        angles = np.ascontiguousarray(angles_rad, dtype=np.float64)
+        self._chain(angles, *self._constants, self._tip, self._rotation, self._columns)
+        return tuple(self._tip.tolist()), tuple(self._rotation.tolist()), self._columns.tolist()
 
     def tip_pose(self, q_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Tip position (3,) and tip rotation (3, 3), finger base frame."""
@@ -196,7 +179,9 @@ class FingerKinematics:
         """:meth:`joint_velocities_for` on floats (unchecked; the control law's per-frame call): the
         shared damped least squares (:func:`~fingers_marl.tip_velocity.damped_least_squares_columns`)
         on this model's Jacobian, so a stretched finger slows down rather than racing its joints."""
-        _, rotation, columns = self.chain(angles_rad)
+        self._chain(np.ascontiguousarray(angles_rad, dtype=np.float64), *self._constants, self._tip,
+                    self._rotation, self._columns)
+        rotation, columns = self._rotation.tolist(), self._columns.tolist()
         dx, dy, dz = tip_direction_tip
         velocity = mat_vec(rotation, (dx * speed_mps, dy * speed_mps, dz * speed_mps))
         return damped_least_squares_columns(columns, velocity, damping_m)
