@@ -100,7 +100,8 @@ def _forest_walk() -> Any:
 
         @numba.njit(cache=False, nogil=True)
         def walk(x, roots, feature, threshold, left, right, missing_left, values, out):
-            out[:] = 0.0
+            for k in range(out.shape[0]):  # element by element: numba compiles a slice fill for seconds
+                out[k] = 0.0
             for root in roots:
                 node = root
                 while left[node] >= 0:

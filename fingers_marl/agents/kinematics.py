@@ -87,19 +87,19 @@ def _compiled_chain() -> Any:
                 s, c = math.sin(angle), 1.0 - math.cos(angle)
                 for i in range(9):
                     b[i] = a[j, i] + s * ak[j, i] + c * ak2[j, i]
-                if j == 0:  # its turn is the rotation
-                    r[:] = b
-                else:
+                if j > 0:  # else its turn is the rotation
                     for row in range(3):
                         for col in range(3):
                             turned[3 * row + col] = (r[3 * row] * b[col] + r[3 * row + 1] * b[3 + col]
                                                      + r[3 * row + 2] * b[6 + col])
-                    r[:] = turned
+                for i in range(9):  # element by element: numba compiles a slice copy for seconds
+                    r[i] = b[i] if j == 0 else turned[i]
             x, y, z = tip_offset[0], tip_offset[1], tip_offset[2]
             tip[0] = tx = px + (r[0] * x + r[1] * y + r[2] * z)
             tip[1] = ty = py + (r[3] * x + r[4] * y + r[5] * z)
             tip[2] = tz = pz + (r[6] * x + r[7] * y + r[8] * z)
-            cols[:] = 0.0
+            for k in range(cols.shape[0]):
+                cols[k, 0], cols[k, 1], cols[k, 2] = 0.0, 0.0, 0.0
             for j in range(n):  # axis x (tip - joint); joints coupled to one actuated joint add up
                 ax, ay, az = axes[j, 0], axes[j, 1], axes[j, 2]
                 rx, ry, rz = tx - origins[j, 0], ty - origins[j, 1], tz - origins[j, 2]
