@@ -131,8 +131,9 @@ class ForestClassifier:
 
     Its probabilities are ``predict_proba``'s bit for bit (the same comparisons, the same float64
     sums in the same order), so its label is ``predict``'s (the first largest probability's class).
-    Against onnxruntime's forest (float32 sums) it saves the session's per-call work and about 320 KB
-    of node and leaf tables that the normal estimate's templates evicted every frame.
+    Against onnxruntime's forest (float32 sums) it saves the session's per-call work (6 us against 12
+    at the median, ``benchmarks/decision_latency.py``), and inside the whole decision it loses less
+    to the normal estimate's templates passing through the cache (10 us against 19).
     """
 
     def __init__(self, forest: Any, n_features: int) -> None:
@@ -148,10 +149,10 @@ class ForestClassifier:
 
         def children(part: str) -> np.ndarray:
             return np.concatenate([np.where(getattr(t, part) >= 0, getattr(t, part) + start, -1)
-                                   for t, start in zip(trees, starts, strict=True)]).astype(np.int64)
+                                   for t, start in zip(trees, starts, strict=True)]).astype(np.int32)
 
         values = np.ascontiguousarray(np.concatenate([t.value[:, 0, :n_classes] for t in trees]))
-        self._arrays = (np.asarray(starts, dtype=np.int64), joined("feature", np.int64),
+        self._arrays = (np.asarray(starts, dtype=np.int32), joined("feature", np.int32),
                         joined("threshold", np.float64), children("children_left"),
                         children("children_right"), joined("missing_go_to_left", np.bool_), values)
         self._classes = [int(c) for c in forest.classes_]
