@@ -4,8 +4,9 @@ Issue 18 asks one finger's decision (features, the trained predictor, the contac
 normal, the kinematics) for p99 <= 100 us on one core, so five fingers fit in a core's millisecond.
 This benchmark times, in one process on the same observations:
 
-- ``decision``: ``SlipPredictiveFinger.act`` as the package runs it (the forest walked in compiled
-  code, plain floats for the joints' part, the normal estimator's buffers made once);
+- ``decision``: ``SlipPredictiveFinger.act`` as the package runs it (the forest and the kinematics
+  chain in compiled code, plain floats for the rest of the joints' part, the normal estimator's
+  buffers made once);
 - ``reference_decision``: the same law on the same predictor written the straightforward way (the
   forest through onnxruntime, numpy for every 3-vector and 3 x 3 product, ``np.linalg.solve`` for
   the damped least squares, the public ``estimate_contact_normal``, numpy for the servo

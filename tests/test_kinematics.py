@@ -59,9 +59,9 @@ def test_wrong_joint_count_is_refused():
 
 
 def _tuple_chain(finger, angles: list[float]):
-    """The chain as it was before it was written out: each joint's constants from the spec in numpy,
+    """The chain as it was on Python floats: each joint's constants from the spec in numpy,
     its turn A + sin(a) A K + (1 - cos(a)) A K^2 summed entry by entry, composed with :func:`mat_vec`
-    and :func:`mat_mat` on tuples. The reference for the written-out chain, sum for sum."""
+    and :func:`mat_mat` on tuples. The reference for the compiled chain, sum for sum."""
     actuated = [j.name for j in finger.actuated_joints]
     rotation, position, origins, axes, columns_of = None, None, [], [], []
     for joint in finger.joints:
@@ -95,9 +95,9 @@ def _tuple_chain(finger, angles: list[float]):
 
 
 @pytest.mark.parametrize("hand", ["allegro", "wessling", "pa10"])
-def test_the_written_out_chain_gives_the_tuple_chains_bits(hand):
-    """Bit for bit (signed zeros included) on every finger of the hand, a coordinate-axis joint's
-    few-operation turn included (every Allegro and Wessling joint; the PA10's are dense)."""
+def test_the_compiled_chain_gives_the_tuple_chains_bits(hand):
+    """Bit for bit (signed zeros included) on every finger of the hand: numba's sums, sines and
+    cosines are those of the chain on Python floats."""
     rng = np.random.default_rng(8)
     for finger in get_hand_spec(hand).fingers:
         kinematics = FingerKinematics(finger)

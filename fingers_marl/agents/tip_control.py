@@ -125,7 +125,8 @@ class TipSpeedFinger:
         """Joint velocities (rad/s) for this frame, within the joints' limits.
 
         The frame and its grounding go to :meth:`tip_speed_mps` in this finger's own buffers, valid for
-        the call (copy them to keep them); the joints' part runs on plain floats."""
+        the call (copy them to keep them); the joints' part runs on plain floats and the compiled
+        kinematics chain."""
         if self._baseline is None:
             raise FingersMarlError("call reset(baseline_counts) before act(): the controller grounds "
                                    "its frames")
