@@ -1,22 +1,28 @@
 """One finger's whole decision (`SlipPredictiveFinger.act`), beside a straightforward numpy reference.
 
-Issue 18 asks one finger's decision (features, the trained predictor through ONNX, the contact
+Issue 18 asks one finger's decision (features, the trained predictor, the contact
 normal, the kinematics) for p99 <= 100 us on one core, so five fingers fit in a core's millisecond.
 This benchmark times, in one process on the same observations:
 
-- ``decision``: ``SlipPredictiveFinger.act`` as the package runs it (plain floats for the joints'
-  part, the normal estimator's buffers made once);
-- ``reference_decision``: the same law on the same predictor written the straightforward way (numpy
-  for every 3-vector and 3 x 3 product, ``np.linalg.solve`` for the damped least squares, the
-  public ``estimate_contact_normal``, numpy for the servo anti-windup): the path before issue 18;
-- the parts of each: ``label`` (features and ONNX forest), ``normal``, ``kinematics`` (chain and
-  solve), and their reference twins.
+- ``decision``: ``SlipPredictiveFinger.act`` as the package runs it (the forest and the kinematics
+  chain in compiled code, plain floats for the rest of the joints' part, the normal estimator's
+  buffers made once);
+- ``reference_decision``: the same law on the same predictor written the straightforward way (the
+  forest through onnxruntime, numpy for every 3-vector and 3 x 3 product, ``np.linalg.solve`` for
+  the damped least squares, the public ``estimate_contact_normal``, numpy for the servo
+  anti-windup): the path before issue 18;
+- the parts of each: ``label`` (features and forest; the reference's through ONNX), ``normal``,
+  ``kinematics`` (chain and solve), and their reference twins;
+- each decision again on the thread's CPU time (``decision_cpu_*``, ``met_cpu``): on a shared
+  machine the wall time's tail holds the time other processes took the core; the CPU time's does not
+  (it still holds the caches they emptied).
 
 It checks the two decisions agree: the labels exactly, the joint velocities up to floating-point
 rounding (``max_action_difference``, relative to the largest command), and counts the frames where
-they differ by more (``frames_differing``): a joint whose exact command is zero (the Wessling
-abduction pressing along the pad normal) gets rounding noise of either sign, and the anti-windup
-reads that sign, so the two paths can stall a finger on different frames.
+they differ by more (``frames_differing``). Both anti-windups take a command within
+``NOISE_COMMAND_RAD_S`` of zero as no press: before that threshold, a joint whose exact command is
+zero (the Wessling abduction pressing along the pad normal) got rounding noise of either sign, the
+anti-windup read that sign, and the two paths stalled the finger on different frames (132 of 5000).
 
 The predictor: ``--models DIR`` (DIR/biotac_sp.model, as `fingers-marl train` writes it), else a
 30-tree forest (`train --quick`'s size, raw_delta features, tau_f 2 frames) trained here on
@@ -25,8 +31,8 @@ angles: a slow sweep through the middle of the Wessling index finger's range.
 
     python benchmarks/decision_latency.py [--models DIR] [--frames 5000]
 
-The last line is JSON: decision_p50_us, decision_p99_us, the parts, the reference's figures, the
-speed-up and the agreement.
+The last line is JSON: decision_p50_us, decision_p99_us (wall time), their CPU-time twins, the
+parts, the reference's figures, the speed-up and the agreement.
 """
 
 from __future__ import annotations
@@ -44,10 +50,11 @@ import numpy as np
 from fingers_marl.agents.inference import FastSlipInference
 from fingers_marl.agents.predictors import load_predictor, train_slip_predictor
 from fingers_marl.agents.slip_control import SlipPredictiveFinger
+from fingers_marl.agents.tip_control import NOISE_COMMAND_RAD_S
 from fingers_marl.constants import PAD_NORMAL_TIP
 from fingers_marl.evaluation.datasets import SyntheticConfig, synthetic_trial
 from fingers_marl.sensors.normal import estimate_contact_normal
-from fingers_marl.spec.hands import get_hand_spec
+from fingers_marl.spec.hands import FingerSpec, get_hand_spec, origin_transform
 from fingers_marl.tip_velocity import damped_least_squares
 
 TARGET_P99_US = 100.0  # issue 18
@@ -68,13 +75,7 @@ class ReferenceFinger(SlipPredictiveFinger):
         n = self.kinematics.n_joints
         self._ref_lead, self._ref_command, self._ref_q = np.zeros(n), np.zeros(n), None
         self._ref_limits = np.array(self._limits)
-        k = self.kinematics
-        self._ref_joints = [(np.array(o), *(np.reshape(m, (3, 3)) for m in (a, ak, ak2)), np.array(axis),
-                             column) for o, a, ak, ak2, axis, column in k._joints]
-        self._ref_tip = np.reshape(k._tip_rotation, (3, 3)), np.array(k._tip_offset)
-        self._ref_to_actuated = np.zeros((len(k._joints), k.n_joints))
-        for row, joint in enumerate(k._joints):
-            self._ref_to_actuated[row, joint[5]] = 1.0
+        self._ref_joints, self._ref_tip, self._ref_to_actuated = reference_chain(self.finger)
 
     def act(self, observation: np.ndarray) -> np.ndarray:
         frame_counts = np.asarray(self.layout.frame_counts(observation), dtype=float)
@@ -92,7 +93,7 @@ class ReferenceFinger(SlipPredictiveFinger):
             self._ref_lead += self._ref_command * self.frame_period_s - (q - self._ref_q)
         self._ref_q = q.copy()
         bound, lim = self.max_lead_rad, self._ref_limits
-        pressing = np.sign(qdot) * np.sign(speed)
+        pressing = np.where(np.abs(qdot) <= NOISE_COMMAND_RAD_S, 0.0, np.sign(qdot)) * np.sign(speed)
         ahead = self._ref_lead * pressing
         over = ahead > bound
         if over.any():
@@ -107,6 +108,22 @@ class ReferenceFinger(SlipPredictiveFinger):
         self._ref_lead = np.where(ahead < -bound, -pressing * bound, self._ref_lead)
         self._ref_command = qdot
         return qdot
+
+
+def reference_chain(finger: FingerSpec):
+    """Per joint, from the spec in numpy: its offset, A, A K, A K^2 (A its origin rotation, K its axis'
+    cross matrix), A axis and its actuated joint; the tip's rotation and offset; the coupling matrix."""
+    actuated = [j.name for j in finger.actuated_joints]
+    joints, to_actuated = [], np.zeros((len(finger.joints), len(actuated)))
+    for row, joint in enumerate(finger.joints):
+        o = origin_transform(joint.origin_xyz_m, joint.origin_rpy_rad)
+        x, y, z = np.asarray(joint.axis, dtype=float) / np.linalg.norm(joint.axis)
+        a, k = o[:3, :3], np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+        column = actuated.index(joint.coupled_to or joint.name)
+        joints.append((o[:3, 3], a, a @ k, a @ k @ k, a @ np.array([x, y, z]), column))
+        to_actuated[row, column] = 1.0
+    tip = origin_transform(finger.tip.origin_xyz_m, finger.tip.origin_rpy_rad)
+    return joints, (tip[:3, :3], tip[:3, 3]), to_actuated
 
 
 def reference_joint_velocities(finger: ReferenceFinger, q: np.ndarray, normal, speed: float) -> np.ndarray:
@@ -127,10 +144,10 @@ def reference_joint_velocities(finger: ReferenceFinger, q: np.ndarray, normal, s
     return damped_least_squares(linear, velocity, finger.damping_m)
 
 
-def timed_us(call, items) -> tuple[np.ndarray, list]:
-    """Each call's wall time (us) and result, the garbage collector off while timing."""
+def timed_us(call, items, clock=time.perf_counter_ns) -> tuple[np.ndarray, list]:
+    """Each call's time (us) on ``clock`` (ns; default wall time) and result, the garbage collector
+    off while timing."""
     times, results = np.empty(len(items)), []
-    clock = time.perf_counter_ns
     gc.collect()
     gc.disable()
     try:
@@ -187,7 +204,7 @@ def main() -> None:
                  else quick_predictor(args.seed))
     setup_s = time.perf_counter() - t0
     spec = get_hand_spec(HAND).finger(FINGER)
-    agent, reference = SlipPredictiveFinger(spec, predictor), ReferenceFinger(spec, predictor)
+    agent, reference = SlipPredictiveFinger(spec, predictor), ReferenceFinger(spec, predictor, backend="onnx")
     baseline, frames, q, obs = observations(agent, args.frames, args.seed)
     grounded = [f - baseline for f in frames.astype(float)]
     times, actions = {}, {}
@@ -197,9 +214,12 @@ def main() -> None:
             finger.act(o)
         finger.reset(baseline)
         times[name], actions[name] = timed_us(finger.act, obs)
+        finger.reset(baseline)  # again on this thread's CPU time: the time the machine's load took out
+        times[f"{name}_cpu"], _ = timed_us(finger.act, obs, time.thread_time_ns)
     labels = {}
     for name, finger in (("label", agent), ("reference_label", reference)):
-        times[name], labels[name] = timed_us(FastSlipInference(finger.predictor, baseline).step, frames)
+        inference = FastSlipInference(finger.predictor, baseline, backend=finger.backend)
+        times[name], labels[name] = timed_us(inference.step, frames)
     times["normal"], normals = timed_us(agent.normal_estimator.estimate, grounded)
     times["reference_normal"], reference_normals = timed_us(lambda g: estimate_contact_normal(g, SENSOR),
                                                            grounded)
@@ -218,6 +238,7 @@ def main() -> None:
         "target_p99_us": TARGET_P99_US, "met": s["decision_p99_us"] <= TARGET_P99_US,
         "speedup_p50": round(s["reference_decision_p50_us"] / s["decision_p50_us"], 2),
         "speedup_p99": round(s["reference_decision_p99_us"] / s["decision_p99_us"], 2),
+        "met_cpu": s["decision_cpu_p99_us"] <= TARGET_P99_US,
         **s,
         "labels_equal": labels["label"] == labels["reference_label"],
         "normals_equal": bool(np.array_equal(normals, np.array(reference_normals))),

@@ -72,7 +72,11 @@ class ContactNormalEstimator:
 
     Templates, channel slice and scratch buffers are made once here, so a frame costs the template
     scores, the top-k selection and a few float operations; the result equals
-    :func:`estimate_contact_normal`'s bit for bit (the same numpy calls on the same numbers).
+    :func:`estimate_contact_normal`'s bit for bit: the scores, the selection and the weighted mean are
+    the same numpy calls on the same numbers. Only the checks are cheaper, on floats, with the same
+    outcome: the frame's sum is finite unless a value is NaN or inf (or the sum overflows: then the
+    full check runs), and the largest drop is below the contact threshold exactly when the negated
+    smallest electrode value is.
     """
 
     def __init__(self, spec: SensorSpec | str, params: ModelParameters = DEFAULT_PARAMETERS) -> None:
@@ -81,14 +85,18 @@ class ContactNormalEstimator:
         self._electrodes = self.spec.channel_slices["electrodes"]
         self._drop = np.zeros(self._electrodes.stop - self._electrodes.start)
         self._scores = np.zeros(self._templates.shape[0])
+        self._top_normals = np.zeros((TOP_K, 3))
 
     def estimate(self, grounded_frame: np.ndarray) -> tuple[float, float, float]:
         """Outward contact normal (unit, tip frame) of one grounded frame (frame_len,) float64."""
-        if not np.isfinite(grounded_frame).all():
+        values = grounded_frame.tolist()  # the checks on floats: a numpy reduction costs more
+        if not math.isfinite(sum(values)) and not np.isfinite(grounded_frame).all():
             raise FingersMarlError("grounded_frame holds NaN or inf")
+        if -min(values[self._electrodes]) < NO_CONTACT_DROP_COUNTS:  # max(max(-e, 0)) below it
+            return PAD_NORMAL_TIP
         drop = np.negative(grounded_frame[self._electrodes], out=self._drop)
         np.maximum(drop, 0.0, out=drop)
-        return _normal_of_drop(drop, self._templates, self._normals, self._scores)
+        return _normal_of_drop(drop, self._templates, self._normals, self._scores, self._top_normals)
 
 
 def estimate_contact_normal(grounded_frame: np.ndarray, spec: SensorSpec | str,
@@ -107,6 +115,8 @@ def estimate_contact_normal(grounded_frame: np.ndarray, spec: SensorSpec | str,
     templates, normals = _templates(spec.name, params)
     if g.ndim == 1:
         drop = np.maximum(-g[spec.channel_slices["electrodes"]], 0.0)
+        if drop.max() < NO_CONTACT_DROP_COUNTS:
+            return np.array(PAD_NORMAL_TIP)
         return np.array(_normal_of_drop(drop, templates, normals))
     drop = np.maximum(-g[:, spec.channel_slices["electrodes"]], 0.0)
     scores = drop @ templates.T  # (n, n_points)
@@ -119,13 +129,18 @@ def estimate_contact_normal(grounded_frame: np.ndarray, spec: SensorSpec | str,
 
 
 def _normal_of_drop(drop: np.ndarray, templates: np.ndarray, normals: np.ndarray,
-                    scores: np.ndarray | None = None) -> tuple[float, float, float]:
-    """One frame's estimate from its electrode drops; ``scores`` optional scratch (n_points,)."""
-    if drop.max() < NO_CONTACT_DROP_COUNTS:
-        return PAD_NORMAL_TIP
+                    scores: np.ndarray | None = None,
+                    top_normals: np.ndarray | None = None) -> tuple[float, float, float]:
+    """One frame's estimate from its electrode drops (a contact: the largest at least
+    ``NO_CONTACT_DROP_COUNTS``); ``scores`` (n_points,) and ``top_normals`` (TOP_K, 3) optional
+    scratch. ndarray methods, not numpy's functions: the same calls without a wrapper each."""
     scores = np.matmul(templates, drop, out=scores)
-    top = np.argpartition(scores, -TOP_K)[-TOP_K:]
-    est = scores[top] @ normals[top]
+    top = scores.argpartition(-TOP_K)[-TOP_K:]
+    return _unit(scores[top] @ normals.take(top, axis=0, out=top_normals))
+
+
+def _unit(est: np.ndarray) -> tuple[float, float, float]:
+    """``est`` (3,) scaled to unit length, or the pad normal if it has none."""
     norm = math.sqrt(est @ est)
     if not norm > 0:
         return PAD_NORMAL_TIP
