@@ -1,16 +1,29 @@
-"""Train one policy shared by every finger, each finger acting on its own sensor and joints only,
-with Stable-Baselines3's PPO through SuperSuit (the optional extra ``learn``)::
+"""Train one residual policy shared by every finger, each finger acting on its own sensor and joints
+only, with Stable-Baselines3's PPO through SuperSuit (the optional extra ``learn``)::
 
     pip install -e ".[learn]"
-    python examples/train_shared_policy.py --env-steps 20000 --workers 2 --out runs/learn/shared_ppo.zip
+    python examples/train_shared_policy.py --predictor models/biotac.model --env-steps 100000 \\
+        --workers 2 --out runs/learn/residual_policy.npz
+
+What it learns: a residual policy (``fingers_marl.learning.residual``). Each finger's action is the
+paper's slip-predictive law's joint velocities (on the finger's own predictor, ``--predictor``, a
+``fingers-marl train`` model) plus a learned correction of at most ``MAX_CORRECTION_RAD_S`` per
+joint. The network's output layer starts at zero, so before training the policy is the law
+exactly; PPO then fine-tunes the correction on the reward that pays for holding and for margins in
+the human band. It is not a policy learned from scratch: from scratch, PPO learned to drop the
+object (docs/results.md, "Learned shared policy").
 
 Decentralised execution: SuperSuit turns each finger agent into one entry of a vector env, so the
-one policy sees one finger's observation at a time, never another finger's nor the simulator's
-state. The env is in its learning form: ``normalize=True`` (every finger the same [-1, 1] spaces),
-scripted humans part of the environment, 100 decisions per second on every hand, mass and friction
-randomised on the saved scene (no rebuild per reset), and the reward that pays for holding. It
-trains on the paper's training objects (ball and box); the can and the cup stay for evaluation
-(``benchmarks/learned_policy.py``).
+one policy sees one finger's features at a time (its own grounded frame, joints and law state),
+never another finger's nor the simulator's state. The env inside is the raw env with scripted
+humans, 100 decisions per second, mass and friction randomised on the saved scene (no rebuild per
+reset). It trains on the paper's training objects (ball and box); the can and the cup stay for
+evaluation (``benchmarks/learned_policy.py``).
+
+Speed: ``--workers`` processes step ``--envs`` envs between them; torch runs one thread per
+process. PPO's update runs in this process while the workers wait, so the run reports the env
+steps per second of collection and of the whole run (collection plus update) apart. The trained
+network is written as arrays (``.npz``, no pickles; ``fingers_marl.learning.policy``).
 """
 
 from __future__ import annotations
@@ -21,7 +34,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-import fingers_marl
+from fingers_marl.learning import ResidualEnv, policy_from_sb3
 from fingers_marl.scenes.builders import GraspSettings
 
 #: the disturbed grip the learned policy and the law are compared on (the stabilisation trials':
@@ -35,28 +48,40 @@ CONTROL_RATE_HZ = 100
 #: domain randomisation while training (relative half-ranges; assumption: the spread of the
 #: objects' tabled masses and the skins' frictions that one policy should cover)
 RANDOMIZE = {"randomize_object_mass": 0.2, "randomize_friction": 0.2}
-#: the initial exploration noise, log of the std in [-1, 1] action units: on this light grasp a still
-#: hand holds until the push (60..300 steps) while noise of std 1 (SB3's default) drops the object
-#: in 6 steps and of std 0.1 in 6..27 (measured, seeds 1..15), so exploration starts small
-LOG_STD_INIT = -2.0
+#: the initial exploration noise, log of the std of the correction in [-1, 1] units: std 0.22 of
+#: MAX_CORRECTION_RAD_S, a tip jitter of about 0.4 mm/s, well below the law's 2 mm/s cap (assumption;
+#: noise of std 0.1 of the full speed limit dropped the light grasp in 6..27 steps, seeds 1..15)
+LOG_STD_INIT = -1.5
+
+
+#: PPO's rollout and update (assumptions, chosen for speed on 2 cores and for fine-tuning): 512 steps
+#: per vector entry between updates (4 envs of 2 fingers: 8 entries, 4,096 samples a rollout), 4
+#: passes over it in minibatches of 1,024 (the update costs per minibatch, nearly not per sample, so
+#: few large ones keep the workers' idle time short), a small learning rate, and an early stop of
+#: an update whose policy moved more than a KL of 0.02 from the one that collected (the start is
+#: the law, which holds; a large first step on a critic still learning would throw that away)
+PPO_SETTINGS = {"n_steps": 512, "batch_size": 1024, "n_epochs": 4, "learning_rate": 1e-4, "gamma": 0.99,
+                "target_kl": 0.02}
 
 
 def env_config(object_name: str, *, train: bool = True) -> dict[str, Any]:
-    """The env's keywords for one object: the learning form, randomised when training."""
-    config = {**SCENE, "object": object_name, "normalize": True, "control_rate_hz": CONTROL_RATE_HZ,
-              "max_cycles": EPISODE_STEPS}
+    """The raw env's keywords for one object, randomised when training."""
+    config = {**SCENE, "object": object_name, "control_rate_hz": CONTROL_RATE_HZ, "max_cycles": EPISODE_STEPS}
     return {**config, **RANDOMIZE} if train else config
 
 
-def _finger_vec_env(object_name: str):
-    """One env's finger agents as a vector env (SuperSuit; needs every agent's spaces the same)."""
+def _finger_vec_env(object_name: str, predictor_path: Path):
+    """One residual env's finger agents as a vector env (SuperSuit)."""
     import supersuit
 
-    return supersuit.pettingzoo_env_to_vec_env_v1(fingers_marl.parallel_env(**env_config(object_name)))
+    return supersuit.pettingzoo_env_to_vec_env_v1(ResidualEnv(predictor_path, **env_config(object_name)))
 
 
-def make_vec_env(objects: tuple[str, ...], envs_per_object: int, workers: int):
-    """Every object's envs concatenated into one SB3 vector env, spread over ``workers`` processes."""
+def make_vec_env(predictor_path: Path, envs: int, workers: int):
+    """``envs`` envs, the training objects in turn, spread over ``workers`` processes (1: all in this
+    one), as one SB3 vector env; its rewards scaled by a running estimate of the returns' spread
+    (SB3's ``VecNormalize``, observations untouched) so the critic starts near its targets."""
+    from stable_baselines3.common.vec_env import VecNormalize
     from supersuit.vector import MakeCPUAsyncConstructor
     from supersuit.vector.sb3_vector_wrapper import SB3VecEnvWrapper
 
@@ -74,51 +99,85 @@ def make_vec_env(objects: tuple[str, ...], envs_per_object: int, workers: int):
             observations, self.reset_infos = self.venv.reset(seed=seed, options=options)
             return observations
 
-    fns = [functools.partial(_finger_vec_env, obj) for obj in objects for _ in range(envs_per_object)]
-    probe = fingers_marl.parallel_env(**env_config(objects[0]))
+    fns = [functools.partial(_finger_vec_env, TRAIN_OBJECTS[k % len(TRAIN_OBJECTS)], predictor_path)
+           for k in range(envs)]
+    probe = ResidualEnv(predictor_path, **env_config(TRAIN_OBJECTS[0]))
     agent = probe.possible_agents[0]
     vec = MakeCPUAsyncConstructor(workers)(fns, probe.observation_space(agent), probe.action_space(agent))
-    return SeededVecEnv(vec)
+    return VecNormalize(SeededVecEnv(vec), norm_obs=False, norm_reward=True, gamma=PPO_SETTINGS["gamma"])
 
 
-def train(env_steps: int, workers: int, envs_per_object: int = 1,
+def _phase_clock():
+    """An SB3 callback that adds up the seconds spent collecting rollouts (the rest is the update)."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class PhaseClock(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.collect_s = 0.0
+            self._start = 0.0
+
+        def _on_rollout_start(self) -> None:
+            self._start = time.perf_counter()
+
+        def _on_rollout_end(self) -> None:
+            self.collect_s += time.perf_counter() - self._start
+
+        def _on_step(self) -> bool:
+            return True
+
+    return PhaseClock()
+
+
+def train(env_steps: int, workers: int, predictor_path: Path, *, envs: int = 4,
           seed: int = 0) -> tuple[Any, dict[str, float]]:
-    """PPO on the shared policy; returns the model and the run's figures (env steps are steps of the
-    multi-agent env: each is one sample per finger)."""
+    """PPO on the shared residual policy, starting as the law (zero output layer); returns the model
+    and the run's figures (env steps are steps of the multi-agent env: one sample per finger)."""
     import torch
     from stable_baselines3 import PPO
 
     torch.set_num_threads(1)  # one thread per process: the cores go to the env workers
-    vec = make_vec_env(TRAIN_OBJECTS, envs_per_object, workers)
+    vec = make_vec_env(predictor_path, envs, workers)
     fingers = SCENE["fingers"]
-    envs = len(TRAIN_OBJECTS) * envs_per_object
-    n_steps = 256  # per vector entry between updates
+    clock = _phase_clock()
     try:
-        model = PPO("MlpPolicy", vec, n_steps=n_steps, batch_size=256, learning_rate=3e-4, gamma=0.99,
-                    policy_kwargs={"log_std_init": LOG_STD_INIT}, seed=seed, verbose=0, device="cpu")
+        model = PPO("MlpPolicy", vec, **PPO_SETTINGS, policy_kwargs={"log_std_init": LOG_STD_INIT},
+                    seed=seed, verbose=0, device="cpu")
+        with torch.no_grad():  # the correction starts at zero: the policy starts as the law
+            model.policy.action_net.weight.zero_()
+            model.policy.action_net.bias.zero_()
         start = time.perf_counter()
-        model.learn(total_timesteps=env_steps * fingers)
+        model.learn(total_timesteps=env_steps * fingers, callback=clock)
         seconds = time.perf_counter() - start
     finally:
         vec.close()
     done = model.num_timesteps / fingers
     return model, {"train_env_steps": done, "train_s": seconds, "train_env_steps_per_s": done / seconds,
+                   "collect_s": clock.collect_s, "collect_env_steps_per_s": done / clock.collect_s,
+                   "update_s": seconds - clock.collect_s, "workers": workers,
                    "train_envs": envs}
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--env-steps", type=int, default=20000, help="steps of the multi-agent env")
+    parser.add_argument("--predictor", type=Path, required=True,
+                        help="the law's BioTac slip predictor (a `fingers-marl train` model file)")
+    parser.add_argument("--env-steps", type=int, default=100000, help="steps of the multi-agent env")
     parser.add_argument("--workers", type=int, default=2, help="env processes (one per core)")
+    parser.add_argument("--envs", type=int, default=4, help="envs, spread over the workers")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", type=Path, default=Path("runs/learn/shared_ppo.zip"))
+    parser.add_argument("--out", type=Path, default=Path("runs/learn/residual_policy.npz"))
     args = parser.parse_args()
-    if args.env_steps < 1 or args.workers < 1:
-        parser.error("--env-steps and --workers must be >= 1")
-    model, figures = train(args.env_steps, args.workers, seed=args.seed)
+    for flag in ("env_steps", "workers", "envs"):
+        if getattr(args, flag) < 1:
+            parser.error(f"--{flag.replace('_', '-')}={getattr(args, flag)} is not allowed; it must be >= 1")
+    if not args.predictor.is_file():
+        parser.error(f"--predictor={str(args.predictor)!r} is not a file; `fingers-marl train` writes one")
+    model, figures = train(args.env_steps, args.workers, args.predictor, envs=args.envs,
+                           seed=args.seed)
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    model.save(args.out)
-    print({**figures, "model": str(args.out)})
+    policy_from_sb3(model).save(args.out)
+    print({**figures, "policy": str(args.out)})
 
 
 if __name__ == "__main__":

@@ -21,6 +21,7 @@ their tables and figures :mod:`fingers_marl.evaluation.report`'s.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -118,9 +119,11 @@ Controllers = dict[str, FingerAgent] | CentralisedController
 
 def run_trial(spec: TrialSpec, predictors: dict[str, SlipPredictor] | None = None,
               law: ControlLaw | None = None, *, trace: TrialTrace | None = None,
-              params: ControllerParameters | None = None) -> dict[str, Any]:
+              params: ControllerParameters | None = None,
+              make_agents: Callable[[FingersEnv], dict[str, FingerAgent]] | None = None) -> dict[str, Any]:
     """Run one episode; returns the trial's figures (a JSON-able dict). ``law``, if given, replaces
-    ``params.law``."""
+    ``params.law``; ``make_agents``, if given, makes each finger agent's controller from the trial's env
+    instead of ``spec.controller`` (a learned policy, ``fingers_marl.learning``)."""
     params = params or ControllerParameters()
     if law is not None:
         params = replace(params, law=law)
@@ -132,7 +135,8 @@ def run_trial(spec: TrialSpec, predictors: dict[str, SlipPredictor] | None = Non
         observations, infos = env.reset(seed=spec.seed)
         agents = env.finger_agents
         pdc = env.layout.channels["pdc"].start
-        controllers = _controllers(spec, env, predictors, params)
+        controllers = (make_agents(env) if make_agents is not None
+                       else _controllers(spec, env, predictors, params))
         baselines = {agent: infos[agent]["baseline_counts"] for agent in agents}
         _reset(controllers, baselines)
         steps = int(round(spec.seconds / env.dt_s))

@@ -1,0 +1,22 @@
+"""Learning a finger policy shared by every finger (issue 21), on each finger's own sensor only.
+
+- :mod:`~fingers_marl.learning.residual`: the residual policy, the paper's law plus a learned,
+  bounded correction (:class:`ResidualEnv` to train it, :class:`ResidualFinger` to run it);
+- :mod:`~fingers_marl.learning.policy`: a trained network as arrays in a ``.npz`` (no pickles), its
+  deterministic action in numpy, and the export from Stable-Baselines3.
+
+The trainer is ``examples/train_shared_policy.py`` (the optional extra ``learn``); this package
+itself needs neither torch nor Stable-Baselines3.
+"""
+
+from fingers_marl.learning.policy import PolicyWeights, load_policy, policy_from_sb3
+from fingers_marl.learning.residual import (
+    MAX_CORRECTION_RAD_S,
+    ResidualEnv,
+    ResidualFinger,
+    ResidualLaw,
+    residual_fingers,
+)
+
+__all__ = ["MAX_CORRECTION_RAD_S", "PolicyWeights", "ResidualEnv", "ResidualFinger", "ResidualLaw",
+           "load_policy", "policy_from_sb3", "residual_fingers"]

@@ -1,0 +1,176 @@
+"""A residual finger policy: the paper's law's action plus a learned, bounded correction.
+
+Why residual: PPO from scratch on the light, pushed grip learned to drop the object (0 of 9 trials
+held after 60,416 env steps, docs/results.md "Learned shared policy"), while the law holds some. Here
+each finger's action is ``qdot = law(observation) + max_correction_rad_s * c``, ``c`` in [-1, 1] per
+joint the policy's output; a policy whose output layer is zero is the law exactly, so training
+starts from the law and moves away from it only where the reward pays (residual policy learning:
+Silver et al. 2018, arXiv:1812.06298; Johannink et al. 2019, "Residual Reinforcement Learning for
+Robot Control", ICRA).
+
+Decentralised: a finger's policy sees only its own features (:meth:`ResidualLaw.features`): its own
+frame grounded on its own rest baseline, its own joints, and its own law's slip statistic ``l``
+(which its own predictor's labels made). Nothing of the object, the other fingers or ground truth.
+
+- :class:`ResidualLaw`: one finger's law, its features and the sum;
+- :class:`ResidualEnv`: the env for training, a PettingZoo ``ParallelEnv`` of the finger agents whose
+  actions are ``c`` and whose observations are the features (scripted humans, raw env inside);
+- :class:`ResidualFinger`: a :class:`~fingers_marl.agents.baselines.FingerAgent` running a trained
+  policy on the raw observation, for the stabilisation trials and the bridge.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from fingers_marl.agents.predictors import SlipPredictor, load_predictor
+from fingers_marl.agents.pressure import PDC_COUNTS_PER_N
+from fingers_marl.agents.slip_control import ControlLaw, SlipPredictiveFinger
+from fingers_marl.errors import FingersMarlError, check_positive
+from fingers_marl.fingers_env import FingersEnv
+from fingers_marl.layout import ObservationLayout
+from fingers_marl.learning.policy import PolicyWeights
+from fingers_marl.spec.hands import FingerSpec
+
+#: the largest correction per joint (rad/s; assumption): on the Allegro's ~0.1 m finger it moves the
+#: tip up to 2 mm/s, the law's own cap (slip_control, l_max), so the policy can undo the law's press
+#: or double it, but a white exploration noise of a fraction of it cannot throw the light grasp
+MAX_CORRECTION_RAD_S = 0.02
+#: grounded counts are squashed by tanh(counts / this) into the features: the grounded Pdc of 2 N
+#: at light contact (PDC_COUNTS_PER_N), about the light grasps' forces (assumption)
+FEATURE_COUNTS = 2.0 * PDC_COUNTS_PER_N
+
+
+class ResidualLaw:
+    """One finger: the law on its own predictor, the policy's features, and law plus correction."""
+
+    def __init__(self, finger: FingerSpec, predictor: SlipPredictor, layout: ObservationLayout, *,
+                 law: ControlLaw | None = None, max_correction_rad_s: float = MAX_CORRECTION_RAD_S) -> None:
+        if layout.grounded:
+            raise FingersMarlError("layout is grounded; the residual policy takes the raw observation "
+                                   "(ground_observations=False) and grounds it on its own baseline")
+        check_positive("max_correction_rad_s", max_correction_rad_s)
+        self.law = SlipPredictiveFinger(finger, predictor, law, layout=layout)
+        self.layout, self.max_correction_rad_s = layout, max_correction_rad_s
+        joints = finger.actuated_joints
+        low, high = np.array([j.lower_rad for j in joints]), np.array([j.upper_rad for j in joints])
+        self._q_centre, self._q_half = (high + low) / 2.0, (high - low) / 2.0
+        self._v_max = np.array([j.max_velocity_rad_s for j in joints])
+        self._baseline: np.ndarray | None = None
+        self.correction_rad_s = np.zeros(len(joints))  # the last step's
+
+    @property
+    def feature_size(self) -> int:
+        return self.layout.frame_len + 2 * self.layout.n_joints + 1
+
+    def reset(self, baseline_counts: np.ndarray) -> None:
+        self.law.reset(baseline_counts)
+        self._baseline = np.asarray(baseline_counts, dtype=float)
+        self.correction_rad_s[:] = 0.0
+
+    def features(self, observation: np.ndarray) -> np.ndarray:
+        """The policy's input, in [-1, 1]: grounded frame (tanh-squashed), joint positions over the
+        finger's own range, joint speeds over its limits, the law's ``l`` over [l_min, l_max]."""
+        if self._baseline is None:
+            raise FingersMarlError("call reset(baseline_counts) before features(): the frame is grounded "
+                                   "on the finger's own rest baseline")
+        lay, law = self.layout, self.law.law
+        grounded = np.tanh((observation[lay.frame] - self._baseline) / FEATURE_COUNTS)
+        q = (observation[lay.joint_positions] - self._q_centre) / self._q_half
+        v = observation[lay.joint_velocities] / self._v_max
+        l_scaled = 2.0 * (self.law.l_value - law.l_min) / (law.l_max - law.l_min) - 1.0
+        return np.clip(np.concatenate((grounded, q, v, [l_scaled])), -1.0, 1.0).astype(np.float32)
+
+    def act(self, observation: np.ndarray, correction: np.ndarray) -> np.ndarray:
+        """Joint velocities (rad/s): the law's on ``observation`` plus ``correction`` (each in [-1, 1],
+        clipped) times ``max_correction_rad_s``."""
+        c = np.clip(np.asarray(correction, dtype=float), -1.0, 1.0)
+        if c.shape != (self.layout.n_joints,):
+            raise FingersMarlError(f"correction has shape {c.shape}; this finger has "
+                                   f"{self.layout.n_joints} joints")
+        self.correction_rad_s = c * self.max_correction_rad_s
+        return self.law.act(observation) + self.correction_rad_s
+
+
+class ResidualFinger:
+    """A trained residual policy on one finger, on its raw observation (a ``FingerAgent``)."""
+
+    def __init__(self, residual: ResidualLaw, policy: PolicyWeights) -> None:
+        if policy.observation_size != residual.feature_size or policy.action_size != residual.layout.n_joints:
+            raise FingersMarlError(f"policy takes {policy.observation_size} features and gives "
+                                   f"{policy.action_size} actions; this finger needs "
+                                   f"{residual.feature_size} and {residual.layout.n_joints}")
+        self.residual, self.policy = residual, policy
+
+    def reset(self, baseline_counts: np.ndarray) -> None:
+        self.residual.reset(baseline_counts)
+
+    def act(self, observation: np.ndarray) -> np.ndarray:
+        return self.residual.act(observation, self.policy.act(self.residual.features(observation)))
+
+
+def residual_fingers(env: FingersEnv, predictor: SlipPredictor, *, law: ControlLaw | None = None,
+                     max_correction_rad_s: float = MAX_CORRECTION_RAD_S) -> dict[str, ResidualLaw]:
+    """A :class:`ResidualLaw` for each finger agent of ``env``, each on its own finger's spec."""
+    return {agent: ResidualLaw(env.hand_spec.finger(env.agent_finger[agent]), predictor, env.layout,
+                               law=law, max_correction_rad_s=max_correction_rad_s)
+            for agent in env.finger_agents}
+
+
+class ResidualEnv(ParallelEnv):
+    """The training form: finger agents whose action is the correction ``c`` and whose observation
+    is their features; inside, a raw :class:`FingersEnv` (``**env_keywords``, scripted humans) and
+    each finger's law on the predictor in ``predictor_path`` (a ``fingers-marl train`` model file;
+    each process reads its own copy: nothing is pickled)."""
+
+    metadata = {"name": "fingers_marl_residual_v0", "render_modes": [], "is_parallelizable": True}
+    render_mode = None
+
+    def __init__(self, predictor_path: str | Path, *, max_correction_rad_s: float = MAX_CORRECTION_RAD_S,
+                 **env_keywords: Any) -> None:
+        for name, needed in (("normalize", False), ("humans", "scripted"), ("ground_observations", False)):
+            if name in env_keywords and env_keywords[name] != needed:
+                raise FingersMarlError(f"{name}={env_keywords[name]!r} is not allowed in a ResidualEnv; "
+                                       f"it needs {needed!r}")
+        self.env = FingersEnv(**env_keywords)
+        self.fingers = residual_fingers(self.env, load_predictor(predictor_path),
+                                        max_correction_rad_s=max_correction_rad_s)
+        self.possible_agents = list(self.env.finger_agents)
+        self.agents: list[str] = []
+        first = self.fingers[self.possible_agents[0]]
+        self._obs_space = spaces.Box(-1.0, 1.0, (first.feature_size,), np.float32)
+        self._act_space = spaces.Box(-1.0, 1.0, (first.layout.n_joints,), np.float32)
+        self._raw: dict[str, np.ndarray] = {}
+
+    def observation_space(self, agent: str) -> spaces.Box:
+        return self._obs_space
+
+    def action_space(self, agent: str) -> spaces.Box:
+        return self._act_space
+
+    def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
+        self._raw, infos = self.env.reset(seed=seed, options=options)
+        for agent, finger in self.fingers.items():
+            finger.reset(infos[agent]["baseline_counts"])
+        self.agents = list(self.env.agents)
+        return self._features(), infos
+
+    def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
+        missing = sorted(set(self.agents) - set(actions))
+        if missing:
+            raise FingersMarlError(f"actions lack agents {missing}; every live finger agent needs one")
+        qdot = {agent: self.fingers[agent].act(self._raw[agent], actions[agent]) for agent in self.agents}
+        self._raw, rewards, terminations, truncations, infos = self.env.step(qdot)
+        self.agents = list(self.env.agents)
+        return self._features(), rewards, terminations, truncations, infos
+
+    def _features(self) -> dict[str, np.ndarray]:
+        return {agent: self.fingers[agent].features(obs) for agent, obs in self._raw.items()}
+
+    def close(self) -> None:
+        self.env.close()
