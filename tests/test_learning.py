@@ -1,0 +1,119 @@
+"""The residual finger policy (fingers_marl.learning): it starts as the law, its correction is bounded,
+its env gives every finger the same spaces, and its network file holds arrays only."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fingers_marl.agents.predictors import train_slip_predictor
+from fingers_marl.errors import FingersMarlError
+from fingers_marl.evaluation.datasets import synthetic_trial
+from fingers_marl.evaluation.stabilize import TrialSpec, run_trial
+from fingers_marl.learning import (
+    MAX_CORRECTION_RAD_S,
+    PolicyWeights,
+    ResidualEnv,
+    ResidualFinger,
+    load_policy,
+    residual_fingers,
+)
+from fingers_marl.scenes.builders import GraspSettings
+
+GRIP = {"task": "grip", "hand": "allegro", "fingers": 2, "object": "box", "human": "push",
+        "grasp": GraspSettings(initial_force_ratio=1.3, min_initial_force_n=1.0), "control_rate_hz": 100,
+        "max_cycles": 40}
+
+
+@pytest.fixture(scope="module")
+def predictor_file(tmp_path_factory):
+    rng = np.random.default_rng(9)
+    trials = [synthetic_trial("biotac", rng, object_name=o) for o in ("ball", "box")]
+    predictor = train_slip_predictor(trials, "biotac", classifier_params={"n_estimators": 10})
+    return predictor.save(tmp_path_factory.mktemp("model") / "biotac.model"), predictor
+
+
+def _policy(n_in: int, n_out: int, rng: np.random.Generator, *, zero_output: bool) -> PolicyWeights:
+    out = np.zeros((n_out, 8)) if zero_output else rng.normal(0.0, 1.0, (n_out, 8))
+    return PolicyWeights(((rng.normal(0.0, 0.3, (8, n_in)), rng.normal(0.0, 0.1, 8)), (out, np.zeros(n_out))))
+
+
+def test_a_zero_output_layer_is_the_law_on_the_same_trial(predictor_file):
+    _, predictor = predictor_file
+    spec = TrialSpec("grip", "allegro", 2, "box", "push", seed=1, controller="slip", seconds=1.0,
+                     settle_window_s=0.2, initial_force_ratio=1.3, min_initial_force_n=1.0)
+    rng = np.random.default_rng(0)
+
+    def residual(env):
+        fingers = residual_fingers(env, predictor)
+        size = next(iter(fingers.values())).feature_size
+        return {a: ResidualFinger(r, _policy(size, 4, rng, zero_output=True)) for a, r in fingers.items()}
+
+    law = run_trial(spec, {"biotac": predictor})
+    learned = run_trial(spec, {"biotac": predictor}, make_agents=residual)
+    for key in ("success", "steps", "safety_margin", "settled_normal_force_n", "max_displacement_mm"):
+        assert learned[key] == law[key], key
+
+
+def test_the_residual_env_gives_every_finger_the_same_spaces_and_bounds_the_correction(predictor_file):
+    path, predictor = predictor_file
+    env = ResidualEnv(path, **GRIP)
+    observations, infos = env.reset(seed=3)
+    agents = env.possible_agents
+    assert len({env.observation_space(a) for a in agents}) == 1
+    assert len({env.action_space(a) for a in agents}) == 1
+    for agent in agents:
+        assert env.observation_space(agent).contains(observations[agent])
+    agent = agents[0]
+    raw = env._raw[agent].copy()
+    twin = residual_fingers(env.env, predictor)[agent]  # the same law, from the same start
+    twin.reset(infos[agent]["baseline_counts"])
+    qdot = env.fingers[agent].act(raw, np.full(4, 5.0))  # beyond [-1, 1]: clipped to the bound
+    assert np.allclose(qdot - twin.law.act(raw), MAX_CORRECTION_RAD_S)
+    with pytest.raises(FingersMarlError, match="correction has shape"):
+        env.fingers[agent].act(raw, np.zeros(3))
+    with pytest.raises(FingersMarlError, match="actions lack agents"):
+        env.step({agent: np.zeros(4)})
+    env.close()
+
+
+def test_the_residual_env_refuses_a_normalised_or_grounded_inner_env(predictor_file):
+    path, _ = predictor_file
+    with pytest.raises(FingersMarlError, match="normalize=True"):
+        ResidualEnv(path, **GRIP, normalize=True)
+    with pytest.raises(FingersMarlError, match="humans='agents'"):
+        ResidualEnv(path, **GRIP, humans="agents")
+
+
+def test_a_policy_file_round_trips_and_holds_arrays_only(tmp_path):
+    rng = np.random.default_rng(2)
+    policy = _policy(53, 4, rng, zero_output=False)
+    loaded = load_policy(policy.save(tmp_path / "p.npz"))
+    x = rng.uniform(-1.0, 1.0, 53)
+    assert np.array_equal(loaded.act(x), policy.act(x))
+    assert np.all(np.abs(policy.act(x * 50.0)) <= 1.0)  # the action is clipped to [-1, 1]
+    np.savez(tmp_path / "objects.npz", format=np.array([{"code": 1}], dtype=object))
+    with pytest.raises(FingersMarlError, match="cannot be read"):
+        load_policy(tmp_path / "objects.npz")
+    np.savez(tmp_path / "other.npz", w0=np.zeros((2, 2)))
+    with pytest.raises(FingersMarlError, match="is not a fingers-marl-mlp-policy-v1 file"):
+        load_policy(tmp_path / "other.npz")
+    with pytest.raises(FingersMarlError, match="observation has shape"):
+        policy.act(np.zeros(5))
+
+
+def test_the_exported_network_acts_as_stable_baselines3_predicts():
+    pytest.importorskip("stable_baselines3")
+    import gymnasium
+    from stable_baselines3 import PPO
+
+    from fingers_marl.learning import policy_from_sb3
+
+    env = gymnasium.make("Pendulum-v1")
+    model = PPO("MlpPolicy", env, n_steps=64, batch_size=64, seed=0, device="cpu")
+    policy = policy_from_sb3(model)
+    rng = np.random.default_rng(5)
+    for _ in range(5):
+        x = rng.uniform(-1.0, 1.0, 3).astype(np.float32)
+        assert np.allclose(policy.act(x), np.clip(model.predict(x, deterministic=True)[0], -1, 1), atol=1e-6)
+    env.close()
