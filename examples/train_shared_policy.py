@@ -5,13 +5,14 @@ only, with Stable-Baselines3's PPO through SuperSuit (the optional extra ``learn
     python examples/train_shared_policy.py --predictor models/biotac.model --env-steps 100000 \\
         --workers 2 --out runs/learn/residual_policy.npz
 
-What it learns: a residual policy (``fingers_marl.learning.residual``). Each finger's action is the
-paper's slip-predictive law's joint velocities (on the finger's own predictor, ``--predictor``, a
-``fingers-marl train`` model) plus a learned correction of at most ``MAX_CORRECTION_RAD_S`` per
-joint. The network's output layer starts at zero, so before training the policy is the law
-exactly; PPO then fine-tunes the correction on the reward that pays for holding and for margins in
-the human band. It is not a policy learned from scratch: from scratch, PPO learned to drop the
-object (docs/results.md, "Learned shared policy").
+What it learns: a residual policy (``fingers_marl.learning.residual``). Each finger runs the paper's
+slip-predictive law (on the finger's own predictor, ``--predictor``, a ``fingers-marl train``
+model), and the policy adds a learned correction to the law's tip speed along the contact normal, at
+most ``MAX_CORRECTION_MPS`` (the law's own cap, 2 mm/s) either way; the finger's own kinematics turn
+the sum into joint velocities. The network's output layer starts at zero, so before training the
+policy is the law exactly; PPO then fine-tunes the correction on the reward that pays for holding
+and for margins in the human band. It is not a policy learned from scratch: from scratch, PPO
+learned to drop the object (docs/results.md, "Learned shared policy").
 
 Decentralised execution: SuperSuit turns each finger agent into one entry of a vector env, so the
 one policy sees one finger's features at a time (its own grounded frame, joints and law state),
@@ -49,8 +50,9 @@ CONTROL_RATE_HZ = 100
 #: objects' tabled masses and the skins' frictions that one policy should cover)
 RANDOMIZE = {"randomize_object_mass": 0.2, "randomize_friction": 0.2}
 #: the initial exploration noise, log of the std of the correction in [-1, 1] units: std 0.22 of
-#: MAX_CORRECTION_RAD_S, a tip jitter of about 0.4 mm/s, well below the law's 2 mm/s cap (assumption;
-#: noise of std 0.1 of the full speed limit dropped the light grasp in 6..27 steps, seeds 1..15)
+#: MAX_CORRECTION_MPS, a tip speed jitter of 0.45 mm/s along the normal, a quarter of the law's cap
+#: (assumption; noise of std 0.1 of the joints' full speed limits dropped the light grasp in 6..27
+#: steps, seeds 1..15)
 LOG_STD_INIT = -1.5
 
 

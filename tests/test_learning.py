@@ -11,7 +11,7 @@ from fingers_marl.errors import FingersMarlError
 from fingers_marl.evaluation.datasets import synthetic_trial
 from fingers_marl.evaluation.stabilize import TrialSpec, run_trial
 from fingers_marl.learning import (
-    MAX_CORRECTION_RAD_S,
+    MAX_CORRECTION_MPS,
     PolicyWeights,
     ResidualEnv,
     ResidualFinger,
@@ -47,7 +47,7 @@ def test_a_zero_output_layer_is_the_law_on_the_same_trial(predictor_file):
     def residual(env):
         fingers = residual_fingers(env, predictor)
         size = next(iter(fingers.values())).feature_size
-        return {a: ResidualFinger(r, _policy(size, 4, rng, zero_output=True)) for a, r in fingers.items()}
+        return {a: ResidualFinger(r, _policy(size, 1, rng, zero_output=True)) for a, r in fingers.items()}
 
     law = run_trial(spec, {"biotac": predictor})
     learned = run_trial(spec, {"biotac": predictor}, make_agents=residual)
@@ -60,20 +60,22 @@ def test_the_residual_env_gives_every_finger_the_same_spaces_and_bounds_the_corr
     env = ResidualEnv(path, **GRIP)
     observations, infos = env.reset(seed=3)
     agents = env.possible_agents
-    assert len({env.observation_space(a) for a in agents}) == 1
-    assert len({env.action_space(a) for a in agents}) == 1
+    first = agents[0]
+    assert all(env.observation_space(a) == env.observation_space(first) for a in agents)
+    assert all(env.action_space(a) == env.action_space(first) for a in agents)
     for agent in agents:
         assert env.observation_space(agent).contains(observations[agent])
     agent = agents[0]
     raw = env._raw[agent].copy()
-    twin = residual_fingers(env.env, predictor)[agent]  # the same law, from the same start
-    twin.reset(infos[agent]["baseline_counts"])
-    qdot = env.fingers[agent].act(raw, np.full(4, 5.0))  # beyond [-1, 1]: clipped to the bound
-    assert np.allclose(qdot - twin.law.act(raw), MAX_CORRECTION_RAD_S)
+    finger = env.fingers[agent]
+    finger.act(raw, np.array([5.0]))  # beyond [-1, 1]: clipped to the bound
+    assert finger.law.correction_mps == MAX_CORRECTION_MPS
+    law_speed = finger.law.law.speed_mps(finger.law.l_value)
+    assert finger.law.tip_speed == pytest.approx(MAX_CORRECTION_MPS + law_speed)
     with pytest.raises(FingersMarlError, match="correction has shape"):
-        env.fingers[agent].act(raw, np.zeros(3))
+        finger.act(raw, np.zeros(4))
     with pytest.raises(FingersMarlError, match="actions lack agents"):
-        env.step({agent: np.zeros(4)})
+        env.step({agent: np.zeros(1)})
     env.close()
 
 

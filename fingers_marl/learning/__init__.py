@@ -11,12 +11,12 @@ itself needs neither torch nor Stable-Baselines3.
 
 from fingers_marl.learning.policy import PolicyWeights, load_policy, policy_from_sb3
 from fingers_marl.learning.residual import (
-    MAX_CORRECTION_RAD_S,
+    MAX_CORRECTION_MPS,
     ResidualEnv,
     ResidualFinger,
     ResidualLaw,
     residual_fingers,
 )
 
-__all__ = ["MAX_CORRECTION_RAD_S", "PolicyWeights", "ResidualEnv", "ResidualFinger", "ResidualLaw",
+__all__ = ["MAX_CORRECTION_MPS", "PolicyWeights", "ResidualEnv", "ResidualFinger", "ResidualLaw",
            "load_policy", "policy_from_sb3", "residual_fingers"]

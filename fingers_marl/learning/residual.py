@@ -1,12 +1,14 @@
 """A residual finger policy: the paper's law's action plus a learned, bounded correction.
 
 Why residual: PPO from scratch on the light, pushed grip learned to drop the object (0 of 9 trials
-held after 60,416 env steps, docs/results.md "Learned shared policy"), while the law holds some. Here
-each finger's action is ``qdot = law(observation) + max_correction_rad_s * c``, ``c`` in [-1, 1] per
-joint the policy's output; a policy whose output layer is zero is the law exactly, so training
-starts from the law and moves away from it only where the reward pays (residual policy learning:
-Silver et al. 2018, arXiv:1812.06298; Johannink et al. 2019, "Residual Reinforcement Learning for
-Robot Control", ICRA).
+held after 60,416 env steps, docs/results.md "Learned shared policy"), while the law holds some.
+Here each finger's tip speed along the contact normal it estimates is ``law speed +
+max_correction_mps * c``, ``c`` in [-1, 1] the policy's one output, and the finger's own kinematics,
+speed limits and servo anti-windup turn it into joint velocities as for the law
+(:class:`~fingers_marl.agents.tip_control.TipSpeedFinger`); a policy whose output layer is zero is
+the law exactly, so training starts from the law and moves away from it only where the reward pays
+(residual policy learning: Silver et al. 2018, arXiv:1812.06298; Johannink et al. 2019, "Residual
+Reinforcement Learning for Robot Control", ICRA).
 
 Decentralised: a finger's policy sees only its own features (:meth:`ResidualLaw.features`): its own
 frame grounded on its own rest baseline, its own joints, and its own law's slip statistic ``l``
@@ -37,32 +39,45 @@ from fingers_marl.layout import ObservationLayout
 from fingers_marl.learning.policy import PolicyWeights
 from fingers_marl.spec.hands import FingerSpec
 
-#: the largest correction per joint (rad/s; assumption): on the Allegro's ~0.1 m finger it moves the
-#: tip up to 2 mm/s, the law's own cap (slip_control, l_max), so the policy can undo the law's press
-#: or double it, but a white exploration noise of a fraction of it cannot throw the light grasp
-MAX_CORRECTION_RAD_S = 0.02
+#: the policy's output: one number per finger, the correction of its tip speed
+ACTION_SIZE = 1
+
+#: the largest correction of the tip speed along the normal (m/s): the law's own cap, beta exp(alpha
+#: l_max) (2 mm/s, slip_control), so the policy can undo the law's fastest press or double it.
+#: Why along the normal and not per joint: a first run with a free correction per joint (0.02 rad/s
+#: at most) learned a near-constant bias of every joint, the same on thumb and index, that pivoted
+#: or pushed the object out of the grasp (0 of 15 trials held against the law's 4; docs/results.md)
+MAX_CORRECTION_MPS = ControlLaw().speed_mps(ControlLaw().l_max)
 #: grounded counts are squashed by tanh(counts / this) into the features: the grounded Pdc of 2 N
 #: at light contact (PDC_COUNTS_PER_N), about the light grasps' forces (assumption)
 FEATURE_COUNTS = 2.0 * PDC_COUNTS_PER_N
+
+
+class _CorrectedLawFinger(SlipPredictiveFinger):
+    """The law whose tip speed gets ``correction_mps`` added before the kinematics."""
+
+    correction_mps = 0.0
+
+    def tip_speed_mps(self, frame_counts: np.ndarray, grounded_counts: np.ndarray) -> float:
+        return super().tip_speed_mps(frame_counts, grounded_counts) + self.correction_mps
 
 
 class ResidualLaw:
     """One finger: the law on its own predictor, the policy's features, and law plus correction."""
 
     def __init__(self, finger: FingerSpec, predictor: SlipPredictor, layout: ObservationLayout, *,
-                 law: ControlLaw | None = None, max_correction_rad_s: float = MAX_CORRECTION_RAD_S) -> None:
+                 law: ControlLaw | None = None, max_correction_mps: float = MAX_CORRECTION_MPS) -> None:
         if layout.grounded:
             raise FingersMarlError("layout is grounded; the residual policy takes the raw observation "
                                    "(ground_observations=False) and grounds it on its own baseline")
-        check_positive("max_correction_rad_s", max_correction_rad_s)
-        self.law = SlipPredictiveFinger(finger, predictor, law, layout=layout)
-        self.layout, self.max_correction_rad_s = layout, max_correction_rad_s
+        check_positive("max_correction_mps", max_correction_mps)
+        self.law = _CorrectedLawFinger(finger, predictor, law, layout=layout)
+        self.layout, self.max_correction_mps = layout, max_correction_mps
         joints = finger.actuated_joints
         low, high = np.array([j.lower_rad for j in joints]), np.array([j.upper_rad for j in joints])
         self._q_centre, self._q_half = (high + low) / 2.0, (high - low) / 2.0
         self._v_max = np.array([j.max_velocity_rad_s for j in joints])
         self._baseline: np.ndarray | None = None
-        self.correction_rad_s = np.zeros(len(joints))  # the last step's
 
     @property
     def feature_size(self) -> int:
@@ -71,7 +86,7 @@ class ResidualLaw:
     def reset(self, baseline_counts: np.ndarray) -> None:
         self.law.reset(baseline_counts)
         self._baseline = np.asarray(baseline_counts, dtype=float)
-        self.correction_rad_s[:] = 0.0
+        self.law.correction_mps = 0.0
 
     def features(self, observation: np.ndarray) -> np.ndarray:
         """The policy's input, in [-1, 1]: grounded frame (tanh-squashed), joint positions over the
@@ -87,24 +102,24 @@ class ResidualLaw:
         return np.clip(np.concatenate((grounded, q, v, [l_scaled])), -1.0, 1.0).astype(np.float32)
 
     def act(self, observation: np.ndarray, correction: np.ndarray) -> np.ndarray:
-        """Joint velocities (rad/s): the law's on ``observation`` plus ``correction`` (each in [-1, 1],
-        clipped) times ``max_correction_rad_s``."""
-        c = np.clip(np.asarray(correction, dtype=float), -1.0, 1.0)
-        if c.shape != (self.layout.n_joints,):
-            raise FingersMarlError(f"correction has shape {c.shape}; this finger has "
-                                   f"{self.layout.n_joints} joints")
-        self.correction_rad_s = c * self.max_correction_rad_s
-        return self.law.act(observation) + self.correction_rad_s
+        """Joint velocities (rad/s): the law's, on ``observation``, with ``correction`` (shape (1,), in
+        [-1, 1], clipped) times ``max_correction_mps`` added to its tip speed along the normal."""
+        c = np.asarray(correction, dtype=float)
+        if c.shape != (ACTION_SIZE,):
+            raise FingersMarlError(f"correction has shape {c.shape}; the residual policy gives "
+                                   f"({ACTION_SIZE},), a tip speed correction")
+        self.law.correction_mps = min(max(c.item(), -1.0), 1.0) * self.max_correction_mps
+        return self.law.act(observation)
 
 
 class ResidualFinger:
     """A trained residual policy on one finger, on its raw observation (a ``FingerAgent``)."""
 
     def __init__(self, residual: ResidualLaw, policy: PolicyWeights) -> None:
-        if policy.observation_size != residual.feature_size or policy.action_size != residual.layout.n_joints:
+        if policy.observation_size != residual.feature_size or policy.action_size != ACTION_SIZE:
             raise FingersMarlError(f"policy takes {policy.observation_size} features and gives "
                                    f"{policy.action_size} actions; this finger needs "
-                                   f"{residual.feature_size} and {residual.layout.n_joints}")
+                                   f"{residual.feature_size} and {ACTION_SIZE}")
         self.residual, self.policy = residual, policy
 
     def reset(self, baseline_counts: np.ndarray) -> None:
@@ -115,10 +130,10 @@ class ResidualFinger:
 
 
 def residual_fingers(env: FingersEnv, predictor: SlipPredictor, *, law: ControlLaw | None = None,
-                     max_correction_rad_s: float = MAX_CORRECTION_RAD_S) -> dict[str, ResidualLaw]:
+                     max_correction_mps: float = MAX_CORRECTION_MPS) -> dict[str, ResidualLaw]:
     """A :class:`ResidualLaw` for each finger agent of ``env``, each on its own finger's spec."""
     return {agent: ResidualLaw(env.hand_spec.finger(env.agent_finger[agent]), predictor, env.layout,
-                               law=law, max_correction_rad_s=max_correction_rad_s)
+                               law=law, max_correction_mps=max_correction_mps)
             for agent in env.finger_agents}
 
 
@@ -131,7 +146,7 @@ class ResidualEnv(ParallelEnv):
     metadata = {"name": "fingers_marl_residual_v0", "render_modes": [], "is_parallelizable": True}
     render_mode = None
 
-    def __init__(self, predictor_path: str | Path, *, max_correction_rad_s: float = MAX_CORRECTION_RAD_S,
+    def __init__(self, predictor_path: str | Path, *, max_correction_mps: float = MAX_CORRECTION_MPS,
                  **env_keywords: Any) -> None:
         for name, needed in (("normalize", False), ("humans", "scripted"), ("ground_observations", False)):
             if name in env_keywords and env_keywords[name] != needed:
@@ -139,12 +154,12 @@ class ResidualEnv(ParallelEnv):
                                        f"it needs {needed!r}")
         self.env = FingersEnv(**env_keywords)
         self.fingers = residual_fingers(self.env, load_predictor(predictor_path),
-                                        max_correction_rad_s=max_correction_rad_s)
+                                        max_correction_mps=max_correction_mps)
         self.possible_agents = list(self.env.finger_agents)
         self.agents: list[str] = []
         first = self.fingers[self.possible_agents[0]]
         self._obs_space = spaces.Box(-1.0, 1.0, (first.feature_size,), np.float32)
-        self._act_space = spaces.Box(-1.0, 1.0, (first.layout.n_joints,), np.float32)
+        self._act_space = spaces.Box(-1.0, 1.0, (ACTION_SIZE,), np.float32)
         self._raw: dict[str, np.ndarray] = {}
 
     def observation_space(self, agent: str) -> spaces.Box:
