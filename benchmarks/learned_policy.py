@@ -7,10 +7,12 @@ a learned, bounded correction, starting as the law (``fingers_marl.learning.resi
 1. One core: env steps per second of the training env (the residual env, correction zero: the law
    runs in it) stepped in this process, and its reset time (a restored scene, mass and friction
    drawn anew).
-2. Training on one core: the same trainer, same envs and PPO settings, all in this process, for
-   ``--one-core-steps``; then on ``--workers`` processes for ``--env-steps``. Each reports env steps
-   per second of collection alone and of the whole run (collection plus PPO's update, which runs in
-   the main process while the workers wait); the speedups are their ratios in this run.
+2. Training speed: the same trainer (same 4 envs, PPO settings and seed, so the same policies and
+   the same drops and resets along the way) for ``--speed-train-steps`` all in this process, then on
+   ``--workers`` processes; each reports env steps per second of collection alone and of the whole
+   run (collection plus PPO's update, which runs in the main process while the workers wait); the
+   speedups are their ratios in this run. Then the training proper, ``--env-steps`` on
+   ``--workers`` processes (its own rates reported beside).
 3. Evaluation: the learned policy (each finger on its own observation, the exported network in
    numpy) and the law (controller ``slip``) through the same ``evaluation.stabilize.run_trial``
    on the same trials: the stabilisation sweep's ``TrialSpec`` (grip, Allegro, 2 fingers, a human
@@ -115,15 +117,15 @@ def _predictor_file(given: Path | None, folder: Path) -> Path:
 def _parse() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--env-steps", type=int, default=100000, help="training steps of the multi-agent env")
-    parser.add_argument("--one-core-steps", type=int, default=4096,
-                        help="env steps of the one-core training run (at least two rollouts)")
+    parser.add_argument("--speed-train-steps", type=int, default=8192,
+                        help="env steps of each of the two training runs that measure the speedup")
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--seeds", type=int, default=5, help="evaluation trials per object")
     parser.add_argument("--speed-steps", type=int, default=600)
     parser.add_argument("--predictor", type=Path, help="the law's slip predictor (a BioTac model)")
     parser.add_argument("--out", type=Path, help="write the trained policy here (.npz)")
     args = parser.parse_args()
-    for flag in ("env_steps", "one_core_steps", "workers", "seeds", "speed_steps"):
+    for flag in ("env_steps", "speed_train_steps", "workers", "seeds", "speed_steps"):
         if getattr(args, flag) < 1:
             parser.error(f"--{flag.replace('_', '-')}={getattr(args, flag)} is not allowed; it must be >= 1")
     return args
@@ -136,8 +138,10 @@ def main() -> None:
         predictor = load_predictor(predictor_path, sensor="biotac")
         speed = one_core(predictor_path, args.speed_steps, resets=20)
         print("one core", speed, file=sys.stderr, flush=True)
-        _, single = train(args.one_core_steps, 1, predictor_path)  # the same 4 envs, in this process
+        _, single = train(args.speed_train_steps, 1, predictor_path)  # the same 4 envs, in this process
         print("trained on one core", single, file=sys.stderr, flush=True)
+        _, multi = train(args.speed_train_steps, args.workers, predictor_path)
+        print(f"trained on {args.workers} processes", multi, file=sys.stderr, flush=True)
         model, figures = train(args.env_steps, args.workers, predictor_path)
         print("trained", figures, file=sys.stderr, flush=True)
     policy = policy_from_sb3(model)
@@ -151,15 +155,16 @@ def main() -> None:
         "margin_median_learned": learned["all"]["margin_median"],
         "margin_median_law": law["all"]["margin_median"],
         "by_object": {"learned": learned, "law": law},
-        "train_env_steps_per_s": figures["train_env_steps_per_s"],
-        "collect_env_steps_per_s": figures["collect_env_steps_per_s"],
+        "train_env_steps_per_s": multi["train_env_steps_per_s"],
+        "collect_env_steps_per_s": multi["collect_env_steps_per_s"],
         "train_env_steps_per_s_one_core": single["train_env_steps_per_s"],
         "collect_env_steps_per_s_one_core": single["collect_env_steps_per_s"],
         "env_steps_per_s_one_core": speed["env_steps_per_s_one_core"],
-        "train_speedup": figures["train_env_steps_per_s"] / single["train_env_steps_per_s"],
-        "collect_speedup": figures["collect_env_steps_per_s"] / single["collect_env_steps_per_s"],
-        "train_against_env_one_core": figures["train_env_steps_per_s"] / speed["env_steps_per_s_one_core"],
-        "update_fraction": figures["update_s"] / figures["train_s"],
+        "train_speedup": multi["train_env_steps_per_s"] / single["train_env_steps_per_s"],
+        "collect_speedup": multi["collect_env_steps_per_s"] / single["collect_env_steps_per_s"],
+        "update_fraction": multi["update_s"] / multi["train_s"],
+        "training_env_steps_per_s": figures["train_env_steps_per_s"],
+        "training_update_fraction": figures["update_s"] / figures["train_s"],
         "train_s": figures["train_s"],
         "reset_s_median": speed["reset_s_median"],
         "reset_in_env_steps": speed["reset_s_median"] / speed["step_s_median"],
