@@ -48,7 +48,7 @@ from fingers_marl.bridge import (
     serving_in_thread,
 )
 from fingers_marl.bridge.processes import BridgeMap, collect, run_finger_processes, start_finger_processes
-from fingers_marl.bridge.watchdog import CLIENT_LOST, SENSOR_SILENT, STALE
+from fingers_marl.bridge.watchdog import CLIENT_LOST, SENSOR_SILENT, SENSOR_STUCK, STALE
 from fingers_marl.config import EnvConfig
 from fingers_marl.errors import FingersMarlError
 from fingers_marl.sensors import get_sensor_spec
@@ -170,7 +170,8 @@ def fault_stalled_client(tmp: Path) -> bool:
     return events[:2] == [("hold", STALE), ("resume", STALE)]
 
 
-def _sensor_fault(fault: str, value) -> bool:
+def _sensor_fault(fault: str, value, reason: str = SENSOR_SILENT) -> bool:
+    """The index finger's sensor faulted on a small scene: only that finger holds, for ``reason``."""
     driver = SimHandDriver(**SMALL)
     driver.set_sensor_fault("index", fault, value)
     hand = GuardedHand(driver)
@@ -180,7 +181,7 @@ def _sensor_fault(fault: str, value) -> bool:
             hand.submit(finger, np.zeros(4))
         hand.tick()
     driver.close()
-    return hand.watchdog.holding == {"thumb": None, "index": SENSOR_SILENT, "middle": None}
+    return hand.watchdog.holding == {"thumb": None, "index": reason, "middle": None}
 
 
 def fault_killed_finger_process(tmp: Path, models: str) -> bool:
@@ -227,6 +228,7 @@ def faults(tmp: Path, models: str) -> dict[str, bool]:
         "stalled_client": lambda: fault_stalled_client(tmp),
         "sensor_drops_frames": lambda: _sensor_fault("drop", 1.0),
         "sensor_sticks": lambda: _sensor_fault("stick", "all"),
+        "electrode_sticks": lambda: _sensor_fault("stick", "e7", SENSOR_STUCK),
         "killed_finger_process": lambda: fault_killed_finger_process(tmp, models),
         "killed_hand_server": lambda: fault_killed_hand_server(tmp),
     }
