@@ -3,10 +3,13 @@
 1. The Wessling hand (5-finger cup, BioTac SP at 1 kHz) served on its frame clock from this process
    (`HandServer(realtime=True)`), five finger processes (`fingers_marl.bridge.finger_process`) running
    the paper's law with the trained BioTac SP predictor for ``--seconds``; then the Allegro hand
-   (4-finger box, BioTac at 100 Hz) the same way. ``*_missed_fraction`` = frames the hand made that a
-   finger's agent never answered (skipped) / all frames it made, over the fingers; the hand's own
-   real-time factor and late ticks beside it. ``median_latency_us``: frame-to-command latency on
-   the Wessling hand as the server sees it (a frame's tick to the command answering it).
+   (4-finger box, BioTac at 100 Hz) the same way. ``*_missed_fraction`` = the fingers' missed
+   deadlines as the hand counts them: finger frames whose command had not come when the hand took its
+   next step, one frame period after sending the frame (a late command and a frame the agent never
+   saw both count), over all finger frames due. The frames the agents never saw (skipped), the hand's
+   real-time factor (its own stepping stretches its clock: docs/bridge.md) and late ticks beside it.
+   ``median_latency_us``: frame-to-command latency on the Wessling hand as the server sees it (a
+   frame's tick to the command answering it).
 2. ``decision_p99_us``: one finger's whole decision (`SlipPredictiveFinger.act`: features, the trained
    predictor through ONNX, contact normal, kinematics) on the frames and joint angles a Wessling
    finger process logged, in this process; its parts timed beside it in the same run.
@@ -90,7 +93,9 @@ def loaded_run(hand: str, seconds: float, models: str, log_dir: Path) -> dict:
     failed = {a: r["error"] for a, r in results.items() if "error" in r}
     reports = [r["report"] for r in results.values() if "report" in r]
     seen, skipped = sum(r["frames"] for r in reports), sum(r["skipped_frames"] for r in reports)
-    return {"missed_fraction": skipped / (seen + skipped) if seen else 1.0, "frames_seen": seen,
+    due, missed = stats["frames_due"], stats["frames_missed"]
+    return {"missed_fraction": missed / due if due else 1.0, "frames_due": due, "frames_missed": missed,
+            "frames_seen": seen,
             "frames_skipped": skipped, "overruns": sum(r["overruns"] for r in reports), "failed": failed,
             "stopped_by": sorted({r["stopped_by"] for r in reports}), "hand": stats,
             "logs": [r["log_path"] for r in reports]}
@@ -267,9 +272,10 @@ def main() -> None:
     }
     for hand, run in loaded.items():
         clock = run["hand"]
-        print(f"{hand}: {run['frames_seen']} frames answered, {run['frames_skipped']} missed "
-              f"({run['missed_fraction']:.2%}); hand real-time factor {clock['realtime_factor']:.3f}, "
-              f"{clock['late_ticks']} late ticks; frame-to-command p50 {clock['latency_us_p50']} us")
+        print(f"{hand}: {run['frames_missed']} of {run['frames_due']} finger frames missed their deadline "
+              f"({run['missed_fraction']:.2%}), {run['frames_skipped']} never seen; hand real-time factor "
+              f"{clock['realtime_factor']:.3f}, {clock['late_ticks']} late ticks; frame-to-command p50 "
+              f"{clock['latency_us_p50']:.0f} us")
     print(f"one finger's decision: p50 {decision['decision_p50_us']} us, "
           f"p99 {decision['decision_p99_us']} us "
           f"(label {decision['label_p99_us']}, normal {decision['normal_p99_us']}, kinematics "

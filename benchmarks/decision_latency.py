@@ -25,7 +25,7 @@ zero (the Wessling abduction pressing along the pad normal) got rounding noise o
 anti-windup read that sign, and the two paths stalled the finger on different frames (132 of 5000).
 
 The predictor: ``--models DIR`` (DIR/biotac_sp.model, as `fingers-marl train` writes it), else a
-30-tree forest (`train --quick`'s size, raw_delta features, tau_f 2 frames) trained here on
+forest of `fingers-marl train`'s default size (raw_delta features, tau_f 2 frames) trained here on
 synthetic BioTac SP trials in a few seconds. The frames: a held-out synthetic trial; the joint
 angles: a slow sweep through the middle of the Wessling index finger's range.
 
@@ -48,7 +48,7 @@ from pathlib import Path
 import numpy as np
 
 from fingers_marl.agents.inference import FastSlipInference
-from fingers_marl.agents.predictors import load_predictor, train_slip_predictor
+from fingers_marl.agents.predictors import RANDOM_FOREST_TREES, load_predictor, train_slip_predictor
 from fingers_marl.agents.slip_control import SlipPredictiveFinger
 from fingers_marl.agents.tip_control import NOISE_COMMAND_RAD_S
 from fingers_marl.constants import PAD_NORMAL_TIP
@@ -60,7 +60,6 @@ from fingers_marl.tip_velocity import damped_least_squares
 TARGET_P99_US = 100.0  # issue 18
 SENSOR = "biotac_sp"
 HAND, FINGER = "wessling", "index"
-QUICK_TREES = 30  # `fingers-marl train --quick`
 TAU_F_FRAMES = 2  # `fingers-marl train`'s default horizon
 WARMUP_FRAMES = 200
 #: a difference above this share of the largest command is more than rounding
@@ -160,13 +159,13 @@ def timed_us(call, items, clock=time.perf_counter_ns) -> tuple[np.ndarray, list]
     return times, results
 
 
-def quick_predictor(seed: int):
+def synthetic_predictor(seed: int):
     rng = np.random.default_rng(seed)
     trials = [synthetic_trial(SENSOR, rng, object_name=o,
                               config=SyntheticConfig(duration_s=4.0, p_target_counts=p))
               for o in ("ball", "box") for p in (20.0, 50.0, 80.0)]
     return train_slip_predictor(trials, SENSOR, tau_f_frames=TAU_F_FRAMES, classifier="random_forest",
-                                classifier_params={"n_estimators": QUICK_TREES}, seed=seed)
+                                seed=seed)
 
 
 def observations(agent: SlipPredictiveFinger, n_frames: int, seed: int):
@@ -193,7 +192,7 @@ def summary(times: dict[str, np.ndarray]) -> dict[str, float]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--models", default=None,
-                        help="a `fingers-marl train` folder (default: train a quick forest here)")
+                        help="a `fingers-marl train` folder (default: a forest trained here, synthetic data)")
     parser.add_argument("--frames", type=int, default=5000, help="frames timed (default 5000)")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
@@ -201,7 +200,7 @@ def main() -> None:
         parser.error(f"argument --frames: {args.frames} is not allowed; it must exceed {WARMUP_FRAMES}")
     t0 = time.perf_counter()
     predictor = (load_predictor(Path(args.models) / f"{SENSOR}.model", sensor=SENSOR) if args.models
-                 else quick_predictor(args.seed))
+                 else synthetic_predictor(args.seed))
     setup_s = time.perf_counter() - t0
     spec = get_hand_spec(HAND).finger(FINGER)
     agent, reference = SlipPredictiveFinger(spec, predictor), ReferenceFinger(spec, predictor, backend="onnx")
@@ -246,7 +245,7 @@ def main() -> None:
         "frames_differing": int(differing.sum()),
         "first_differing_frame": int(np.argmax(differing)) if differing.any() else None,
         "frames": len(obs), "backend": agent._inference.backend,
-        "predictor": args.models or f"quick forest ({QUICK_TREES} trees, trained here)",
+        "predictor": args.models or f"synthetic forest ({RANDOM_FOREST_TREES} trees, trained here)",
         "setup_s": round(setup_s, 1), "load_average_1min": round(os.getloadavg()[0], 2),
     }
     print(f"one finger's decision: p50 {out['decision_p50_us']} us, p99 {out['decision_p99_us']} us "

@@ -318,8 +318,6 @@ def _collection_files(data_dir: str) -> list:
 #: the control loop's default predictor: the paper's online features (raw plus deltas) and the lab's
 #: best classifier (random forest), predicting two frames ahead
 DEFAULT_TAU_F_FRAMES = 2
-#: ``train --quick``: a forest this small
-QUICK_FOREST_TREES = 30
 #: the spectral baseline reads the Pac band energy, so only the ``pac_band`` features
 SPECTRAL_CLASSIFIER, SPECTRAL_FEATURES = "spectral", "pac_band"
 
@@ -334,7 +332,6 @@ def _train_configure(parser: argparse.ArgumentParser) -> None:
                         help="prediction horizon, frames")
     parser.add_argument("--classifier", default="random_forest", choices=CLASSIFIERS,
                         help=_names(CLASSIFIERS))
-    parser.add_argument("--quick", action="store_true", help="a small forest")
     parser.add_argument("--seed", type=_non_negative, default=0)
     parser.add_argument("--out", default=None, help="the model file (default DATA_DIR/models/SENSOR.model)")
     _object_arguments(parser)
@@ -361,10 +358,8 @@ def _train_run(args: argparse.Namespace) -> int:
     if args.classifier == SPECTRAL_CLASSIFIER and args.features != SPECTRAL_FEATURES:
         raise FingersMarlError(f"argument --classifier: {SPECTRAL_CLASSIFIER!r} needs --features "
                                f"{SPECTRAL_FEATURES}, not {args.features!r}")
-    quick_forest = args.quick and args.classifier == "random_forest"
-    params = {"n_estimators": QUICK_FOREST_TREES} if quick_forest else None
     if args.sim_to_real:
-        return _train_sim_to_real(args, features, params)
+        return _train_sim_to_real(args, features)
     for flag, value in (("--sensor", args.sensor), ("--rate-hz", args.rate_hz), ("--channels", args.channels),
                         ("--sequences", args.sequences)):
         if value is not None:
@@ -372,12 +367,12 @@ def _train_run(args: argparse.Namespace) -> int:
                                    "sensor, rate and channels)")
     trained = {}
     for path in _data_files(args):
-        trained.update(_train_file(args, path, features, params))
+        trained.update(_train_file(args, path, features))
     print(json.dumps(trained))
     return 0
 
 
-def _train_file(args: argparse.Namespace, path, features, params) -> dict:
+def _train_file(args: argparse.Namespace, path, features) -> dict:
     """Train one file's sensor on its training objects; scored on held-out objects when asked."""
     from dataclasses import replace
     from pathlib import Path
@@ -404,13 +399,13 @@ def _train_file(args: argparse.Namespace, path, features, params) -> dict:
     out = Path(args.out) if args.out else Path(args.data_dir) / "models" / f"{sensor}.model"
     out.parent.mkdir(parents=True, exist_ok=True)
     predictor = train_from_datasets([path], sensor, out, features=features, tau_f_frames=args.tau_f,
-                                    classifier=args.classifier, classifier_params=params, seed=args.seed,
+                                    classifier=args.classifier, seed=args.seed,
                                     objects=objects, progress=True)
     info = {"model": str(out), "dataset": str(path), **predictor.extra}
     if args.test_objects is not None or args.folds is not None:  # score this configuration held out
         chosen = replace(config, feature_sets=(for_recorded_data(features, [path], sensor),),
                          classifiers=(args.classifier,), tau_f_frames=(args.tau_f,),
-                         classifier_params={args.classifier: params or {}}, seed=args.seed)
+                         classifier_params={args.classifier: {}}, seed=args.seed)  # as trained
         try:
             result = evaluate_predictors([path], out.with_suffix(".eval"), chosen)
         except FingersMarlError as error:
@@ -419,7 +414,7 @@ def _train_file(args: argparse.Namespace, path, features, params) -> dict:
     return {sensor: info}
 
 
-def _train_sim_to_real(args: argparse.Namespace, features, params) -> int:
+def _train_sim_to_real(args: argparse.Namespace, features) -> int:
     from dataclasses import replace
     from pathlib import Path
 
@@ -444,7 +439,7 @@ def _train_sim_to_real(args: argparse.Namespace, features, params) -> int:
     out = Path(args.out) if args.out else Path(args.data_dir) / "models" / name
     try:
         predictor = train_sim_to_real(out, config, features=features, tau_f_frames=args.tau_f,
-                                      classifier=args.classifier, classifier_params=params)
+                                      classifier=args.classifier)
     except FingersMarlError as error:
         raise FingersMarlError(f"arguments --features {args.features} --channels "
                                f"{','.join(args.channels)} --rate-hz {args.rate_hz:g}: {error}") from None
@@ -668,7 +663,8 @@ def _reproduce_steps(args: argparse.Namespace, preset, specs: list, done: dict) 
     common = {"data_dir": args.data_dir, "quick": preset.quick_learning}
     collect = argparse.Namespace(hand=None, seed=args.seed, restart=False, **common)
     train = argparse.Namespace(features="raw_delta", tau_h=None, tau_f=DEFAULT_TAU_F_FRAMES,
-                               classifier="random_forest", seed=args.seed, **TRAIN_DATA_DEFAULTS, **common)
+                               classifier="random_forest", seed=args.seed, data_dir=args.data_dir,
+                               **TRAIN_DATA_DEFAULTS)
     evaluate = argparse.Namespace(json=True, **OBJECT_DEFAULTS, **common)
 
     def write_report() -> None:

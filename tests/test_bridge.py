@@ -277,3 +277,5 @@ def test_a_clocked_hand_keeps_stepping_while_a_slow_agent_misses_frames():
     server.join(timeout=30)
     assert report.frames == 8 and report.skipped_frames > 0  # the hand did not wait for the agent
     assert stats["ticks"] >= report.frames - 1 + report.skipped_frames
+    # every command came after the step it was due before: each one a missed deadline
+    assert stats["frames_due"] >= stats["ticks"] and stats["frames_missed"] == stats["frames_due"]

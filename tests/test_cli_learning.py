@@ -21,7 +21,7 @@ def write_collection(path, sensor: str = "biotac") -> None:
 def test_train_writes_a_model_per_sensor_from_the_training_objects(tmp_path, capsys):
     (tmp_path / "collect").mkdir()
     write_collection(tmp_path / "collect" / "allegro.h5")
-    assert main(["train", "--data-dir", str(tmp_path), "--quick", "--tau-f", "1"]) == 0
+    assert main(["train", "--data-dir", str(tmp_path), "--tau-f", "1"]) == 0
     out = json.loads(capsys.readouterr().out)
     model = load_predictor(out["biotac"]["model"], sensor="biotac")
     assert model.tau_f_frames == 1 and model.features.kind == "raw_delta"

@@ -258,11 +258,11 @@ def test_import_train_sim_to_real_and_evaluate_from_the_command_line(real_like, 
                  "--data-dir", str(tmp_path)]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["path"] == str(tmp_path / "real" / "rec.h5") and out["grounding"]["method"] == "rest_recording"
-    assert main(["train", "--sim-to-real", "--rate-hz", "93", "--sequences", "4", "--quick",
+    assert main(["train", "--sim-to-real", "--rate-hz", "93", "--sequences", "4",
                  "--data-dir", str(tmp_path)]) == 0
     model = load_predictor(json.loads(capsys.readouterr().out)["biotac_sp"]["model"], sensor="biotac_sp")
     assert model.features.channels == ("electrodes",) and model.features.frame_rate_hz == 93.0
-    assert main(["train", "--dataset", out["path"], "--quick", "--train-objects", "bottle,box,can",
+    assert main(["train", "--dataset", out["path"], "--train-objects", "bottle,box,can",
                  "--data-dir", str(tmp_path), "--out", str(tmp_path / "r.model")]) == 0
     assert json.loads(capsys.readouterr().out)["biotac_sp"]["objects"] == ["bottle", "box", "can"]
 

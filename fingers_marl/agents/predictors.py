@@ -58,8 +58,11 @@ from fingers_marl.errors import FingersMarlError, check_choice
 
 CLASSES: tuple[int, ...] = (NO_CONTACT, CONTACT, SLIP)
 CLASSIFIERS: tuple[str, ...] = ("random_forest", "gradient_boosting", "logistic_regression", "spectral")
-#: docs/sources.md section 3: the lab's random forest had 200 trees
-RANDOM_FOREST_TREES = 200
+#: the lab's random forest had 200 trees (docs/sources.md section 3); 30 here, measured
+#: (docs/results.md "One finger's whole decision"): on the held-out can and cup 200 trees add 0.003..0.004 of
+#: macro-F1 and slip F1 over 30, and cost a finger's decision 154 against 94 us at p99, over the
+#: 100 us a frame of the 1 kHz BioTac SP leaves one finger of five on one core
+RANDOM_FOREST_TREES = 30
 #: forest settings for objects never seen in training (assumption, measured on the Allegro collection:
 #: held-out macro-F1 +0.01..0.03 at tau_f 0 and 10 against min_samples_leaf=2, all features per
 #: split): leaves of 20 frames and 30 % of the features per split keep the trees off trial-specific

@@ -14,7 +14,8 @@ operation      request                            answer
 ``baseline``                                      arrays ``FINGER.baseline``
 ``exchange``   [tick seen], arrays ``FINGER``     the next frame's readings, [truth, tick, done,
                (joint velocities, rad/s)          holding]
-``stats``                                         [ticks, late_ticks, wall_s, realtime_factor]
+``stats``                                         [ticks, late_ticks, wall_s, realtime_factor,
+                                                  frames_due, frames_missed]
 ``events``                                        [events] the watchdog's holds and resumes of
                                                   the client's fingers
 ``close``                                         the client's fingers hold still; it is gone
@@ -23,8 +24,9 @@ operation      request                            answer
 An answer carries the request's op and seq, or op ``error`` and [message]. Unclocked (lockstep), the
 hand steps once every started client has sent its exchange for the current tick, so one client runs
 frame for frame as the env does; a client silent for ``lost_after_s`` is dropped and the hand goes
-on without it. Clocked (``realtime=True``), the hand steps every frame period with what its watchdog
-lets through, as a real hand does, and an exchange waits for the next frame.
+on without it. Clocked (``realtime=True``), the hand steps one frame period after each frame it sent,
+with what its watchdog lets through, as a real hand does, and an exchange waits for the next frame
+(a simulated hand's stepping time comes on top of the period: its real-time factor says how much).
 
 Nothing a peer sends stops the server: probes, drops, malformed, oversized or unauthenticated
 messages and clients that vanish are logged (logger ``fingers_marl.bridge``) and served around.
@@ -150,6 +152,8 @@ class HandServer:
         self._running = False  # the hand started and not yet left by every client
         self.served = 0
         self.late_ticks = 0
+        #: clocked: finger frames whose command was due before a step, and those it had not come for
+        self.frames_due = self.frames_missed = 0
         self._tick_times: dict[int, float] = {}  # the newest ticks' wall times (frame-to-command latency)
         self._latencies_s: list[float] = []
         self._started_at = self._stopped_at = self._next_tick = 0.0
@@ -289,7 +293,7 @@ class HandServer:
             self.hand.start(seed)  # seconds for a simulated scene: no client's silence while it ran
             for other in self._sessions.values():
                 other.last_seen_s = time.monotonic()
-            self._running, self.late_ticks = True, 0
+            self._running, self.late_ticks, self.frames_due, self.frames_missed = True, 0, 0, 0
             self._started_at = time.perf_counter()
             self._tick_times, self._latencies_s = {0: self._started_at}, []
             self._next_tick = self._started_at + self.info.frame_period_s
@@ -354,6 +358,7 @@ class HandServer:
         latency = np.asarray(self._latencies_s or [np.nan]) * 1e6
         return {
             "ticks": ticks, "late_ticks": self.late_ticks, "wall_s": wall,
+            "frames_due": self.frames_due, "frames_missed": self.frames_missed,
             "realtime_factor": ticks * self.info.frame_period_s / wall if wall > 0 else 0.0,
             "commands": len(self._latencies_s),  # frame-to-command: a frame made to its command come
             "latency_us_p50": None if not self._latencies_s else float(np.median(latency)),
@@ -406,17 +411,28 @@ class HandServer:
             for session in started:
                 self._answer(session)
 
+    def _count_deadlines(self) -> None:
+        """Before a clocked step: each started client's fingers were due a command answering the
+        current frame; a client with none waiting (silent, or late and answered at once) missed it."""
+        for session in self._sessions.values():
+            if session.started:
+                self.frames_due += len(session.fingers)
+                self.frames_missed += len(session.fingers) * (session.pending is None)
+
     def _clock_tick(self) -> None:
-        period = self.info.frame_period_s
-        if time.perf_counter() - self._next_tick > period:  # a whole period behind: count it, time from now
-            self.late_ticks += 1
-            self._next_tick = time.perf_counter()
-        self._next_tick += period
+        """Step, send the frame, then give the agents one whole frame period to answer it before the
+        next step: a real hand's frames come a period apart whatever the agents do, and a simulated
+        hand's own stepping time (physics, which a real hand does in the world) is not taken out of
+        the agents' period; the real-time factor in ``stats`` shows what that stepping costs."""
+        if time.perf_counter() - self._next_tick > self.info.frame_period_s:
+            self.late_ticks += 1  # this server woke a whole period after the step was due
+        self._count_deadlines()
         if self._step():
             self._stamp_tick()
             for session in self._sessions.values():
                 if session.pending is not None:
                     self._answer(session)
+        self._next_tick = time.perf_counter() + self.info.frame_period_s
 
 
 @contextmanager

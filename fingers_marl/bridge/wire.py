@@ -22,6 +22,7 @@ import hashlib
 import hmac
 import ipaddress
 import json
+import math
 import os
 import socket
 import warnings
@@ -38,6 +39,8 @@ MAGIC = b"FMB1"
 PROTOCOL_VERSION = 1
 #: the numbers an array may hold (little-endian; frames are uint16 counts, joints float64)
 ARRAY_DTYPES = ("<f8", "<f4", "<i8", "<i4", "<u2", "<i2", "|u1")
+_WIRE_DTYPES = {name: np.dtype(name) for name in ARRAY_DTYPES}
+_NATIVE_DTYPES = {name: dtype.newbyteorder("=") for name, dtype in _WIRE_DTYPES.items()}
 #: the largest message either side takes: a five-finger BioTac SP frame is 5 x 44 x 2 bytes, so a
 #: mebibyte is two thousand times what a hand needs, and small enough that no peer can exhaust memory
 MAX_MESSAGE_BYTES = 1 << 20
@@ -127,16 +130,17 @@ def _spec_name(spec: Any) -> str:
 
 
 def _array(spec: dict, data: bytes) -> np.ndarray:
-    dtype, shape = spec.get("dtype"), spec.get("shape")
-    if dtype not in ARRAY_DTYPES:
-        raise WireError(f"array {spec['name']!r} has dtype {dtype!r}; the layout allows {list(ARRAY_DTYPES)}")
+    dtype, shape = _WIRE_DTYPES.get(spec.get("dtype")), spec.get("shape")
+    if dtype is None:
+        raise WireError(f"array {spec['name']!r} has dtype {spec.get('dtype')!r}; the layout allows "
+                        f"{list(ARRAY_DTYPES)}")
     if not (isinstance(shape, list) and all(isinstance(n, int) and n >= 0 for n in shape)):
         raise WireError(f"array {spec['name']!r} has shape {shape!r}; it must be a list of counts")
-    expected = int(np.prod(shape)) * np.dtype(dtype).itemsize
+    expected = math.prod(shape) * dtype.itemsize
     if expected != len(data):
-        raise WireError(f"array {spec['name']!r} of shape {shape} and dtype {dtype} needs {expected} bytes, "
-                        f"{len(data)} came")
-    return np.frombuffer(data, dtype=dtype).reshape(shape).astype(np.dtype(dtype).newbyteorder("="))
+        raise WireError(f"array {spec['name']!r} of shape {shape} and dtype {dtype.str} needs {expected} "
+                        f"bytes, {len(data)} came")
+    return np.frombuffer(data, dtype=dtype).astype(_NATIVE_DTYPES[dtype.str]).reshape(shape)  # a copy
 
 
 # ------------------------------------------------------------------------------------------------
