@@ -68,6 +68,8 @@ SEED = 0
 FAULT_FRAMES = 60
 FAULT_BUDGET_S = 120.0
 DECISION_FRAMES = 5000
+#: the delay fault's watchdog deadline, frames: 30 ms at 100 Hz, clearly under the 50 ms delay
+DELAY_DEADLINE_FRAMES = 3
 
 
 @contextmanager
@@ -155,7 +157,10 @@ def fault_packet_loss(tmp: Path) -> bool:
 
 
 def fault_delay(tmp: Path) -> bool:
-    with served(PIN, realtime=True) as server:
+    """A 50 ms delay on every message against a watchdog deadline of DELAY_DEADLINE_FRAMES: the
+    default deadline (5 frames) is 50 ms on a true 100 Hz clock, a tie with the delay, and more on
+    a simulated hand whose stepping stretches its clock, where the delay would not trip it."""
+    with served(PIN, realtime=True, deadline_frames=DELAY_DEADLINE_FRAMES) as server:
         driver = RemoteHandDriver(server.address, faults=LinkFaults(delay_s=0.05))
         report = _hold_run(driver, FAULT_FRAMES // 4, tmp / "delay.h5")
         driver.close()
