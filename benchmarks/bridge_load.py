@@ -68,8 +68,9 @@ SEED = 0
 FAULT_FRAMES = 60
 FAULT_BUDGET_S = 120.0
 DECISION_FRAMES = 5000
-#: the delay fault's watchdog deadline, frames: 30 ms at 100 Hz, clearly under the 50 ms delay
-DELAY_DEADLINE_FRAMES = 3
+#: the delay fault's watchdog deadline, frames: 20 ms at 100 Hz, so the 50 ms delay exceeds it even
+#: when the simulated hand's stepping stretches each 10 ms frame by up to 15 ms (docs/bridge.md)
+DELAY_DEADLINE_FRAMES = 2
 
 
 @contextmanager
@@ -132,7 +133,7 @@ def decision_latency(log_path: str, models: str) -> dict:
                                                                           agent.damping_m), q)
     parts = {"decision": whole, "label": label, "normal": normal, "kinematics": kinematics}
     p = {name: (float(np.median(t)), float(np.percentile(t, 99))) for name, t in parts.items()}
-    return {"frames": len(frames), "backend": agent.backend,
+    return {"frames": len(frames), "backend": agent.backend_in_use,
             **{f"{name}_p50_us": round(v[0], 1) for name, v in p.items()},
             **{f"{name}_p99_us": round(v[1], 1) for name, v in p.items()}}
 
@@ -159,7 +160,8 @@ def fault_packet_loss(tmp: Path) -> bool:
 def fault_delay(tmp: Path) -> bool:
     """A 50 ms delay on every message against a watchdog deadline of DELAY_DEADLINE_FRAMES: the
     default deadline (5 frames) is 50 ms on a true 100 Hz clock, a tie with the delay, and more on
-    a simulated hand whose stepping stretches its clock, where the delay would not trip it."""
+    a simulated hand whose stepping stretches its clock (a loaded machine's 3-frame deadline did
+    not trip: session 14)."""
     with served(PIN, realtime=True, deadline_frames=DELAY_DEADLINE_FRAMES) as server:
         driver = RemoteHandDriver(server.address, faults=LinkFaults(delay_s=0.05))
         report = _hold_run(driver, FAULT_FRAMES // 4, tmp / "delay.h5")

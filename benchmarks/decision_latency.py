@@ -244,7 +244,7 @@ def main() -> None:
         "max_action_difference": float(difference.max()),
         "frames_differing": int(differing.sum()),
         "first_differing_frame": int(np.argmax(differing)) if differing.any() else None,
-        "frames": len(obs), "backend": agent._inference.backend,
+        "frames": len(obs), "backend": agent.backend_in_use,
         "predictor": args.models or f"synthetic forest ({RANDOM_FOREST_TREES} trees, trained here)",
         "setup_s": round(setup_s, 1), "load_average_1min": round(os.getloadavg()[0], 2),
     }

@@ -892,9 +892,12 @@ def _serve_hand_configure(parser: argparse.ArgumentParser) -> None:
 
 def _check_serve(args: argparse.Namespace):
     """Scene, key, address and sensor faults, all before the scene takes seconds to build."""
+    from fingers_marl.bridge.drivers import sensor_fault_value
     from fingers_marl.bridge.wire import check_can_bind, session_key
+    from fingers_marl.fingers_env import check_sensor_fault
+    from fingers_marl.sensors import get_sensor_spec
 
-    fingers = _check_scene(args).fingers
+    config = _check_scene(args)
     host, port = args.address
     try:
         check_can_bind(host, port)
@@ -905,23 +908,14 @@ def _check_serve(args: argparse.Namespace):
     except FingersMarlError as error:
         raise FingersMarlError(f"argument --address {host}:{port}: {error}") from None
     faults = [(f, "drop", v) for f, v in args.drop_frames] + [(f, "stick", v) for f, v in args.stick_channel]
+    sensor = get_sensor_spec(config.sensor)
     for finger, fault, value in faults:
-        flag = "--drop-frames" if fault == "drop" else "--stick-channel"
-        if finger not in fingers:
-            raise FingersMarlError(f"argument {flag}: finger {finger!r} is not allowed; the scene's fingers "
-                                   f"are {list(fingers)}")
-        if fault == "drop" and not (_is_number(value) and 0.0 <= float(value) <= 1.0):
-            raise FingersMarlError(f"argument {flag}: probability {value!r} is not allowed; it must be in "
-                                   "[0, 1]")
+        try:
+            check_sensor_fault(sensor, config.fingers, finger, fault, sensor_fault_value(fault, value))
+        except FingersMarlError as error:
+            flag = "--drop-frames" if fault == "drop" else "--stick-channel"
+            raise FingersMarlError(f"argument {flag} {finger}:{value}: {error}") from None
     return key, faults
-
-
-def _is_number(text: str) -> bool:
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True
 
 
 def _log_to(path: str | None) -> None:

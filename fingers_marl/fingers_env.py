@@ -300,6 +300,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -314,7 +315,7 @@ from fingers_marl.rig import RigStep, SensorRig
 from fingers_marl.scene_cache import DEFAULT_SCENE_CACHE, SavedScene, SceneCache
 from fingers_marl.scenes.grasps import plan_grasp
 from fingers_marl.scenes.scene import Scene
-from fingers_marl.sensors import COUNT_MAX, COUNT_MIN, BioTacArray, get_sensor_spec
+from fingers_marl.sensors import COUNT_MAX, COUNT_MIN, BioTacArray, SensorSpec, get_sensor_spec
 from fingers_marl.spec.hands import get_hand_spec
 from fingers_marl.spec.objects import get_object_spec
 from fingers_marl.tasks import make_task
@@ -355,6 +356,26 @@ def _norms(contact: ContactState) -> tuple[list[float], list[float]]:
     this order too, (x x + y y) + z z, and both square roots are IEEE's)."""
     return ([math.sqrt(x * x + y * y + z * z) for x, y, z in contact.tangential_force_tip_n.tolist()],
             [math.sqrt(x * x + y * y + z * z) for x, y, z in contact.sliding_velocity_tip_mps.tolist()])
+
+
+
+def check_sensor_fault(sensor_spec: SensorSpec, fingers: Sequence[str], finger: str, fault: str,
+                       value: float | int | str) -> None:
+    """Raise unless sensor fault ``fault`` with ``value`` is allowed on ``finger`` of ``fingers``
+    with this sensor (module docstring, "Sensor faults"); no scene needed, so a command line can be
+    checked before one is built."""
+    check_choice("finger", finger, fingers)
+    check_choice("fault", fault, SENSOR_FAULTS)
+    names = sensor_spec.channel_names
+    if fault == "drop":
+        ok = not isinstance(value, bool) and isinstance(value, int | float) and 0.0 <= value <= 1.0
+        allowed = "the probability of losing a frame, in [0, 1]"
+    else:
+        ok = value == STICK_ALL or value in names or (
+            isinstance(value, int) and not isinstance(value, bool) and 0 <= value < len(names))
+        allowed = f"a channel index 0..{len(names) - 1}, a channel name ({names[0]}, ...) or {STICK_ALL!r}"
+    if not ok:
+        raise FingersMarlError(f"value={value!r} is not allowed for fault {fault!r}; give {allowed}")
 
 
 class FingersEnv(ParallelEnv):
@@ -776,19 +797,7 @@ class FingersEnv(ParallelEnv):
     # -- sensor faults ------------------------------------------------------------------------
     def check_sensor_fault(self, finger: str, fault: str, value: float | int | str) -> None:
         """Raise unless ``inject_sensor_fault(finger, fault, value)`` is allowed (no reset needed)."""
-        check_choice("finger", finger, self.fingers)
-        check_choice("fault", fault, SENSOR_FAULTS)
-        names = self.sensor_spec.channel_names
-        if fault == "drop":
-            ok = not isinstance(value, bool) and isinstance(value, int | float) and 0.0 <= value <= 1.0
-            allowed = "the probability of losing a frame, in [0, 1]"
-        else:
-            ok = value == STICK_ALL or value in names or (
-                isinstance(value, int) and not isinstance(value, bool) and 0 <= value < len(names))
-            allowed = (f"a channel index 0..{len(names) - 1}, a channel name ({names[0]}, ...) or "
-                       f"{STICK_ALL!r}")
-        if not ok:
-            raise FingersMarlError(f"value={value!r} is not allowed for fault {fault!r}; give {allowed}")
+        check_sensor_fault(self.sensor_spec, self.fingers, finger, fault, value)
 
     def inject_sensor_fault(self, finger: str, fault: str, value: float | int | str) -> None:
         """Switch ``fault`` on for ``finger``'s sensor until the next reset (module docstring, "Sensor

@@ -51,6 +51,8 @@ def test_serve_hand_refuses_a_busy_port_a_foreign_address_and_remote_serving_wit
             "at least 16")
     refused(["serve-hand", *PIN, "--drop-frames", "ring:0.1"], capsys, "argument --drop-frames", "'ring'")
     refused(["serve-hand", *PIN, "--drop-frames", "index:2"], capsys, "argument --drop-frames", "[0, 1]")
+    refused(["serve-hand", *PIN, "--stick-channel", "index:e99"], capsys,
+            "argument --stick-channel index:e99", "'e99'", "a channel name")
     refused(["serve-hand", *PIN, "--clients", "0"], capsys, "--clients", "'0'")
 
 

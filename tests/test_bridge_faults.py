@@ -43,7 +43,9 @@ def test_ten_percent_packet_loss_costs_retries_not_frames_in_lockstep(tmp_path):
 
 
 def test_late_packets_on_a_clocked_hand_hold_the_finger_and_the_log_says_so(tmp_path):
-    with serving(PIN, realtime=True, deadline_frames=3) as server:
+    # a 2-frame deadline (20 ms at 100 Hz): the 50 ms delay is past it unless the simulated hand's
+    # stepping stretches each frame by 15 ms, ten times what the pin scene takes (docs/bridge.md)
+    with serving(PIN, realtime=True, deadline_frames=2) as server:
         driver = RemoteHandDriver(server.address, faults=LinkFaults(delay_s=0.05))
         report = hold_runner(driver).run(10, seed=0, log_path=tmp_path / "late.h5")
         driver.close()

@@ -95,3 +95,11 @@ def test_acting_before_reset_is_refused(biotac_predictor):
     controller = SlipPredictiveFinger(get_hand_spec("allegro").finger("index"), predictor, backend="sklearn")
     with pytest.raises(FingersMarlError, match="reset"):
         controller.act(controller.layout.compose(trials[0].counts[0], np.zeros(4), np.zeros(4)))
+
+
+def test_the_fast_backend_names_the_path_it_resolved_to(biotac_predictor):
+    predictor, trials = biotac_predictor
+    controller = SlipPredictiveFinger(get_hand_spec("allegro").finger("index"), predictor)
+    assert controller.backend == "fast" and controller.backend_in_use is None
+    controller.reset(trials[0].counts[0])
+    assert controller.backend_in_use == "forest"  # a random forest is walked in compiled code

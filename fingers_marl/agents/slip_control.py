@@ -198,6 +198,12 @@ class SlipPredictiveFinger(LawFinger):
     def label(self, frame_counts: np.ndarray, grounded_counts: np.ndarray) -> int:
         return self._inference.step(frame_counts)
 
+    @property
+    def backend_in_use(self) -> str | None:
+        """The inference path ``backend`` resolved to this episode ("forest", "onnx", ...; None
+        before the first episode): "fast" names a preference, not what runs."""
+        return None if self._inference is None else self._inference.backend
+
 
 class ReleaseFinger(SlipPredictiveFinger):
     """The law plus a release (``release``): once no slip has been predicted for

@@ -25,7 +25,7 @@ from fingers_marl.sensors import get_sensor_spec
 from fingers_marl.spec.hands import get_hand_spec
 
 
-def _fault_value(fault: str, value: float | int | str) -> float | int | str:
+def sensor_fault_value(fault: str, value: float | int | str) -> float | int | str:
     """A fault's value given as text on a command line: a drop's probability as a number, a stuck
     channel's index if it is a number, else as given (a channel name, ``all``)."""
     if not isinstance(value, str):
@@ -180,7 +180,7 @@ class SimHandDriver(HandDriver):
         (``FingersEnv.inject_sensor_fault``: ``drop`` loses each frame with probability ``value``,
         ``stick`` holds frame channel ``value``, an index or a channel name, at the value it has
         next; ``all``: the whole sensor freezes). Values may be text, as on a command line."""
-        value = _fault_value(fault, value)
+        value = sensor_fault_value(fault, value)
         self.env.check_sensor_fault(finger, fault, value)
         if self._started:
             self.env.inject_sensor_fault(finger, fault, value)
