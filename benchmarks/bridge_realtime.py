@@ -7,9 +7,11 @@ Two runs:
 
 - ``free``: the server answers as fast as it can; ``bridge_ratio`` = bridge frames per second /
   the same scene's env steps per second, measured in this run (what the socket and the runner cost);
-- ``clocked``: the hand runs on its own 1 kHz frame clock (``realtime=True``), as a real hand does,
-  stepping with the newest commands it has; ``clocked_hand_realtime_factor`` = simulated seconds per
-  wall-clock second of the served hand (1.0 when it keeps the clock), ``clocked_skipped_fraction`` =
+- ``clocked``: the hand runs on its own 1 kHz frame clock (``realtime=True``), as a real hand does:
+  one frame period after each frame it sent, it steps with the newest commands it has (its own
+  stepping comes on top of the period, docs/bridge.md); ``clocked_hand_realtime_factor`` =
+  simulated seconds per wall-clock second of the served hand, ``clocked_missed_fraction`` = share
+  of the finger frames whose command had not come by the next step, ``clocked_skipped_fraction`` =
   share of its frames the agents never saw (they were still busy with an earlier one).
 
 The law's predictor is a `fingers-marl train` model (``--models DIR``: what a user runs; its forest
@@ -29,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fingers_marl.agents.predictors import load_predictor, train_slip_predictor
+from fingers_marl.agents.predictors import RANDOM_FOREST_TREES, load_predictor, train_slip_predictor
 from fingers_marl.bridge import BridgeRunner, RemoteHandDriver, finger_agents
 from fingers_marl.evaluation.datasets import synthetic_trial
 from fingers_marl.fingers_env import FingersEnv
@@ -80,14 +82,14 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=3000)
     parser.add_argument("--models", default=None,
                         help="a `fingers-marl train` models folder: its BioTac SP predictor drives the law "
-                             "(default: a 30-tree forest trained on synthetic trials)")
+                             "(default: a forest trained on synthetic trials)")
     args = parser.parse_args()
     if args.models:
         predictor = load_predictor(Path(args.models) / "biotac_sp.model", sensor="biotac_sp")
     else:
         rng = np.random.default_rng(SEED)
         trials = [synthetic_trial("biotac_sp", rng, object_name=o) for o in ("ball", "box")]
-        predictor = train_slip_predictor(trials, "biotac_sp", classifier_params={"n_estimators": 30})
+        predictor = train_slip_predictor(trials, "biotac_sp")
 
     env_rate = _env_steps_per_s(args.frames)
     free = _bridge_run(False, args.frames, predictor)
@@ -104,7 +106,9 @@ def main() -> None:
         "clocked_frames_skipped": paced["report"]["skipped_frames"],
         "clocked_skipped_fraction": round(paced["report"]["skipped_frames"] / (
             paced["report"]["skipped_frames"] + paced["report"]["frames"]), 4),
-        "predictor": args.models or "synthetic, 30 trees",
+        "clocked_missed_fraction": round(
+            paced["server"]["frames_missed"] / max(1, paced["server"]["frames_due"]), 4),
+        "predictor": args.models or f"synthetic, {RANDOM_FOREST_TREES} trees",
         "load_average_1min": round(os.getloadavg()[0], 2),
         "scene": SCENE,
     }
@@ -114,7 +118,8 @@ def main() -> None:
     print(f"clocked at 1 kHz: the hand ran at real-time factor {out['clocked_hand_realtime_factor']} "
           f"({out['clocked_hand_late_ticks']} ticks a period late); the agents saw "
           f"{out['clocked_frames_seen']} frames and missed {out['clocked_frames_skipped']} "
-          f"({out['clocked_skipped_fraction']:.1%})")
+          f"({out['clocked_skipped_fraction']:.1%}); {out['clocked_missed_fraction']:.1%} of the finger "
+          "frames missed their deadline")
     print(json.dumps(out))
 
 

@@ -24,7 +24,7 @@ RUNS = [
      {"wessling5_ratio", "wessling5_realtime_factor", "allegro4_ratio", "allegro4_realtime_factor"}),
     ("world_speed.py", ["--blocks", "1", "--steps", "30"], {"wessling5_contact_ratio"}),
     ("bridge_realtime.py", ["--frames", "30"],
-     {"bridge_ratio", "clocked_hand_realtime_factor", "clocked_skipped_fraction"}),
+     {"bridge_ratio", "clocked_hand_realtime_factor", "clocked_skipped_fraction", "clocked_missed_fraction"}),
     ("sweep_scaling.py", ["--grid", "pin", "--trials", "2", "--seconds", "0.2", "--rounds", "1"],
      {"speedup_2_cores", "wall_1_process_s", "wall_n_processes_s", "pool_start_s"}),
     ("disturbance_calibration.py", ["--hands", "pa10", "--objects", "box", "--profiles", "none", "tap",
