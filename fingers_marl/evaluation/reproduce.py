@@ -13,6 +13,11 @@ every profile and seed of the sweep, not-built trials counted but never averaged
   its own, whether or not ``centralised`` holds the cell).
 * ``reaction_latency_median_ms``: the median over every reaction of every finger of the ``slip``
   trials on BioTac hands (Allegro, PA-10).
+* ``slide_median_mm`` / ``slide_force_mean_n``: per arm of ``slip``, ``release`` and ``pressure``
+  (:func:`slide_arms`), the median slide of every finger and the mean settled force of every finger
+  over every trial that ran; ``slide_less_at_equal_force``: whether ``slip`` and ``release`` each
+  slide less than ``pressure`` at equal or lower mean force, ``slide_at_equal_force`` the two
+  comparisons it rests on (:func:`slide_at_equal_force`, below).
 * ``cells``: per cell and controller its figures (:func:`figures_of`); ``infeasible``: the cells
   that are not feasible, each with its trials' failure modes (the rows' ``failure_mode``) and the
   profiles they dropped under; ``why``: for each figure that is None, why.
@@ -22,6 +27,23 @@ their quick or full form, and the stabilisation sweep's grids (hands x finger co
 disturbance profiles x controllers x seeds, each grid a cross product as ``fingers-marl stabilize``
 takes it). The command (``fingers_marl.cli``) runs the steps; :func:`summarize_run` turns the sweep's
 rows into the issue's figures (issue 17, "The main job").
+
+Slide at equal or lower force (issue 17). The law presses when it predicts slip, ``pressure`` holds
+the grip it started with, so in the sweep the law slides less at about twice ``pressure``'s force:
+that compares two forces, not two controllers. The comparison a fixed grip deserves is a fixed grip
+as strong as the law's: ``pressure`` with a raised start grip (``TrialSpec.initial_force_ratio``:
+its target is the grounded Pdc it starts with, so the whole episode is at that grip), on the same
+trials (hand, fingers, object, profile, seed, duration). An *arm* is a controller at one start
+grip, labelled ``pressure@4x`` where that differs from the sweep's default (:data:`DEFAULT_START_GRIP`).
+For each of ``slip`` and ``release`` the arm compared is the ``pressure`` arm whose mean settled
+force over the trials both ran is the lowest at or above the law's own; the law slides less when its
+median slide over those trials is below that arm's. Both sides count every trial that ran, held or
+dropped (a dropped trial's slide is in its median, so its force is in its mean). The settled force
+(the last ``settle_window_s``) is the law's highest of the episode, as it only presses after the
+start (``release`` lets go back toward its floor), and ``pressure``'s throughout, so the comparison
+gives the law no more force than ``pressure`` has. The rows choose the arm by force alone, never by
+slide. The sweep's own rows hold ``pressure`` at the default grip only, below the law's force, so
+there the figure is None with its reason; ``benchmarks/equal_force_slide.py`` runs the raised arms.
 
 The presets (wall times on the shared 2-core machine, 2026-12-18, under other helpers' load):
 
@@ -60,6 +82,7 @@ import numpy as np
 
 from fingers_marl.agents.baselines import CONTROLLERS
 from fingers_marl.errors import check_choice
+from fingers_marl.evaluation.stabilize import TrialSpec
 from fingers_marl.spec.hands import get_hand_spec
 from fingers_marl.spec.objects import OBJECTS
 
@@ -71,6 +94,14 @@ POINTS_PER_UNIT = 100.0
 LATENCY_SENSOR = "biotac"
 #: the controller of each figure (issue 17, "The main job")
 LAW, RELEASE, HOLD, CENTRALISED, ORACLE = "slip", "release", "hold", "centralised", "oracle"
+PRESSURE = "pressure"
+#: the controllers that press on predicted slip, whose slide is compared with ``pressure``'s (issue 17)
+SLIDE_LAWS = (LAW, RELEASE)
+#: the arms of the comparison, in this order
+SLIDE_CONTROLLERS = (*SLIDE_LAWS, PRESSURE)
+#: the start grip (force over the least holding force) of a row that does not name one, and the
+#: grip whose arm is labelled by its controller alone
+DEFAULT_START_GRIP = TrialSpec.initial_force_ratio
 #: the row's field naming how a dropped object was lost (absent in rows of older sweeps)
 FAILURE_MODE = "failure_mode"
 #: the label of a dropped trial whose row names no failure mode
@@ -215,6 +246,100 @@ def _mean_gap_points(cells: dict[tuple, dict[str, Any]], feasible: list[tuple], 
     return float(np.mean(gaps)) * POINTS_PER_UNIT if gaps else None
 
 
+# ------------------------------------------------------------------------------------------------
+# Slide at equal or lower force (module docstring)
+
+
+#: an arm's ran rows by trial (:func:`_trial`)
+ByTrial = dict[tuple, dict[str, Any]]
+
+
+def _trial(row: dict[str, Any]) -> tuple:
+    """The trial a row ran, whatever its controller and start grip: scene, disturbance, seed, length."""
+    return (row["hand"], int(row["n_fingers"]), row["object_name"], row["human"], int(row["seed"]),
+            row.get("seconds"))
+
+
+def _start_grip(row: dict[str, Any]) -> float:
+    return float(row.get("initial_force_ratio", DEFAULT_START_GRIP))
+
+
+def arm_label(controller: str, start_grip: float) -> str:
+    """``slip``, ``pressure``, ...; ``pressure@4x`` for a start grip other than the default."""
+    return controller if start_grip == DEFAULT_START_GRIP else f"{controller}@{start_grip:g}x"
+
+
+def _arms(rows: list[dict[str, Any]]) -> dict[tuple[str, float], ByTrial]:
+    """The ran rows of ``slip``, ``release`` and ``pressure`` by arm (controller, start grip)."""
+    arms: dict[tuple[str, float], ByTrial] = {}
+    for row in _ran(rows):
+        if row["controller"] in SLIDE_CONTROLLERS:
+            arms.setdefault((row["controller"], _start_grip(row)), {})[_trial(row)] = row
+    return dict(sorted(arms.items(), key=lambda arm: (SLIDE_CONTROLLERS.index(arm[0][0]), arm[0][1])))
+
+
+def _slide_force(by_trial: ByTrial, trials: list[tuple]) -> tuple[float | None, float | None]:
+    """The median slide (mm) and the mean settled force (N) of every finger of ``trials``."""
+    slid = [float(v) for t in trials for v in by_trial[t].get("slip_distance_mm") or []]
+    force = [float(v) for t in trials for v in by_trial[t].get("settled_normal_force_n") or []]
+    return _median(slid), (float(np.mean(force)) if force else None)
+
+
+def slide_arms(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per arm of ``slip``, ``release`` and ``pressure``: its trials that ran, their fingers' mean
+    settled force and median slide."""
+    out = []
+    for (controller, grip), by_trial in _arms(rows).items():
+        slide, force = _slide_force(by_trial, list(by_trial))
+        out.append({"arm": arm_label(controller, grip), "controller": controller, "start_grip": grip,
+                    "trials": len(by_trial), "force_mean_n": force, "slide_median_mm": slide})
+    return out
+
+
+def _paired(law: ByTrial, arm: ByTrial, grip: float) -> dict[str, Any] | None:
+    """The law against one ``pressure`` arm on the trials both ran (None: no such trial with figures)."""
+    shared = sorted(set(law) & set(arm), key=repr)
+    slide, force = _slide_force(law, shared)
+    arm_slide, arm_force = _slide_force(arm, shared)
+    if None in (slide, force, arm_slide, arm_force):
+        return None
+    def mean_slide(row: dict[str, Any]) -> float:
+        return float(np.mean(row["slip_distance_mm"]))
+    return {"pressure_arm": arm_label(PRESSURE, grip), "trials": len(shared),
+            "force_mean_n": force, "slide_median_mm": slide,
+            "pressure_force_mean_n": arm_force, "pressure_slide_median_mm": arm_slide,
+            "slides_less": slide < arm_slide,
+            "trials_slid_less": sum(mean_slide(law[t]) < mean_slide(arm[t]) for t in shared)}
+
+
+def slide_at_equal_force(rows: list[dict[str, Any]]) -> tuple[dict[str, dict[str, Any] | None], str | None]:
+    """For ``slip`` and ``release``: the comparison with the ``pressure`` arm of the lowest mean
+    force at or above its own on the trials both ran (None where no arm reaches it), and why the
+    figure cannot be given (None when both comparisons exist)."""
+    arms = _arms(rows)
+    pressure = {grip: by_trial for (c, grip), by_trial in arms.items() if c == PRESSURE}
+    comparisons: dict[str, dict[str, Any] | None] = {}
+    reasons = []
+    for law in SLIDE_LAWS:
+        mine = {t: r for (c, _), by_trial in arms.items() if c == law for t, r in by_trial.items()}
+        paired = [p for grip, arm in pressure.items() if (p := _paired(mine, arm, grip)) is not None]
+        reached = [p for p in paired if p["pressure_force_mean_n"] >= p["force_mean_n"]]
+        comparisons[law] = min(reached, key=lambda p: p["pressure_force_mean_n"]) if reached else None
+        if not mine:
+            reasons.append(f"no {law!r} trial ran")
+        elif not pressure:
+            reasons.append(f"no {PRESSURE!r} trial ran")
+        elif not paired:
+            reasons.append(f"no trial that both {law!r} and {PRESSURE!r} ran")
+        elif not reached:
+            below = ", ".join(f"{p['pressure_arm']} {p['pressure_force_mean_n']:.2f} N against "
+                              f"{p['force_mean_n']:.2f} N on {p['trials']} trials" for p in paired)
+            reasons.append(f"every {PRESSURE!r} arm presses less than {law!r} ({below})")
+    if any(reason.startswith("every") for reason in reasons):
+        reasons.append("benchmarks/equal_force_slide.py runs 'pressure' with raised start grips")
+    return comparisons, "; ".join(reasons) or None
+
+
 def summarize_run(rows: list[dict[str, Any]], wall_s: float | None) -> dict[str, Any]:
     """The issue's figures from a sweep's rows (module docstring): every key present, None with its
     reason under ``why`` where the rows cannot give it (a controller not swept, no feasible cell)."""
@@ -231,6 +356,8 @@ def summarize_run(rows: list[dict[str, Any]], wall_s: float | None) -> dict[str,
     controller_rows = {c: [r for r in rows if r["controller"] == c] for c in CONTROLLERS}
     at_rest = _settled_margins(controller_rows[LAW] + controller_rows[RELEASE])
     biotac = [r for r in controller_rows[LAW] if _sensor(r["hand"]) == LATENCY_SENSOR]
+    arms = slide_arms(rows)
+    comparisons, unequal = slide_at_equal_force(rows)
     summary = {
         "wall_s": None if wall_s is None else round(float(wall_s), 1),
         "hold_rate_min": min(law_rates) if law_rates else None,
@@ -240,12 +367,18 @@ def summarize_run(rows: list[dict[str, Any]], wall_s: float | None) -> dict[str,
         "safety_margin_median_release": _median(_settled_margins(controller_rows[RELEASE])),
         "safety_margin_min_at_rest": min(at_rest) if at_rest else None,
         "reaction_latency_median_ms": _median(_latencies_ms(biotac)),
+        "slide_median_mm": {a["arm"]: a["slide_median_mm"] for a in arms},
+        "slide_force_mean_n": {a["arm"]: a["force_mean_n"] for a in arms},
+        "slide_less_at_equal_force": None if unequal else all(c["slides_less"] for c in comparisons.values()),
+        "slide_at_equal_force": comparisons,
         "feasible_cells": len(feasible),
         "cells": [{"hand": h, "n_fingers": n, "object": o, "controller": c, **figures}
                   for (h, n, o), mine in sorted(cells.items()) for c, figures in sorted(mine.items())],
         "infeasible": infeasible,
     }
     summary["why"] = _why(summary, controller_rows, bool(cells), biotac)
+    if unequal:
+        summary["why"]["slide_less_at_equal_force"] = unequal
     return summary
 
 
