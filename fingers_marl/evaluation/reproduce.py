@@ -312,10 +312,11 @@ def _paired(law: ByTrial, arm: ByTrial, grip: float) -> dict[str, Any] | None:
             "trials_slid_less": sum(mean_slide(law[t]) < mean_slide(arm[t]) for t in shared)}
 
 
-def slide_at_equal_force(rows: list[dict[str, Any]]) -> tuple[dict[str, dict[str, Any] | None], str | None]:
-    """For ``slip`` and ``release``: the comparison with the ``pressure`` arm of the lowest mean
-    force at or above its own on the trials both ran (None where no arm reaches it), and why the
-    figure cannot be given (None when both comparisons exist)."""
+def slide_at_equal_force(rows: list[dict[str, Any]]) -> tuple[bool | None, dict[str, dict[str, Any] | None],
+                                                               str | None]:
+    """The figure (``slip`` and ``release`` both slide less), the comparisons it rests on (for each
+    law, with the ``pressure`` arm of the lowest mean force at or above its own on the trials both
+    ran; None where no arm reaches it) and why the figure is None (None when it is not)."""
     arms = _arms(rows)
     pressure = {grip: by_trial for (c, grip), by_trial in arms.items() if c == PRESSURE}
     comparisons: dict[str, dict[str, Any] | None] = {}
@@ -337,7 +338,9 @@ def slide_at_equal_force(rows: list[dict[str, Any]]) -> tuple[dict[str, dict[str
             reasons.append(f"every {PRESSURE!r} arm presses less than {law!r} ({below})")
     if any(reason.startswith("every") for reason in reasons):
         reasons.append("benchmarks/equal_force_slide.py runs 'pressure' with raised start grips")
-    return comparisons, "; ".join(reasons) or None
+    if reasons:
+        return None, comparisons, "; ".join(reasons)
+    return all(c["slides_less"] for c in comparisons.values()), comparisons, None
 
 
 def summarize_run(rows: list[dict[str, Any]], wall_s: float | None) -> dict[str, Any]:
@@ -357,7 +360,7 @@ def summarize_run(rows: list[dict[str, Any]], wall_s: float | None) -> dict[str,
     at_rest = _settled_margins(controller_rows[LAW] + controller_rows[RELEASE])
     biotac = [r for r in controller_rows[LAW] if _sensor(r["hand"]) == LATENCY_SENSOR]
     arms = slide_arms(rows)
-    comparisons, unequal = slide_at_equal_force(rows)
+    slides_less, comparisons, unequal = slide_at_equal_force(rows)
     summary = {
         "wall_s": None if wall_s is None else round(float(wall_s), 1),
         "hold_rate_min": min(law_rates) if law_rates else None,
@@ -369,7 +372,7 @@ def summarize_run(rows: list[dict[str, Any]], wall_s: float | None) -> dict[str,
         "reaction_latency_median_ms": _median(_latencies_ms(biotac)),
         "slide_median_mm": {a["arm"]: a["slide_median_mm"] for a in arms},
         "slide_force_mean_n": {a["arm"]: a["force_mean_n"] for a in arms},
-        "slide_less_at_equal_force": None if unequal else all(c["slides_less"] for c in comparisons.values()),
+        "slide_less_at_equal_force": slides_less,
         "slide_at_equal_force": comparisons,
         "feasible_cells": len(feasible),
         "cells": [{"hand": h, "n_fingers": n, "object": o, "controller": c, **figures}
