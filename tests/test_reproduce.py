@@ -80,7 +80,8 @@ def test_the_summary_computes_every_figure_over_the_cells_centralised_holds(rows
     assert s["safety_margin_min_at_rest"] == 1.05
     # slip on BioTac hands (Allegro, PA-10): 30, 50, 30, 50, 60, 70 -> 50; the Wessling's 900 left out
     assert s["reaction_latency_median_ms"] == 50.0
-    assert s["why"] == {}
+    # no pressure trial: the slide comparison (tests/test_reproduce_slide.py) says so
+    assert s["why"] == {"slide_less_at_equal_force": "no 'pressure' trial ran in the sweep"}
     json.dumps(s, allow_nan=False)
 
 
@@ -103,7 +104,8 @@ def test_each_cell_and_each_infeasible_cell_carries_its_measured_figures(rows):
     assert allegro["reason"] == "centralised dropped 1 of 2 trials; how: pivot 1; under: twist 1"
     assert pa10["centralised_hold_rate"] is None
     assert pa10["reason"] == "no centralised trial in the sweep for this cell"
-    assert s["wall_s"] is None and s["why"] == {"wall_s": "not timed"}
+    assert s["wall_s"] is None and s["why"] == {
+        "wall_s": "not timed", "slide_less_at_equal_force": "no 'pressure' trial ran in the sweep"}
 
 
 def test_missing_controllers_give_nulls_with_their_reason_never_nan():

@@ -327,9 +327,9 @@ def slide_at_equal_force(rows: list[dict[str, Any]]) -> tuple[bool | None, dict[
         reached = [p for p in paired if p["pressure_force_mean_n"] >= p["force_mean_n"]]
         comparisons[law] = min(reached, key=lambda p: p["pressure_force_mean_n"]) if reached else None
         if not mine:
-            reasons.append(f"no {law!r} trial ran")
+            reasons.append(f"no {law!r} trial ran in the sweep")
         elif not pressure:
-            reasons.append(f"no {PRESSURE!r} trial ran")
+            reasons.append(f"no {PRESSURE!r} trial ran in the sweep")
         elif not paired:
             reasons.append(f"no trial that both {law!r} and {PRESSURE!r} ran")
         elif not reached:
@@ -339,7 +339,7 @@ def slide_at_equal_force(rows: list[dict[str, Any]]) -> tuple[bool | None, dict[
     if any(reason.startswith("every") for reason in reasons):
         reasons.append("benchmarks/equal_force_slide.py runs 'pressure' with raised start grips")
     if reasons:
-        return None, comparisons, "; ".join(reasons)
+        return None, comparisons, "; ".join(dict.fromkeys(reasons))  # each reason once
     return all(c["slides_less"] for c in comparisons.values()), comparisons, None
 
 

@@ -1,0 +1,106 @@
+"""`reproduce`'s slide at equal or lower force: each law against the `pressure` arm of the lowest mean
+settled force at or above its own, on the trials both ran; hand-made rows, every figure computed
+here by hand; None with its reason where the rows cannot give it, never NaN or trivially true."""
+
+from __future__ import annotations
+
+import json
+
+from fingers_marl.evaluation.reproduce import slide_arms, slide_at_equal_force, summarize_run
+
+
+def trial(controller: str, seed: int, force_n: tuple, slide_mm: tuple, *, grip: float = 1.3,
+          human: str = "push", success: bool | None = True) -> dict:
+    """One Wessling 2-finger box trial (None success: not built) at start grip ``grip``."""
+    name = f"grip/wessling/2/box/{human}/{controller}/{seed}"
+    out = {"key": f"{name}@{grip}", "name": name, "task": "grip", "hand": "wessling", "n_fingers": 2,
+           "object_name": "box", "human": human, "seed": seed, "controller": controller, "seconds": 2.0,
+           "initial_force_ratio": grip, "success": success, "status": "done"}
+    if success is None:
+        return {**out, "status": "not_built", "error": "the grasp did not close"}
+    return {**out, "dropped_at_s": None if success else 1.0, "safety_margin": [2.0, 2.0],
+            "settled_normal_force_n": list(force_n), "slip_distance_mm": list(slide_mm),
+            "reaction_latency_ms": [[], []]}
+
+
+def laws() -> list[dict]:
+    """slip: forces 3, 5 and 2, 6 (mean 4 N), slides 1, 2, 3, 4 (median 2.5 mm); release: mean 3 N,
+    median 1 mm."""
+    return [trial("slip", 0, (3.0, 5.0), (1.0, 2.0)), trial("slip", 1, (2.0, 6.0), (3.0, 4.0)),
+            trial("release", 0, (3.0, 3.0), (1.0, 1.0)), trial("release", 1, (3.0, 3.0), (1.0, 1.0))]
+
+
+def test_each_law_meets_the_lowest_pressure_arm_at_or_above_its_force():
+    rows = [*laws(),
+            # the sweep's pressure: 1.5 N, below both laws
+            trial("pressure", 0, (1.5, 1.5), (9.0, 9.0)), trial("pressure", 1, (1.5, 1.5), (9.0, 9.0)),
+            # start grip 3: mean exactly 3 N (release's), slides 0.5, 2, 5, 7 -> median 3.5 mm
+            trial("pressure", 0, (3.0, 3.0), (0.5, 2.0), grip=3.0),
+            trial("pressure", 1, (3.0, 3.0), (5.0, 7.0), grip=3.0),
+            # start grip 4: mean 4 N (slip's), slides 2, 2, 2, 2
+            trial("pressure", 0, (4.0, 4.0), (2.0, 2.0), grip=4.0),
+            trial("pressure", 1, (4.0, 4.0), (2.0, 2.0), grip=4.0),
+            # start grip 5: more force than both; never the one compared while a lower arm reaches
+            trial("pressure", 0, (8.0, 8.0), (0.0, 0.0), grip=5.0),
+            trial("pressure", 1, (8.0, 8.0), (0.0, 0.0), grip=5.0)]
+    figure, comparisons, why = slide_at_equal_force(rows)
+    slip, release = comparisons["slip"], comparisons["release"]
+    assert slip == {"pressure_arm": "pressure@4x", "trials": 2, "force_mean_n": 4.0, "slide_median_mm": 2.5,
+                    "pressure_force_mean_n": 4.0, "pressure_slide_median_mm": 2.0, "slides_less": False,
+                    "trials_slid_less": 1}  # seed 0: 1.5 against 2; seed 1: 3.5 against 2
+    assert release["pressure_arm"] == "pressure@3x"  # equal force counts: 3 N against 3 N
+    assert release["slides_less"] is True and release["trials_slid_less"] == 2
+    assert figure is False and why is None  # slip slides more than pressure at its force
+    arms = {a["arm"]: (a["trials"], a["force_mean_n"], a["slide_median_mm"]) for a in slide_arms(rows)}
+    assert arms == {"slip": (2, 4.0, 2.5), "release": (2, 3.0, 1.0), "pressure": (2, 1.5, 9.0),
+                    "pressure@3x": (2, 3.0, 3.5), "pressure@4x": (2, 4.0, 2.0), "pressure@5x": (2, 8.0, 0.0)}
+    assert list(arms)[:3] == ["slip", "release", "pressure"]
+
+
+def test_both_laws_sliding_less_is_true_and_the_summary_carries_it():
+    rows = [*laws(), trial("pressure", 0, (5.0, 5.0), (6.0, 8.0), grip=4.0),
+            trial("pressure", 1, (5.0, 5.0), (1.0, 9.0), grip=4.0)]
+    s = summarize_run(rows, wall_s=None)
+    assert s["slide_less_at_equal_force"] is True  # 2.5 and 1 mm against 7 mm, at 4 and 3 N against 5
+    assert s["slide_at_equal_force"]["slip"]["pressure_slide_median_mm"] == 7.0
+    assert s["slide_median_mm"] == {"slip": 2.5, "release": 1.0, "pressure@4x": 7.0}
+    assert s["slide_force_mean_n"] == {"slip": 4.0, "release": 3.0, "pressure@4x": 5.0}
+    assert "slide_less_at_equal_force" not in s["why"]
+
+
+def test_only_the_trials_both_ran_are_compared():
+    """A pressure trial without the law's, and a not-built law trial, stay out of the pair."""
+    rows = [trial("slip", 0, (3.0, 3.0), (1.0, 1.0)), trial("slip", 1, (0.0, 0.0), (0.0, 0.0), success=None),
+            trial("release", 0, (3.0, 3.0), (1.0, 1.0)),
+            trial("pressure", 0, (3.0, 3.0), (2.0, 2.0), grip=3.0),
+            trial("pressure", 1, (1.0, 1.0), (0.0, 0.0), grip=3.0),  # seed 1: slip was not built
+            trial("pressure", 0, (3.0, 3.0), (2.0, 2.0), grip=3.0, human="tap")]  # slip did not run it
+    figure, comparisons, why = slide_at_equal_force(rows)
+    assert comparisons["slip"]["trials"] == 1 and comparisons["slip"]["pressure_force_mean_n"] == 3.0
+    assert figure is True and why is None  # alone, the arm would be 2.33 N, below slip's 3 N
+
+
+def test_the_sweeps_own_rows_give_none_with_the_forces_and_the_benchmark():
+    """pressure at the default grip only, below both laws' force: not an equal-force comparison."""
+    rows = [*laws(), trial("pressure", 0, (1.5, 1.5), (9.0, 9.0)),
+            trial("pressure", 1, (1.0, 2.0), (9.0, 9.0))]
+    s = summarize_run(rows, wall_s=None)
+    assert s["slide_less_at_equal_force"] is None
+    assert s["slide_at_equal_force"] == {"slip": None, "release": None}
+    assert s["why"]["slide_less_at_equal_force"] == (
+        "every 'pressure' arm presses less than 'slip' (pressure 1.50 N against 4.00 N on 2 trials); "
+        "every 'pressure' arm presses less than 'release' (pressure 1.50 N against 3.00 N on 2 trials); "
+        "benchmarks/equal_force_slide.py runs 'pressure' with raised start grips")
+    json.dumps(s, allow_nan=False)
+
+
+def test_missing_controllers_and_unshared_trials_are_named():
+    no_pressure = slide_at_equal_force(laws())
+    assert no_pressure[0] is None and no_pressure[2] == "no 'pressure' trial ran in the sweep"
+    only_slip = [trial("slip", 0, (3.0, 3.0), (1.0, 1.0)), trial("pressure", 1, (9.0, 9.0), (2.0, 2.0))]
+    figure, comparisons, why = slide_at_equal_force(only_slip)
+    assert figure is None and comparisons == {"slip": None, "release": None}
+    assert why == "no trial that both 'slip' and 'pressure' ran; no 'release' trial ran in the sweep"
+    s = summarize_run([trial("hold", 0, (1.0, 1.0), (1.0, 1.0))], wall_s=None)
+    assert s["slide_median_mm"] == {} and s["slide_less_at_equal_force"] is None
+    json.dumps(s, allow_nan=False)
