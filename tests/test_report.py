@@ -9,6 +9,7 @@ import re
 
 import numpy as np
 import pytest
+from slide_cases import laws, trial
 
 from fingers_marl.cli import main
 from fingers_marl.errors import FingersMarlError
@@ -37,7 +38,8 @@ def test_the_report_links_figures_that_exist_and_re_runs_a_trial_with_its_gif(ru
     page_path = write_run_report(rows, run_dir, traced=1, note=note, progress=False)
     page = page_path.read_text()
     links = linked_files(page)
-    assert {"success_none.png", "success_push.png", "safety_margin.png", "reaction_latency.png"} <= set(links)
+    assert {"success_none.png", "success_push.png", "safety_margin.png", "reaction_latency.png",
+            "slide_force.png"} <= set(links)
     traced = [link for link in links if link.startswith("trials/")]
     assert [link.rsplit("/", 1)[1] for link in traced] == ["traces.png", "trial.gif"]
     for link in links:
@@ -48,6 +50,19 @@ def test_the_report_links_figures_that_exist_and_re_runs_a_trial_with_its_gif(ru
     original = next(r for r in rows if r["name"] == again["key"])
     assert again["success"] == original["success"] and again["safety_margin"] == original["safety_margin"]
     assert "Re-run here" not in page  # the re-run reproduced the stored outcome
+
+
+def test_the_page_shows_each_arms_slide_and_force_and_the_equal_force_comparison(tmp_path):
+    """Hand-made rows (tests/test_reproduce_slide.py): slip at 4 N against pressure at a start grip of
+    4, 5 N; nothing re-run."""
+    rows = [*laws(), trial("pressure", 0, (5.0, 5.0), (6.0, 8.0), grip=4.0),
+            trial("pressure", 1, (5.0, 5.0), (1.0, 9.0), grip=4.0)]
+    page = write_run_report(rows, tmp_path, traced=0, video=False, progress=False).read_text()
+    assert "| pressure@4x | 2 | 5 | 7 |" in page and "| slip | 2 | 4 | 2.5 |" in page
+    assert ("- `slip` slid 2.5 mm at 4 N, `pressure@4x` 7 mm at 5 N on the same 2 trials; `slip` slid "
+            "less in 2 of them") in page
+    assert "| `slide_less_at_equal_force` | True |" in page
+    assert (tmp_path / "slide_force.png").stat().st_size > 0
 
 
 def test_rows_of_older_code_versions_are_left_out(tmp_path):

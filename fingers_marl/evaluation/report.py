@@ -7,9 +7,10 @@ output). :func:`write_run_report` is ``fingers-marl report RUN_DIR``: one Markdo
 with the PNG figures beside it: the issue's headline figures
 (:func:`fingers_marl.evaluation.reproduce.summarize_run`), a table per controller, the success matrix
 per disturbance profile (hand and finger count x object, one panel per controller), the settled
-safety margins and reaction latencies per controller, and chosen trials re-run from their
-specification (:func:`choose_trials`) with their pressure traces and a GIF. Trials that could not be
-built are counted, never averaged in.
+safety margins and reaction latencies per controller, the slide against the force of ``slip``,
+``release`` and each ``pressure`` arm (issue 17's "at equal or lower mean force"), and chosen trials
+re-run from their specification (:func:`choose_trials`) with their pressure traces and a GIF.
+Trials that could not be built are counted, never averaged in.
 """
 
 from __future__ import annotations
@@ -273,7 +274,8 @@ def _headline_lines(summary: dict[str, Any]) -> list[str]:
     """The issue's figures (``reproduce --json``'s keys) as a table, each None with its reason."""
     lines = ["| figure | value | why none |", "|---|---|---|"]
     for key, value in summary.items():
-        if key in ("wall_s", "cells", "infeasible", "why"):  # the run's time is reproduce's, not the page's
+        # the run's time is reproduce's, not the page's; tables and reasons have their own sections
+        if key == "wall_s" or isinstance(value, dict | list):
             continue
         lines.append(f"| `{key}` | {_figure(value)} | {summary['why'].get(key, '')} |")
     return lines
@@ -294,6 +296,51 @@ def _controller_lines(rows: list[dict[str, Any]]) -> list[str]:
         figures = [_figure(f["hold_rate"], ".2f")] + [_figure(f[key]) for key in medians]
         lines.append(f"| {controller} | {f['trials']} ({f['not_built']}) | {' | '.join(figures)} | {modes} |")
     return lines
+
+
+def plot_slide_force(arms: list[dict[str, Any]], out_dir: Path) -> Path:
+    """``slide_force.png``: each arm's median slide against its mean settled force, the ``pressure``
+    arms (one per start grip) joined by a line: the fixed grip's slide as it grips harder."""
+    plt = _pyplot()
+    figure, ax = plt.subplots(figsize=PANEL_SIZE_IN)
+    drawn = [a for a in arms if a["force_mean_n"] is not None and a["slide_median_mm"] is not None]
+    for controller in dict.fromkeys(a["controller"] for a in drawn):
+        mine = [a for a in drawn if a["controller"] == controller]
+        ax.plot([a["force_mean_n"] for a in mine], [a["slide_median_mm"] for a in mine], marker="o",
+                label=controller)
+        for a in mine:
+            ax.annotate(a["arm"], (a["force_mean_n"], a["slide_median_mm"]), fontsize="x-small",
+                        xytext=(3, 3), textcoords="offset points")
+    ax.set_xlabel("mean settled force per finger (N)")
+    ax.set_ylabel("median slide per finger (mm)")
+    ax.set_title("slide against force, every trial that ran")
+    if drawn:
+        ax.legend(fontsize="small")
+    figure.tight_layout()
+    path = out_dir / "slide_force.png"
+    figure.savefig(path, dpi=FIGURE_DPI)
+    plt.close(figure)
+    return path
+
+
+def _slide_lines(rows: list[dict[str, Any]], summary: dict[str, Any], plot: Path) -> list[str]:
+    """Each arm's force and slide, and each law's comparison at equal or lower force (or why none)."""
+    from fingers_marl.evaluation.reproduce import slide_arms
+
+    lines = ["| arm | trials | mean settled force (N) | median slide (mm) |", "|---|---|---|---|"]
+    lines += [f"| {a['arm']} | {a['trials']} | {_figure(a['force_mean_n'])} | "
+              f"{_figure(a['slide_median_mm'])} |" for a in slide_arms(rows)]
+    lines.append("")
+    if not any(summary["slide_at_equal_force"].values()):
+        lines.append("No law met a `pressure` arm at equal or lower force (the headline table says why).")
+    for law, c in summary["slide_at_equal_force"].items():
+        if c is not None:
+            lines.append(f"- `{law}` slid {_figure(c['slide_median_mm'])} mm at "
+                         f"{_figure(c['force_mean_n'])} N, "
+                         f"`{c['pressure_arm']}` {_figure(c['pressure_slide_median_mm'])} mm at "
+                         f"{_figure(c['pressure_force_mean_n'])} N on the same {c['trials']} trials; "
+                         f"`{law}` slid less in {c['trials_slid_less']} of them")
+    return [*lines, "", f"![slide against force]({plot.name})"]
 
 
 def _infeasible_lines(summary: dict[str, Any]) -> list[str]:
@@ -342,11 +389,14 @@ def write_run_report(rows: list[dict[str, Any]], out_dir: str | Path, *, models_
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     summary = summary or summarize_run(rows, wall_s=None)
+    from fingers_marl.evaluation.reproduce import slide_arms
+
     with ProgressBar(total=3, desc="report: success matrices", disable=not progress) as bar:
         matrices = plot_success_by_profile(rows, out_dir)
         bar.update()
         bar.set_description("report: distributions")
         margin, latency = plot_distributions(rows, out_dir)
+        slide = plot_slide_force(slide_arms(rows), out_dir)
         bar.update()
         bar.set_description(f"report: re-running {min(traced, len(rows))} trial(s)")
         traces = _traced_lines(rows, out_dir, models_dir, traced, video, progress)
@@ -363,6 +413,7 @@ def write_run_report(rows: list[dict[str, Any]], out_dir: str | Path, *, models_
         lines += [f"### {profile}", "", f"![success under {profile}]({path.name})", ""]
     lines += ["## Safety margins and reaction latencies", "", f"![settled safety margins]({margin.name})", "",
               f"![reaction latencies]({latency.name})", "",
+              "## Slide against force", "", *_slide_lines(rows, summary, slide), "",
               "## Cells `centralised` does not hold", "", *_infeasible_lines(summary), "",
               "## Trials up close", "", *traces, ""]
     path = out_dir / REPORT_FILE
