@@ -33,15 +33,18 @@ the grip it started with, so in the sweep the law slides less at about twice ``p
 that compares two forces, not two controllers. The comparison a fixed grip deserves is a fixed grip
 as strong as the law's: ``pressure`` with a raised start grip (``TrialSpec.initial_force_ratio``:
 its target is the grounded Pdc it starts with, so the whole episode is at that grip), on the same
-trials (hand, fingers, object, profile, seed, duration). An *arm* is a controller at one start
-grip, labelled ``pressure@4x`` where that differs from the sweep's default (:data:`DEFAULT_START_GRIP`).
+trials (hand, fingers, object, profile, seed, duration). An *arm* is a controller at one start grip,
+labelled ``pressure@4x`` where that differs from the sweep's default (:data:`DEFAULT_START_GRIP`).
 For each of ``slip`` and ``release`` the arm compared is the ``pressure`` arm whose mean settled
 force over the trials both ran is the lowest at or above the law's own; the law slides less when its
-median slide over those trials is below that arm's. Both sides count every trial that ran, held or
-dropped (a dropped trial's slide is in its median, so its force is in its mean). The settled force
-(the last ``settle_window_s``) is the law's highest of the episode, as it only presses after the
-start (``release`` lets go back toward its floor), and ``pressure``'s throughout, so the comparison
-gives the law no more force than ``pressure`` has. The rows choose the arm by force alone, never by
+median slide over those trials is below that arm's (the laws at the sweep's start grip). Both sides
+count every trial that ran, held or dropped (a dropped trial's slide is in its median, so its force
+is in its mean). The force is the settled one (the mean over the last ``settle_window_s``, the only
+force the rows keep). ``slip`` starts at the default grip and only presses (its commanded tip speed
+is never away from the object), so its settled force is about the most it pressed, while
+``pressure`` holds its grip from the start: for ``slip`` the comparison leans toward ``pressure``.
+``release`` backs off toward its floor after a quiet spell, so its settled force can be below its
+episode's mean: its comparison is at equal settled force. The arm is chosen by force alone, never by
 slide. The sweep's own rows hold ``pressure`` at the default grip only, below the law's force, so
 there the figure is None with its reason; ``benchmarks/equal_force_slide.py`` runs the raised arms.
 
@@ -303,13 +306,16 @@ def _paired(law: ByTrial, arm: ByTrial, grip: float) -> dict[str, Any] | None:
     arm_slide, arm_force = _slide_force(arm, shared)
     if None in (slide, force, arm_slide, arm_force):
         return None
-    def mean_slide(row: dict[str, Any]) -> float:
-        return float(np.mean(row["slip_distance_mm"]))
     return {"pressure_arm": arm_label(PRESSURE, grip), "trials": len(shared),
             "force_mean_n": force, "slide_median_mm": slide,
             "pressure_force_mean_n": arm_force, "pressure_slide_median_mm": arm_slide,
             "slides_less": slide < arm_slide,
-            "trials_slid_less": sum(mean_slide(law[t]) < mean_slide(arm[t]) for t in shared)}
+            "trials_slid_less": sum(_mean_slide_mm(law[t]) < _mean_slide_mm(arm[t]) for t in shared)}
+
+
+def _mean_slide_mm(row: dict[str, Any]) -> float:
+    """A trial's slide: the mean over its fingers."""
+    return float(np.mean(row["slip_distance_mm"]))
 
 
 def slide_at_equal_force(rows: list[dict[str, Any]]) -> tuple[bool | None, dict[str, dict[str, Any] | None],
@@ -322,7 +328,7 @@ def slide_at_equal_force(rows: list[dict[str, Any]]) -> tuple[bool | None, dict[
     comparisons: dict[str, dict[str, Any] | None] = {}
     reasons = []
     for law in SLIDE_LAWS:
-        mine = {t: r for (c, _), by_trial in arms.items() if c == law for t, r in by_trial.items()}
+        mine = arms.get((law, DEFAULT_START_GRIP), {})
         paired = [p for grip, arm in pressure.items() if (p := _paired(mine, arm, grip)) is not None]
         reached = [p for p in paired if p["pressure_force_mean_n"] >= p["force_mean_n"]]
         comparisons[law] = min(reached, key=lambda p: p["pressure_force_mean_n"]) if reached else None
