@@ -164,7 +164,9 @@ def test_reproduce_runs_its_steps_in_order_and_ends_with_the_summary(rows, tmp_p
         own = vars(cli.build_parser().parse_args([command]))
         own.pop("command")
         assert sorted(vars(args)) == sorted(own), command
-        assert args.data_dir == str(tmp_path) and args.quick is True
+        assert args.data_dir == str(tmp_path)
+        if "quick" in own:  # collect and evaluate-predictor; train has one forest size
+            assert args.quick is True, command
         if "seed" in own:
             assert args.seed == 3, command
     assert calls[3][1] == cli._preset_specs(get_preset("quick")) and calls[4][1] is rows
@@ -174,7 +176,7 @@ def test_reproduce_runs_its_steps_in_order_and_ends_with_the_summary(rows, tmp_p
     calls.clear()
     assert main(["reproduce", "--data-dir", str(tmp_path), "--preset", "paper", "--skip-evaluation"]) == 0
     assert [command for command, _ in calls] == ["collect", "train", "sweep", "report"]
-    assert all(args.quick is False for _, args in calls[:2])
+    assert calls[0][1].quick is False  # the full collection
     assert not capsys.readouterr().out.strip().splitlines()[-1].startswith("{")  # no --json: no JSON line
 
 
