@@ -17,7 +17,7 @@
    other fingers went on, the affected finger held still and the watchdog or the client said so).
 
 The models come from ``--models DIR`` (`fingers-marl train` writes DIR/biotac.model and
-DIR/biotac_sp.model; `fingers-marl collect --quick` and `train --quick` make a quick pair).
+DIR/biotac_sp.model; `fingers-marl collect --quick` and `train` make a quick pair).
 Run: python benchmarks/bridge_load.py --models DIR [--seconds 60]; the last line is JSON.
 """
 

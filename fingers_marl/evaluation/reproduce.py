@@ -125,7 +125,7 @@ class Preset:
     """What each step of ``reproduce`` runs."""
 
     name: str
-    quick_learning: bool  # collect, train and evaluate-predictor with --quick
+    quick_learning: bool  # collect and evaluate-predictor with --quick
     grids: tuple[SweepGrid, ...]
     humans: tuple[str, ...]
     controllers: tuple[str, ...]
