@@ -35,6 +35,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from fingers_marl.learning import ResidualEnv, policy_from_sb3
 from fingers_marl.scenes.builders import GraspSettings
 
@@ -88,7 +90,10 @@ def make_vec_env(predictor_path: Path, envs: int, workers: int):
     from supersuit.vector.sb3_vector_wrapper import SB3VecEnvWrapper
 
     class SeededVecEnv(SB3VecEnvWrapper):
-        """SuperSuit's SB3 wrapper whose seed reaches the next reset (its process pool has no seed())."""
+        """SuperSuit's SB3 wrapper whose seed reaches the next reset (its process pool has no seed()),
+        and whose episodes cut at ``max_cycles`` say so (SB3's ``TimeLimit.truncated``): PPO then
+        bootstraps their last value instead of taking the cut for an end (the features carry no
+        clock, so a critic cannot tell a step before the cut from any other held step)."""
 
         _next_seed: int | None = None
 
@@ -100,6 +105,14 @@ def make_vec_env(predictor_path: Path, envs: int, workers: int):
             seed, self._next_seed = (self._next_seed if seed is None else seed), None
             observations, self.reset_infos = self.venv.reset(seed=seed, options=options)
             return observations
+
+        def step_wait(self):
+            observations, rewards, terminations, truncations, infos = self.venv.step_wait()
+            ended, cut = np.asarray(terminations, dtype=bool), np.asarray(truncations, dtype=bool)
+            for info, timed_out in zip(infos, cut & ~ended, strict=True):
+                if timed_out:
+                    info["TimeLimit.truncated"] = True
+            return observations, rewards, ended | cut, infos
 
     fns = [functools.partial(_finger_vec_env, TRAIN_OBJECTS[k % len(TRAIN_OBJECTS)], predictor_path)
            for k in range(envs)]

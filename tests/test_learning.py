@@ -10,8 +10,10 @@ from fingers_marl.agents.predictors import train_slip_predictor
 from fingers_marl.errors import FingersMarlError
 from fingers_marl.evaluation.datasets import synthetic_trial
 from fingers_marl.evaluation.stabilize import TrialSpec, run_trial
+from fingers_marl.fingers_env import REWARD_TERMS
 from fingers_marl.learning import (
     MAX_CORRECTION_MPS,
+    LoadMarginReward,
     PolicyWeights,
     ResidualEnv,
     ResidualFinger,
@@ -85,6 +87,46 @@ def test_the_residual_env_refuses_a_normalised_or_grounded_inner_env(predictor_f
         ResidualEnv(path, **GRIP, normalize=True)
     with pytest.raises(FingersMarlError, match="humans='agents'"):
         ResidualEnv(path, **GRIP, humans="agents")
+
+
+def test_the_load_margin_term_pays_the_band_and_charges_a_press_above_it():
+    term = LoadMarginReward()
+    low, high = term.band
+    assert term.term((low + high) / 2) == term.bonus
+    assert term.term(high + 0.25) == pytest.approx(-0.25 * term.over)
+    assert term.term(high + 50.0) == -term.over * term.over_cap  # counted up to the cap
+    assert term.term(low - 0.05) == 0.0  # below the band: slip and the drop price it
+    with pytest.raises(FingersMarlError, match="load_margin.band"):
+        LoadMarginReward(band=(1.5, 1.2))
+
+
+def test_the_residual_reward_is_the_env_terms_plus_the_load_margin_and_a_held_step_pays(predictor_file):
+    path, _ = predictor_file
+    env = ResidualEnv(path, **GRIP)
+    env.reset(seed=11)  # its push starts at 0.315 s, inside the 40 steps
+    weights, term = env.env.config.reward, env.load_margin
+    low = weights.hold - weights.slip - term.over * term.over_cap
+    assert low >= 0.0
+    pushed = quiet = 0
+    while env.agents:
+        _, rewards, _, _, infos = env.step({a: np.zeros(1) for a in env.agents})
+        for agent in env.possible_agents:
+            info = infos[agent]
+            parts = [info[name] for name in REWARD_TERMS] + [info["reward_load_margin"]]
+            assert rewards[agent] == pytest.approx(sum(parts))
+            if not info["dropped"]:
+                assert rewards[agent] >= low
+                assert info["reward_load_margin"] == env.load_margin.term(info["load_margin"])
+            weight_only = info["mean_normal_force_n"] / info["least_holding_force_n"]
+            if any(env.env.human_infos[env._hand]["applied_wrench"]):
+                pushed += info["load_margin"] != pytest.approx(weight_only, rel=1e-2)
+            else:  # no push: the load is the weight's alone
+                quiet += 1
+                assert info["load_margin"] == pytest.approx(weight_only, rel=1e-2)
+    assert quiet and pushed  # both cases seen
+    with pytest.raises(FingersMarlError, match="reward.hold"):
+        ResidualEnv(path, **GRIP, load_margin=LoadMarginReward(over=5.0))
+    env.close()
 
 
 def test_a_policy_file_round_trips_and_holds_arrays_only(tmp_path):

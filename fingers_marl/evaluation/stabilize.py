@@ -146,7 +146,7 @@ def run_trial(spec: TrialSpec, predictors: dict[str, SlipPredictor] | None = Non
                          np.array(infos[agents[0]]["object_orientation_xyzw"]))
         forces, slips, displacement = record.forces, record.slips, record.displacement
         least = infos[agents[0]]["least_holding_force_n"]
-        capacity = _capacity(env, least)
+        capacity = holding_capacity(env, least)
         # env steps between video frames (0: no video)
         video_every = (max(1, int(round(1.0 / (trace.video_fps * env.dt_s))))
                        if trace is not None and trace.video_fps else 0)
@@ -200,12 +200,16 @@ def _hand_agent(env: FingersEnv) -> str | None:
     return next((a for a, role in env.human_role.items() if role == "hand"), None)
 
 
-def _capacity(env: FingersEnv, least_for_weight_n: float) -> metrics.HoldingCapacity:
+def holding_capacity(env: FingersEnv, least_for_weight_n: float, *,
+                     mass_kg: float | None = None) -> metrics.HoldingCapacity:
     """The scene's friction per newton pressed: the contacts' coefficients from the task's least
     force for the weight (m g over their sum), the torsional friction of the hand's pads (PyBullet
     combines a pad's spinning friction with the object's lateral friction, docs/sources.md section 5;
-    a partner's, a wall or a human finger, is not counted)."""
-    mass_kg, world = env.task.scene.object_mass_kg, env.task.world
+    a partner's, a wall or a human finger, is not counted). ``mass_kg``: the episode's mass where it
+    was randomised (None: the scene's built mass, as in the trials)."""
+    world = env.task.world
+    if mass_kg is None:
+        mass_kg = env.task.scene.object_mass_kg
     gravity = world.gravity_direction * GRAVITY_MPS2
     hand = get_hand_spec(env.config.hand)
     spinning = sum(hand.finger(env.agent_finger[a]).tip.spinning_friction_m for a in env.finger_agents)

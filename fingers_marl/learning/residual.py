@@ -16,13 +16,15 @@ frame grounded on its own rest baseline, its own joints, and its own law's slip 
 
 - :class:`ResidualLaw`: one finger's law, its features and the sum;
 - :class:`ResidualEnv`: the env for training, a PettingZoo ``ParallelEnv`` of the finger agents whose
-  actions are ``c`` and whose observations are the features (scripted humans, raw env inside);
+  actions are ``c`` and whose observations are the features (scripted humans, raw env inside), and
+  whose reward adds :class:`LoadMarginReward` (the margin against the load the trials judge);
 - :class:`ResidualFinger`: a :class:`~fingers_marl.agents.baselines.FingerAgent` running a trained
   policy on the raw observation, for the stabilisation trials and the bridge.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -33,7 +35,10 @@ from pettingzoo import ParallelEnv
 from fingers_marl.agents.predictors import SlipPredictor, load_predictor
 from fingers_marl.agents.pressure import PDC_COUNTS_PER_N
 from fingers_marl.agents.slip_control import ControlLaw, SlipPredictiveFinger
+from fingers_marl.config import HUMAN_MARGIN_BAND, RewardWeights
 from fingers_marl.errors import FingersMarlError, check_positive
+from fingers_marl.evaluation import metrics
+from fingers_marl.evaluation.stabilize import holding_capacity
 from fingers_marl.fingers_env import FingersEnv
 from fingers_marl.layout import ObservationLayout
 from fingers_marl.learning.policy import PolicyWeights
@@ -51,6 +56,53 @@ MAX_CORRECTION_MPS = ControlLaw().speed_mps(ControlLaw().l_max)
 #: grounded counts are squashed by tanh(counts / this) into the features: the grounded Pdc of 2 N
 #: at light contact (PDC_COUNTS_PER_N), about the light grasps' forces (assumption)
 FEATURE_COUNTS = 2.0 * PDC_COUNTS_PER_N
+
+
+
+@dataclass(frozen=True)
+class LoadMarginReward:
+    """The residual env's own reward term, per finger and step while the object is held:
+    ``r_load_margin = bonus`` if the finger's margin ``rho`` is in ``band``, ``-over * min(rho -
+    band[1], over_cap)`` above it, 0 below it (slip and the drop price that side). ``rho`` is the
+    finger's mean normal force over the step over the least force that holds the weight *and* the
+    human's push at that step (``evaluation.metrics.least_holding_force_n``, ground truth: the reward
+    only, never an observation), the margin the stabilisation trials report.
+
+    Why: the raw env's margin and excess-force terms count the weight alone, and pay too little
+    against pressing. A policy trained on them (docs/results.md, "Learned shared policy", run 2)
+    pressed more than the law (margin median 2.33 against 1.91): after a push the law's force stays
+    up (it only presses), its excess cost 0.1 per step per least force against 2 for a held step, so
+    pressing on cost almost nothing while any drop cost the whole episode. Here a margin above the
+    band costs up to ``over * over_cap`` (1 with the defaults) a step and one in it pays ``bonus``;
+    against the push's load, so the press a push needs is not charged while the push lasts.
+    ``ResidualEnv`` checks that a held step still pays at least 0, so dropping never beats holding.
+    """
+
+    bonus: float = 0.5  # per step a held finger's load margin is in the band (the env's margin weight)
+    over: float = 1.0  # per step, times the load margin above the band's top
+    over_cap: float = 1.0  # the excess above the band is counted up to this
+    band: tuple[float, float] = HUMAN_MARGIN_BAND
+
+    def __post_init__(self) -> None:
+        for name in ("bonus", "over"):
+            check_positive(f"load_margin.{name}", getattr(self, name), allow_zero=True)
+        check_positive("load_margin.over_cap", self.over_cap)
+        low, high = self.band
+        if not 1.0 <= low < high:
+            raise FingersMarlError(f"load_margin.band={self.band!r} is not allowed; it must be (low, high) "
+                                   "with 1 <= low < high")
+
+    def term(self, margin: float) -> float:
+        """The term for a held finger whose load margin is ``margin``."""
+        low, high = self.band
+        if margin > high:
+            return -self.over * min(margin - high, self.over_cap)
+        return self.bonus if margin >= low else 0.0
+
+
+#: the raw env's reward inside a ``ResidualEnv``: hold, slip and drop as in the env; its margin and
+#: excess-force terms, which count the weight's least force alone, give way to ``LoadMarginReward``
+RESIDUAL_REWARD = RewardWeights(excess_force=0.0, margin=0.0)
 
 
 class _CorrectedLawFinger(SlipPredictiveFinger):
@@ -139,20 +191,32 @@ def residual_fingers(env: FingersEnv, predictor: SlipPredictor, *, law: ControlL
 
 class ResidualEnv(ParallelEnv):
     """The training form: finger agents whose action is the correction ``c`` and whose observation
-    is their features; inside, a raw :class:`FingersEnv` (``**env_keywords``, scripted humans) and
-    each finger's law on the predictor in ``predictor_path`` (a ``fingers-marl train`` model file;
-    each process reads its own copy: nothing is pickled)."""
+    is their features; inside, a raw :class:`FingersEnv` (``**env_keywords``, scripted humans,
+    ``reward`` by default :data:`RESIDUAL_REWARD`) and each finger's law on the predictor in
+    ``predictor_path`` (a ``fingers-marl train`` model file; each process reads its own copy: nothing
+    is pickled). A finger's reward is the raw env's plus ``load_margin``'s term; its infos add
+    ``load_margin`` (the margin against weight and push) and ``reward_load_margin``."""
 
     metadata = {"name": "fingers_marl_residual_v0", "render_modes": [], "is_parallelizable": True}
     render_mode = None
 
     def __init__(self, predictor_path: str | Path, *, max_correction_mps: float = MAX_CORRECTION_MPS,
-                 **env_keywords: Any) -> None:
+                 load_margin: LoadMarginReward = LoadMarginReward(), **env_keywords: Any) -> None:
         for name, needed in (("normalize", False), ("humans", "scripted"), ("ground_observations", False)):
             if name in env_keywords and env_keywords[name] != needed:
                 raise FingersMarlError(f"{name}={env_keywords[name]!r} is not allowed in a ResidualEnv; "
                                        f"it needs {needed!r}")
+        reward = env_keywords.setdefault("reward", RESIDUAL_REWARD)
+        worst = (reward.slip + reward.excess_force * reward.excess_cap
+                 + load_margin.over * load_margin.over_cap)
+        if not reward.hold >= worst:
+            raise FingersMarlError(f"reward.hold={reward.hold!r} is not allowed with load_margin="
+                                   f"{load_margin!r}; it must be at least slip + excess_force * "
+                                   f"excess_cap + over * over_cap = {worst!r}, so a held step pays >= 0")
+        self.load_margin = load_margin
         self.env = FingersEnv(**env_keywords)
+        self._hand: str | None = None  # the scripted human hand's name, if the scene has one
+        self._capacity: metrics.HoldingCapacity | None = None
         self.fingers = residual_fingers(self.env, load_predictor(predictor_path),
                                         max_correction_mps=max_correction_mps)
         self.possible_agents = list(self.env.finger_agents)
@@ -172,6 +236,10 @@ class ResidualEnv(ParallelEnv):
         self._raw, infos = self.env.reset(seed=seed, options=options)
         for agent, finger in self.fingers.items():
             finger.reset(infos[agent]["baseline_counts"])
+        task = self.env.task
+        self._capacity = holding_capacity(self.env, infos[self.possible_agents[0]]["least_holding_force_n"],
+                                          mass_kg=task.world.body_mass_kg(task.scene.object_id))
+        self._hand = next((h for h, info in self.env.human_infos.items() if info["role"] == "hand"), None)
         self.agents = list(self.env.agents)
         return self._features(), infos
 
@@ -181,8 +249,21 @@ class ResidualEnv(ParallelEnv):
             raise FingersMarlError(f"actions lack agents {missing}; every live finger agent needs one")
         qdot = {agent: self.fingers[agent].act(self._raw[agent], actions[agent]) for agent in self.agents}
         self._raw, rewards, terminations, truncations, infos = self.env.step(qdot)
+        self._add_load_margin(rewards, infos)
         self.agents = list(self.env.agents)
         return self._features(), rewards, terminations, truncations, infos
+
+    def _add_load_margin(self, rewards: dict[str, float], infos: dict[str, dict[str, Any]]) -> None:
+        """Each finger's margin against the weight and the human's push now, and its reward term."""
+        wrench = (self.env.human_infos[self._hand]["applied_wrench"] if self._hand is not None
+                  else (0.0,) * 6)
+        least_n = float(metrics.least_holding_force_n(np.array([wrench]), self._capacity)[0])
+        for agent in self.possible_agents:
+            info = infos[agent]
+            margin = info["mean_normal_force_n"] / least_n
+            term = 0.0 if info["dropped"] else self.load_margin.term(margin)
+            info["load_margin"], info["reward_load_margin"] = margin, term
+            rewards[agent] += term
 
     def _features(self) -> dict[str, np.ndarray]:
         return {agent: self.fingers[agent].features(obs) for agent, obs in self._raw.items()}
