@@ -7,7 +7,7 @@ a learned, bounded correction, starting as the law (``fingers_marl.learning.resi
 1. One core: env steps per second of the training env (the residual env, correction zero: the law
    runs in it) stepped in this process, and its reset time (a restored scene, mass and friction
    drawn anew).
-2. Training speed: the same trainer (same 4 envs, PPO settings and seed, so the same policies and
+2. Training speed: the same trainer (same ``--envs`` envs, PPO settings and seed, so the same policies and
    the same drops and resets along the way) for ``--speed-train-steps`` all in this process, then on
    ``--workers`` processes; each reports env steps per second of collection alone and of the whole
    run (collection plus PPO's update, which runs in the main process while the workers wait); the
@@ -23,7 +23,8 @@ a learned, bounded correction, starting as the law (``fingers_marl.learning.resi
 
 The law's slip predictor is trained here on synthetic trials, as the stabilisation tests do, unless
 ``--predictor`` names a model ``fingers-marl train`` wrote; the learned policy's law uses the same.
-Timings are wall clock on a shared machine (``load_average`` beside them). The last line is JSON.
+Timings are wall clock on a shared machine (``load_average`` at the end and ``load_average_speed``
+before and after the two speed runs, beside them). The last line is JSON.
 """
 
 from __future__ import annotations
@@ -50,7 +51,7 @@ from fingers_marl.learning import (
 )
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "examples"))
-from train_shared_policy import SCENE, env_config, train  # noqa: E402
+from train_shared_policy import SCENE, TRAIN_ENVS, env_config, train  # noqa: E402
 
 EVAL_OBJECTS = ("box", "can", "cup")
 TRIAL_S = 3.0
@@ -120,12 +121,13 @@ def _parse() -> argparse.Namespace:
     parser.add_argument("--speed-train-steps", type=int, default=8192,
                         help="env steps of each of the two training runs that measure the speedup")
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    parser.add_argument("--envs", type=int, default=TRAIN_ENVS, help="training envs, as the example's --envs")
     parser.add_argument("--seeds", type=int, default=5, help="evaluation trials per object")
     parser.add_argument("--speed-steps", type=int, default=600)
     parser.add_argument("--predictor", type=Path, help="the law's slip predictor (a BioTac model)")
     parser.add_argument("--out", type=Path, help="write the trained policy here (.npz)")
     args = parser.parse_args()
-    for flag in ("env_steps", "speed_train_steps", "workers", "seeds", "speed_steps"):
+    for flag in ("env_steps", "speed_train_steps", "workers", "envs", "seeds", "speed_steps"):
         if getattr(args, flag) < 1:
             parser.error(f"--{flag.replace('_', '-')}={getattr(args, flag)} is not allowed; it must be >= 1")
     return args
@@ -138,11 +140,13 @@ def main() -> None:
         predictor = load_predictor(predictor_path, sensor="biotac")
         speed = one_core(predictor_path, args.speed_steps, resets=20)
         print("one core", speed, file=sys.stderr, flush=True)
-        _, single = train(args.speed_train_steps, 1, predictor_path)  # the same 4 envs, in this process
+        load_before_speed = os.getloadavg()[0]
+        _, single = train(args.speed_train_steps, 1, predictor_path, envs=args.envs)  # all in this process
         print("trained on one core", single, file=sys.stderr, flush=True)
-        _, multi = train(args.speed_train_steps, args.workers, predictor_path)
+        _, multi = train(args.speed_train_steps, args.workers, predictor_path, envs=args.envs)
         print(f"trained on {args.workers} processes", multi, file=sys.stderr, flush=True)
-        model, figures = train(args.env_steps, args.workers, predictor_path)
+        load_after_speed = os.getloadavg()[0]
+        model, figures = train(args.env_steps, args.workers, predictor_path, envs=args.envs)
         print("trained", figures, file=sys.stderr, flush=True)
     policy = policy_from_sb3(model)
     if args.out:
@@ -168,7 +172,8 @@ def main() -> None:
         "train_s": figures["train_s"],
         "reset_s_median": speed["reset_s_median"],
         "reset_in_env_steps": speed["reset_s_median"] / speed["step_s_median"],
-        "train_env_steps": figures["train_env_steps"], "workers": args.workers, "seeds": args.seeds,
+        "train_env_steps": figures["train_env_steps"], "workers": args.workers, "train_envs": args.envs,
+        "seeds": args.seeds, "load_average_speed": [load_before_speed, load_after_speed],
         "predictor": str(args.predictor) if args.predictor else "synthetic",
         "load_average": os.getloadavg()[0],
     }

@@ -58,14 +58,18 @@ RANDOMIZE = {"randomize_object_mass": 0.2, "randomize_friction": 0.2}
 LOG_STD_INIT = -1.5
 
 
-#: PPO's rollout and update (assumptions, chosen for speed on 2 cores and for fine-tuning): 512 steps
-#: per vector entry between updates (4 envs of 2 fingers: 8 entries, 4,096 samples a rollout), 4
-#: passes over it in minibatches of 1,024 (the update costs per minibatch, nearly not per sample, so
-#: few large ones keep the workers' idle time short), a small learning rate, and an early stop of
-#: an update whose policy moved more than a KL of 0.02 from the one that collected (the start is
-#: the law, which holds; a large first step on a critic still learning would throw that away)
-PPO_SETTINGS = {"n_steps": 512, "batch_size": 1024, "n_epochs": 4, "learning_rate": 1e-4, "gamma": 0.99,
-                "target_kl": 0.02}
+#: envs the example trains on (``--envs``), spread over the workers
+TRAIN_ENVS = 4
+#: samples (finger steps) per PPO rollout, whatever the envs: ``n_steps`` per vector entry is this
+#: over the entries (4 envs of 2 fingers: 512 steps each), so the envs count changes how many
+#: episodes run side by side, not how much PPO sees between updates
+ROLLOUT_SAMPLES = 4096
+#: PPO's update (assumptions, chosen for speed on 2 cores and for fine-tuning): 4 passes over each
+#: rollout in minibatches of 1,024 (the update costs per minibatch, nearly not per sample, so few
+#: large ones keep the workers' idle time short), a small learning rate, and an early stop of an
+#: update whose policy moved more than a KL of 0.02 from the one that collected (the start is the
+#: law, which holds; a large first step on a critic still learning would throw that away)
+PPO_SETTINGS = {"batch_size": 1024, "n_epochs": 4, "learning_rate": 1e-4, "gamma": 0.99, "target_kl": 0.02}
 
 
 def env_config(object_name: str, *, train: bool = True) -> dict[str, Any]:
@@ -144,7 +148,7 @@ def _phase_clock():
     return PhaseClock()
 
 
-def train(env_steps: int, workers: int, predictor_path: Path, *, envs: int = 4,
+def train(env_steps: int, workers: int, predictor_path: Path, *, envs: int = TRAIN_ENVS,
           seed: int = 0) -> tuple[Any, dict[str, float]]:
     """PPO on the shared residual policy, starting as the law (zero output layer); returns the model
     and the run's figures (env steps are steps of the multi-agent env: one sample per finger)."""
@@ -156,8 +160,9 @@ def train(env_steps: int, workers: int, predictor_path: Path, *, envs: int = 4,
     fingers = SCENE["fingers"]
     clock = _phase_clock()
     try:
-        model = PPO("MlpPolicy", vec, **PPO_SETTINGS, policy_kwargs={"log_std_init": LOG_STD_INIT},
-                    seed=seed, verbose=0, device="cpu")
+        n_steps = max(1, ROLLOUT_SAMPLES // vec.num_envs)  # vec.num_envs: envs x fingers entries
+        model = PPO("MlpPolicy", vec, n_steps=n_steps, **PPO_SETTINGS,
+                    policy_kwargs={"log_std_init": LOG_STD_INIT}, seed=seed, verbose=0, device="cpu")
         with torch.no_grad():  # the correction starts at zero: the policy starts as the law
             model.policy.action_net.weight.zero_()
             model.policy.action_net.bias.zero_()
@@ -179,7 +184,7 @@ def main() -> None:
                         help="the law's BioTac slip predictor (a `fingers-marl train` model file)")
     parser.add_argument("--env-steps", type=int, default=100000, help="steps of the multi-agent env")
     parser.add_argument("--workers", type=int, default=2, help="env processes (one per core)")
-    parser.add_argument("--envs", type=int, default=4, help="envs, spread over the workers")
+    parser.add_argument("--envs", type=int, default=TRAIN_ENVS, help="envs, spread over the workers")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=Path("runs/learn/residual_policy.npz"))
     args = parser.parse_args()

@@ -24,6 +24,7 @@ frame grounded on its own rest baseline, its own joints, and its own law's slip 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -62,41 +63,40 @@ FEATURE_COUNTS = 2.0 * PDC_COUNTS_PER_N
 @dataclass(frozen=True)
 class LoadMarginReward:
     """The residual env's own reward term, per finger and step while the object is held:
-    ``r_load_margin = bonus`` if the finger's margin ``rho`` is in ``band``, ``-over * min(rho -
-    band[1], over_cap)`` above it, 0 below it (slip and the drop price that side). ``rho`` is the
-    finger's mean normal force over the step over the least force that holds the weight *and* the
-    human's push at that step (``evaluation.metrics.least_holding_force_n``, ground truth: the reward
-    only, never an observation), the margin the stabilisation trials report.
+    ``r_load_margin = bonus`` if the finger's margin ``rho`` is in ``band``, ``-over * x / (1 + x)``
+    above it (``x = rho - band[1]``: grows with the excess and stays above ``-over``), 0 below it
+    (slip and the drop price that side). ``rho`` is the finger's mean normal force over the step
+    over the least force that holds the weight *and* the human's push at that step
+    (``evaluation.metrics.least_holding_force_n``, ground truth: the reward only, never an
+    observation), the margin the stabilisation trials report.
 
     Why: the raw env's margin and excess-force terms count the weight alone, and pay too little
     against pressing. A policy trained on them (docs/results.md, "Learned shared policy", run 2)
     pressed more than the law (margin median 2.33 against 1.91): after a push the law's force stays
-    up (it only presses), its excess cost 0.1 per step per least force against 2 for a held step, so
-    pressing on cost almost nothing while any drop cost the whole episode. Here a margin above the
-    band costs up to ``over * over_cap`` (1 with the defaults) a step and one in it pays ``bonus``;
-    against the push's load, so the press a push needs is not charged while the push lasts.
+    up (it only presses), and the excess cost 0.1 per step per least force against 2 for a held
+    step, so pressing on cost almost nothing while any drop cost the rest of the episode. Here a
+    margin 0.5 above the band costs a third of ``over`` a step (1 with the defaults), one in it pays
+    ``bonus``; against the push's load, so the press a push needs is not charged while it lasts.
     ``ResidualEnv`` checks that a held step still pays at least 0, so dropping never beats holding.
     """
 
     bonus: float = 0.5  # per step a held finger's load margin is in the band (the env's margin weight)
-    over: float = 1.0  # per step, times the load margin above the band's top
-    over_cap: float = 1.0  # the excess above the band is counted up to this
+    over: float = 1.0  # the most a step above the band costs
     band: tuple[float, float] = HUMAN_MARGIN_BAND
 
     def __post_init__(self) -> None:
         for name in ("bonus", "over"):
             check_positive(f"load_margin.{name}", getattr(self, name), allow_zero=True)
-        check_positive("load_margin.over_cap", self.over_cap)
         low, high = self.band
         if not 1.0 <= low < high:
             raise FingersMarlError(f"load_margin.band={self.band!r} is not allowed; it must be (low, high) "
                                    "with 1 <= low < high")
 
     def term(self, margin: float) -> float:
-        """The term for a held finger whose load margin is ``margin``."""
+        """The term for a held finger whose load margin is ``margin`` (``inf`` costs ``over``)."""
         low, high = self.band
         if margin > high:
-            return -self.over * min(margin - high, self.over_cap)
+            return -self.over * (1.0 - 1.0 / (1.0 + margin - high))
         return self.bonus if margin >= low else 0.0
 
 
@@ -207,12 +207,11 @@ class ResidualEnv(ParallelEnv):
                 raise FingersMarlError(f"{name}={env_keywords[name]!r} is not allowed in a ResidualEnv; "
                                        f"it needs {needed!r}")
         reward = env_keywords.setdefault("reward", RESIDUAL_REWARD)
-        worst = (reward.slip + reward.excess_force * reward.excess_cap
-                 + load_margin.over * load_margin.over_cap)
+        worst = reward.slip + reward.excess_force * reward.excess_cap + load_margin.over
         if not reward.hold >= worst:
             raise FingersMarlError(f"reward.hold={reward.hold!r} is not allowed with load_margin="
                                    f"{load_margin!r}; it must be at least slip + excess_force * "
-                                   f"excess_cap + over * over_cap = {worst!r}, so a held step pays >= 0")
+                                   f"excess_cap + load_margin.over = {worst!r}, so a held step pays >= 0")
         self.load_margin = load_margin
         self.env = FingersEnv(**env_keywords)
         self._hand: str | None = None  # the scripted human hand's name, if the scene has one
@@ -260,7 +259,8 @@ class ResidualEnv(ParallelEnv):
         least_n = float(metrics.least_holding_force_n(np.array([wrench]), self._capacity)[0])
         for agent in self.possible_agents:
             info = infos[agent]
-            margin = info["mean_normal_force_n"] / least_n
+            # nothing to hold (a load along the grip axis alone): any force is above the band
+            margin = info["mean_normal_force_n"] / least_n if least_n > 0.0 else math.inf
             term = 0.0 if info["dropped"] else self.load_margin.term(margin)
             info["load_margin"], info["reward_load_margin"] = margin, term
             rewards[agent] += term
