@@ -10,8 +10,9 @@ slip-predictive law (on the finger's own predictor, ``--predictor``, a ``fingers
 model), and the policy adds a learned correction to the law's tip speed along the contact normal, at
 most ``MAX_CORRECTION_MPS`` (the law's own cap, 2 mm/s) either way; the finger's own kinematics turn
 the sum into joint velocities. The network's output layer starts at zero, so before training the
-policy is the law exactly; PPO then fine-tunes the correction on the reward that pays for holding
-and for margins in the human band. It is not a policy learned from scratch: from scratch, PPO
+policy is the law exactly; PPO then fine-tunes the correction on the residual env's reward, which
+pays for holding and for a margin in the human band against the weight and the push, and charges a
+margin above it (``LoadMarginReward``). It is not a policy learned from scratch: from scratch, PPO
 learned to drop the object (docs/results.md, "Learned shared policy").
 
 Decentralised execution: SuperSuit turns each finger agent into one entry of a vector env, so the
