@@ -60,7 +60,7 @@ LOG_STD_INIT = -1.5
 
 
 #: envs the example trains on (``--envs``), spread over the workers
-TRAIN_ENVS = 8
+TRAIN_ENVS = 16
 #: samples (finger steps) per PPO rollout, whatever the envs: ``n_steps`` per vector entry is this
 #: over the entries (4 envs of 2 fingers: 512 steps each), so the envs count changes how many
 #: episodes run side by side, not how much PPO sees between updates

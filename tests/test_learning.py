@@ -93,9 +93,9 @@ def test_the_load_margin_term_pays_the_band_and_charges_a_press_above_it():
     term = LoadMarginReward()
     low, high = term.band
     assert term.term((low + high) / 2) == term.bonus
-    assert term.term(high + 0.5) == pytest.approx(-term.over / 3.0)
-    assert term.term(high + 1.0) < term.term(high + 0.5) < 0.0  # more excess costs more,
-    assert term.term(float("inf")) == -term.over  # never more than over
+    assert term.term(high + 0.5) == pytest.approx(-0.5 * term.over)
+    assert term.term(high + 50.0) == -term.most_cost == -term.over * term.over_cap  # up to the cap
+    assert term.term(float("inf")) == -term.most_cost
     assert term.term(low - 0.05) == 0.0  # below the band: slip and the drop price it
     with pytest.raises(FingersMarlError, match="load_margin.band"):
         LoadMarginReward(band=(1.5, 1.2))
@@ -106,7 +106,7 @@ def test_the_residual_reward_is_the_env_terms_plus_the_load_margin_and_a_held_st
     env = ResidualEnv(path, **GRIP)
     env.reset(seed=11)  # its push starts at 0.315 s, inside the 40 steps
     weights, term = env.env.config.reward, env.load_margin
-    low = weights.hold - weights.slip - term.over
+    low = weights.hold - weights.slip - term.most_cost
     assert low >= 0.0
     pushed = quiet = 0
     while env.agents:
@@ -126,7 +126,7 @@ def test_the_residual_reward_is_the_env_terms_plus_the_load_margin_and_a_held_st
                 assert info["load_margin"] == pytest.approx(weight_only, rel=1e-2)
     assert quiet and pushed  # both cases seen
     with pytest.raises(FingersMarlError, match="reward.hold"):
-        ResidualEnv(path, **GRIP, load_margin=LoadMarginReward(over=1.5))
+        ResidualEnv(path, **GRIP, load_margin=LoadMarginReward(over=1.0))
     env.close()
 
 

@@ -63,46 +63,56 @@ FEATURE_COUNTS = 2.0 * PDC_COUNTS_PER_N
 @dataclass(frozen=True)
 class LoadMarginReward:
     """The residual env's own reward term, per finger and step while the object is held:
-    ``r_load_margin = bonus`` if the finger's margin ``rho`` is in ``band``, ``-over * x / (1 + x)``
-    above it (``x = rho - band[1]``: grows with the excess and stays above ``-over``), 0 below it
-    (slip and the drop price that side). ``rho`` is the finger's mean normal force over the step
-    over the least force that holds the weight *and* the human's push at that step
-    (``evaluation.metrics.least_holding_force_n``, ground truth: the reward only, never an
-    observation), the margin the stabilisation trials report.
+    ``r_load_margin = bonus`` if the finger's margin ``rho`` is in ``band``, ``-over * min(rho -
+    band[1], over_cap)`` above it, 0 below it (slip and the drop price that side). ``rho`` is the
+    finger's mean normal force over the step over the least force that holds the weight *and* the
+    human's push at that step (``evaluation.metrics.least_holding_force_n``, ground truth: the reward
+    only, never an observation), the margin the stabilisation trials report.
 
     Why: the raw env's margin and excess-force terms count the weight alone, and pay too little
     against pressing. A policy trained on them (docs/results.md, "Learned shared policy", run 2)
     pressed more than the law (margin median 2.33 against 1.91): after a push the law's force stays
     up (it only presses), and the excess cost 0.1 per step per least force against 2 for a held
-    step, so pressing on cost almost nothing while any drop cost the rest of the episode. Here a
-    margin 0.5 above the band costs a third of ``over`` a step (1 with the defaults), one in it pays
-    ``bonus``; against the push's load, so the press a push needs is not charged while it lasts.
-    ``ResidualEnv`` checks that a held step still pays at least 0, so dropping never beats holding.
+    step, so pressing on cost almost nothing while any drop cost the rest of the episode. A penalty
+    that saturates (``x / (1 + x)``, session 14) still taught a constant press: where the law's force
+    already is (2..3.5 least forces) one more least force cost 0.1..0.25 a step, less than the slip
+    it spared. So the cost here is linear, ``over`` (0.5) a step per least force above the band, up
+    to ``over_cap`` (3) above it; against the push's load, so the press a push needs is not charged
+    while it lasts. ``ResidualEnv`` checks that a held step still pays at least 0 (with
+    :data:`RESIDUAL_REWARD`'s slip weight, 0.5), so dropping never beats holding.
     """
 
     bonus: float = 0.5  # per step a held finger's load margin is in the band (the env's margin weight)
-    over: float = 1.0  # the most a step above the band costs
+    over: float = 0.5  # per step and per least force above the band
+    over_cap: float = 3.0  # the excess above the band is counted up to this many least forces
     band: tuple[float, float] = HUMAN_MARGIN_BAND
 
     def __post_init__(self) -> None:
         for name in ("bonus", "over"):
             check_positive(f"load_margin.{name}", getattr(self, name), allow_zero=True)
+        check_positive("load_margin.over_cap", self.over_cap)
         low, high = self.band
         if not 1.0 <= low < high:
             raise FingersMarlError(f"load_margin.band={self.band!r} is not allowed; it must be (low, high) "
                                    "with 1 <= low < high")
 
+    @property
+    def most_cost(self) -> float:
+        """The most the term takes from a step."""
+        return self.over * self.over_cap
+
     def term(self, margin: float) -> float:
-        """The term for a held finger whose load margin is ``margin`` (``inf`` costs ``over``)."""
+        """The term for a held finger whose load margin is ``margin`` (``inf`` costs the most)."""
         low, high = self.band
         if margin > high:
-            return -self.over * (1.0 - 1.0 / (1.0 + margin - high))
+            return -self.over * min(margin - high, self.over_cap)
         return self.bonus if margin >= low else 0.0
 
 
-#: the raw env's reward inside a ``ResidualEnv``: hold, slip and drop as in the env; its margin and
-#: excess-force terms, which count the weight's least force alone, give way to ``LoadMarginReward``
-RESIDUAL_REWARD = RewardWeights(excess_force=0.0, margin=0.0)
+#: the raw env's reward inside a ``ResidualEnv``: hold and drop as in the env, slip at half its
+#: weight (0.5: room for ``LoadMarginReward``'s cost while a held step pays at least 0); its margin
+#: and excess-force terms, which count the weight's least force alone, give way to ``LoadMarginReward``
+RESIDUAL_REWARD = RewardWeights(slip=0.5, excess_force=0.0, margin=0.0)
 
 
 class _CorrectedLawFinger(SlipPredictiveFinger):
@@ -207,11 +217,11 @@ class ResidualEnv(ParallelEnv):
                 raise FingersMarlError(f"{name}={env_keywords[name]!r} is not allowed in a ResidualEnv; "
                                        f"it needs {needed!r}")
         reward = env_keywords.setdefault("reward", RESIDUAL_REWARD)
-        worst = reward.slip + reward.excess_force * reward.excess_cap + load_margin.over
+        worst = reward.slip + reward.excess_force * reward.excess_cap + load_margin.most_cost
         if not reward.hold >= worst:
             raise FingersMarlError(f"reward.hold={reward.hold!r} is not allowed with load_margin="
                                    f"{load_margin!r}; it must be at least slip + excess_force * "
-                                   f"excess_cap + load_margin.over = {worst!r}, so a held step pays >= 0")
+                                   f"excess_cap + load_margin.most_cost = {worst!r} (a held step pays >= 0)")
         self.load_margin = load_margin
         self.env = FingersEnv(**env_keywords)
         self._hand: str | None = None  # the scripted human hand's name, if the scene has one
