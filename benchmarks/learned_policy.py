@@ -9,10 +9,14 @@ a learned, bounded correction, starting as the law (``fingers_marl.learning.resi
    drawn anew).
 2. Training speed: the same trainer (same ``--envs`` envs, PPO settings and seed, so the same policies and
    the same drops and resets along the way) for ``--speed-train-steps`` all in this process, then on
-   ``--workers`` processes; each reports env steps per second of collection alone and of the whole
-   run (collection plus PPO's update, which runs in the main process while the workers wait); the
-   speedups are their ratios in this run. Then the training proper, ``--env-steps`` on
-   ``--workers`` processes (its own rates reported beside).
+   ``--workers`` processes; each reports env steps per second of collection alone and of training
+   (collection plus PPO's update, which runs in the main process while the workers wait) after the
+   first reset; the speedups are their ratios in this run. Why after the first reset: it builds
+   every env's scene in the one-process run, while the workers, forked from this process, can take
+   the worlds that run parked (16 envs, session 14: 7.1 s against 0.75 s of first reset and
+   updates), so a whole-run ratio (``train_speedup_whole_run``, beside) credits the workers with
+   builds they skipped. Then the training proper, ``--env-steps`` on ``--workers`` processes (its
+   own rates reported beside).
 3. Evaluation: the learned policy (each finger on its own observation, the exported network in
    numpy) and the law (controller ``slip``) through the same ``evaluation.stabilize.run_trial``
    on the same trials: the stabilisation sweep's ``TrialSpec`` (grip, Allegro, 2 fingers, a human
@@ -118,7 +122,7 @@ def _predictor_file(given: Path | None, folder: Path) -> Path:
 def _parse() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--env-steps", type=int, default=100000, help="training steps of the multi-agent env")
-    parser.add_argument("--speed-train-steps", type=int, default=8192,
+    parser.add_argument("--speed-train-steps", type=int, default=16384,
                         help="env steps of each of the two training runs that measure the speedup")
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--envs", type=int, default=TRAIN_ENVS, help="training envs, as the example's --envs")
@@ -164,11 +168,13 @@ def main() -> None:
         "train_env_steps_per_s_one_core": single["train_env_steps_per_s"],
         "collect_env_steps_per_s_one_core": single["collect_env_steps_per_s"],
         "env_steps_per_s_one_core": speed["env_steps_per_s_one_core"],
-        "train_speedup": multi["train_env_steps_per_s"] / single["train_env_steps_per_s"],
+        "train_speedup": multi["steady_env_steps_per_s"] / single["steady_env_steps_per_s"],
+        "train_speedup_whole_run": multi["train_env_steps_per_s"] / single["train_env_steps_per_s"],
+        "start_s": [single["start_s"], multi["start_s"]],
         "collect_speedup": multi["collect_env_steps_per_s"] / single["collect_env_steps_per_s"],
-        "update_fraction": multi["update_s"] / multi["train_s"],
+        "update_fraction": multi["update_s"] / (multi["train_s"] - multi["start_s"]),
         "training_env_steps_per_s": figures["train_env_steps_per_s"],
-        "training_update_fraction": figures["update_s"] / figures["train_s"],
+        "training_update_fraction": figures["update_s"] / (figures["train_s"] - figures["start_s"]),
         "train_s": figures["train_s"],
         "reset_s_median": speed["reset_s_median"],
         "reset_in_env_steps": speed["reset_s_median"] / speed["step_s_median"],

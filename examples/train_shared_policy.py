@@ -24,7 +24,9 @@ evaluation (``benchmarks/learned_policy.py``).
 
 Speed: ``--workers`` processes step ``--envs`` envs between them; torch runs one thread per
 process. PPO's update runs in this process while the workers wait, so the run reports the env
-steps per second of collection and of the whole run (collection plus update) apart. The trained
+steps per second of collection, of training after the first reset (collection plus update:
+``steady_env_steps_per_s``) and of the whole run apart, and the first reset's seconds
+(``start_s``: it builds every env's scene, or takes one a closed env of this process parked). The trained
 network is written as arrays (``.npz``, no pickles; ``fingers_marl.learning.policy``).
 """
 
@@ -128,14 +130,19 @@ def make_vec_env(predictor_path: Path, envs: int, workers: int):
 
 
 def _phase_clock():
-    """An SB3 callback that adds up the seconds spent collecting rollouts (the rest is the update)."""
+    """An SB3 callback that notes when training starts (after the first reset, which builds the
+    scenes or takes parked ones) and adds up the seconds spent collecting rollouts."""
     from stable_baselines3.common.callbacks import BaseCallback
 
     class PhaseClock(BaseCallback):
         def __init__(self) -> None:
             super().__init__()
             self.collect_s = 0.0
+            self.training_start = 0.0
             self._start = 0.0
+
+        def _on_training_start(self) -> None:
+            self.training_start = time.perf_counter()
 
         def _on_rollout_start(self) -> None:
             self._start = time.perf_counter()
@@ -173,9 +180,11 @@ def train(env_steps: int, workers: int, predictor_path: Path, *, envs: int = TRA
     finally:
         vec.close()
     done = model.num_timesteps / fingers
+    start_s = clock.training_start - start
     return model, {"train_env_steps": done, "train_s": seconds, "train_env_steps_per_s": done / seconds,
+                   "start_s": start_s, "steady_env_steps_per_s": done / (seconds - start_s),
                    "collect_s": clock.collect_s, "collect_env_steps_per_s": done / clock.collect_s,
-                   "update_s": seconds - clock.collect_s, "workers": workers,
+                   "update_s": seconds - start_s - clock.collect_s, "workers": workers,
                    "train_envs": envs}
 
 
