@@ -10,8 +10,9 @@ slip-predictive law (on the finger's own predictor, ``--predictor``, a ``fingers
 model), and the policy adds a learned correction to the law's tip speed along the contact normal, at
 most ``MAX_CORRECTION_MPS`` (the law's own cap, 2 mm/s) either way; the finger's own kinematics turn
 the sum into joint velocities. The network's output layer starts at zero, so before training the
-policy is the law exactly; PPO then fine-tunes the correction on the reward that pays for holding
-and for margins in the human band. It is not a policy learned from scratch: from scratch, PPO
+policy is the law exactly; PPO then fine-tunes the correction on the residual env's reward, which
+pays for holding and for a margin in the human band against the weight and the push, and charges a
+margin above it (``LoadMarginReward``). It is not a policy learned from scratch: from scratch, PPO
 learned to drop the object (docs/results.md, "Learned shared policy").
 
 Decentralised execution: SuperSuit turns each finger agent into one entry of a vector env, so the
@@ -23,7 +24,9 @@ evaluation (``benchmarks/learned_policy.py``).
 
 Speed: ``--workers`` processes step ``--envs`` envs between them; torch runs one thread per
 process. PPO's update runs in this process while the workers wait, so the run reports the env
-steps per second of collection and of the whole run (collection plus update) apart. The trained
+steps per second of collection, of training after the first reset (collection plus update:
+``steady_env_steps_per_s``) and of the whole run apart, and the first reset's seconds
+(``start_s``: it builds every env's scene, or takes one a closed env of this process parked). The trained
 network is written as arrays (``.npz``, no pickles; ``fingers_marl.learning.policy``).
 """
 
@@ -34,6 +37,8 @@ import functools
 import time
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from fingers_marl.learning import ResidualEnv, policy_from_sb3
 from fingers_marl.scenes.builders import GraspSettings
@@ -56,14 +61,18 @@ RANDOMIZE = {"randomize_object_mass": 0.2, "randomize_friction": 0.2}
 LOG_STD_INIT = -1.5
 
 
-#: PPO's rollout and update (assumptions, chosen for speed on 2 cores and for fine-tuning): 512 steps
-#: per vector entry between updates (4 envs of 2 fingers: 8 entries, 4,096 samples a rollout), 4
-#: passes over it in minibatches of 1,024 (the update costs per minibatch, nearly not per sample, so
-#: few large ones keep the workers' idle time short), a small learning rate, and an early stop of
-#: an update whose policy moved more than a KL of 0.02 from the one that collected (the start is
-#: the law, which holds; a large first step on a critic still learning would throw that away)
-PPO_SETTINGS = {"n_steps": 512, "batch_size": 1024, "n_epochs": 4, "learning_rate": 1e-4, "gamma": 0.99,
-                "target_kl": 0.02}
+#: envs the example trains on (``--envs``), spread over the workers
+TRAIN_ENVS = 16
+#: samples (finger steps) per PPO rollout, whatever the envs: ``n_steps`` per vector entry is this
+#: over the entries (4 envs of 2 fingers: 512 steps each), so the envs count changes how many
+#: episodes run side by side, not how much PPO sees between updates
+ROLLOUT_SAMPLES = 4096
+#: PPO's update (assumptions, chosen for speed on 2 cores and for fine-tuning): 4 passes over each
+#: rollout in minibatches of 1,024 (the update costs per minibatch, nearly not per sample, so few
+#: large ones keep the workers' idle time short), a small learning rate, and an early stop of an
+#: update whose policy moved more than a KL of 0.02 from the one that collected (the start is the
+#: law, which holds; a large first step on a critic still learning would throw that away)
+PPO_SETTINGS = {"batch_size": 1024, "n_epochs": 4, "learning_rate": 1e-4, "gamma": 0.99, "target_kl": 0.02}
 
 
 def env_config(object_name: str, *, train: bool = True) -> dict[str, Any]:
@@ -88,7 +97,10 @@ def make_vec_env(predictor_path: Path, envs: int, workers: int):
     from supersuit.vector.sb3_vector_wrapper import SB3VecEnvWrapper
 
     class SeededVecEnv(SB3VecEnvWrapper):
-        """SuperSuit's SB3 wrapper whose seed reaches the next reset (its process pool has no seed())."""
+        """SuperSuit's SB3 wrapper whose seed reaches the next reset (its process pool has no seed()),
+        and whose episodes cut at ``max_cycles`` say so (SB3's ``TimeLimit.truncated``): PPO then
+        bootstraps their last value instead of taking the cut for an end (the features carry no
+        clock, so a critic cannot tell a step before the cut from any other held step)."""
 
         _next_seed: int | None = None
 
@@ -101,6 +113,14 @@ def make_vec_env(predictor_path: Path, envs: int, workers: int):
             observations, self.reset_infos = self.venv.reset(seed=seed, options=options)
             return observations
 
+        def step_wait(self):
+            observations, rewards, terminations, truncations, infos = self.venv.step_wait()
+            ended, cut = np.asarray(terminations, dtype=bool), np.asarray(truncations, dtype=bool)
+            for info, timed_out in zip(infos, cut & ~ended, strict=True):
+                if timed_out:
+                    info["TimeLimit.truncated"] = True
+            return observations, rewards, ended | cut, infos
+
     fns = [functools.partial(_finger_vec_env, TRAIN_OBJECTS[k % len(TRAIN_OBJECTS)], predictor_path)
            for k in range(envs)]
     probe = ResidualEnv(predictor_path, **env_config(TRAIN_OBJECTS[0]))
@@ -110,14 +130,19 @@ def make_vec_env(predictor_path: Path, envs: int, workers: int):
 
 
 def _phase_clock():
-    """An SB3 callback that adds up the seconds spent collecting rollouts (the rest is the update)."""
+    """An SB3 callback that notes when training starts (after the first reset, which builds the
+    scenes or takes parked ones) and adds up the seconds spent collecting rollouts."""
     from stable_baselines3.common.callbacks import BaseCallback
 
     class PhaseClock(BaseCallback):
         def __init__(self) -> None:
             super().__init__()
             self.collect_s = 0.0
+            self.training_start = 0.0
             self._start = 0.0
+
+        def _on_training_start(self) -> None:
+            self.training_start = time.perf_counter()
 
         def _on_rollout_start(self) -> None:
             self._start = time.perf_counter()
@@ -131,7 +156,7 @@ def _phase_clock():
     return PhaseClock()
 
 
-def train(env_steps: int, workers: int, predictor_path: Path, *, envs: int = 4,
+def train(env_steps: int, workers: int, predictor_path: Path, *, envs: int = TRAIN_ENVS,
           seed: int = 0) -> tuple[Any, dict[str, float]]:
     """PPO on the shared residual policy, starting as the law (zero output layer); returns the model
     and the run's figures (env steps are steps of the multi-agent env: one sample per finger)."""
@@ -143,8 +168,9 @@ def train(env_steps: int, workers: int, predictor_path: Path, *, envs: int = 4,
     fingers = SCENE["fingers"]
     clock = _phase_clock()
     try:
-        model = PPO("MlpPolicy", vec, **PPO_SETTINGS, policy_kwargs={"log_std_init": LOG_STD_INIT},
-                    seed=seed, verbose=0, device="cpu")
+        n_steps = max(1, ROLLOUT_SAMPLES // vec.num_envs)  # vec.num_envs: envs x fingers entries
+        model = PPO("MlpPolicy", vec, n_steps=n_steps, **PPO_SETTINGS,
+                    policy_kwargs={"log_std_init": LOG_STD_INIT}, seed=seed, verbose=0, device="cpu")
         with torch.no_grad():  # the correction starts at zero: the policy starts as the law
             model.policy.action_net.weight.zero_()
             model.policy.action_net.bias.zero_()
@@ -154,9 +180,11 @@ def train(env_steps: int, workers: int, predictor_path: Path, *, envs: int = 4,
     finally:
         vec.close()
     done = model.num_timesteps / fingers
+    start_s = clock.training_start - start
     return model, {"train_env_steps": done, "train_s": seconds, "train_env_steps_per_s": done / seconds,
+                   "start_s": start_s, "steady_env_steps_per_s": done / (seconds - start_s),
                    "collect_s": clock.collect_s, "collect_env_steps_per_s": done / clock.collect_s,
-                   "update_s": seconds - clock.collect_s, "workers": workers,
+                   "update_s": seconds - start_s - clock.collect_s, "workers": workers,
                    "train_envs": envs}
 
 
@@ -166,7 +194,7 @@ def main() -> None:
                         help="the law's BioTac slip predictor (a `fingers-marl train` model file)")
     parser.add_argument("--env-steps", type=int, default=100000, help="steps of the multi-agent env")
     parser.add_argument("--workers", type=int, default=2, help="env processes (one per core)")
-    parser.add_argument("--envs", type=int, default=4, help="envs, spread over the workers")
+    parser.add_argument("--envs", type=int, default=TRAIN_ENVS, help="envs, spread over the workers")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=Path("runs/learn/residual_policy.npz"))
     args = parser.parse_args()
