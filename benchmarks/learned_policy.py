@@ -9,13 +9,15 @@ a learned, bounded correction, starting as the law (``fingers_marl.learning.resi
    drawn anew).
 2. Training speed: the same trainer (same ``--envs`` envs, PPO settings and seed, so the same policies and
    the same drops and resets along the way) for ``--speed-train-steps`` all in this process, then on
-   ``--workers`` processes; each reports env steps per second of collection alone and of training
-   (collection plus PPO's update, which runs in the main process while the workers wait) after the
-   first reset; the speedups are their ratios in this run. Why after the first reset: it builds
-   every env's scene in the one-process run, while the workers, forked from this process, can take
-   the worlds that run parked (16 envs, session 14: 7.1 s against 0.75 s of first reset and
-   updates), so a whole-run ratio (``train_speedup_whole_run``, beside) credits the workers with
-   builds they skipped. Then the training proper, ``--env-steps`` on ``--workers`` processes (its
+   ``--workers`` processes, ``--speed-rounds`` times in turn (one, many, one, many, ...), so that a
+   change in the machine's load meets both sides; each run reports env steps per second of
+   collection alone and of training (collection plus PPO's update, which runs in the main process
+   while the workers wait) after the first reset. The speedups are the median over the rounds of
+   each round's ratio (every round's ratio beside, ``train_speedup_rounds``). Why after the first
+   reset: it builds every env's scene in the one-process run, while the workers, forked from this
+   process, can take the worlds that run parked (16 envs, session 14: 7.1 s against 0.75 s of first
+   reset and updates), so a whole-run ratio (``train_speedup_whole_run``, beside) credits the workers
+   with builds they skipped. Then the training proper, ``--env-steps`` on ``--workers`` processes (its
    own rates reported beside).
 3. Evaluation: the learned policy (each finger on its own observation, the exported network in
    numpy) and the law (controller ``slip``) through the same ``evaluation.stabilize.run_trial``
@@ -28,7 +30,7 @@ a learned, bounded correction, starting as the law (``fingers_marl.learning.resi
 The law's slip predictor is trained here on synthetic trials, as the stabilisation tests do, unless
 ``--predictor`` names a model ``fingers-marl train`` wrote; the learned policy's law uses the same.
 Timings are wall clock on a shared machine (``load_average`` at the end and ``load_average_speed``
-before and after the two speed runs, beside them). The last line is JSON.
+before and after the speed rounds, beside them). The last line is JSON.
 """
 
 from __future__ import annotations
@@ -83,6 +85,29 @@ def one_core(predictor_path: Path, steps: int, resets: int) -> dict[str, float]:
             "step_s_median": float(np.median(step_s))}
 
 
+def speed_rounds(args: argparse.Namespace, predictor_path: Path) -> tuple[list[dict], list[dict]]:
+    """The trainer's figures in one process and on ``args.workers``, ``args.speed_rounds`` times in turn."""
+    single, multi = [], []
+    for round_ in range(args.speed_rounds):
+        single.append(train(args.speed_train_steps, 1, predictor_path, envs=args.envs)[1])  # this process
+        print(f"round {round_}: trained on one core", single[-1], file=sys.stderr, flush=True)
+        multi.append(train(args.speed_train_steps, args.workers, predictor_path, envs=args.envs)[1])
+        print(f"round {round_}: trained on {args.workers} processes", multi[-1], file=sys.stderr, flush=True)
+    return single, multi
+
+
+def _ratios(multi: list[dict], single: list[dict], key: str) -> list[float]:
+    return [m[key] / s[key] for m, s in zip(multi, single, strict=True)]
+
+
+def _median_ratio(multi: list[dict], single: list[dict], key: str) -> float:
+    return float(np.median(_ratios(multi, single, key)))
+
+
+def _median(runs: list[dict], key: str) -> float:
+    return float(np.median([run[key] for run in runs]))
+
+
 def _spec(object_name: str, seed: int) -> TrialSpec:
     return TrialSpec(SCENE["task"], SCENE["hand"], SCENE["fingers"], object_name, SCENE["human"], seed=seed,
                      controller="slip", seconds=TRIAL_S, settle_window_s=SETTLE_WINDOW_S,
@@ -123,7 +148,9 @@ def _parse() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--env-steps", type=int, default=100000, help="training steps of the multi-agent env")
     parser.add_argument("--speed-train-steps", type=int, default=16384,
-                        help="env steps of each of the two training runs that measure the speedup")
+                        help="env steps of each training run that measures the speedup")
+    parser.add_argument("--speed-rounds", type=int, default=3,
+                        help="rounds of the speed runs (one process, then the workers), in turn")
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--envs", type=int, default=TRAIN_ENVS, help="training envs, as the example's --envs")
     parser.add_argument("--seeds", type=int, default=5, help="evaluation trials per object")
@@ -131,7 +158,7 @@ def _parse() -> argparse.Namespace:
     parser.add_argument("--predictor", type=Path, help="the law's slip predictor (a BioTac model)")
     parser.add_argument("--out", type=Path, help="write the trained policy here (.npz)")
     args = parser.parse_args()
-    for flag in ("env_steps", "speed_train_steps", "workers", "envs", "seeds", "speed_steps"):
+    for flag in ("env_steps", "speed_train_steps", "speed_rounds", "workers", "envs", "seeds", "speed_steps"):
         if getattr(args, flag) < 1:
             parser.error(f"--{flag.replace('_', '-')}={getattr(args, flag)} is not allowed; it must be >= 1")
     return args
@@ -145,10 +172,7 @@ def main() -> None:
         speed = one_core(predictor_path, args.speed_steps, resets=20)
         print("one core", speed, file=sys.stderr, flush=True)
         load_before_speed = os.getloadavg()[0]
-        _, single = train(args.speed_train_steps, 1, predictor_path, envs=args.envs)  # all in this process
-        print("trained on one core", single, file=sys.stderr, flush=True)
-        _, multi = train(args.speed_train_steps, args.workers, predictor_path, envs=args.envs)
-        print(f"trained on {args.workers} processes", multi, file=sys.stderr, flush=True)
+        single, multi = speed_rounds(args, predictor_path)
         load_after_speed = os.getloadavg()[0]
         model, figures = train(args.env_steps, args.workers, predictor_path, envs=args.envs)
         print("trained", figures, file=sys.stderr, flush=True)
@@ -163,16 +187,17 @@ def main() -> None:
         "margin_median_learned": learned["all"]["margin_median"],
         "margin_median_law": law["all"]["margin_median"],
         "by_object": {"learned": learned, "law": law},
-        "train_env_steps_per_s": multi["train_env_steps_per_s"],
-        "collect_env_steps_per_s": multi["collect_env_steps_per_s"],
-        "train_env_steps_per_s_one_core": single["train_env_steps_per_s"],
-        "collect_env_steps_per_s_one_core": single["collect_env_steps_per_s"],
+        "train_env_steps_per_s": _median(multi, "train_env_steps_per_s"),
+        "collect_env_steps_per_s": _median(multi, "collect_env_steps_per_s"),
+        "train_env_steps_per_s_one_core": _median(single, "train_env_steps_per_s"),
+        "collect_env_steps_per_s_one_core": _median(single, "collect_env_steps_per_s"),
         "env_steps_per_s_one_core": speed["env_steps_per_s_one_core"],
-        "train_speedup": multi["steady_env_steps_per_s"] / single["steady_env_steps_per_s"],
-        "train_speedup_whole_run": multi["train_env_steps_per_s"] / single["train_env_steps_per_s"],
-        "start_s": [single["start_s"], multi["start_s"]],
-        "collect_speedup": multi["collect_env_steps_per_s"] / single["collect_env_steps_per_s"],
-        "update_fraction": multi["update_s"] / (multi["train_s"] - multi["start_s"]),
+        "train_speedup": _median_ratio(multi, single, "steady_env_steps_per_s"),
+        "train_speedup_rounds": _ratios(multi, single, "steady_env_steps_per_s"),
+        "train_speedup_whole_run": _median_ratio(multi, single, "train_env_steps_per_s"),
+        "start_s": [single[0]["start_s"], multi[0]["start_s"]],
+        "collect_speedup": _median_ratio(multi, single, "collect_env_steps_per_s"),
+        "update_fraction": float(np.median([m["update_s"] / (m["train_s"] - m["start_s"]) for m in multi])),
         "training_env_steps_per_s": figures["train_env_steps_per_s"],
         "training_update_fraction": figures["update_s"] / (figures["train_s"] - figures["start_s"]),
         "train_s": figures["train_s"],

@@ -81,11 +81,33 @@ def env_config(object_name: str, *, train: bool = True) -> dict[str, Any]:
     return {**config, **RANDOMIZE} if train else config
 
 
+def _without_infos(env):
+    """``env`` with every finger's infos left empty, so that nothing the trainer does not read crosses
+    from a worker to this process. SuperSuit's process pool pickles each finger's infos in the worker,
+    and unpickles and deep-copies them here on every vector step while the workers wait: 2.3 ms of a
+    vector step's serial work, against a 32 ms step, with the residual env's 21 keys per finger
+    (session 15 profile; docs/results.md, "Learned shared policy"). PPO needs none of them: SuperSuit
+    adds the terminal observation itself and ``SeededVecEnv`` marks the truncations."""
+    from pettingzoo.utils.wrappers import BaseParallelWrapper
+
+    class WithoutInfos(BaseParallelWrapper):
+        def reset(self, seed: int | None = None, options: dict | None = None):
+            observations, infos = self.env.reset(seed=seed, options=options)
+            return observations, {agent: {} for agent in infos}
+
+        def step(self, actions):
+            observations, rewards, terminations, truncations, infos = self.env.step(actions)
+            return observations, rewards, terminations, truncations, {agent: {} for agent in infos}
+
+    return WithoutInfos(env)
+
+
 def _finger_vec_env(object_name: str, predictor_path: Path):
-    """One residual env's finger agents as a vector env (SuperSuit)."""
+    """One residual env's finger agents as a vector env (SuperSuit), its infos left in the worker."""
     import supersuit
 
-    return supersuit.pettingzoo_env_to_vec_env_v1(ResidualEnv(predictor_path, **env_config(object_name)))
+    env = ResidualEnv(predictor_path, **env_config(object_name))
+    return supersuit.pettingzoo_env_to_vec_env_v1(_without_infos(env))
 
 
 def make_vec_env(predictor_path: Path, envs: int, workers: int):
