@@ -13,7 +13,9 @@ a learned, bounded correction, starting as the law (``fingers_marl.learning.resi
    change in the machine's load meets both sides; each run reports env steps per second of
    collection alone and of training (collection plus PPO's update, which runs in the main process
    while the workers wait) after the first reset. The speedups are the median over the rounds of
-   each round's ratio (every round's ratio beside, ``train_speedup_rounds``). Why after the first
+   each round's ratio (every round's ratio beside, ``train_speedup_rounds``, and the cores each
+   run used, ``cores_used_rounds``: one process and the workers, CPU over wall seconds, so that a
+   round another job shared shows). Why after the first
    reset: it builds every env's scene in the one-process run, while the workers, forked from this
    process, can take the worlds that run parked (16 envs, session 14: 7.1 s against 0.75 s of first
    reset and updates), so a whole-run ratio (``train_speedup_whole_run``, beside) credits the workers
@@ -194,6 +196,7 @@ def main() -> None:
         "env_steps_per_s_one_core": speed["env_steps_per_s_one_core"],
         "train_speedup": _median_ratio(multi, single, "steady_env_steps_per_s"),
         "train_speedup_rounds": _ratios(multi, single, "steady_env_steps_per_s"),
+        "cores_used_rounds": [[s["cores_used"], m["cores_used"]] for s, m in zip(single, multi, strict=True)],
         "train_speedup_whole_run": _median_ratio(multi, single, "train_env_steps_per_s"),
         "start_s": [single[0]["start_s"], multi[0]["start_s"]],
         "collect_speedup": _median_ratio(multi, single, "collect_env_steps_per_s"),

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import argparse
 import functools
+import resource
 import time
 from pathlib import Path
 from typing import Any
@@ -178,14 +179,23 @@ def _phase_clock():
     return PhaseClock()
 
 
+def _cpu_s() -> float:
+    """CPU seconds of this process and of its children that have ended (the workers, once closed)."""
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
 def train(env_steps: int, workers: int, predictor_path: Path, *, envs: int = TRAIN_ENVS,
           seed: int = 0) -> tuple[Any, dict[str, float]]:
     """PPO on the shared residual policy, starting as the law (zero output layer); returns the model
-    and the run's figures (env steps are steps of the multi-agent env: one sample per finger)."""
+    and the run's figures (env steps are steps of the multi-agent env: one sample per finger;
+    ``cores_used``: CPU seconds of this process and its workers over wall seconds, from building the
+    envs to closing them, so a run that shared the machine with other work shows it)."""
     import torch
     from stable_baselines3 import PPO
 
     torch.set_num_threads(1)  # one thread per process: the cores go to the env workers
+    cpu_start, wall_start = _cpu_s(), time.perf_counter()
     vec = make_vec_env(predictor_path, envs, workers)
     fingers = SCENE["fingers"]
     clock = _phase_clock()
@@ -201,13 +211,14 @@ def train(env_steps: int, workers: int, predictor_path: Path, *, envs: int = TRA
         seconds = time.perf_counter() - start
     finally:
         vec.close()
+    cores_used = (_cpu_s() - cpu_start) / (time.perf_counter() - wall_start)
     done = model.num_timesteps / fingers
     start_s = clock.training_start - start
     return model, {"train_env_steps": done, "train_s": seconds, "train_env_steps_per_s": done / seconds,
                    "start_s": start_s, "steady_env_steps_per_s": done / (seconds - start_s),
                    "collect_s": clock.collect_s, "collect_env_steps_per_s": done / clock.collect_s,
                    "update_s": seconds - start_s - clock.collect_s, "workers": workers,
-                   "train_envs": envs}
+                   "train_envs": envs, "cores_used": cores_used}
 
 
 def main() -> None:
