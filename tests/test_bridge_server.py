@@ -34,7 +34,7 @@ def test_probes_garbage_oversized_and_unsigned_messages_are_logged_and_served_ar
         ctx = zmq.Context()
         raw = ctx.socket(zmq.DEALER)
         raw.connect(f"tcp://{host}:{port}")
-        raw.send_multipart([b"FMB1", b"not json", b"no mac"])  # malformed
+        raw.send_multipart([b"FMB2", b"not json", b"no mac"])  # malformed
         raw.send_multipart([b"x" * (2 << 20)])  # oversized: the server drops this peer
         raw.close(0)
         ctx.term()
@@ -68,8 +68,8 @@ def test_several_clients_each_see_and_command_only_their_own_fingers(tmp_path):
         side.join(timeout=60)
         others.close()  # the thumb steps the hand alone now
         answer = thumb._call(Message("exchange", body={"tick": 0}))  # what a finger process can get
-        assert {name.split(".")[0] for name in answer.arrays} == {"thumb"}
-        assert set(answer.body["time_s"]) == {"thumb"} and set(answer.body["truth"]) == {"thumb"}
+        assert set(answer.readings) == {"thumb"} and set(answer.holding) == {"thumb"}
+        assert set(answer.truth) == {"thumb"}
         with pytest.raises(FingersMarlError, match="commands for \\['index'\\], which are not this client's"):
             thumb._call(Message("exchange", body={"tick": 0}, arrays={"index": np.zeros(4)}))
         assert set(thumb.baseline_counts()) == {"thumb"}

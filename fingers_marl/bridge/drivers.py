@@ -18,6 +18,7 @@ from typing import Any
 import h5py
 import numpy as np
 
+from fingers_marl.bridge.reading import FingerReading
 from fingers_marl.errors import FingersMarlError
 from fingers_marl.fingers_env import EnvConfig, FingersEnv
 from fingers_marl.layout import ObservationLayout
@@ -36,17 +37,6 @@ def sensor_fault_value(fault: str, value: float | int | str) -> float | int | st
         except ValueError:
             return value  # the env names it
     return int(value) if value.isdigit() else value
-
-
-@dataclass(frozen=True)
-class FingerReading:
-    """One finger's view at one sensor frame: all a finger agent may see."""
-
-    time_s: float  # the driver's clock at the frame
-    frame_counts: np.ndarray  # raw sensor frame, shape (frame_len,), integer counts
-    joint_positions_rad: np.ndarray  # the finger's actuated joints
-    joint_velocities_rad_s: np.ndarray
-    delivered: bool = True  # False: the sensor lost this frame (it repeats the last one) or is silent
 
 
 @dataclass(frozen=True)

@@ -12,6 +12,7 @@ repeat without stepping twice), so lossy links cost frames, not the run.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -24,9 +25,11 @@ from fingers_marl.bridge.wire import (
     MAX_MESSAGE_BYTES,
     PROTOCOL_VERSION,
     Message,
+    ReadingsFrame,
     WireError,
     decode,
     encode,
+    encode_commands,
     resolve_host,
     session_key,
 )
@@ -98,21 +101,30 @@ class RemoteHandDriver(HandDriver):
         self.retry_s = RETRY_FRAMES * self.info.frame_period_s
 
     # -- the link -------------------------------------------------------------------------------
-    def _send(self, message: Message) -> None:
+    def _send(self, frames: list[bytes]) -> None:
         if self.faults is not None:
             if self.faults.delay_s:
                 time.sleep(self.faults.delay_s)
             if self.faults.drops():
                 return
-        self._socket.send_multipart(encode(message, self._key))
+        self._socket.send_multipart(frames)
 
-    def _receive(self, seq: int, wait_s: float) -> Message | None:
+    def _next_frames(self, wait_s: float) -> list[bytes] | None:
+        """The next message's frames within ``wait_s`` (a blocking receive with a timeout: one call,
+        no poller per wait), else None."""
+        self._socket.setsockopt(zmq.RCVTIMEO, max(1, math.ceil(wait_s * 1e3)))
+        try:
+            return self._socket.recv_multipart()
+        except zmq.Again:
+            return None
+
+    def _receive(self, seq: int, wait_s: float) -> Message | ReadingsFrame | None:
         """The answer to request ``seq`` within ``wait_s``, else None (answers to older requests dropped)."""
         end = time.monotonic() + wait_s
         while (left := end - time.monotonic()) > 0:
-            if not self._socket.poll(left * 1e3):
+            frames = self._next_frames(left)
+            if frames is None:
                 return None
-            frames = self._socket.recv_multipart()
             if self.faults is not None and self.faults.drops():
                 continue
             try:
@@ -128,30 +140,34 @@ class RemoteHandDriver(HandDriver):
         return None
 
     def _call(self, message: Message, timeout_s: float | None = None,
-              retry_s: float = CALL_RETRY_S) -> Message:
+              retry_s: float = CALL_RETRY_S) -> Message | ReadingsFrame:
         self._seq += 1
         message.seq = self._seq
+        return self._request(encode(message, self._key), message.seq, message.op, timeout_s, retry_s)
+
+    def _request(self, frames: list[bytes], seq: int, op: str, timeout_s: float | None,
+                 retry_s: float) -> Message | ReadingsFrame:
+        """Send ``frames`` (request ``seq``) until its answer comes, again every ``retry_s``."""
         timeout_s = self.timeout_s if timeout_s is None else timeout_s
         end = time.monotonic() + timeout_s
         while (left := end - time.monotonic()) > 0:
-            self._send(message)
-            answer = self._receive(message.seq, min(left, retry_s))
+            self._send(frames)
+            answer = self._receive(seq, min(left, retry_s))
             if answer is not None:
                 return answer
         raise FingersMarlError(f"no hand server answers at {self.address} within {timeout_s} s "
-                               f"({message.op}): none runs there, it was lost, or it is not a fingers-marl "
+                               f"({op}): none runs there, it was lost, or it is not a fingers-marl "
                                "hand server")
 
     # -- the driver -----------------------------------------------------------------------------
-    def _readings(self, answer: Message) -> dict[str, FingerReading]:
-        b, a = answer.body, answer.arrays
-        self._tick, self._done = int(b.get("tick", 0)), bool(b.get("done", False))
-        self._truth, self.holding = b.get("truth"), b.get("holding", {})
-        try:
-            return {f: FingerReading(float(b["time_s"][f]), a[f"{f}.frame"], a[f"{f}.q"], a[f"{f}.qd"],
-                                     bool(b["delivered"][f])) for f in self.info.fingers}
-        except (KeyError, TypeError) as error:
-            raise FingersMarlError(f"the server at {self.address} sent readings without {error}") from None
+    def _readings(self, answer: Message | ReadingsFrame) -> dict[str, FingerReading]:
+        if not isinstance(answer, ReadingsFrame) or set(answer.readings) != set(self.info.fingers):
+            got = sorted(answer.readings) if isinstance(answer, ReadingsFrame) else f"a {answer.op!r} message"
+            raise FingersMarlError(f"the server at {self.address} sent {got} where the readings of "
+                                   f"{list(self.info.fingers)} belong")
+        self._tick, self._done = answer.tick, answer.done
+        self._truth, self.holding = answer.truth, answer.holding
+        return answer.readings
 
     def server_stats(self) -> dict[str, float]:
         """The hand's ticks, late ticks, wall time and real-time factor."""
@@ -172,9 +188,9 @@ class RemoteHandDriver(HandDriver):
         return {f: arrays[f"{f}.baseline"] for f in self.info.fingers}
 
     def exchange(self, commands: dict[str, np.ndarray]) -> dict[str, FingerReading]:
-        arrays = {f: np.asarray(q, dtype=np.float64) for f, q in self.check_commands(commands).items()}
-        message = Message("exchange", body={"tick": self._tick}, arrays=arrays)
-        return self._readings(self._call(message, retry_s=self.retry_s))
+        self._seq += 1
+        frame = encode_commands(self._seq, self._tick, self.check_commands(commands), self._key)
+        return self._readings(self._request([frame], self._seq, "exchange", None, self.retry_s))
 
     @property
     def done(self) -> bool:

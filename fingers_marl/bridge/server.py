@@ -9,11 +9,12 @@ those: a finger process cannot read another finger's data. Operations (body fiel
 operation      request                            answer
 =============  =================================  ===============================================
 ``hello``      [version, fingers or null]         [info] the hand seen through the claimed fingers
-``start``      [seed]                             readings, [truth, tick, done]; the first start
+``start``      [seed]                             a readings frame message; the first start
                                                   starts the hand, later ones join it
 ``baseline``                                      arrays ``FINGER.baseline``
-``exchange``   [tick seen], arrays ``FINGER``     the next frame's readings, [truth, tick, done,
-               (joint velocities, rad/s)          holding]
+``exchange``   a commands frame message (or       the next frame's readings frame message
+               [tick seen], arrays ``FINGER``:    (readings, truth, tick, done, holding)
+               joint velocities, rad/s)
 ``stats``                                         [ticks, late_ticks, wall_s, realtime_factor,
                                                   frames_due, frames_missed]
 ``events``                                        [events] the watchdog's holds and resumes of
@@ -21,7 +22,8 @@ operation      request                            answer
 ``close``                                         the client's fingers hold still; it is gone
 =============  =================================  ===============================================
 
-An answer carries the request's op and seq, or op ``error`` and [message]. Unclocked (lockstep), the
+An answer carries the request's seq and op (readings: a frame message), or op ``error`` and
+[message]. Unclocked (lockstep), the
 hand steps once every started client has sent its exchange for the current tick, so one client runs
 frame for frame as the env does; a client silent for ``lost_after_s`` is dropped and the hand goes
 on without it. Clocked (``realtime=True``), the hand steps one frame period after each frame it sent,
@@ -45,7 +47,7 @@ import numpy as np
 import zmq
 from zmq.utils.monitor import recv_monitor_message
 
-from fingers_marl.bridge.drivers import FingerReading, HandDriver
+from fingers_marl.bridge.drivers import HandDriver
 from fingers_marl.bridge.watchdog import CLIENT_CLOSED, CLIENT_LOST, DEFAULT_DEADLINE_FRAMES, GuardedHand
 from fingers_marl.bridge.wire import (
     MAX_MESSAGE_BYTES,
@@ -54,6 +56,7 @@ from fingers_marl.bridge.wire import (
     WireError,
     decode,
     encode,
+    encode_readings,
     resolve_host,
     session_key,
 )
@@ -72,29 +75,6 @@ IDLE_POLL_S = 0.05
 _MONITOR_EVENTS = {zmq.EVENT_ACCEPTED: "connection accepted", zmq.EVENT_DISCONNECTED: "connection closed",
                    zmq.EVENT_HANDSHAKE_FAILED_NO_DETAIL: "handshake failed (not a ZeroMQ peer)",
                    zmq.EVENT_HANDSHAKE_FAILED_PROTOCOL: "handshake failed (protocol error)"}
-
-
-def readings_message(op: str, seq: int, readings: dict[str, FingerReading], **body) -> Message:
-    """Readings as a message: arrays ``FINGER.frame``, ``.q``, ``.qd``; times and delivery in the body."""
-    arrays = {}
-    for finger, r in readings.items():
-        arrays[f"{finger}.frame"] = r.frame_counts
-        arrays[f"{finger}.q"] = r.joint_positions_rad
-        arrays[f"{finger}.qd"] = r.joint_velocities_rad_s
-    body["time_s"] = {f: float(r.time_s) for f, r in readings.items()}
-    body["delivered"] = {f: bool(r.delivered) for f, r in readings.items()}
-    return Message(op, seq, body, arrays)
-
-
-def plain(value):
-    """Numpy numbers and arrays as JSON's numbers and lists (ground truth for the log)."""
-    if isinstance(value, dict):
-        return {str(k): plain(v) for k, v in value.items()}
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, np.generic):
-        return value.item()
-    return value
 
 
 @dataclass
@@ -229,10 +209,8 @@ class HandServer:
                 LOG.warning("client %s, %s: %s", identity.hex(), message.op, error)
                 self._send(identity, Message("error", message.seq, {"message": str(error)}))
 
-    def _send(self, identity: bytes, message: Message) -> list[bytes]:
-        frames = encode(message, self._key)
-        self._send_frames(identity, frames)
-        return frames
+    def _send(self, identity: bytes, message: Message) -> None:
+        self._send_frames(identity, encode(message, self._key))
 
     def _send_frames(self, identity: bytes, frames: list[bytes]) -> None:
         try:
@@ -299,16 +277,16 @@ class HandServer:
             self._next_tick = self._started_at + self.info.frame_period_s
         session.started, session.pending = True, None
         session.answered_tick = self.hand.tick_count
-        self._send(session.identity, self._frame_message("start", message.seq, session))
+        self._send_frames(session.identity, [self._readings_frame(message.seq, session)])
 
-    def _frame_message(self, op: str, seq: int, session: _Session) -> Message:
+    def _readings_frame(self, seq: int, session: _Session) -> bytes:
+        """The session's fingers' readings, holds and truth at the current tick, as a frame message."""
         readings = {f: self.hand.readings[f] for f in session.fingers}
         truth = self.hand.driver.ground_truth()
         holding = self.hand.watchdog.holding
-        mine = None if truth is None else plain({f: truth[f] for f in session.fingers})
-        done = bool(self.hand.driver.done)
-        return readings_message(op, seq, readings, tick=self.hand.tick_count, done=done, truth=mine,
-                                holding={f: holding[f] for f in session.fingers})
+        mine = None if truth is None else {f: truth[f] for f in session.fingers}
+        return encode_readings(seq, self.hand.tick_count, bool(self.hand.driver.done), readings,
+                               {f: holding[f] for f in session.fingers}, mine, self._key)
 
     def _baseline(self, session: _Session, message: Message) -> None:
         self._require_started(session, "baseline")
@@ -344,7 +322,8 @@ class HandServer:
         seq = session.pending.seq
         session.pending, session.last_seen_s = None, time.monotonic()  # its silence counts from now
         session.answered_tick = self.hand.tick_count
-        session.last_answer = self._send(session.identity, self._frame_message("exchange", seq, session))
+        session.last_answer = [self._readings_frame(seq, session)]
+        self._send_frames(session.identity, session.last_answer)
 
     def _stats(self, session: _Session, message: Message) -> None:
         self._send(session.identity, Message("stats", message.seq, self.stats()))

@@ -1,13 +1,22 @@
-"""The bridge's wire: keys, addresses and the message layout (version 1), plain numbers only.
+"""The bridge's wire: keys, addresses and the message layout (version 2), plain numbers only.
 
-A message is a ZeroMQ multipart message of frames (docs/bridge.md has the full contract)::
+Two kinds of ZeroMQ message (docs/bridge.md has the full contract). A *general message*, for every
+call, is multipart::
 
-    frame 0      b"FMB1"                                  magic and layout version
+    frame 0      b"FMB2"                                  magic and layout version
     frame 1      UTF-8 JSON header: {"op": str, "seq": int, "body": {...},
                                      "arrays": [{"name": str, "dtype": str, "shape": [int, ...]}]}
     frames 2..   one frame per header array: its raw bytes, C order, in the dtype named
     last frame   HMAC-SHA256 (32 bytes) under the shared key of every frame before it,
                  each prefixed by its length as 8 bytes little-endian
+
+A *frame message* carries what goes each way once per sensor frame (a client's commands, the
+hand's readings) in one ZeroMQ frame of fixed little-endian fields and raw number arrays, so
+neither side parses JSON or builds a header per frame::
+
+    b"FMF2", kind (u8: 1 commands, 2 readings), fingers (u8), flags (u8: bit 0 done), 0 (u8),
+    seq (i64), tick (i64), then per kind its records (:func:`encode_commands`,
+    :func:`encode_readings`), then HMAC-SHA256 (32 bytes) under the shared key of every byte before
 
 The body holds JSON numbers, strings, booleans, null, lists and objects; arrays are little-endian
 numbers of the dtypes in :data:`ARRAY_DTYPES`. Nothing in a message becomes code or an object of a
@@ -25,18 +34,23 @@ import json
 import math
 import os
 import socket
+import struct
 import warnings
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from fingers_marl.bridge.reading import FingerReading
 from fingers_marl.errors import FingersMarlError
 
-#: frame 0 of every message: the layout and its version
-MAGIC = b"FMB1"
-PROTOCOL_VERSION = 1
+#: frame 0 of every general message: the layout and its version
+MAGIC = b"FMB2"
+#: the first bytes of every frame message (one ZeroMQ frame)
+FRAME_MAGIC = b"FMF2"
+PROTOCOL_VERSION = 2
 #: the numbers an array may hold (little-endian; frames are uint16 counts, joints float64)
 ARRAY_DTYPES = ("<f8", "<f4", "<i8", "<i4", "<u2", "<i2", "|u1")
 _WIRE_DTYPES = {name: np.dtype(name) for name in ARRAY_DTYPES}
@@ -56,7 +70,7 @@ LOOPBACK_NAMES = ("localhost",)
 
 
 class WireError(FingersMarlError):
-    """A message that is not a version-1 bridge message under the shared key."""
+    """A message that is not a version-2 bridge message under the shared key."""
 
 
 @dataclass
@@ -98,12 +112,15 @@ def encode(message: Message, key: bytes) -> list[bytes]:
     return [*frames, _mac(key, frames)]
 
 
-def decode(frames: list[bytes], key: bytes) -> Message:
-    """The message these frames carry, or a WireError saying what is wrong with them."""
+def decode(frames: list[bytes], key: bytes) -> Message | ReadingsFrame:
+    """The message these frames carry (a frame message's commands as an ``exchange`` message), or a
+    WireError saying what is wrong with them."""
+    if len(frames) == 1 and frames[0][:len(FRAME_MAGIC)] == FRAME_MAGIC:
+        return _decode_frame(frames[0], key)
     if sum(len(f) for f in frames) > MAX_MESSAGE_BYTES:
         raise WireError(f"message of {sum(len(f) for f in frames)} bytes; the most is {MAX_MESSAGE_BYTES}")
     if len(frames) < 3 or frames[0] != MAGIC:
-        raise WireError("not a fingers-marl bridge message (layout version 1)")
+        raise WireError(f"not a fingers-marl bridge message (layout version {PROTOCOL_VERSION})")
     if not hmac.compare_digest(frames[-1], _mac(key, frames[:-1])):
         raise WireError("the message fails authentication: the sender has another key")
     if len(frames[1]) > MAX_HEADER_BYTES:
@@ -141,6 +158,177 @@ def _array(spec: dict, data: bytes) -> np.ndarray:
         raise WireError(f"array {spec['name']!r} of shape {shape} and dtype {dtype.str} needs {expected} "
                         f"bytes, {len(data)} came")
     return np.frombuffer(data, dtype=dtype).astype(_NATIVE_DTYPES[dtype.str]).reshape(shape)  # a copy
+
+
+# ------------------------------------------------------------------------------------------------
+# Frame messages: the per-frame commands and readings, fixed fields and raw arrays in one frame
+
+#: magic, kind, fingers, flags, a zero byte, seq, tick
+_FRAME_HEADER = struct.Struct("<4sBBBxqq")
+COMMANDS_KIND, READINGS_KIND = 1, 2
+DONE_FLAG = 1
+#: a reading's fixed fields after its finger's name: time_s, delivered, frame dtype, joints, frame length
+_READING_FIELDS = struct.Struct("<dBBBH")
+_JOINT_DTYPE = np.dtype("<f8")
+_U16 = struct.Struct("<H")
+#: a frame's counts travel in the dtype they come in, one of these (the code is its index)
+FRAME_DTYPES = ("<i2", "<u2", "<i4", "<u4")
+_FRAME_DTYPE_CODES = {np.dtype(name): code for code, name in enumerate(FRAME_DTYPES)}
+_SHORT_TEXT_BYTES = 255
+
+
+@dataclass
+class ReadingsFrame:
+    """The hand's answer to a ``start`` or an ``exchange``: the client's fingers' readings at ``tick``,
+    whether the hand is done, why each finger holds (None: it runs its command) and the simulator's
+    truth per finger (None for a real hand)."""
+
+    seq: int
+    tick: int
+    done: bool
+    readings: dict[str, FingerReading]
+    holding: dict[str, str | None]
+    truth: dict[str, dict[str, float]] | None
+    op = "readings"
+
+
+def _text(text: str, what: str) -> bytes:
+    """A name or reason as its length (one byte) and its UTF-8 bytes."""
+    data = text.encode()
+    if len(data) > _SHORT_TEXT_BYTES:
+        raise WireError(f"{what} {text[:40]!r}... has {len(data)} bytes; the most is {_SHORT_TEXT_BYTES}")
+    return bytes((len(data),)) + data
+
+
+def _signed(parts: list[bytes], key: bytes) -> bytes:
+    body = b"".join(parts)
+    return body + hmac.digest(key, body, "sha256")
+
+
+def encode_commands(seq: int, tick: int, commands: Mapping[str, np.ndarray], key: bytes) -> bytes:
+    """An exchange's commands as a frame message: per finger its name, its joints' count (u8) and
+    its joint velocities (float64, rad/s). ``tick`` is the tick of the frame they answer."""
+    parts = [_FRAME_HEADER.pack(FRAME_MAGIC, COMMANDS_KIND, len(commands), 0, seq, tick)]
+    for finger, qdot in commands.items():
+        values = np.asarray(qdot, dtype=_JOINT_DTYPE)
+        parts += [_text(finger, "finger"), bytes((values.size,)), values.tobytes()]
+    return _signed(parts, key)
+
+
+def encode_readings(seq: int, tick: int, done: bool, readings: Mapping[str, FingerReading],
+                    holding: Mapping[str, str | None], truth: Mapping[str, Mapping[str, float]] | None,
+                    key: bytes) -> bytes:
+    """Readings as a frame message. After the header: the truth's keys (u16 byte count, then the
+    names joined by commas; none for a real hand), then per finger its name, time_s (f64), delivered
+    (u8), the frame's dtype (u8, an index into :data:`FRAME_DTYPES`), its joints (u8), the frame's
+    length (u16), why it holds (a length byte and UTF-8; 0 when it does not), the frame, the joint
+    positions and velocities (f64) and its truth's values (f64, in the keys' order)."""
+    truth = truth or None
+    truth_keys = list(next(iter(truth.values()))) if truth else []
+    names = ",".join(truth_keys).encode()
+    if any("," in k for k in truth_keys) or len(names) > 0xFFFF:
+        raise WireError(f"truth keys {truth_keys} cannot travel: a key holds a comma, or they are too long")
+    flags = DONE_FLAG if done else 0
+    parts = [_FRAME_HEADER.pack(FRAME_MAGIC, READINGS_KIND, len(readings), flags, seq, tick),
+             _U16.pack(len(names)), names]
+    for finger, r in readings.items():
+        frame = np.asarray(r.frame_counts)
+        code = _FRAME_DTYPE_CODES.get(frame.dtype.newbyteorder("<"))
+        if code is None:
+            raise WireError(f"finger {finger!r}'s frame has dtype {frame.dtype}; frames travel as "
+                            f"{list(FRAME_DTYPES)}")
+        q = np.asarray(r.joint_positions_rad, dtype=_JOINT_DTYPE)
+        qd = np.asarray(r.joint_velocities_rad_s, dtype=_JOINT_DTYPE)
+        if qd.size != q.size:
+            raise WireError(f"finger {finger!r} has {q.size} joint positions and {qd.size} velocities")
+        if truth is not None and list(truth[finger]) != truth_keys:
+            raise WireError(f"finger {finger!r}'s truth has keys {list(truth[finger])}, another's "
+                            f"{truth_keys}")
+        values = [] if truth is None else [truth[finger][k] for k in truth_keys]
+        fields = _READING_FIELDS.pack(r.time_s, bool(r.delivered), code, q.size, frame.size)
+        parts += [_text(finger, "finger"), fields, _text(holding.get(finger) or "", "holding reason"),
+                  frame.astype(FRAME_DTYPES[code], copy=False).tobytes(), q.tobytes(), qd.tobytes(),
+                  np.asarray(values, dtype=_JOINT_DTYPE).tobytes()]
+    return _signed(parts, key)
+
+
+class _Cursor:
+    """Reads a frame message's fields in order; any read past its end is a WireError."""
+
+    def __init__(self, data: bytes, start: int) -> None:
+        self.data, self.at = data, start
+
+    def take(self, n: int) -> int:
+        """The offset of the next ``n`` bytes, which it moves past."""
+        at = self.at
+        if at + n > len(self.data):
+            raise WireError(f"the frame message ends at byte {len(self.data)}; a field needs bytes "
+                            f"{at}..{at + n}")
+        self.at = at + n
+        return at
+
+    def unpack(self, layout: struct.Struct) -> tuple:
+        return layout.unpack_from(self.data, self.take(layout.size))
+
+    def text(self, what: str) -> str:
+        n = self.data[self.take(1)]
+        at = self.take(n)
+        try:
+            return self.data[at:at + n].decode()
+        except UnicodeDecodeError:
+            raise WireError(f"a {what} in the frame message is not UTF-8") from None
+
+    def array(self, dtype: np.dtype, count: int) -> np.ndarray:
+        """``count`` numbers as a native-order copy."""
+        at = self.take(count * dtype.itemsize)
+        return np.frombuffer(self.data, dtype, count, at).astype(dtype.newbyteorder("="))
+
+
+def _decode_frame(data: bytes, key: bytes) -> Message | ReadingsFrame:
+    if len(data) > MAX_MESSAGE_BYTES:
+        raise WireError(f"message of {len(data)} bytes; the most is {MAX_MESSAGE_BYTES}")
+    if len(data) < _FRAME_HEADER.size + MAC_BYTES:
+        raise WireError(f"a frame message of {len(data)} bytes; its header and MAC alone take "
+                        f"{_FRAME_HEADER.size + MAC_BYTES}")
+    body = memoryview(data)[:-MAC_BYTES]
+    if not hmac.compare_digest(data[-MAC_BYTES:], hmac.digest(key, body, "sha256")):
+        raise WireError("the message fails authentication: the sender has another key")
+    cursor = _Cursor(data[:-MAC_BYTES], 0)
+    _, kind, fingers, flags, seq, tick = cursor.unpack(_FRAME_HEADER)
+    if kind == COMMANDS_KIND:
+        commands = {}
+        for _ in range(fingers):
+            finger = cursor.text("finger name")
+            commands[finger] = cursor.array(_JOINT_DTYPE, cursor.data[cursor.take(1)])
+        message = Message("exchange", seq, {"tick": tick}, commands)
+    elif kind == READINGS_KIND:
+        (names_bytes,) = cursor.unpack(_U16)
+        at = cursor.take(names_bytes)
+        try:
+            truth_keys = cursor.data[at:at + names_bytes].decode().split(",") if names_bytes else []
+        except UnicodeDecodeError:
+            raise WireError("the truth's keys in the frame message are not UTF-8") from None
+        readings, holding, truth = {}, {}, {}
+        for _ in range(fingers):
+            finger = cursor.text("finger name")
+            time_s, delivered, code, n_joints, frame_len = cursor.unpack(_READING_FIELDS)
+            if code >= len(FRAME_DTYPES):
+                raise WireError(f"finger {finger!r}'s frame dtype code {code} is not an index of "
+                                f"{list(FRAME_DTYPES)}")
+            holding[finger] = cursor.text("holding reason") or None
+            readings[finger] = FingerReading(time_s, cursor.array(np.dtype(FRAME_DTYPES[code]), frame_len),
+                                             cursor.array(_JOINT_DTYPE, n_joints),
+                                             cursor.array(_JOINT_DTYPE, n_joints), bool(delivered))
+            values = cursor.array(_JOINT_DTYPE, len(truth_keys)).tolist()
+            truth[finger] = dict(zip(truth_keys, values, strict=True))
+        message = ReadingsFrame(seq, tick, bool(flags & DONE_FLAG), readings, holding,
+                                truth if truth_keys else None)
+    else:
+        raise WireError(f"frame message kind {kind} is not one of {COMMANDS_KIND} (commands), "
+                        f"{READINGS_KIND} (readings)")
+    if cursor.at != len(cursor.data):
+        raise WireError(f"the frame message has {len(cursor.data) - cursor.at} bytes after its last record")
+    return message
 
 
 # ------------------------------------------------------------------------------------------------
