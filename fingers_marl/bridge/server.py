@@ -37,6 +37,7 @@ messages and clients that vanish are logged (logger ``fingers_marl.bridge``) and
 from __future__ import annotations
 
 import logging
+import select
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -127,6 +128,7 @@ class HandServer:
             raise FingersMarlError(f"cannot serve on {host}:{port} ({error})") from None
         self.address = (host, int(port))
         self._monitor = self._socket.get_monitor_socket(sum(_MONITOR_EVENTS))
+        self._descriptors = [self._socket.getsockopt(zmq.FD), self._monitor.getsockopt(zmq.FD)]
         self._sessions: dict[bytes, _Session] = {}
         self._stop = threading.Event()
         self._running = False  # the hand started and not yet left by every client
@@ -148,17 +150,12 @@ class HandServer:
             on_ready(self.address)
         LOG.info("serving %s (%s) on %s:%d, %s", self.info.hand, ", ".join(self.info.fingers), *self.address,
                  "on its frame clock" if self.realtime else "in lockstep")
-        poller = zmq.Poller()
-        poller.register(self._socket, zmq.POLLIN)
-        poller.register(self._monitor, zmq.POLLIN)
         try:
             while not self._stop.is_set() and not self._finished():
-                timeout = self._poll_timeout_s()
-                ready = dict(poller.poll(timeout * 1e3))
-                if self._monitor in ready:
+                self._wait(self._poll_timeout_s())
+                while self._monitor.getsockopt(zmq.EVENTS) & zmq.POLLIN:
                     self._log_connection_event()
-                if self._socket in ready:
-                    self._receive()
+                self._receive()
                 self._drop_lost_clients()
                 if self.realtime and self._running and time.perf_counter() >= self._next_tick:
                     self._clock_tick()
@@ -170,6 +167,16 @@ class HandServer:
 
     def _finished(self) -> bool:
         return self.clients is not None and self.served >= self.clients and not self._sessions
+
+    def _wait(self, timeout_s: float) -> None:
+        """Sleep until a message or a connection event is in, or ``timeout_s`` has passed, to the
+        microsecond: ZeroMQ's own poll counts whole milliseconds, and rounding a clocked hand's
+        sub-millisecond wait down to 0 made the server spin through its agents' whole frame period.
+        ZeroMQ's file descriptors are edge-triggered, so what is waiting is asked first
+        (``zmq.EVENTS``) and the descriptors are only waited on when nothing is."""
+        if any(s.getsockopt(zmq.EVENTS) & zmq.POLLIN for s in (self._socket, self._monitor)):
+            return
+        select.select(self._descriptors, [], [], timeout_s)
 
     def _poll_timeout_s(self) -> float:
         if self.realtime and self._running:
@@ -191,12 +198,9 @@ class HandServer:
 
     # -- messages -------------------------------------------------------------------------------
     def _receive(self) -> None:
-        while True:
-            try:
-                frames = self._socket.recv_multipart(zmq.NOBLOCK)
-            except zmq.Again:
-                return
-            identity, frames = frames[0], frames[1:]
+        """Every message waiting, handled in turn."""
+        while self._socket.getsockopt(zmq.EVENTS) & zmq.POLLIN:
+            identity, *frames = self._socket.recv_multipart(zmq.NOBLOCK)
             try:
                 message = decode(frames, self._key)
             except WireError as error:
