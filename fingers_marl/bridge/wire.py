@@ -27,6 +27,7 @@ logs it and goes on).
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import hmac
 import ipaddress
@@ -83,8 +84,14 @@ class Message:
     arrays: dict[str, np.ndarray] = field(default_factory=dict)
 
 
+@functools.lru_cache(maxsize=8)
+def _keyed(key: bytes) -> hmac.HMAC:
+    """HMAC-SHA256 with ``key`` taken in once; each message's MAC starts from a copy of it."""
+    return hmac.new(key, digestmod=hashlib.sha256)
+
+
 def _mac(key: bytes, frames: list[bytes]) -> bytes:
-    digest = hmac.new(key, digestmod=hashlib.sha256)
+    digest = _keyed(key).copy()
     for frame in frames:
         digest.update(len(frame).to_bytes(8, "little"))
         digest.update(frame)
@@ -173,7 +180,9 @@ _JOINT_DTYPE = np.dtype("<f8")
 _U16 = struct.Struct("<H")
 #: a frame's counts travel in the dtype they come in, one of these (the code is its index)
 FRAME_DTYPES = ("<i2", "<u2", "<i4", "<u4")
-_FRAME_DTYPE_CODES = {np.dtype(name): code for code, name in enumerate(FRAME_DTYPES)}
+_FRAME_DTYPES = [np.dtype(name) for name in FRAME_DTYPES]
+_FRAME_DTYPE_CODES = {dtype: code for code, dtype in enumerate(_FRAME_DTYPES)}
+_NATIVE = {dtype: dtype.newbyteorder("=") for dtype in (*_FRAME_DTYPES, _JOINT_DTYPE)}
 _SHORT_TEXT_BYTES = 255
 
 
@@ -200,9 +209,15 @@ def _text(text: str, what: str) -> bytes:
     return bytes((len(data),)) + data
 
 
+def _frame_mac(key: bytes, body: bytes | memoryview) -> bytes:
+    digest = _keyed(key).copy()
+    digest.update(body)
+    return digest.digest()
+
+
 def _signed(parts: list[bytes], key: bytes) -> bytes:
     body = b"".join(parts)
-    return body + hmac.digest(key, body, "sha256")
+    return body + _frame_mac(key, body)
 
 
 def encode_commands(seq: int, tick: int, commands: Mapping[str, np.ndarray], key: bytes) -> bytes:
@@ -279,9 +294,9 @@ class _Cursor:
             raise WireError(f"a {what} in the frame message is not UTF-8") from None
 
     def array(self, dtype: np.dtype, count: int) -> np.ndarray:
-        """``count`` numbers as a native-order copy."""
+        """``count`` numbers as a native-order copy (the wire's dtypes are little-endian)."""
         at = self.take(count * dtype.itemsize)
-        return np.frombuffer(self.data, dtype, count, at).astype(dtype.newbyteorder("="))
+        return np.frombuffer(self.data, dtype, count, at).astype(_NATIVE[dtype])
 
 
 def _decode_frame(data: bytes, key: bytes) -> Message | ReadingsFrame:
@@ -291,7 +306,7 @@ def _decode_frame(data: bytes, key: bytes) -> Message | ReadingsFrame:
         raise WireError(f"a frame message of {len(data)} bytes; its header and MAC alone take "
                         f"{_FRAME_HEADER.size + MAC_BYTES}")
     body = memoryview(data)[:-MAC_BYTES]
-    if not hmac.compare_digest(data[-MAC_BYTES:], hmac.digest(key, body, "sha256")):
+    if not hmac.compare_digest(data[-MAC_BYTES:], _frame_mac(key, body)):
         raise WireError("the message fails authentication: the sender has another key")
     cursor = _Cursor(data[:-MAC_BYTES], 0)
     _, kind, fingers, flags, seq, tick = cursor.unpack(_FRAME_HEADER)
@@ -316,11 +331,11 @@ def _decode_frame(data: bytes, key: bytes) -> Message | ReadingsFrame:
                 raise WireError(f"finger {finger!r}'s frame dtype code {code} is not an index of "
                                 f"{list(FRAME_DTYPES)}")
             holding[finger] = cursor.text("holding reason") or None
-            readings[finger] = FingerReading(time_s, cursor.array(np.dtype(FRAME_DTYPES[code]), frame_len),
-                                             cursor.array(_JOINT_DTYPE, n_joints),
-                                             cursor.array(_JOINT_DTYPE, n_joints), bool(delivered))
-            values = cursor.array(_JOINT_DTYPE, len(truth_keys)).tolist()
-            truth[finger] = dict(zip(truth_keys, values, strict=True))
+            frame = cursor.array(_FRAME_DTYPES[code], frame_len)
+            numbers = cursor.array(_JOINT_DTYPE, 2 * n_joints + len(truth_keys))  # q, qd, truth: one copy
+            q, qd = numbers[:n_joints], numbers[n_joints:2 * n_joints]
+            readings[finger] = FingerReading(time_s, frame, q, qd, bool(delivered))
+            truth[finger] = dict(zip(truth_keys, numbers[2 * n_joints:].tolist(), strict=True))
         message = ReadingsFrame(seq, tick, bool(flags & DONE_FLAG), readings, holding,
                                 truth if truth_keys else None)
     else:
