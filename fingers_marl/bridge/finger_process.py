@@ -10,6 +10,7 @@ finger. A bad argument, a lost or foreign server: the message on stderr, exit co
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import signal
 import sys
@@ -58,6 +59,9 @@ def run(args: argparse.Namespace) -> dict:
     (agent,) = finger_agents("hand", info, args.controller, predictor).values()
     agent.reset(np.zeros(info.layout(args.finger).sensor.frame_len))  # its ONNX session built now, not
     driver = RemoteHandDriver(address, key=key, fingers=(args.finger,))  # while the hand waits for it
+    # what start-up made (the predictor, numba's compiled code) is kept out of the collector's full
+    # passes: one of them over that heap costs a frame period many times over
+    gc.freeze()
     try:
         one_finger = FingerMap({args.agent: ("hand", args.finger)})
         runner = BridgeRunner({"hand": driver}, {args.agent: agent}, one_finger)

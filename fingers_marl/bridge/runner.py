@@ -98,6 +98,47 @@ def _frame_time(readings: Mapping[str, Mapping[str, FingerReading]]) -> float:
     return next(iter(next(iter(readings.values())).values())).time_s
 
 
+class _Column:
+    """One logged quantity's rows of the current chunk, in an array made once (its row shape and
+    dtype are the first value's)."""
+
+    def __init__(self, first: Any) -> None:
+        first = np.asarray(first)
+        self.rows = np.empty((LOG_CHUNK_FRAMES, *first.shape), dtype=first.dtype)
+        self.count = 0
+
+    @property
+    def full(self) -> bool:
+        return self.count == len(self.rows)
+
+    def append(self, value: Any) -> None:
+        self.rows[self.count] = value
+        self.count += 1
+
+    def take(self) -> np.ndarray:
+        """The rows so far (a view: written out before the next append), and an empty chunk."""
+        block, self.count = self.rows[:self.count], 0
+        return block
+
+
+class _FingerKeys:
+    """A finger's column names in the log, made once."""
+
+    def __init__(self, base: str) -> None:
+        self.base = base
+        self.frame_counts = base + "frame_counts"
+        self.joint_positions_rad = base + "joint_positions_rad"
+        self.joint_velocities_rad_s = base + "joint_velocities_rad_s"
+        self.command_rad_s = base + "command_rad_s"
+        self._truth: dict[str, str] = {}
+
+    def truth(self, key: str) -> str:
+        name = self._truth.get(key)
+        if name is None:
+            name = self._truth[key] = self.base + "truth_" + key
+        return name
+
+
 class RunLog:
     """An HDF5 log of a run, written in chunks (readable with :func:`read_log`)."""
 
@@ -112,7 +153,8 @@ class RunLog:
         # written under a partial name and moved into place once made: a log under its own name is a
         # run that has begun (a run interrupted while its log is made leaves no log behind)
         partial = self.path.with_name(self.path.name + ".partial")
-        self._columns: dict[str, list] = {}
+        self._columns: dict[str, _Column] = {}
+        self._finger_keys: dict[tuple[str, str], _FingerKeys] = {}
         self._datasets: dict[str, h5py.Dataset] = {}
         self._file = h5py.File(partial, "w")
         try:
@@ -142,33 +184,40 @@ class RunLog:
                 fg.attrs["agent"] = agent_of.get((name, finger), "")
 
     def _append(self, key: str, value: Any) -> None:
-        self._columns.setdefault(key, []).append(value)
+        column = self._columns.get(key)
+        if column is None:
+            column = self._columns[key] = _Column(value)
+        column.append(value)
 
     def record(self, readings: Mapping[str, Mapping[str, FingerReading]],
                commands: Mapping[str, Mapping[str, np.ndarray]], truth: Mapping[str, Any],
                compute_s: float, exchange_s: float) -> None:
-        """One frame: every finger's reading and the command it got, the simulator's truth if any."""
+        """One frame: every finger's reading and the command it got (zeros if none), the simulator's
+        truth if any. Rows go into chunks made once, not a list of arrays per column."""
         self._append("time_s", _frame_time(readings))
         self._append("compute_s", compute_s)
         self._append("exchange_s", exchange_s)
         for name, by_finger in readings.items():
             for finger, r in by_finger.items():
-                base = f"drivers/{name}/{finger}/"
-                self._append(base + "frame_counts", r.frame_counts)
-                self._append(base + "joint_positions_rad", r.joint_positions_rad)
-                self._append(base + "joint_velocities_rad_s", r.joint_velocities_rad_s)
-                self._append(base + "command_rad_s", commands[name].get(finger, np.zeros_like(
-                    r.joint_positions_rad)))
+                keys = self._finger_keys.get((name, finger))
+                if keys is None:
+                    keys = self._finger_keys[(name, finger)] = _FingerKeys(f"drivers/{name}/{finger}/")
+                self._append(keys.frame_counts, r.frame_counts)
+                self._append(keys.joint_positions_rad, r.joint_positions_rad)
+                self._append(keys.joint_velocities_rad_s, r.joint_velocities_rad_s)
+                command = commands[name].get(finger)
+                self._append(keys.command_rad_s, np.zeros_like(r.joint_positions_rad) if command is None
+                             else command)
                 for key, value in (truth.get(name) or {}).get(finger, {}).items():
-                    self._append(base + "truth_" + key, value)
-        if len(self._columns["time_s"]) >= LOG_CHUNK_FRAMES:
+                    self._append(keys.truth(key), value)
+        if self._columns["time_s"].full:
             self.flush()
 
     def flush(self) -> None:
-        for key, rows in self._columns.items():
-            if not rows:
+        for key, column in self._columns.items():
+            if not column.count:
                 continue
-            block = np.asarray(rows)
+            block = column.take()
             ds = self._datasets.get(key)
             if ds is None:
                 ds = self._file.create_dataset(key, data=block, maxshape=(None, *block.shape[1:]),
@@ -178,7 +227,6 @@ class RunLog:
                 n = ds.shape[0]
                 ds.resize(n + len(block), axis=0)
                 ds[n:] = block
-            rows.clear()
         self._file.flush()
 
     def close(self, report: RunReport | None = None, events: Mapping[str, list] | None = None) -> None:
