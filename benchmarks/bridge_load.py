@@ -9,7 +9,9 @@
    saw both count), over all finger frames due. The frames the agents never saw (skipped), the hand's
    real-time factor (its own stepping stretches its clock: docs/bridge.md) and late ticks beside it.
    ``median_latency_us``: frame-to-command latency on the Wessling hand as the server sees it (a
-   frame's tick to the command answering it).
+   frame's tick to the command answering it). ``runs.HAND.cpu``: the CPU budget per hand tick, the
+   served hand's (this process's CPU time: its thread and ZeroMQ's) and the finger processes'
+   (each one's CPU time per frame it saw, summed per tick), beside the wall time per tick.
 2. ``decision_p99_us``: one finger's whole decision (`SlipPredictiveFinger.act`: features, the trained
    predictor through ONNX, contact normal, kinematics) on the frames and joint angles a Wessling
    finger process logged, in this process; its parts timed beside it in the same run.
@@ -89,16 +91,24 @@ def loaded_run(hand: str, seconds: float, models: str, log_dir: Path) -> dict:
     frames = round(seconds / period)
     with served(LOADED[hand], realtime=True, max_cycles=2 * frames) as server:
         agents = {f"{hand}/{f}": ("hand", f, None) for f in server.info.fingers}
+        cpu_before = time.process_time()  # this process: the served hand's thread and ZeroMQ's
         results = run_finger_processes(BridgeMap({"hand": (server.address, None)}, agents), controller="slip",
                                        models_dir=models, frames=frames, seed=SEED, log_dir=log_dir,
                                        frame_period_s=period)
+        hand_cpu_s = time.process_time() - cpu_before
         stats = server.stats()
     failed = {a: r["error"] for a, r in results.items() if "error" in r}
     reports = [r["report"] for r in results.values() if "report" in r]
     seen, skipped = sum(r["frames"] for r in reports), sum(r["skipped_frames"] for r in reports)
     due, missed = stats["frames_due"], stats["frames_missed"]
+    ticks = max(1, stats["ticks"])
+    fingers_cpu_ms = sum(r["cpu_ms_per_frame"] * r["frames"] for r in reports) / ticks
+    budget = {"hand_cpu_ms_per_tick": round(hand_cpu_s * 1e3 / ticks, 3),
+              "fingers_cpu_ms_per_tick": round(fingers_cpu_ms, 3),
+              "finger_cpu_ms_per_frame": [round(r["cpu_ms_per_frame"], 3) for r in reports],
+              "wall_ms_per_tick": round(stats["wall_s"] * 1e3 / ticks, 3), "cores": os.cpu_count()}
     return {"missed_fraction": missed / due if due else 1.0, "frames_due": due, "frames_missed": missed,
-            "frames_seen": seen,
+            "frames_seen": seen, "cpu": budget,
             "frames_skipped": skipped, "overruns": sum(r["overruns"] for r in reports), "failed": failed,
             "stopped_by": sorted({r["stopped_by"] for r in reports}), "hand": stats,
             "logs": [r["log_path"] for r in reports]}
@@ -283,6 +293,10 @@ def main() -> None:
               f"({run['missed_fraction']:.2%}), {run['frames_skipped']} never seen; hand real-time factor "
               f"{clock['realtime_factor']:.3f}, {clock['late_ticks']} late ticks; frame-to-command p50 "
               f"{clock['latency_us_p50']:.0f} us")
+        cpu = run["cpu"]
+        print(f"  CPU per tick: hand {cpu['hand_cpu_ms_per_tick']:.3f} ms + fingers "
+              f"{cpu['fingers_cpu_ms_per_tick']:.3f} ms (per frame seen {cpu['finger_cpu_ms_per_frame']}) "
+              f"in {cpu['wall_ms_per_tick']:.3f} ms of wall time on {cpu['cores']} cores")
     print(f"one finger's decision: p50 {decision['decision_p50_us']} us, "
           f"p99 {decision['decision_p99_us']} us "
           f"(label {decision['label_p99_us']}, normal {decision['normal_p99_us']}, kinematics "

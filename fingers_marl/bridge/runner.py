@@ -87,6 +87,7 @@ class RunReport:
     exchange_ms_p50: float  # all drivers' exchange() in one frame
     exchange_ms_p99: float
     realtime_factor: float  # the hands' seconds (frames seen and skipped) per wall-clock second
+    cpu_ms_per_frame: float  # this process's CPU time (every thread: agents, drivers, log) per frame
     log_path: str | None
 
     def as_dict(self) -> dict[str, Any]:
@@ -413,10 +414,10 @@ class _Progress:
     def __init__(self, frames: int) -> None:
         self.compute, self.exchange = np.zeros(frames), np.zeros(frames)
         self.done, self.overruns, self.skipped, self.stopped_by = 0, 0, 0, "frames"
-        self.started = time.perf_counter()
+        self.started, self.cpu_started = time.perf_counter(), time.process_time()
 
     def report(self, period: float, realtime: bool, log: RunLog | None) -> RunReport:
-        wall = time.perf_counter() - self.started
+        wall, cpu = time.perf_counter() - self.started, time.process_time() - self.cpu_started
         done = self.done
         empty = np.zeros(1)  # an interrupted run before its first frame: times of zero
         compute, exchange = (self.compute[:done], self.exchange[:done]) if done else (empty, empty)
@@ -428,4 +429,5 @@ class _Progress:
             exchange_ms_p50=float(np.median(exchange) * 1e3),
             exchange_ms_p99=float(np.percentile(exchange, 99) * 1e3),
             realtime_factor=(done + self.skipped) * period / wall if wall > 0 else float("inf"),
+            cpu_ms_per_frame=cpu / done * 1e3 if done else 0.0,
             log_path=str(log.path) if log is not None else None)
