@@ -122,6 +122,7 @@ class Watchdog:
         self._channel_names = () if spec is None else spec.channel_names
         self._last_frame: dict[str, np.ndarray | None] = dict.fromkeys(self.n_joints)
         self._unchanged = {f: np.zeros(self._watched.size, dtype=int) for f in self.n_joints}
+        self._longest_run = dict.fromkeys(self.n_joints, 0)  # each finger's longest run now
 
     def _hold(self, tick: int, finger: str, reason: str, detail: str = "") -> None:
         self._command[finger] = None
@@ -172,23 +173,25 @@ class Watchdog:
         if last is None:
             self._last_frame[finger] = frame.copy()
             return
-        new = bool(delivered) and not np.array_equal(frame, last)
+        new = bool(delivered) and not (frame.shape == last.shape and (frame == last).all())
         self.sensor_delivered(finger, new)
         if not new:
             return
-        w = self._watched
-        kept = (frame[w] == last[w]) & (frame[w] > COUNT_MIN) & (frame[w] < COUNT_MAX)
+        watched, last_watched = frame[self._watched], last[self._watched]
+        kept = (watched == last_watched) & (watched > COUNT_MIN) & (watched < COUNT_MAX)
         runs = self._unchanged[finger]
-        runs[:] = np.where(kept, runs + 1, 0)
+        runs += 1
+        runs *= kept
+        self._longest_run[finger] = int(runs.max(initial=0))
         self._last_frame[finger] = frame.copy()
 
     def _stuck_channel(self, finger: str) -> str:
         """The first watched channel of ``finger`` stuck for ``stuck_frames`` new frames, said in
         words, or "" if none is."""
+        if self._longest_run[finger] < self.stuck_frames:
+            return ""
         runs = self._unchanged[finger]
         stuck = np.flatnonzero(runs >= self.stuck_frames)
-        if not stuck.size:
-            return ""
         index = int(self._watched[stuck[0]])
         return (f"channel {self._channel_names[index]} (frame index {index}) unchanged for "
                 f"{int(runs[stuck[0]])} new frames")
