@@ -115,3 +115,55 @@ def test_an_address_is_checked_before_a_hand_is_built():
         check_can_bind("192.0.2.7", 6000)
     with pytest.raises(FingersMarlError, match="does not resolve"):
         check_can_bind("no-such-host.invalid", 6000)
+
+
+def test_frame_messages_round_trip_commands_and_readings_bit_for_bit():
+    from fingers_marl.bridge.reading import FingerReading
+    from fingers_marl.bridge.wire import ReadingsFrame, encode_commands, encode_readings
+
+    commands = {"index": np.array([0.1, -2.5e-300, 3.0]), "thumb": np.array([1.0, 2.0])}
+    out = decode([encode_commands(9, 41, commands, KEY)], KEY)
+    assert (out.op, out.seq, out.body) == ("exchange", 9, {"tick": 41})
+    assert out.arrays.keys() == commands.keys()
+    for finger, qdot in commands.items():
+        assert np.array_equal(out.arrays[finger], qdot) and out.arrays[finger].dtype == np.float64
+    readings = {"index": FingerReading(0.125, np.arange(32, dtype=np.int16), np.array([0.1, 0.2, 0.3]),
+                                       np.array([-1.0, 0.0, 1e-9]), False),
+                "thumb": FingerReading(0.125, np.arange(32, dtype=np.uint16) + 4000, np.zeros(3), np.ones(3))}
+    truth = {"index": {"normal_force_n": 1.25, "slip": 0.0}, "thumb": {"normal_force_n": 0.5, "slip": 1.0}}
+    holding = {"index": "stale command", "thumb": None}
+    got = decode([encode_readings(10, 42, True, readings, holding, truth, KEY)], KEY)
+    assert isinstance(got, ReadingsFrame) and (got.seq, got.tick, got.done) == (10, 42, True)
+    assert (got.holding, got.truth) == (holding, truth)
+    for finger, r in readings.items():
+        g = got.readings[finger]
+        assert (g.time_s, g.delivered) == (r.time_s, r.delivered)
+        for name in ("frame_counts", "joint_positions_rad", "joint_velocities_rad_s"):
+            a, b = getattr(g, name), getattr(r, name)
+            assert np.array_equal(a, b) and a.dtype == b.dtype and a.flags.writeable, (finger, name)
+    real_hand = decode([encode_readings(11, 43, False, readings, holding, None, KEY)], KEY)
+    assert real_hand.truth is None and not real_hand.done
+
+
+def test_a_frame_message_that_is_cut_padded_forged_or_of_another_kind_is_refused():
+    from fingers_marl.bridge.wire import FRAME_MAGIC, _signed, encode_commands
+
+    good = encode_commands(1, 0, {"index": np.zeros(3)}, KEY)
+    body = good[:-32]
+    for frames, match in [
+        ([good[:-1]], "fails authentication"),
+        ([body + encode_commands(1, 0, {}, b"another key, long enough")[-32:]], "fails authentication"),
+        ([_signed([body[:-8]], KEY)], "a field needs bytes"),  # its last joint cut off
+        ([_signed([body, b"x"], KEY)], "1 bytes after its last record"),
+        ([_signed([FRAME_MAGIC, bytes([7, 0, 0, 0]), bytes(16)], KEY)], "kind 7"),
+        ([FRAME_MAGIC + b"x" * MAX_MESSAGE_BYTES], "the most is"),
+        ([FRAME_MAGIC + b"short"], "header and MAC alone"),
+    ]:
+        with pytest.raises(WireError, match=match):
+            decode(frames, KEY)
+    from fingers_marl.bridge.reading import FingerReading
+    from fingers_marl.bridge.wire import encode_readings
+
+    with pytest.raises(WireError, match="dtype float64; frames travel as"):
+        encode_readings(1, 0, False, {"index": FingerReading(0.0, np.zeros(32), np.zeros(3), np.zeros(3))},
+                        {"index": None}, None, KEY)
