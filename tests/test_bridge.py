@@ -172,6 +172,9 @@ def test_realtime_runs_keep_the_frame_clock(sim_log, monkeypatch):
         def perf_counter(self):
             return self.now
 
+        def process_time(self):
+            return 0.0
+
         def sleep(self, seconds):
             self.now += seconds
             self.sleeps += 1
@@ -195,6 +198,9 @@ def test_overruns_count_the_agents_decision_not_a_slow_lockstep_hand(sim_log, mo
 
         def perf_counter(self):
             return self.now
+
+        def process_time(self):
+            return 0.0
 
     clock = Clock()
     monkeypatch.setattr(runner_module, "time", clock)

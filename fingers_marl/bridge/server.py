@@ -139,6 +139,7 @@ class HandServer:
         self._tick_times: dict[int, float] = {}  # the newest ticks' wall times (frame-to-command latency)
         self._latencies_s: list[float] = []
         self._started_at = self._stopped_at = self._next_tick = 0.0
+        self._truth, self._truth_tick = None, -1
 
     # -- the loop -------------------------------------------------------------------------------
     def stop(self) -> None:
@@ -273,6 +274,7 @@ class HandServer:
             raise FingersMarlError(f"seed={seed!r} is not allowed; it must be an integer >= 0 or null")
         if not self._running:
             self.hand.start(seed)  # seconds for a simulated scene: no client's silence while it ran
+            self._truth_tick = -1  # a new episode: its truth not asked yet
             for other in self._sessions.values():
                 other.last_seen_s = time.monotonic()
             self._running, self.late_ticks, self.frames_due, self.frames_missed = True, 0, 0, 0
@@ -286,11 +288,17 @@ class HandServer:
     def _readings_frame(self, seq: int, session: _Session) -> bytes:
         """The session's fingers' readings, holds and truth at the current tick, as a frame message."""
         readings = {f: self.hand.readings[f] for f in session.fingers}
-        truth = self.hand.driver.ground_truth()
+        truth = self._hand_truth()
         holding = self.hand.watchdog.holding
         mine = None if truth is None else {f: truth[f] for f in session.fingers}
         return encode_readings(seq, self.hand.tick_count, bool(self.hand.driver.done), readings,
                                {f: holding[f] for f in session.fingers}, mine, self._key)
+
+    def _hand_truth(self) -> dict | None:
+        """The driver's ground truth at the current tick, asked once per tick, not once per client."""
+        if self._truth_tick != self.hand.tick_count:
+            self._truth, self._truth_tick = self.hand.driver.ground_truth(), self.hand.tick_count
+        return self._truth
 
     def _baseline(self, session: _Session, message: Message) -> None:
         self._require_started(session, "baseline")
