@@ -150,6 +150,28 @@ def test_a_run_that_fails_midway_keeps_its_log(tmp_path):
                      FingerMap({"index": ("hand", "index")})).run(5, log_path=path)
 
 
+def test_a_log_of_many_chunks_holds_every_frame_in_order(tmp_path, monkeypatch):
+    """Full chunks are written a column per frame over the next frames: the log of a run of several
+    small chunks equals the log of the same run in one chunk, row for row."""
+    import fingers_marl.bridge.runner as runner_module
+
+    def run(name):
+        driver = SimHandDriver(task="pin", hand="allegro", fingers=1, object="box")
+        BridgeRunner({"hand": driver}, {"index": HoldFinger(4)}, FingerMap({"index": ("hand", "index")})).run(
+            60, seed=0, log_path=tmp_path / name)
+        driver.close()
+        return read_log(tmp_path / name)
+
+    one_chunk = run("one.h5")
+    monkeypatch.setattr(runner_module, "LOG_CHUNK_FRAMES", 7)  # 8 full chunks and a part, 7 columns each
+    chunks = run("chunks.h5")
+    assert len(chunks["time_s"]) == 60 and np.array_equal(chunks["time_s"], one_chunk["time_s"])
+    columns = chunks["drivers"]["hand"]["index"]
+    assert set(columns) == set(one_chunk["drivers"]["hand"]["index"])
+    for key, values in columns.items():
+        assert np.array_equal(values, one_chunk["drivers"]["hand"]["index"][key]), key
+
+
 def test_fingers_no_agent_drives_hold_still_and_the_scripted_human_acts(tmp_path):
     driver = SimHandDriver(task="joint_hold", hand="pa10", fingers=1, object="box")
     assert [human.role for human in driver.env.task.humans] == ["finger"]  # scripted, not an agent

@@ -117,8 +117,9 @@ class _Column:
         self.count += 1
 
     def take(self) -> np.ndarray:
-        """The rows so far (a view: written out before the next append), and an empty chunk."""
+        """The rows so far; the next rows go into a new chunk."""
         block, self.count = self.rows[:self.count], 0
+        self.rows = np.empty_like(self.rows)
         return block
 
 
@@ -141,7 +142,9 @@ class _FingerKeys:
 
 
 class RunLog:
-    """An HDF5 log of a run, written in chunks (readable with :func:`read_log`)."""
+    """An HDF5 log of a run, written in chunks (readable with :func:`read_log`): a full chunk's
+    columns are written one per frame over the next frames (all of them take a few milliseconds,
+    several frame periods at 1 kHz)."""
 
     def __init__(self, path: str | Path, drivers: Mapping[str, HandDriver], finger_map: FingerMap,
                  baselines: Mapping[str, Mapping[str, np.ndarray]], *, seed: int | None,
@@ -156,6 +159,7 @@ class RunLog:
         partial = self.path.with_name(self.path.name + ".partial")
         self._columns: dict[str, _Column] = {}
         self._finger_keys: dict[tuple[str, str], _FingerKeys] = {}
+        self._pending: list[tuple[str, np.ndarray]] = []  # full chunks' columns not yet written
         self._datasets: dict[str, h5py.Dataset] = {}
         self._file = h5py.File(partial, "w")
         try:
@@ -211,24 +215,28 @@ class RunLog:
                              else command)
                 for key, value in (truth.get(name) or {}).get(finger, {}).items():
                     self._append(keys.truth(key), value)
+        if self._pending:  # one column of the last full chunk written per frame: no frame waits for all
+            self._write(*self._pending.pop(0))
         if self._columns["time_s"].full:
-            self.flush()
+            self._pending += [(key, column.take()) for key, column in self._columns.items() if column.count]
+
+    def _write(self, key: str, block: np.ndarray) -> None:
+        ds = self._datasets.get(key)
+        if ds is None:
+            ds = self._file.create_dataset(key, data=block, maxshape=(None, *block.shape[1:]), chunks=True)
+            self._datasets[key] = ds
+        else:
+            n = ds.shape[0]
+            ds.resize(n + len(block), axis=0)
+            ds[n:] = block
+        if not self._pending:
+            self._file.flush()
 
     def flush(self) -> None:
-        for key, column in self._columns.items():
-            if not column.count:
-                continue
-            block = column.take()
-            ds = self._datasets.get(key)
-            if ds is None:
-                ds = self._file.create_dataset(key, data=block, maxshape=(None, *block.shape[1:]),
-                                               chunks=True)
-                self._datasets[key] = ds
-            else:
-                n = ds.shape[0]
-                ds.resize(n + len(block), axis=0)
-                ds[n:] = block
-        self._file.flush()
+        """Everything recorded, written now."""
+        self._pending += [(key, column.take()) for key, column in self._columns.items() if column.count]
+        while self._pending:
+            self._write(*self._pending.pop(0))
 
     def close(self, report: RunReport | None = None, events: Mapping[str, list] | None = None) -> None:
         """Write what is left, the report (None: the run failed) and each driver's watchdog events."""
