@@ -10,8 +10,9 @@
    real-time factor (its own stepping stretches its clock: docs/bridge.md) and late ticks beside it.
    ``median_latency_us``: frame-to-command latency on the Wessling hand as the server sees it (a
    frame's tick to the command answering it). ``runs.HAND.cpu``: the CPU budget per hand tick, the
-   served hand's (this process's CPU time: its thread and ZeroMQ's) and the finger processes'
-   (each one's CPU time per frame it saw, summed per tick), beside the wall time per tick.
+   served hand's (this process's CPU time: its thread and ZeroMQ's; the part its thread spent
+   stepping and sending, outside the agents' periods) and the finger processes' (each one's CPU
+   time per frame it saw, summed per tick), beside the wall time per tick.
 2. ``decision_p99_us``: one finger's whole decision (`SlipPredictiveFinger.act`: features, the trained
    predictor through ONNX, contact normal, kinematics) on the frames and joint angles a Wessling
    finger process logged, in this process; its parts timed beside it in the same run.
@@ -104,6 +105,7 @@ def loaded_run(hand: str, seconds: float, models: str, log_dir: Path) -> dict:
     ticks = max(1, stats["ticks"])
     fingers_cpu_ms = sum(r["cpu_ms_per_frame"] * r["frames"] for r in reports) / ticks
     budget = {"hand_cpu_ms_per_tick": round(hand_cpu_s * 1e3 / ticks, 3),
+              "hand_step_cpu_ms_per_tick": round(stats["step_cpu_s"] * 1e3 / ticks, 3),
               "fingers_cpu_ms_per_tick": round(fingers_cpu_ms, 3),
               "finger_cpu_ms_per_frame": [round(r["cpu_ms_per_frame"], 3) for r in reports],
               "wall_ms_per_tick": round(stats["wall_s"] * 1e3 / ticks, 3), "cores": os.cpu_count()}
@@ -294,7 +296,8 @@ def main() -> None:
               f"{clock['realtime_factor']:.3f}, {clock['late_ticks']} late ticks; frame-to-command p50 "
               f"{clock['latency_us_p50']:.0f} us")
         cpu = run["cpu"]
-        print(f"  CPU per tick: hand {cpu['hand_cpu_ms_per_tick']:.3f} ms + fingers "
+        print(f"  CPU per tick: hand {cpu['hand_cpu_ms_per_tick']:.3f} ms (stepping and sending "
+              f"{cpu['hand_step_cpu_ms_per_tick']:.3f} ms of it) + fingers "
               f"{cpu['fingers_cpu_ms_per_tick']:.3f} ms (per frame seen {cpu['finger_cpu_ms_per_frame']}) "
               f"in {cpu['wall_ms_per_tick']:.3f} ms of wall time on {cpu['cores']} cores")
     print(f"one finger's decision: p50 {decision['decision_p50_us']} us, "

@@ -16,7 +16,7 @@ operation      request                            answer
                [tick seen], arrays ``FINGER``:    (readings, truth, tick, done, holding)
                joint velocities, rad/s)
 ``stats``                                         [ticks, late_ticks, wall_s, realtime_factor,
-                                                  frames_due, frames_missed]
+                                                  frames_due, frames_missed, step_cpu_s]
 ``events``                                        [events] the watchdog's holds and resumes of
                                                   the client's fingers
 ``close``                                         the client's fingers hold still; it is gone
@@ -136,6 +136,9 @@ class HandServer:
         self.late_ticks = 0
         #: clocked: finger frames whose command was due before a step, and those it had not come for
         self.frames_due = self.frames_missed = 0
+        #: clocked: this thread's CPU time stepping the hand and sending its frames (out of the
+        #: agents' periods; the rest of its time goes to taking their commands in)
+        self.step_cpu_s = 0.0
         self._tick_times: dict[int, float] = {}  # the newest ticks' wall times (frame-to-command latency)
         self._latencies_s: list[float] = []
         self._started_at = self._stopped_at = self._next_tick = 0.0
@@ -278,6 +281,7 @@ class HandServer:
             for other in self._sessions.values():
                 other.last_seen_s = time.monotonic()
             self._running, self.late_ticks, self.frames_due, self.frames_missed = True, 0, 0, 0
+            self.step_cpu_s = 0.0
             self._started_at = time.perf_counter()
             self._tick_times, self._latencies_s = {0: self._started_at}, []
             self._next_tick = self._started_at + self.info.frame_period_s
@@ -349,7 +353,7 @@ class HandServer:
         latency = np.asarray(self._latencies_s or [np.nan]) * 1e6
         return {
             "ticks": ticks, "late_ticks": self.late_ticks, "wall_s": wall,
-            "frames_due": self.frames_due, "frames_missed": self.frames_missed,
+            "frames_due": self.frames_due, "frames_missed": self.frames_missed, "step_cpu_s": self.step_cpu_s,
             "realtime_factor": ticks * self.info.frame_period_s / wall if wall > 0 else 0.0,
             "commands": len(self._latencies_s),  # frame-to-command: a frame made to its command come
             "latency_us_p50": None if not self._latencies_s else float(np.median(latency)),
@@ -418,11 +422,13 @@ class HandServer:
         if time.perf_counter() - self._next_tick > self.info.frame_period_s:
             self.late_ticks += 1  # this server woke a whole period after the step was due
         self._count_deadlines()
+        cpu_before = time.thread_time()
         if self._step():
             self._stamp_tick()
             for session in self._sessions.values():
                 if session.pending is not None:
                     self._answer(session)
+        self.step_cpu_s += time.thread_time() - cpu_before
         self._next_tick = time.perf_counter() + self.info.frame_period_s
 
 
