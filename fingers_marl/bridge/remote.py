@@ -87,6 +87,7 @@ class RemoteHandDriver(HandDriver):
         self._socket = self._ctx.socket(zmq.DEALER)
         self._socket.setsockopt(zmq.LINGER, 0)
         self._socket.setsockopt(zmq.MAXMSGSIZE, MAX_MESSAGE_BYTES)
+        self._receive_timeout_ms = -1  # ZeroMQ's default: wait for ever (never left so here)
         self._socket.connect(f"tcp://{resolve_host(host)}:{port}")
         self._seq = 0
         self._tick = 0
@@ -112,7 +113,10 @@ class RemoteHandDriver(HandDriver):
     def _next_frames(self, wait_s: float) -> list[bytes] | None:
         """The next message's frames within ``wait_s`` (a blocking receive with a timeout: one call,
         no poller per wait), else None."""
-        self._socket.setsockopt(zmq.RCVTIMEO, max(1, math.ceil(wait_s * 1e3)))
+        timeout_ms = max(1, math.ceil(wait_s * 1e3))
+        if timeout_ms != self._receive_timeout_ms:  # an exchange's wait is the same frame after frame
+            self._socket.setsockopt(zmq.RCVTIMEO, timeout_ms)
+            self._receive_timeout_ms = timeout_ms
         try:
             return self._socket.recv_multipart()
         except zmq.Again:
