@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import gc
 import json
-import os
 import signal
 import sys
 from collections.abc import Sequence
@@ -41,15 +40,6 @@ def _interrupt(signum, frame) -> None:
     raise KeyboardInterrupt  # the runner ends between frames, its log closed
 
 
-def _run_frames_to_the_end() -> None:
-    """Linux's batch policy for this process: a waking process does not preempt it. Several finger
-    processes share a core and their frames come at the same instant; preempting one mid-decision
-    for the next one's frame left every one of them on cold caches (docs/results.md: under load, a
-    third to half the missed deadlines of the default policy)."""
-    if hasattr(os, "sched_setscheduler"):
-        os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
-
-
 def run(args: argparse.Namespace) -> dict:
     from fingers_marl.agents.baselines import PREDICTIVE_CONTROLLERS
     from fingers_marl.bridge.drivers import HandInfo
@@ -59,7 +49,6 @@ def run(args: argparse.Namespace) -> dict:
     from fingers_marl.bridge.wire import read_key
     from fingers_marl.evaluation.stabilize import load_predictors
 
-    _run_frames_to_the_end()  # before ZeroMQ starts its thread, which takes the policy with it
     address, key = parse_address(args.address, "--address"), read_key(args.key_file)
     hand: HandInfo = hand_info(address, key=key)  # a look, no claim: the agent is made before it connects
     if args.finger not in hand.fingers:
