@@ -87,7 +87,7 @@ class RemoteHandDriver(HandDriver):
         self._socket = self._ctx.socket(zmq.DEALER)
         self._socket.setsockopt(zmq.LINGER, 0)
         self._socket.setsockopt(zmq.MAXMSGSIZE, MAX_MESSAGE_BYTES)
-        self._receive_timeout_ms = -1  # ZeroMQ's default: wait for ever (never left so here)
+        self._receive_timeout_ms = -1  # the socket's RCVTIMEO (ZeroMQ's default until a receive sets it)
         self._socket.connect(f"tcp://{resolve_host(host)}:{port}")
         self._seq = 0
         self._tick = 0

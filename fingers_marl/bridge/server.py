@@ -23,12 +23,12 @@ operation      request                            answer
 =============  =================================  ===============================================
 
 An answer carries the request's seq and op (readings: a frame message), or op ``error`` and
-[message]. Unclocked (lockstep), the
-hand steps once every started client has sent its exchange for the current tick, so one client runs
-frame for frame as the env does; a client silent for ``lost_after_s`` is dropped and the hand goes
-on without it. Clocked (``realtime=True``), the hand steps one frame period after each frame it sent,
-with what its watchdog lets through, as a real hand does, and an exchange waits for the next frame
-(a simulated hand's stepping time comes on top of the period: its real-time factor says how much).
+[message]. Unclocked (lockstep), the hand steps once every started client has sent its exchange for
+the current tick, so one client runs frame for frame as the env does; a client silent for
+``lost_after_s`` is dropped and the hand goes on without it. Clocked (``realtime=True``), the hand
+steps one frame period after each frame it sent, with what its watchdog lets through, as a real hand
+does, and an exchange waits for the next frame (a simulated hand's stepping time comes on top of the
+period: its real-time factor says how much).
 
 Nothing a peer sends stops the server: probes, drops, malformed, oversized or unauthenticated
 messages and clients that vanish are logged (logger ``fingers_marl.bridge``) and served around.
