@@ -183,6 +183,7 @@ FRAME_DTYPES = ("<i2", "<u2", "<i4", "<u4")
 _FRAME_DTYPES = [np.dtype(name) for name in FRAME_DTYPES]
 _FRAME_DTYPE_CODES = {dtype: code for code, dtype in enumerate(_FRAME_DTYPES)}
 _NATIVE = {dtype: dtype.newbyteorder("=") for dtype in (*_FRAME_DTYPES, _JOINT_DTYPE)}
+#: the most bytes of a name or reason, and the most joints of a finger (each counted in one byte)
 _SHORT_TEXT_BYTES = 255
 
 
@@ -226,6 +227,9 @@ def encode_commands(seq: int, tick: int, commands: Mapping[str, np.ndarray], key
     parts = [_FRAME_HEADER.pack(FRAME_MAGIC, COMMANDS_KIND, len(commands), 0, seq, tick)]
     for finger, qdot in commands.items():
         values = np.asarray(qdot, dtype=_JOINT_DTYPE)
+        if values.size > _SHORT_TEXT_BYTES:
+            raise WireError(f"finger {finger!r}'s command has {values.size} values; the most is "
+                            f"{_SHORT_TEXT_BYTES}")
         parts += [_text(finger, "finger"), bytes((values.size,)), values.tobytes()]
     return _signed(parts, key)
 
@@ -254,8 +258,10 @@ def encode_readings(seq: int, tick: int, done: bool, readings: Mapping[str, Fing
                             f"{list(FRAME_DTYPES)}")
         q = np.asarray(r.joint_positions_rad, dtype=_JOINT_DTYPE)
         qd = np.asarray(r.joint_velocities_rad_s, dtype=_JOINT_DTYPE)
-        if qd.size != q.size:
-            raise WireError(f"finger {finger!r} has {q.size} joint positions and {qd.size} velocities")
+        if qd.size != q.size or q.size > _SHORT_TEXT_BYTES or frame.size > 0xFFFF:
+            raise WireError(f"finger {finger!r} has {q.size} joint positions, {qd.size} velocities and "
+                            f"{frame.size} frame counts; the layout takes as many of each joint's, at "
+                            f"most {_SHORT_TEXT_BYTES} joints and {0xFFFF} counts")
         if truth is not None and list(truth[finger]) != truth_keys:
             raise WireError(f"finger {finger!r}'s truth has keys {list(truth[finger])}, another's "
                             f"{truth_keys}")
