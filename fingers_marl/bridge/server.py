@@ -9,24 +9,26 @@ those: a finger process cannot read another finger's data. Operations (body fiel
 operation      request                            answer
 =============  =================================  ===============================================
 ``hello``      [version, fingers or null]         [info] the hand seen through the claimed fingers
-``start``      [seed]                             readings, [truth, tick, done]; the first start
+``start``      [seed]                             a readings frame message; the first start
                                                   starts the hand, later ones join it
 ``baseline``                                      arrays ``FINGER.baseline``
-``exchange``   [tick seen], arrays ``FINGER``     the next frame's readings, [truth, tick, done,
-               (joint velocities, rad/s)          holding]
+``exchange``   a commands frame message (or       the next frame's readings frame message
+               [tick seen], arrays ``FINGER``:    (readings, truth, tick, done, holding)
+               joint velocities, rad/s)
 ``stats``                                         [ticks, late_ticks, wall_s, realtime_factor,
-                                                  frames_due, frames_missed]
+                                                  frames_due, frames_missed, step_cpu_s]
 ``events``                                        [events] the watchdog's holds and resumes of
                                                   the client's fingers
 ``close``                                         the client's fingers hold still; it is gone
 =============  =================================  ===============================================
 
-An answer carries the request's op and seq, or op ``error`` and [message]. Unclocked (lockstep), the
-hand steps once every started client has sent its exchange for the current tick, so one client runs
-frame for frame as the env does; a client silent for ``lost_after_s`` is dropped and the hand goes
-on without it. Clocked (``realtime=True``), the hand steps one frame period after each frame it sent,
-with what its watchdog lets through, as a real hand does, and an exchange waits for the next frame
-(a simulated hand's stepping time comes on top of the period: its real-time factor says how much).
+An answer carries the request's seq and op (readings: a frame message), or op ``error`` and
+[message]. Unclocked (lockstep), the hand steps once every started client has sent its exchange for
+the current tick, so one client runs frame for frame as the env does; a client silent for
+``lost_after_s`` is dropped and the hand goes on without it. Clocked (``realtime=True``), the hand
+steps one frame period after each frame it sent, with what its watchdog lets through, as a real hand
+does, and an exchange waits for the next frame (a simulated hand's stepping time comes on top of the
+period: its real-time factor says how much).
 
 Nothing a peer sends stops the server: probes, drops, malformed, oversized or unauthenticated
 messages and clients that vanish are logged (logger ``fingers_marl.bridge``) and served around.
@@ -35,6 +37,7 @@ messages and clients that vanish are logged (logger ``fingers_marl.bridge``) and
 from __future__ import annotations
 
 import logging
+import select
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -45,7 +48,7 @@ import numpy as np
 import zmq
 from zmq.utils.monitor import recv_monitor_message
 
-from fingers_marl.bridge.drivers import FingerReading, HandDriver
+from fingers_marl.bridge.drivers import HandDriver
 from fingers_marl.bridge.watchdog import CLIENT_CLOSED, CLIENT_LOST, DEFAULT_DEADLINE_FRAMES, GuardedHand
 from fingers_marl.bridge.wire import (
     MAX_MESSAGE_BYTES,
@@ -54,6 +57,7 @@ from fingers_marl.bridge.wire import (
     WireError,
     decode,
     encode,
+    encode_readings,
     resolve_host,
     session_key,
 )
@@ -72,29 +76,6 @@ IDLE_POLL_S = 0.05
 _MONITOR_EVENTS = {zmq.EVENT_ACCEPTED: "connection accepted", zmq.EVENT_DISCONNECTED: "connection closed",
                    zmq.EVENT_HANDSHAKE_FAILED_NO_DETAIL: "handshake failed (not a ZeroMQ peer)",
                    zmq.EVENT_HANDSHAKE_FAILED_PROTOCOL: "handshake failed (protocol error)"}
-
-
-def readings_message(op: str, seq: int, readings: dict[str, FingerReading], **body) -> Message:
-    """Readings as a message: arrays ``FINGER.frame``, ``.q``, ``.qd``; times and delivery in the body."""
-    arrays = {}
-    for finger, r in readings.items():
-        arrays[f"{finger}.frame"] = r.frame_counts
-        arrays[f"{finger}.q"] = r.joint_positions_rad
-        arrays[f"{finger}.qd"] = r.joint_velocities_rad_s
-    body["time_s"] = {f: float(r.time_s) for f, r in readings.items()}
-    body["delivered"] = {f: bool(r.delivered) for f, r in readings.items()}
-    return Message(op, seq, body, arrays)
-
-
-def plain(value):
-    """Numpy numbers and arrays as JSON's numbers and lists (ground truth for the log)."""
-    if isinstance(value, dict):
-        return {str(k): plain(v) for k, v in value.items()}
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, np.generic):
-        return value.item()
-    return value
 
 
 @dataclass
@@ -147,6 +128,7 @@ class HandServer:
             raise FingersMarlError(f"cannot serve on {host}:{port} ({error})") from None
         self.address = (host, int(port))
         self._monitor = self._socket.get_monitor_socket(sum(_MONITOR_EVENTS))
+        self._descriptors = [self._socket.getsockopt(zmq.FD), self._monitor.getsockopt(zmq.FD)]
         self._sessions: dict[bytes, _Session] = {}
         self._stop = threading.Event()
         self._running = False  # the hand started and not yet left by every client
@@ -154,9 +136,13 @@ class HandServer:
         self.late_ticks = 0
         #: clocked: finger frames whose command was due before a step, and those it had not come for
         self.frames_due = self.frames_missed = 0
+        #: clocked: this thread's CPU time stepping the hand and sending its frames (out of the
+        #: agents' periods; the rest of its time goes to taking their commands in)
+        self.step_cpu_s = 0.0
         self._tick_times: dict[int, float] = {}  # the newest ticks' wall times (frame-to-command latency)
         self._latencies_s: list[float] = []
         self._started_at = self._stopped_at = self._next_tick = 0.0
+        self._truth, self._truth_tick = None, -1
 
     # -- the loop -------------------------------------------------------------------------------
     def stop(self) -> None:
@@ -168,17 +154,12 @@ class HandServer:
             on_ready(self.address)
         LOG.info("serving %s (%s) on %s:%d, %s", self.info.hand, ", ".join(self.info.fingers), *self.address,
                  "on its frame clock" if self.realtime else "in lockstep")
-        poller = zmq.Poller()
-        poller.register(self._socket, zmq.POLLIN)
-        poller.register(self._monitor, zmq.POLLIN)
         try:
             while not self._stop.is_set() and not self._finished():
-                timeout = self._poll_timeout_s()
-                ready = dict(poller.poll(timeout * 1e3))
-                if self._monitor in ready:
+                self._wait(self._poll_timeout_s())
+                while self._monitor.getsockopt(zmq.EVENTS) & zmq.POLLIN:
                     self._log_connection_event()
-                if self._socket in ready:
-                    self._receive()
+                self._receive()
                 self._drop_lost_clients()
                 if self.realtime and self._running and time.perf_counter() >= self._next_tick:
                     self._clock_tick()
@@ -190,6 +171,16 @@ class HandServer:
 
     def _finished(self) -> bool:
         return self.clients is not None and self.served >= self.clients and not self._sessions
+
+    def _wait(self, timeout_s: float) -> None:
+        """Sleep until a message or a connection event is in, or ``timeout_s`` has passed, to the
+        microsecond: ZeroMQ's own poll counts whole milliseconds, and rounding a clocked hand's
+        sub-millisecond wait down to 0 made the server spin through its agents' whole frame period.
+        ZeroMQ's file descriptors are edge-triggered, so what is waiting is asked first
+        (``zmq.EVENTS``) and the descriptors are only waited on when nothing is."""
+        if any(s.getsockopt(zmq.EVENTS) & zmq.POLLIN for s in (self._socket, self._monitor)):
+            return
+        select.select(self._descriptors, [], [], timeout_s)
 
     def _poll_timeout_s(self) -> float:
         if self.realtime and self._running:
@@ -211,12 +202,9 @@ class HandServer:
 
     # -- messages -------------------------------------------------------------------------------
     def _receive(self) -> None:
-        while True:
-            try:
-                frames = self._socket.recv_multipart(zmq.NOBLOCK)
-            except zmq.Again:
-                return
-            identity, frames = frames[0], frames[1:]
+        """Every message waiting, handled in turn."""
+        while self._socket.getsockopt(zmq.EVENTS) & zmq.POLLIN:
+            identity, *frames = self._socket.recv_multipart(zmq.NOBLOCK)
             try:
                 message = decode(frames, self._key)
             except WireError as error:
@@ -229,10 +217,8 @@ class HandServer:
                 LOG.warning("client %s, %s: %s", identity.hex(), message.op, error)
                 self._send(identity, Message("error", message.seq, {"message": str(error)}))
 
-    def _send(self, identity: bytes, message: Message) -> list[bytes]:
-        frames = encode(message, self._key)
-        self._send_frames(identity, frames)
-        return frames
+    def _send(self, identity: bytes, message: Message) -> None:
+        self._send_frames(identity, encode(message, self._key))
 
     def _send_frames(self, identity: bytes, frames: list[bytes]) -> None:
         try:
@@ -291,24 +277,32 @@ class HandServer:
             raise FingersMarlError(f"seed={seed!r} is not allowed; it must be an integer >= 0 or null")
         if not self._running:
             self.hand.start(seed)  # seconds for a simulated scene: no client's silence while it ran
+            self._truth_tick = -1  # a new episode: its truth not asked yet
             for other in self._sessions.values():
                 other.last_seen_s = time.monotonic()
             self._running, self.late_ticks, self.frames_due, self.frames_missed = True, 0, 0, 0
+            self.step_cpu_s = 0.0
             self._started_at = time.perf_counter()
             self._tick_times, self._latencies_s = {0: self._started_at}, []
             self._next_tick = self._started_at + self.info.frame_period_s
         session.started, session.pending = True, None
         session.answered_tick = self.hand.tick_count
-        self._send(session.identity, self._frame_message("start", message.seq, session))
+        self._send_frames(session.identity, [self._readings_frame(message.seq, session)])
 
-    def _frame_message(self, op: str, seq: int, session: _Session) -> Message:
+    def _readings_frame(self, seq: int, session: _Session) -> bytes:
+        """The session's fingers' readings, holds and truth at the current tick, as a frame message."""
         readings = {f: self.hand.readings[f] for f in session.fingers}
-        truth = self.hand.driver.ground_truth()
+        truth = self._hand_truth()
         holding = self.hand.watchdog.holding
-        mine = None if truth is None else plain({f: truth[f] for f in session.fingers})
-        done = bool(self.hand.driver.done)
-        return readings_message(op, seq, readings, tick=self.hand.tick_count, done=done, truth=mine,
-                                holding={f: holding[f] for f in session.fingers})
+        mine = None if truth is None else {f: truth[f] for f in session.fingers}
+        return encode_readings(seq, self.hand.tick_count, bool(self.hand.driver.done), readings,
+                               {f: holding[f] for f in session.fingers}, mine, self._key)
+
+    def _hand_truth(self) -> dict | None:
+        """The driver's ground truth at the current tick, asked once per tick, not once per client."""
+        if self._truth_tick != self.hand.tick_count:
+            self._truth, self._truth_tick = self.hand.driver.ground_truth(), self.hand.tick_count
+        return self._truth
 
     def _baseline(self, session: _Session, message: Message) -> None:
         self._require_started(session, "baseline")
@@ -344,7 +338,8 @@ class HandServer:
         seq = session.pending.seq
         session.pending, session.last_seen_s = None, time.monotonic()  # its silence counts from now
         session.answered_tick = self.hand.tick_count
-        session.last_answer = self._send(session.identity, self._frame_message("exchange", seq, session))
+        session.last_answer = [self._readings_frame(seq, session)]
+        self._send_frames(session.identity, session.last_answer)
 
     def _stats(self, session: _Session, message: Message) -> None:
         self._send(session.identity, Message("stats", message.seq, self.stats()))
@@ -358,7 +353,7 @@ class HandServer:
         latency = np.asarray(self._latencies_s or [np.nan]) * 1e6
         return {
             "ticks": ticks, "late_ticks": self.late_ticks, "wall_s": wall,
-            "frames_due": self.frames_due, "frames_missed": self.frames_missed,
+            "frames_due": self.frames_due, "frames_missed": self.frames_missed, "step_cpu_s": self.step_cpu_s,
             "realtime_factor": ticks * self.info.frame_period_s / wall if wall > 0 else 0.0,
             "commands": len(self._latencies_s),  # frame-to-command: a frame made to its command come
             "latency_us_p50": None if not self._latencies_s else float(np.median(latency)),
@@ -427,11 +422,13 @@ class HandServer:
         if time.perf_counter() - self._next_tick > self.info.frame_period_s:
             self.late_ticks += 1  # this server woke a whole period after the step was due
         self._count_deadlines()
+        cpu_before = time.thread_time()
         if self._step():
             self._stamp_tick()
             for session in self._sessions.values():
                 if session.pending is not None:
                     self._answer(session)
+        self.step_cpu_s += time.thread_time() - cpu_before
         self._next_tick = time.perf_counter() + self.info.frame_period_s
 
 
