@@ -15,12 +15,11 @@ a learned, bounded correction, starting as the law (``fingers_marl.learning.resi
    while the workers wait) after the first reset. The speedups are the median over the rounds of
    each round's ratio (every round's ratio beside, ``train_speedup_rounds``, and the cores each
    run used, ``cores_used_rounds``: one process and the workers, CPU over wall seconds, so that a
-   round another job shared shows). Why after the first
-   reset: it builds every env's scene in the one-process run, while the workers, forked from this
-   process, can take the worlds that run parked (16 envs, session 14: 7.1 s against 0.75 s of first
-   reset and updates), so a whole-run ratio (``train_speedup_whole_run``, beside) credits the workers
-   with builds they skipped. Then the training proper, ``--env-steps`` on ``--workers`` processes (its
-   own rates reported beside).
+   round another job shared shows). Why after the first reset: it builds every env's scene in the
+   one-process run, while the workers, forked from this process, can take the worlds that run
+   parked (16 envs, session 14: 7.1 s against 0.75 s of first reset and updates), so a whole-run
+   ratio (``train_speedup_whole_run``, beside) credits the workers with builds they skipped. Then
+   the training proper, ``--env-steps`` on ``--workers`` processes (its own rates reported beside).
 3. Evaluation: the learned policy (each finger on its own observation, the exported network in
    numpy) and the law (controller ``slip``) through the same ``evaluation.stabilize.run_trial``
    on the same trials: the stabilisation sweep's ``TrialSpec`` (grip, Allegro, 2 fingers, a human

@@ -84,10 +84,9 @@ def env_config(object_name: str, *, train: bool = True) -> dict[str, Any]:
 
 def _without_infos(env):
     """``env`` with every finger's infos left empty, so that nothing the trainer does not read crosses
-    from a worker to this process. SuperSuit's process pool pickles each finger's infos in the worker,
-    and unpickles and deep-copies them here on every vector step while the workers wait: 2.3 ms of a
-    vector step's serial work, against a 32 ms step, with the residual env's 21 keys per finger
-    (session 15 profile; docs/results.md, "Learned shared policy"). PPO needs none of them: SuperSuit
+    from a worker to this process. SuperSuit's process pool pickles each finger's infos (the residual
+    env's 21 keys) in the worker, and unpickles and deep-copies them here on every vector step while
+    the workers wait (docs/results.md, "Learned shared policy"). PPO needs none of them: SuperSuit
     adds the terminal observation itself and ``SeededVecEnv`` marks the truncations."""
     from pettingzoo.utils.wrappers import BaseParallelWrapper
 
