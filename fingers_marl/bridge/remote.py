@@ -174,7 +174,7 @@ class RemoteHandDriver(HandDriver):
         return answer.readings
 
     def server_stats(self) -> dict[str, float]:
-        """The hand's ticks, late ticks, wall time and real-time factor."""
+        """The server's ``stats`` (its module docstring lists the fields: ticks, deadlines, clock, CPU)."""
         return self._call(Message("stats")).body
 
     def events(self) -> list[dict]:
