@@ -41,7 +41,7 @@ def _frame(finger, baseline: np.ndarray, grounded_pdc: float, q: np.ndarray = Q)
 
 def _pressing_speed(finger, qdot: np.ndarray) -> float:
     """The tip's speed along its pad normal (0, 0, -1) from joint velocities: > 0 presses."""
-    linear, rotation = finger.kinematics.jacobian(Q)
+    linear, rotation = finger.kinematics.jacobian(getattr(finger, "test_q", Q))
     return -float((rotation.T @ (linear @ qdot))[2])
 
 
@@ -85,6 +85,31 @@ def test_release_backs_off_after_a_quiet_spell_stops_on_predicted_slip_and_never
     assert trace[-1] == pytest.approx(release.floor_pdc_counts, abs=2.0)
     with pytest.raises(FingersMarlError, match="floor_pdc_counts=8.0 is not allowed"):
         ReleaseParameters(floor_pdc_counts=CONTACT_THRESHOLD_COUNTS)
+
+
+def test_on_the_1_khz_biotac_sp_a_stray_slip_label_leaves_the_release_running_a_held_slip_stops_it():
+    """The quiet spell counts on l, not on single labels: at 1 kHz one slip label is 1 ms of
+    evidence, and a stray one every 20 frames must neither hold off nor stop the back-off, while
+    predicted slip held for a BioTac frame (10 SP frames) stops it at once."""
+    rng = np.random.default_rng(4)
+    trials = [synthetic_trial("biotac_sp", rng, object_name=o) for o in ("ball", "box")]
+    predictor = train_slip_predictor(trials, "biotac_sp", classifier_params={"n_estimators": 5})
+    finger = ReleaseFinger(get_hand_spec("wessling").finger("index"), predictor, backend="sklearn")
+    baseline = np.full(finger.spec.frame_len, 2000.0)
+    finger.reset(baseline)
+    finger.test_q = np.array([0.0, 0.5, 0.5])
+    frames = iter(range(10**6))
+
+    def stray() -> int:
+        return SLIP if next(frames) % 20 == 19 else CONTACT
+
+    start = 200.0
+    trace = _run_plant(finger, baseline, start, 2 * finger.release.quiet_s, labels=stray)
+    assert finger.releasing and trace[-1] < start - 10.0
+    held = int(round(finger.law.frame_rate_hz / 100.0))  # one BioTac frame of SP frames
+    for _ in range(held):
+        _plant_step(finger, baseline, trace[-1], SLIP)
+    assert not finger.releasing and finger.l_value > finger.quiet_l
 
 
 def _plant_step(finger, baseline: np.ndarray, pdc: float, label: int) -> np.ndarray:

@@ -26,8 +26,10 @@ They share :class:`LawFinger` (the statistic and the speed) and, with the pressu
 :class:`~fingers_marl.agents.tip_control.TipSpeedFinger` (the motion along N).
 
 Deviations from the paper's equations (the paper gives the law's form, no constants; the defaults of
-:class:`ControlLaw` are assumptions, chosen so that a finger that predicts no slip creeps at 0.1 mm/s
-or less, 1 N/s on a 1e4 N/m fingertip, and three predicted slips in a row take it to the cap):
+:class:`ControlLaw` are assumptions, chosen on the sweep below so that a finger that predicts no slip
+creeps at 5 um/s or less, 0.05 N/s on a 1e4 N/m fingertip, a predicted slip takes it from there to
+the cap in 20 ms, and its press fades within 30 ms once no slip is predicted, the paper's "the
+velocity quickly goes to jittering around zero"):
 
 1. ``qdot`` is a tip speed ``beta exp(alpha l)`` along ``N`` in the tip frame, mapped to the finger's
    joints by damped least squares (``damping_m``), not a joint-space ``N``: the paper leaves the
@@ -38,16 +40,26 @@ or less, 1 N/s on a 1e4 N/m fingertip, and three predicted slips in a row take i
    ring finger (slip in 22.5 % of the frames; ``hold``: none) and success was 0.80 against
    ``hold``'s 0.85; at 2 mm/s no finger lost contact, success 0.85 and the weakest finger's median
    margin 4.16 against 3.84 (``hold`` 2.27).
-3. The floor ``l >= l_min = -5`` (0.7 um/s, the paper's "jitter around zero"): without it l falls by
-   s_noslip every quiet frame, and a slip after a quiet second (l = -10) would take 10 predicted
-   slips before the press reached even beta; with the floor it takes 5, 8 to the cap. Chosen by that
-   arithmetic, not by a sweep.
-4. s_slip and s_noslip are steps per BioTac frame (100 Hz); a sensor that frames faster takes
+3. The floor ``l >= l_min = -3`` (5 um/s, the paper's "jitter around zero"): without it l falls by
+   s_noslip every quiet frame, and a slip after a quiet second would take dozens of predicted slips
+   before the press reached even beta.
+4. The steps ``s_slip = 3`` and ``s_noslip = 1`` (per BioTac frame). They were 1 and 0.1 with
+   ``l_min = -5`` until the quick preset's cells were swept (docs/results.md, "The law's steps";
+   ``fingers-marl train`` models of the quick collection, 2 s trials of tap, push and pull). With
+   them a finger climbed from its floor for 60 ms before it pressed at the cap, while the Wessling
+   3-finger can was gone 126 ms after its slip began, and l fell at 10 per second once the slip
+   stopped, so each predicted slip pressed on for 0.3 s (about 2 N a tap, where the taps' boxes
+   did not slide at all). Over 18 trials of each Wessling 2- and 3-finger cell the new steps held
+   the 3-finger can 12 times against 4, every other cell 18 of 18 as before, and the settled
+   margin's median fell from 2.82 to 2.05. On eight more grips (1..5 fingers, both hands) they held
+   as often or more under tap, push and pull (9 trials each), and as often under none, twist and
+   random (6 each) but for one Allegro pin under ``random``.
+5. s_slip and s_noslip are steps per BioTac frame (100 Hz); a sensor that frames faster takes
    proportionally smaller steps (:meth:`ControlLaw.for_frame_rate`; the BioTac SP at 1 kHz a tenth),
    so l moves at the same rate per second on either hand. With the same steps per frame at 1 kHz, l
    reached its cap 5 ms into a predicted slip, and on the Wessling five-finger cup the fingers'
    presses pushed the compliant cup along, which kept the prediction at slip until it fell.
-5. A finger whose joint stalls at its torque limit presses no further
+6. A finger whose joint stalls at its torque limit presses no further
    (:mod:`~fingers_marl.agents.tip_control`, servo anti-windup): the paper's law has no such stop,
    and on a velocity-commanded hand its presses ran the stalled joint's set-point ahead (0.0055 rad
    on the Allegro pin), which a later back-off had to unwind before the force fell.
@@ -73,11 +85,11 @@ from fingers_marl.spec.hands import FingerSpec
 class ControlLaw:
     """Parameters of the law (assumptions: the paper states the law but not its constants)."""
 
-    s_slip: float = 1.0  # added to l per frame with predicted slip
-    s_noslip: float = 0.1  # taken from l per frame with predicted contact
+    s_slip: float = 3.0  # added to l per frame with predicted slip (the module docstring, item 4)
+    s_noslip: float = 1.0  # taken from l per frame with predicted contact
     alpha: float = 1.0  # 1 / units of l
     beta_mps: float = 1e-4  # tip speed along N at l = 0: 0.1 mm/s
-    l_min: float = -5.0  # exp(-5) beta = 0.7 um/s: the "jitter around zero" of the paper
+    l_min: float = -3.0  # exp(-3) beta = 5 um/s: the "jitter around zero" of the paper
     l_max: float = 3.0  # exp(3) beta = 2 mm/s at most (see the module docstring)
     damping_m: float = 0.01  # damped least squares from tip to joint velocities
     #: a grounded frame is a contact, for the normal estimate, above this Pdc
@@ -122,6 +134,13 @@ class ReleaseParameters:
     #: human slip reflexes (60..80 ms, docs/sources.md section 4), long enough that the taps of one
     #: disturbance (``tap``: short taps) do not each start one
     quiet_s: float = 0.3
+    #: predicted slip counts only once the law's l holds this much of it (net, in seconds of
+    #: predicted slip): l at most s_slip-per-second x this above its floor is quiet. A single slip
+    #: label on the BioTac SP (1 ms) is noise (7 % of the thumb's frames on a box that does not
+    #: slide, docs/results.md "The main job"), and each restarted a quiet spell counted on labels
+    #: alone: the back-off never ran under the SP's taps. Half a BioTac frame (5 ms), so that one
+    #: slip label of the 100 Hz BioTac still stops a release at once
+    quiet_evidence_s: float = 0.005
     #: the back-off lowers a grounded-Pdc target at this rate from where it starts: 1 N/s at light
     #: contact (PDC_COUNTS_PER_N counts per newton), so a margin of 1 N comes back in a second
     rate_counts_per_s: float = PDC_COUNTS_PER_N
@@ -136,6 +155,7 @@ class ReleaseParameters:
 
     def __post_init__(self) -> None:
         check_positive("quiet_s", self.quiet_s)
+        check_positive("quiet_evidence_s", self.quiet_evidence_s)
         check_positive("rate_counts_per_s", self.rate_counts_per_s)
         if not self.floor_pdc_counts > CONTACT_THRESHOLD_COUNTS:
             raise FingersMarlError(f"floor_pdc_counts={self.floor_pdc_counts!r} is not allowed; it must "
@@ -206,12 +226,13 @@ class SlipPredictiveFinger(LawFinger):
 
 
 class ReleaseFinger(SlipPredictiveFinger):
-    """The law plus a release (``release``): once no slip has been predicted for
-    ``release.quiet_s`` (contact predicted throughout), the finger backs off: a grounded-Pdc target
-    falls from the pressure it had at ``release.rate_counts_per_s`` and a PID moves the tip along N
-    to follow it, so the grip's margin returns toward the least that holds after a disturbance ends
-    (the law alone can only press). Any other label stops the release at once (a predicted slip
-    also steps l up, and the law presses again). The target never falls below
+    """The law plus a release (``release``): once l has held no predicted slip for
+    ``release.quiet_s`` (within ``release.quiet_evidence_s`` of its floor, contact predicted
+    throughout), the finger backs off: a grounded-Pdc target falls from the pressure it had at
+    ``release.rate_counts_per_s`` and a PID moves the tip along N to follow it, so the grip's
+    margin returns toward the least that holds after a disturbance ends (the law alone can only
+    press). Predicted slip that lifts l above that, or a lost contact, stops the release at once
+    (and the law presses again). The target never falls below
     ``release.floor_pdc_counts``, and at that grounded Pdc the finger backs off no further: it never
     lets go."""
 
@@ -221,9 +242,12 @@ class ReleaseFinger(SlipPredictiveFinger):
         super().__init__(finger, predictor, law, backend=backend, layout=layout)
         self.release = release or ReleaseParameters()
         self.pid = PID(self.release.gains, self.frame_period_s)
-        self.quiet_s = 0.0  # time since the last label other than CONTACT
+        self.quiet_s = 0.0  # time since l last held predicted slip or the finger lost contact
         self.releasing = False
         self.target_pdc = 0.0  # the falling target while releasing (counts)
+        #: l at or below this is quiet (ReleaseParameters.quiet_evidence_s)
+        self.quiet_l = (self.law.l_min
+                        + self.law.s_slip * self.law.frame_rate_hz * self.release.quiet_evidence_s)
 
     def start_episode(self, baseline_counts: np.ndarray) -> None:
         super().start_episode(baseline_counts)
@@ -232,7 +256,8 @@ class ReleaseFinger(SlipPredictiveFinger):
 
     def tip_speed_mps(self, frame_counts: np.ndarray, grounded_counts: np.ndarray) -> float:
         press = super().tip_speed_mps(frame_counts, grounded_counts)
-        self.quiet_s = self.quiet_s + self.frame_period_s if self.last_label == CONTACT else 0.0
+        quiet = self.last_label != NO_CONTACT and self.l_value <= self.quiet_l
+        self.quiet_s = self.quiet_s + self.frame_period_s if quiet else 0.0
         r = self.release
         if self.quiet_s < r.quiet_s:
             self.releasing = False
