@@ -48,17 +48,17 @@ episode's mean: its comparison is at equal settled force. The arm is chosen by f
 slide. The sweep's own rows hold ``pressure`` at the default grip only, below the law's force, so
 there the figure is None with its reason; ``benchmarks/equal_force_slide.py`` runs the raised arms.
 
-The presets (wall times on the shared 2-core machine, 2026-12-18, under other helpers' load):
+The presets (wall times on the shared 2-core machine):
 
 =========  ==========================================================  ============================
 preset     sweep                                                       wall time
 =========  ==========================================================  ============================
-quick      Wessling 2 and 3 fingers on the box and the can, the        about 933 s (load 1.6..2.7):
-           Allegro tripod on the box (5 cells); profiles tap, push,    collect 123 s, train 32 s,
-           pull; 6 controllers; 2 seeds; 2 s episodes: 180 trials (a   evaluate-predictor 480 s
+quick      Wessling 2 and 3 fingers on the box and the can, the        631 s (2026-12-25, quiet):
+           Allegro tripod on the box (5 cells); profiles tap, push,    collect 89 s, train 28 s,
+           pull; 6 controllers; 2 seeds; 2 s episodes: 180 trials (a   evaluate-predictor 413 s
            Wessling trial costs 3..16 s of one core, an Allegro one    (tau_f 0, 2, 10; 3
-           1..2 s); predictors evaluated at tau_f 0, 2 and 10 with     classifiers), sweep 284 s,
-           logistic regression, random forest and the spectral one     report 13 s
+           1..2 s); predictors evaluated at tau_f 0, 2 and 10 with     classifiers), sweep 92 s,
+           logistic regression, random forest and the spectral one     report 7 s
 paper      Allegro 1..4 fingers, Wessling 1..5, the PA-10 joint hold;  target < 2 h; not measured
            every object; every profile; 6 controllers; 2 seeds; 3 s    (the sweep alone: about
            episodes (2880 trials, 144 of them the Wessling 4- and      1.5 h, from single trials)
