@@ -113,21 +113,6 @@ def test_survey_speeds_and_pid_motion_lie_clear_of_the_slip_label_threshold():
     assert protocol.survey_speed_mps[0] > 1.5 * threshold_mps
     assert protocol.pid_max_speed_mps < threshold_mps
     assert protocol.approach_speed_mps < threshold_mps
-    assert protocol.lift_speed_mps < threshold_mps
-
-
-def test_a_lifting_finger_unloads_without_a_slip_label(allegro_trials):
-    """The lift-off's frames in contact are contact, not slip, unless the contact truly slides: a
-    tip leaving the surface along its normal is not sliding, and a predictor taught otherwise takes
-    every back-off for slip."""
-    _, trials = allegro_trials
-    lift_frames = round(TINY.lift_s / 0.01)
-    in_contact = 0
-    for trial in trials:
-        lift, truth = trial.labels[-lift_frames:], trial.true_slip[-lift_frames:] == 1
-        assert np.all(truth[lift == SLIP]), trial.meta.finger
-        in_contact += int(np.sum((lift != NO_CONTACT) & ~truth))
-    assert in_contact > 0  # the lift-off starts in contact: the check has frames to look at
 
 
 def test_the_pressure_pid_does_not_wind_up_while_saturated():

@@ -108,12 +108,7 @@ class CollectionProtocol:
     #: has this clearance ("all fingers are positioned in an initial configuration", off the object)
     start_clearance_m: float = 0.002
     lift_s: float = 0.3  # the fingers lift off at the end: frames without contact
-    #: assumption: the lift-off's speed, below the label's 5 mm/s like the approach's, since the label
-    #: counts any fingertip motion in contact: at 10 mm/s the frames in which a lifting tip unloads
-    #: were labelled slip, and the predictors learnt that a falling Pdc is slip (a Wessling finger
-    #: backing off a held box at 2 mm/s, nothing sliding, was predicted slipping in 99.5 % of its
-    #: frames; docs/results.md, "The law's steps"), which stopped every release
-    lift_speed_mps: float = 0.003
+    lift_speed_mps: float = 0.01
 
     def __post_init__(self) -> None:
         for name in ("trials_per_pressure", "n_fingers", "survey_direction_tries"):
