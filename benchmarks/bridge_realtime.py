@@ -26,6 +26,7 @@ import json
 import os
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -40,12 +41,17 @@ SCENE = {"task": "grip", "hand": "wessling", "fingers": 5, "object": "cup"}
 SEED = 0
 
 
-def _serve(realtime: bool) -> tuple[subprocess.Popen, tuple[str, int]]:
-    """`fingers-marl serve-hand` for one client in a process of its own, and its address."""
+#: how much of a failed server's log a failed run shows
+SERVER_LOG_TAIL_CHARS = 4000
+
+
+def _serve(realtime: bool, log) -> tuple[subprocess.Popen, tuple[str, int]]:
+    """`fingers-marl serve-hand` for one client in a process of its own, its log in ``log``, and its
+    address."""
     scene = [f"--{key}={value}" for key, value in SCENE.items()]
     command = [sys.executable, "-m", "fingers_marl.cli", "serve-hand", *scene, "--address", "127.0.0.1:0",
                "--clients", "1", *(["--realtime"] if realtime else [])]
-    server = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    server = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=log, text=True)
     host, port = server.stdout.readline().split(" on ")[-1].strip().rsplit(":", 1)
     return server, (host, int(port))
 
@@ -65,13 +71,24 @@ def _env_steps_per_s(frames: int) -> float:
 
 
 def _bridge_run(realtime: bool, frames: int, predictor) -> dict:
-    server, address = _serve(realtime)
-    driver = RemoteHandDriver(address)
-    agents = finger_agents("hand", driver.info, "slip", predictor)
-    report = BridgeRunner({"hand": driver}, agents).run(frames, seed=SEED)
-    stats = driver.server_stats()
-    driver.close()
-    server.wait(timeout=30)
+    """One run through a served hand. A run that fails shows the server's log and leaves no server
+    behind (a server that stopped answering was once seen in a full test run, with its log lost)."""
+    with tempfile.TemporaryFile("w+") as log:
+        server, address = _serve(realtime, log)
+        try:
+            driver = RemoteHandDriver(address)
+            agents = finger_agents("hand", driver.info, "slip", predictor)
+            report = BridgeRunner({"hand": driver}, agents).run(frames, seed=SEED)
+            stats = driver.server_stats()
+            driver.close()
+            server.wait(timeout=30)
+        except BaseException:
+            server.kill()
+            server.wait()
+            log.seek(0)
+            print(f"the server's log (exit code {server.returncode}):\n{log.read()[-SERVER_LOG_TAIL_CHARS:]}",
+                  file=sys.stderr)
+            raise
     return {"report": report.as_dict(), "server": stats,
             "frames_per_s": report.realtime_factor / driver.info.frame_period_s}  # lockstep: none skipped
 
