@@ -72,7 +72,8 @@ def _env_steps_per_s(frames: int) -> float:
 
 def _bridge_run(realtime: bool, frames: int, predictor) -> dict:
     """One run through a served hand. A run that fails shows the server's log and leaves no server
-    behind (a server that stopped answering was once seen in a full test run, with its log lost)."""
+    behind (a server that stopped answering was seen in a full test run and in a direct run, its log
+    lost both times)."""
     with tempfile.TemporaryFile("w+") as log:
         server, address = _serve(realtime, log)
         try:
