@@ -27,7 +27,13 @@ from scene_cases import IMPOSSIBLE, SCENES, SceneCase
 
 from fingers_marl.constants import SLIP_SPEED_THRESHOLD_MPS
 from fingers_marl.errors import FingersMarlError
-from fingers_marl.scenes.builders import PIN_FINGER, GraspSettings, build_scene, default_fingers
+from fingers_marl.scenes.builders import (
+    PIN_FINGER,
+    GraspSettings,
+    balanced_force_shares,
+    build_scene,
+    default_fingers,
+)
 from fingers_marl.scenes.grasps import GRASPS, plan_grasp
 from fingers_marl.spec.objects import OBJECTS
 from fingers_marl.world import World
@@ -246,6 +252,16 @@ def test_plan_force_weights_balance_the_object() -> None:
     plan = plan_grasp("allegro", default_fingers("allegro", 3), "ball")
     assert plan.imbalance < 0.05
     assert min(plan.force_weights.values()) == pytest.approx(1.0)
+
+
+def test_the_balanced_shares_keep_the_equal_shares_friction_with_the_plans_proportions() -> None:
+    plan = plan_grasp("wessling", default_fingers("wessling", 3), "box")
+    mu = np.array([0.9, 0.5, 0.5])
+    shares = balanced_force_shares(plan, mu)
+    weights = np.array([plan.force_weights[f] for f in plan.fingers])
+    assert mu @ shares == pytest.approx(mu.sum())
+    np.testing.assert_allclose(shares / shares[1], weights / weights[1])
+    assert shares[0] > 1.5 * shares[1]  # the thumb opposes two fingers
 
 
 def test_bad_grasp_requests_name_the_problem() -> None:

@@ -10,6 +10,7 @@ from fingers_marl.evaluation.metrics import (
     HoldingCapacity,
     MetricSettings,
     failure_mode,
+    finger_least_holding_force_n,
     indentation_m,
     least_holding_force_n,
     reaction_latency_s,
@@ -88,6 +89,22 @@ def test_the_least_holding_force_counts_the_load_across_the_grip_and_the_twist()
     np.testing.assert_allclose(least_holding_force_n(wrench, capacity), [0.5, 0.5, 2.5, 3.0])
     with pytest.raises(FingersMarlError, match="friction_sum=0.0"):
         HoldingCapacity(np.zeros(3), None, 0.0, 0.01)
+
+
+def test_each_finger_is_held_to_its_part_of_the_balanced_grip():
+    """A thumb against two fingers presses twice as hard as either in any grip that balances: its
+    least force is twice theirs, and the three together carry the equal shares' friction."""
+    shares = np.array([1.5, 0.75, 0.75])  # weights 2, 1, 1 at equal friction: sum 3, as equal shares
+    capacity = HoldingCapacity(weight_n=np.array([0.0, 0.0, -3.0]), grip_axis=np.array([1.0, 0.0, 0.0]),
+                               friction_sum=1.5, spinning_sum_m=0.01, force_shares=shares)
+    least = finger_least_holding_force_n(np.zeros((2, 6)), capacity, 3)
+    np.testing.assert_allclose(least, [[3.0, 1.5, 1.5]] * 2)
+    equal = HoldingCapacity(np.array([0.0, 0.0, -3.0]), None, 1.5, 0.01)
+    np.testing.assert_allclose(finger_least_holding_force_n(np.zeros((1, 6)), equal, 3), [[2.0] * 3])
+    with pytest.raises(FingersMarlError, match="3 entries for 2 fingers"):
+        finger_least_holding_force_n(np.zeros((1, 6)), capacity, 2)
+    with pytest.raises(FingersMarlError, match="force_shares"):
+        HoldingCapacity(np.zeros(3), None, 1.0, 0.01, force_shares=np.array([1.0, 0.0]))
 
 
 @pytest.mark.parametrize(("moved_m", "turn_rad", "mode"), [

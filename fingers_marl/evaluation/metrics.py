@@ -47,7 +47,8 @@ def slip_distance_m(slip_speed_mps: np.ndarray, dt_s: float) -> np.ndarray:
 
 @dataclass(frozen=True)
 class HoldingCapacity:
-    """What friction can hold per newton every contact presses, all pressing equally.
+    """What friction can hold per newton every contact presses, all pressing equally, and how a
+    balanced grip shares that force among the fingers.
 
     A force in the contacts' planes (across the grip axis) is held by the contacts' friction cones,
     whose limits add (each contact its own coefficient: Coulomb, docs/sources.md section 5); a torque
@@ -61,11 +62,16 @@ class HoldingCapacity:
     grip_axis: np.ndarray | None  # unit vector (3,); None: every load counts as across
     friction_sum: float  # sum over the contacts of their friction coefficients
     spinning_sum_m: float  # sum over the contacts of their torsional friction lengths
+    #: per finger, its force in the balanced grip that just holds over the equal share
+    #: (``scenes.builders.balanced_force_shares``); None: every finger the equal share
+    force_shares: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if not self.friction_sum > 0 or not self.spinning_sum_m > 0:
             raise FingersMarlError(f"friction_sum={self.friction_sum!r} and spinning_sum_m="
                                    f"{self.spinning_sum_m!r} must both be > 0")
+        if self.force_shares is not None and not np.all(np.asarray(self.force_shares) > 0):
+            raise FingersMarlError(f"force_shares={self.force_shares!r} must all be > 0")
 
 
 def least_holding_force_n(applied_wrench: np.ndarray, capacity: HoldingCapacity) -> np.ndarray:
@@ -80,6 +86,19 @@ def least_holding_force_n(applied_wrench: np.ndarray, capacity: HoldingCapacity)
         across, twist = load - np.outer(load @ axis, axis), np.abs(wrench[:, 3:] @ axis)
     return np.maximum(np.linalg.norm(across, axis=1) / capacity.friction_sum,
                       twist / capacity.spinning_sum_m)
+
+
+def finger_least_holding_force_n(applied_wrench: np.ndarray, capacity: HoldingCapacity,
+                                 n_fingers: int) -> np.ndarray:
+    """Per step and finger (steps, n_fingers), the finger's normal force in the balanced grip that
+    just holds the weight plus the disturbance's wrench: the equal share
+    (:func:`least_holding_force_n`) times the finger's share. A finger's margin against it is above
+    1 in a grip that holds with every finger pressing its part."""
+    equal = least_holding_force_n(applied_wrench, capacity)
+    shares = np.ones(n_fingers) if capacity.force_shares is None else np.asarray(capacity.force_shares, float)
+    if shares.shape != (n_fingers,):
+        raise FingersMarlError(f"force_shares has {shares.size} entries for {n_fingers} fingers")
+    return np.outer(equal, shares)
 
 
 def failure_mode(displacement_m: np.ndarray, turn_rad: float, turning_radius_m: float,

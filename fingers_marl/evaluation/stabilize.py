@@ -3,9 +3,9 @@
 Every finger runs its own controller on its own observation; nothing is shared between fingers. A
 trial is one episode of the env: it succeeds when the object is still held at the end. Success alone
 says little (docs/sources.md section 4), so each trial also reports the settled safety margin of every
-finger (its mean, over the last ``settle_window_s``, of its normal force over the least force that
-holds the object's weight and the disturbance of that step, each contact with its own friction:
-:func:`fingers_marl.evaluation.metrics.least_holding_force_n`), the fraction of time it slipped, the
+finger (its mean, over the last ``settle_window_s``, of its normal force over its force in the balanced
+grip that just holds the object's weight and the disturbance of that step, each contact with its own
+friction: :func:`fingers_marl.evaluation.metrics.finger_least_holding_force_n`), the fraction of time it slipped, the
 object's largest displacement and, for a dropped object, how it was lost (``failure_mode``).
 
 Controllers (``fingers_marl.agents.baselines.CONTROLLERS``): ``slip`` (the paper's law,
@@ -177,7 +177,7 @@ def run_trial(spec: TrialSpec, predictors: dict[str, SlipPredictor] | None = Non
     finally:
         env.close()
     settled = forces[max(0, done - window):done].mean(axis=0) if done else np.zeros(forces.shape[1])
-    least_now = metrics.least_holding_force_n(record.wrench[:done], capacity)
+    least_now = metrics.finger_least_holding_force_n(record.wrench[:done], capacity, forces.shape[1])
     margin = metrics.settled_margin(forces[:done], least_now, window) if done else np.zeros(forces.shape[1])
     return {
         "key": spec.key, **asdict(spec),
@@ -205,17 +205,21 @@ def holding_capacity(env: FingersEnv, least_for_weight_n: float, *,
     """The scene's friction per newton pressed: the contacts' coefficients from the task's least
     force for the weight (m g over their sum), the torsional friction of the hand's pads (PyBullet
     combines a pad's spinning friction with the object's lateral friction, docs/sources.md section 5;
-    a partner's, a wall or a human finger, is not counted). ``mass_kg``: the episode's mass where it
-    was randomised (None: the scene's built mass, as in the trials)."""
+    a partner's, a wall or a human finger, is not counted) and each finger's share of the balanced
+    grip's force (the scene's ``force_shares``). ``mass_kg``: the episode's mass where it was
+    randomised (None: the scene's built mass, as in the trials)."""
     world = env.task.world
     if mass_kg is None:
         mass_kg = env.task.scene.object_mass_kg
     gravity = world.gravity_direction * GRAVITY_MPS2
     hand = get_hand_spec(env.config.hand)
     spinning = sum(hand.finger(env.agent_finger[a]).tip.spinning_friction_m for a in env.finger_agents)
+    shares = env.task.scene.force_shares
     return metrics.HoldingCapacity(weight_n=mass_kg * gravity, grip_axis=env.task.scene.grip_axis,
                                    friction_sum=mass_kg * GRAVITY_MPS2 / least_for_weight_n,
-                                   spinning_sum_m=spinning * env.object_spec.lateral_friction)
+                                   spinning_sum_m=spinning * env.object_spec.lateral_friction,
+                                   force_shares=None if shares is None else
+                                   np.array([shares[env.agent_finger[a]] for a in env.finger_agents]))
 
 
 def _schedule(env: FingersEnv, infos: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:

@@ -263,11 +263,13 @@ class ResidualEnv(ParallelEnv):
         return self._features(), rewards, terminations, truncations, infos
 
     def _add_load_margin(self, rewards: dict[str, float], infos: dict[str, dict[str, Any]]) -> None:
-        """Each finger's margin against the weight and the human's push now, and its reward term."""
+        """Each finger's margin against its part of the balanced grip that holds the weight and the
+        human's push now (``metrics.finger_least_holding_force_n``), and its reward term."""
         wrench = (self.env.human_infos[self._hand]["applied_wrench"] if self._hand is not None
                   else (0.0,) * 6)
-        least_n = float(metrics.least_holding_force_n(np.array([wrench]), self._capacity)[0])
-        for agent in self.possible_agents:
+        least = metrics.finger_least_holding_force_n(np.array([wrench]), self._capacity,
+                                                     len(self.possible_agents))[0]
+        for agent, least_n in zip(self.possible_agents, least.tolist(), strict=True):
             info = infos[agent]
             # nothing to hold (a load along the grip axis alone): any force is above the band
             margin = info["mean_normal_force_n"] / least_n if least_n > 0.0 else math.inf

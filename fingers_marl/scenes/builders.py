@@ -356,7 +356,8 @@ def _build_grip(world: World, hand_spec: HandSpec, fingers: tuple[str, ...], obj
     return Scene(task="grip", world=world, hand=hand, active_fingers=fingers, object_spec=object_spec,
                  object_id=object_id, object_mass_kg=mass, hold_position_m=position,
                  least_holding_force_n=least, closings=(closing,),
-                 grip_axis=grip_axis(list(plan.approach_directions.values())))
+                 grip_axis=grip_axis(list(plan.approach_directions.values())),
+                 force_shares=dict(zip(plan.fingers, balanced_force_shares(plan, mu).tolist(), strict=True)))
 
 
 def grip_axis(directions: list[np.ndarray]) -> np.ndarray:
@@ -369,13 +370,28 @@ def grip_axis(directions: list[np.ndarray]) -> np.ndarray:
     return axis if axis @ d[0] >= 0 else -axis
 
 
+def _balancing_weights(plan) -> np.ndarray:
+    """The plan's relative normal forces that balance the object, per finger (equal without them)."""
+    return (np.array([plan.force_weights[f] for f in plan.fingers]) if plan.force_weights
+            else np.ones(len(plan.fingers)))
+
+
+def balanced_force_shares(plan, friction_coefficients: np.ndarray) -> np.ndarray:
+    """Each finger's normal force in the balanced grip that just holds, over the equal share
+    (:func:`least_holding_force_n`): the plan's weights w_i scaled so that sum mu_i w_i = sum mu_i,
+    the friction the equal shares give. A thumb that opposes two fingers presses twice as hard as
+    either in any grip that balances, so equal shares cannot balance it (docs/sources.md section 4)."""
+    weights = _balancing_weights(plan)
+    mu = np.asarray(friction_coefficients, dtype=float)
+    return weights * float(mu.sum()) / float(mu @ weights)
+
+
 def grip_forces_n(plan, mass_kg: float, friction_coefficients: np.ndarray,
                   settings: GraspSettings) -> np.ndarray:
     """Closing force per gripping finger: the plan's balancing weights w_i scaled so the friction
     limits carry ``initial_force_ratio`` times the weight (sum mu_i f_i = ratio m g) and the lightest
     finger presses at least ``min_initial_force_n`` (lighter targets close unreliably)."""
-    weights = np.array([plan.force_weights[f] for f in plan.fingers]) if plan.force_weights else \
-        np.ones(len(plan.fingers))
+    weights = _balancing_weights(plan)
     scale = settings.initial_force_ratio * mass_kg * GRAVITY_MPS2 / float(friction_coefficients @ weights)
     scale = max(scale, settings.min_initial_force_n / float(weights.min()))
     return weights * scale

@@ -38,6 +38,9 @@ class Scene:
     #: how the fingers' closings went (``fingers_marl.scenes.builders.Closing``): a grip's one, a pin's
     #: first and each later press on the released object
     closings: tuple = ()
+    #: finger -> its normal force in the balanced grip that just holds over the equal share
+    #: (``builders.balanced_force_shares``, a grip's plan); None: the one finger of a pin or a joint hold
+    force_shares: dict[str, float] | None = None
 
     def finger_rows(self) -> list[int]:
         """Rows of the active fingers in the world's per-fingertip arrays."""
