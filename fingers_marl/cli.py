@@ -660,12 +660,13 @@ def _reproduce_steps(args: argparse.Namespace, preset, specs: list, done: dict) 
     from fingers_marl.evaluation import report
     from fingers_marl.evaluation.reproduce import summarize_run
 
-    common = {"data_dir": args.data_dir, "quick": preset.quick_learning}
-    collect = argparse.Namespace(hand=None, seed=args.seed, restart=False, **common)
+    collect = argparse.Namespace(hand=None, seed=args.seed, restart=False, data_dir=args.data_dir,
+                                 quick=preset.quick_collection)
     train = argparse.Namespace(features="raw_delta", tau_h=None, tau_f=DEFAULT_TAU_F_FRAMES,
                                classifier="random_forest", seed=args.seed, data_dir=args.data_dir,
                                **TRAIN_DATA_DEFAULTS)
-    evaluate = argparse.Namespace(json=True, **OBJECT_DEFAULTS, **common)
+    evaluate = argparse.Namespace(json=True, data_dir=args.data_dir, quick=preset.quick_evaluation,
+                                  **OBJECT_DEFAULTS)
 
     def write_report() -> None:
         rows = done["rows"]

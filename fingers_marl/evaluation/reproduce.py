@@ -62,8 +62,11 @@ quick      Wessling 2 and 3 fingers on the box and the can, the        631 s (20
 paper      Allegro 1..4 fingers, Wessling 1..5, the PA-10 joint hold;  target < 2 h; not measured
            every object; every profile; 6 controllers; 2 seeds; 3 s    (the sweep alone: about
            episodes (2880 trials, 144 of them the Wessling 4- and      1.5 h, from single trials)
-           5-finger ball, which cannot be built); the full collection
-           and evaluation
+           5-finger ball, which cannot be built); the full collection;
+           the predictors evaluated on every horizon, classifier and
+           feature set at ``evaluate-predictor --quick``'s budget per
+           fit (30 trees, 15 000 rows: the budget the README's
+           predictor figures are measured with)
 =========  ==========================================================  ============================
 
 The quick grid was chosen on a first sweep (this machine, 2026-12-18, the quick predictors): on the
@@ -125,7 +128,10 @@ class Preset:
     """What each step of ``reproduce`` runs."""
 
     name: str
-    quick_learning: bool  # collect and evaluate-predictor with --quick
+    quick_collection: bool  # collect --quick (one trial per pressure and object, 2 s surveys)
+    #: evaluate-predictor --quick: its budget per fit (30 trees, 15 000 training rows), the budget
+    #: the README's predictor figures are measured with; the grid is the preset's
+    quick_evaluation: bool
     grids: tuple[SweepGrid, ...]
     humans: tuple[str, ...]
     controllers: tuple[str, ...]
@@ -149,13 +155,13 @@ QUICK_EVALUATION_CLASSIFIERS = ("logistic_regression", "random_forest", "spectra
 
 PRESETS: dict[str, Preset] = {
     "quick": Preset(
-        "quick", quick_learning=True,
+        "quick", quick_collection=True, quick_evaluation=True,
         grids=(SweepGrid(("wessling",), (2, 3), ("box", "can")), SweepGrid(("allegro",), (3,), ("box",))),
         humans=("tap", "push", "pull"), controllers=PRESET_CONTROLLERS, seeds=2, seconds=2.0,
         evaluation_tau_f_frames=QUICK_EVALUATION_TAU_F_FRAMES,
         evaluation_classifiers=QUICK_EVALUATION_CLASSIFIERS),
     "paper": Preset(
-        "paper", quick_learning=False,
+        "paper", quick_collection=False, quick_evaluation=True,
         grids=(SweepGrid(("allegro", "wessling", "pa10"), (1, 2, 3, 4, 5), OBJECTS_SWEPT),),
         humans=("none", "tap", "push", "pull", "twist", "random"), controllers=PRESET_CONTROLLERS, seeds=2,
         seconds=3.0),
