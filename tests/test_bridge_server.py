@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 import socket
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -96,6 +97,18 @@ def test_a_client_killed_mid_run_is_lost_its_fingers_hold_and_the_others_go_on(c
         events = server.hand.events
     assert ("thumb", "hold", CLIENT_LOST) in {(e.finger, e.action, e.reason) for e in events}
     assert "client lost" in caplog.text
+
+
+def test_a_client_that_prepares_between_hello_and_start_is_not_lost():
+    """Building its agents takes a client a second or more after its hello: no finger moves before
+    its start, so that silence is not a lost client (one process per finger, issue 18)."""
+    with serving(PIN, lost_after_s=0.2) as server:
+        client = RemoteHandDriver(server.address, timeout_s=QUICK_TIMEOUT_S)
+        time.sleep(0.6)  # three times lost_after_s, not started yet
+        readings = client.start(seed=0)
+        assert set(readings) == {"index"}
+        client.exchange({"index": np.zeros(4)})
+        client.close()
 
 
 def test_a_missing_lost_or_foreign_server_is_a_clear_error_not_a_hang():

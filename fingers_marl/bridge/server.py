@@ -24,8 +24,9 @@ operation      request                            answer
 
 An answer carries the request's seq and op (readings: a frame message), or op ``error`` and
 [message]. Unclocked (lockstep), the hand steps once every started client has sent its exchange for
-the current tick, so one client runs frame for frame as the env does; a client silent for
-``lost_after_s`` is dropped and the hand goes on without it. Clocked (``realtime=True``), the hand
+the current tick, so one client runs frame for frame as the env does; a started client silent for
+``lost_after_s`` is dropped and the hand goes on without it (one not yet started, after
+``UNSTARTED_LOST_AFTER_S``). Clocked (``realtime=True``), the hand
 steps one frame period after each frame it sent, with what its watchdog lets through, as a real hand
 does, and an exchange waits for the next frame (a simulated hand's stepping time comes on top of the
 period: its real-time factor says how much).
@@ -69,6 +70,12 @@ LOG = logging.getLogger("fingers_marl.bridge")
 #: long against a frame (hundreds of periods) so a busy client is not dropped, short enough that the
 #: others wait no longer than a person notices
 DEFAULT_LOST_AFTER_S = 2.0
+#: a client that said hello but has not started is lost only after this long: none of its fingers
+#: moves yet, and what a client does before its first start (loading its predictor, building its
+#: agents: 1.2 s for five law fingers on this machine) is not silence. Under ``lost_after_s`` a
+#: `serve-hand --clients 1` dropped such a client, counted it served and exited, and the client's
+#: start then waited its whole timeout for an answer (issue 18, seen twice in session 16)
+UNSTARTED_LOST_AFTER_S = 60.0
 #: frame-to-command latency is measured for commands answering one of the newest this many ticks
 TICK_TIMES_KEPT = 1000
 #: how often an idle server wakes to look for lost clients and a stop request
@@ -380,9 +387,12 @@ class HandServer:
     def _drop_lost_clients(self) -> None:
         now = time.monotonic()
         silent = [s for s in self._sessions.values()  # a client waiting for its answer is not silent
-                  if s.pending is None and now - s.last_seen_s > self.lost_after_s]
+                  if s.pending is None and now - s.last_seen_s > self._lost_after_s(s)]
         for session in silent:
             self._leave(session, CLIENT_LOST)
+
+    def _lost_after_s(self, session: _Session) -> float:
+        return self.lost_after_s if session.started else max(self.lost_after_s, UNSTARTED_LOST_AFTER_S)
 
     # -- stepping the hand ----------------------------------------------------------------------
     def _step(self) -> bool:
