@@ -491,6 +491,8 @@ def _evaluate_configure(parser: argparse.ArgumentParser) -> None:
                         help="reads DATA_DIR/collect/*.h5, writes DATA_DIR/predictor_eval/")
     parser.add_argument("--quick", action="store_true", help="small models, fewer rows")
     parser.add_argument("--json", action="store_true", help="print only the summary JSON")
+    parser.add_argument("--workers", type=_count, default=None,
+                        help="processes fitting the grid, one feature set each (default: every core)")
     _object_arguments(parser)
 
 
@@ -508,7 +510,8 @@ def _evaluate_run(args: argparse.Namespace, tau_f_frames: tuple[int, ...] | None
     if classifiers is not None:
         config = replace(config, classifiers=classifiers)
     try:
-        result = evaluate_predictors(_data_files(args), Path(args.data_dir) / "predictor_eval", config)
+        result = evaluate_predictors(_data_files(args), Path(args.data_dir) / "predictor_eval", config,
+                                     workers=args.workers)
     except FingersMarlError as error:
         raise _object_usage(error) from None
     if not args.json:
@@ -623,7 +626,8 @@ def _reproduce_configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data-dir", default=DEFAULT_DATA_DIR, help="everything goes below DATA_DIR")
     parser.add_argument("--seed", type=_non_negative, default=0, help="the collection's and training's seed")
     parser.add_argument("--workers", type=_count, default=None,
-                        help="processes running the sweep's trials (default: every core)")
+                        help="processes running the predictor evaluation's fits and the sweep's trials "
+                             "(default: every core)")
     parser.add_argument("--skip-evaluation", action="store_true",
                         help="leave out the predictor evaluation (the longest step)")
 
@@ -666,7 +670,7 @@ def _reproduce_steps(args: argparse.Namespace, preset, specs: list, done: dict) 
                                classifier="random_forest", seed=args.seed, data_dir=args.data_dir,
                                **TRAIN_DATA_DEFAULTS)
     evaluate = argparse.Namespace(json=True, data_dir=args.data_dir, quick=preset.quick_evaluation,
-                                  **OBJECT_DEFAULTS)
+                                  workers=args.workers, **OBJECT_DEFAULTS)
 
     def write_report() -> None:
         rows = done["rows"]

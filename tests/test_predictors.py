@@ -417,6 +417,27 @@ def test_an_interrupted_evaluation_goes_on_from_its_finished_jobs(tmp_path: Path
     assert len(fits) == 12
 
 
+def test_the_grid_on_two_processes_gives_the_rows_of_one(tmp_path: Path) -> None:
+    """Each feature set runs on a worker of its own; the rows, their order and the checkpoint's
+    removal do not depend on how many."""
+    rng = np.random.default_rng(5)
+    path = tmp_path / "allegro.h5"
+    cfg = SyntheticConfig(duration_s=1.0, no_contact_s=0.2)
+    with DatasetWriter(path, hand="allegro", sensor="biotac") as w:
+        for obj in ("ball", "box", "can"):
+            w.append(synthetic_trial("biotac", rng, object_name=obj, hand="allegro", config=cfg))
+    config = EvaluationConfig(tau_f_frames=(0, 2), classifiers=("random_forest", "spectral"),
+                              feature_sets=(FeatureConfig("raw_delta"), FeatureConfig("pac_band", 5)),
+                              classifier_params=SMALL, progress=False)
+    one = evaluate_predictors([path], tmp_path / "one", config, workers=1)
+    two = evaluate_predictors([path], tmp_path / "two", config, workers=2)
+    assert json.dumps(two.rows) == json.dumps(one.rows)
+    assert {r["features"] for r in two.rows} >= {"raw_delta", "pac_band"}
+    assert two.summary == one.summary
+    from fingers_marl.evaluation.predictor_eval import PARTIAL_ROWS_FILE
+    assert not (tmp_path / "two" / PARTIAL_ROWS_FILE).exists()
+
+
 def test_the_selection_is_made_per_horizon_on_the_leave_one_object_out_folds():
     """Each horizon takes the configuration best at that horizon on the training objects' folds;
     the held-out scores of that configuration are the ones reported."""

@@ -9,7 +9,10 @@ held-out folds ("held_out"). Outputs in ``out_dir``: predictor_results.csv, pred
 macro_f1_vs_tau_f_<sensor>.png, summary.json. Each finished (features, tau_f, classifier) is
 appended to ``predictor_rows.partial.jsonl`` as it ends, so a run that stops midway (the full grid
 takes hours) goes on from there when started again with the same data, configuration and code
-version; the file is removed once the outputs are written.
+version; the file is removed once the outputs are written. The grid runs on every core
+(``workers``): each worker takes one feature set of one sensor at a time, the largest first, and
+computes its features once for all its horizons and classifiers; the main process keeps the file
+and the progress bar, and the rows do not depend on the number of workers.
 
 Selection is honest: it sees the leave-one-object-out folds (training objects only), and the
 held-out figures of what it picks are the ones reported. Each horizon's predictor is a model of its
@@ -31,8 +34,8 @@ import csv
 import hashlib
 import json
 from collections import defaultdict
-from collections.abc import Iterable, Iterator, Sequence
-from dataclasses import dataclass, field, replace
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -58,6 +61,7 @@ from fingers_marl.errors import FingersMarlError, check_choice
 from fingers_marl.evaluation.datasets import UNLABELLED, DatasetReader, Trial, iter_trials
 from fingers_marl.evaluation.labels import LABEL_NAMES, SLIP, label_agreement
 from fingers_marl.progress import ProgressBar
+from fingers_marl.workers import default_workers, worker_context
 
 #: the paper's horizons (issue 5), frames
 TAU_F_FRAMES: tuple[int, ...] = (0, 1, 2, 5, 10)
@@ -324,8 +328,12 @@ def evaluate_predictors(
     dataset_paths: Sequence[str | Path],
     out_dir: str | Path,
     config: EvaluationConfig = EvaluationConfig(),
+    *,
+    workers: int | None = None,
 ) -> EvaluationResult:
-    """Run the grid on every sensor found in the files; write table, plots and summary to ``out_dir``."""
+    """Run the grid on every sensor found in the files; write table, plots and summary to ``out_dir``.
+    The grid's feature sets run on ``workers`` processes (None: every core), each computing its
+    features once for all its horizons and classifiers; the rows do not depend on the count."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     data = _load(dataset_paths)
@@ -339,7 +347,9 @@ def evaluate_predictors(
         persistence[sensor] = label_persistence(
             (t for o in held_out for t in sd.trials[o]), config.tau_f_frames
         )
-        rows += _evaluate_sensor(sd, config, checkpoint)
+    _run_grid(data, config, checkpoint, workers or default_workers())
+    for sd in data.values():
+        rows += [row for job in _grid_jobs(sd, config) for row in checkpoint.rows(job.name)]
     summary, selected = {}, {}
     for sensor in data:
         summary[sensor], selected[sensor] = summarize(rows, sensor)
@@ -425,42 +435,115 @@ def _agreement(sd: _SensorData) -> dict[str, Any]:
     return out
 
 
-def _evaluate_sensor(
-    sd: _SensorData, config: EvaluationConfig, checkpoint: _Checkpoint
-) -> list[dict[str, Any]]:
+@dataclass(frozen=True)
+class _GridJob:
+    """One (features, tau_f, classifier) of a sensor's grid: a fit per fold."""
+
+    sensor: str
+    features: FeatureConfig
+    tau_f: int
+    classifier: str
+
+    @property
+    def name(self) -> str:
+        return _Checkpoint.job(self.sensor, self.features, self.tau_f, self.classifier)
+
+
+def _grid_jobs(sd: _SensorData, config: EvaluationConfig) -> list[_GridJob]:
+    """The sensor's grid in its report order (the spectral classifier only on a Pac band, and only
+    where the data has Pac and a contact test)."""
+    spectral_ok = "pac" in sd.channels and bool({"pdc", "electrodes"} & set(sd.channels))
+    return [_GridJob(sd.sensor, fs, tau_f, clf)
+            for fs in config.feature_sets_for(sd.sensor, sd.channels, sd.frame_rate_hz)
+            for tau_f in config.tau_f_frames for clf in config.classifiers
+            if clf != "spectral" or (fs.kind == "pac_band" and spectral_ok)]
+
+
+#: a worker's share of the grid: the loaded data, the configuration and the queue its results go to
+#: (set before the workers fork, so each inherits them)
+_GRID_STATE: dict[str, Any] = {}
+
+
+def _run_grid(data: dict[str, _SensorData], config: EvaluationConfig, checkpoint: _Checkpoint,
+              workers: int) -> None:
+    """Every job not in the checkpoint, each saved as it ends; on ``workers`` processes, one feature
+    set of one sensor at a time each (its features computed once), the largest first."""
+    todo = [job for sd in data.values() for job in _grid_jobs(sd, config)
+            if checkpoint.rows(job.name) is None]
+    units: dict[tuple[str, FeatureConfig], list[_GridJob]] = {}
+    for job in todo:
+        units.setdefault((job.sensor, job.features), []).append(job)
+    n_folds = {sensor: len(object_folds(sd.trials, config)) for sensor, sd in data.items()}
+    total = sum(len(jobs) * n_folds[sensor] for (sensor, _), jobs in units.items())
+    if workers <= 1 or len(units) <= 1:
+        with _grid_bar(total, config) as bar:
+            for jobs in units.values():
+                _run_unit(data[jobs[0].sensor], jobs, config, checkpoint.save, lambda: bar.update(1))
+        return
+    context = worker_context()  # before the progress bar's thread
+    queue = context.SimpleQueue()
+    order = sorted(units, key=lambda u: -len(units[u]) * len(data[u[0]].trials))
+    with context.Pool(min(workers, len(units)), initializer=_grid_worker_start,
+                      initargs=(data, config, queue)) as pool:
+        pending = [pool.apply_async(_grid_unit_in_worker, ([asdict(j) for j in units[u]],)) for u in order]
+        with _grid_bar(total, config) as bar:
+            while pending:
+                while not queue.empty():
+                    _grid_message(queue.get(), checkpoint, bar)
+                for result in [p for p in pending if p.ready()]:
+                    result.get()  # raises a worker's error here
+                    pending.remove(result)
+                if pending:
+                    pending[0].wait(GRID_POLL_S)
+            while not queue.empty():
+                _grid_message(queue.get(), checkpoint, bar)
+
+
+#: how often the main process looks for a worker's fits and results
+GRID_POLL_S = 0.2
+
+
+@contextlib.contextmanager
+def _grid_bar(total: int, config: EvaluationConfig) -> Iterator[ProgressBar]:
+    bar = ProgressBar(total=total, desc="evaluate predictors", disable=not config.progress, unit="fit")
+    try:
+        yield bar
+    finally:
+        bar.close()
+
+
+def _grid_worker_start(data: dict[str, _SensorData], config: EvaluationConfig, queue: Any) -> None:
+    _GRID_STATE.update(data=data, config=config, queue=queue)
+
+
+def _grid_unit_in_worker(jobs: list[dict[str, Any]]) -> None:
+    """A worker's unit; its fits and finished jobs go to the main process as JSON text."""
+    state, queue = _GRID_STATE, _GRID_STATE["queue"]
+    grid_jobs = [_GridJob(j["sensor"], FeatureConfig(**j["features"]), j["tau_f"], j["classifier"])
+                 for j in jobs]
+    _run_unit(state["data"][grid_jobs[0].sensor], grid_jobs, state["config"],
+              lambda name, rows: queue.put(json.dumps({"job": name, "rows": rows})),
+              lambda: queue.put(json.dumps({"fit": 1})))
+
+
+def _grid_message(text: str, checkpoint: _Checkpoint, bar: ProgressBar) -> None:
+    message = json.loads(text)
+    if "fit" in message:
+        bar.update(message["fit"])
+    else:
+        checkpoint.save(message["job"], message["rows"])
+
+
+def _run_unit(sd: _SensorData, jobs: list[_GridJob], config: EvaluationConfig,
+              save: Callable[[str, list[dict[str, Any]]], None], tick: Callable[[], None]) -> None:
+    """Jobs of one sensor and one feature set: its features once, each horizon's rows once."""
     folds = object_folds(sd.trials, config)
-    feature_sets = config.feature_sets_for(sd.sensor, sd.channels, sd.frame_rate_hz)
-    spectral_ok = "pac" in sd.channels and bool({"pdc", "electrodes"} & set(sd.channels))  # a contact test
-    jobs = []
-    for fs in feature_sets:
-        for clf in config.classifiers:
-            if clf == "spectral" and (fs.kind != "pac_band" or not spectral_ok):
-                continue
-            jobs.append((fs, clf))
-    n_fits = len(jobs) * len(folds) * len(config.tau_f_frames)
-    rows: list[dict[str, Any]] = []
-    bar = ProgressBar(total=n_fits, desc=f"evaluate {sd.sensor}", disable=not config.progress, unit="fit")
-    for fs in feature_sets:
-        extractor = FeatureExtractor(sd.sensor, fs)
-        feats = None  # computed only if a job of this feature set is not in the checkpoint
-        for tau_f in config.tau_f_frames:
-            xy = None
-            for clf in [c for f, c in jobs if f == fs]:
-                job = _Checkpoint.job(sd.sensor, fs, tau_f, clf)
-                job_rows = checkpoint.rows(job)
-                if job_rows is None:
-                    if feats is None:
-                        feats = _trial_features(extractor, sd)
-                    if xy is None:
-                        xy = {obj: _shifted(items, tau_f, config.max_rows_per_trial)
-                              for obj, items in feats.items()}
-                    job_rows = _fit_job(sd.sensor, extractor, clf, tau_f, folds, xy, config, bar)
-                    checkpoint.save(job, job_rows)
-                else:
-                    bar.update(len(folds))
-                rows += job_rows
-    bar.close()
-    return rows
+    extractor = FeatureExtractor(sd.sensor, jobs[0].features)
+    feats = _trial_features(extractor, sd)
+    for tau_f in dict.fromkeys(job.tau_f for job in jobs):
+        xy = {obj: _shifted(items, tau_f, config.max_rows_per_trial) for obj, items in feats.items()}
+        for job in (j for j in jobs if j.tau_f == tau_f):
+            save(job.name, _fit_job(sd.sensor, extractor, job.classifier, tau_f, folds, xy, config, tick))
 
 
 def _trial_features(
@@ -479,7 +562,7 @@ def _fit_job(
     folds: list[tuple[str, tuple[str, ...], tuple[str, ...]]],
     xy: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]],
     config: EvaluationConfig,
-    bar: ProgressBar,
+    tick: Callable[[], None],
 ) -> list[dict[str, Any]]:
     """Rows of one (features, tau_f, classifier): a fit per fold, its held-out objects, the pools."""
     fs = extractor.config
@@ -504,7 +587,7 @@ def _fit_job(
             h = _Held(name, y_te, pred, slip_score, true_te)
             rows.append(_row(sensor, name, obj, clf, fs, tau_f, h, x_tr.shape[0]))
             held.append(h)
-        bar.update(1)
+        tick()
     rows.append(_pooled(sensor, "held_out", held, clf, fs, tau_f))
     loo = [h for h in held if h.fold.startswith("loo:")]
     if loo:

@@ -5,8 +5,8 @@ trial is one episode of the env: it succeeds when the object is still held at th
 says little (docs/sources.md section 4), so each trial also reports the settled safety margin of every
 finger (its mean, over the last ``settle_window_s``, of its normal force over its force in the balanced
 grip that just holds the object's weight and the disturbance of that step, each contact with its own
-friction: :func:`fingers_marl.evaluation.metrics.finger_least_holding_force_n`), the fraction of time it slipped, the
-object's largest displacement and, for a dropped object, how it was lost (``failure_mode``).
+friction: :func:`fingers_marl.evaluation.metrics.finger_least_holding_force_n`), the fraction of time
+it slipped, the object's largest displacement and, for a dropped object, how it was lost (``failure_mode``).
 
 Controllers (``fingers_marl.agents.baselines.CONTROLLERS``): ``slip`` (the paper's law,
 ``fingers_marl.agents.slip_control``), ``release`` (the law with a release), ``pressure`` (a PID per

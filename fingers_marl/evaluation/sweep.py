@@ -39,9 +39,7 @@ from __future__ import annotations
 import hashlib
 import importlib.util
 import json
-import multiprocessing
 import os
-import threading
 from collections.abc import Iterable, Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -55,6 +53,7 @@ from fingers_marl.errors import FingersMarlError, check_choice
 from fingers_marl.evaluation.scene_pool import SceneTask, scene_results
 from fingers_marl.evaluation.stabilize import ControllerParameters, TrialSpec, run_trial
 from fingers_marl.scenes.builders import sweep_task
+from fingers_marl.workers import default_workers, worker_context
 
 try:  # POSIX: one sweep at a time per results file
     import fcntl
@@ -74,14 +73,6 @@ SHORT_EPISODE_SETTLE_FRACTION = 0.5
 #: a new results file is readable by all, writable by its owner
 RESULTS_FILE_MODE = 0o644
 _DIGEST_CHUNK_BYTES = 1 << 20
-
-
-def default_workers() -> int:
-    """The cores this process may run on."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - not Linux
-        return os.cpu_count() or 1
 
 
 def settle_window_for(seconds: float) -> float:
@@ -295,16 +286,6 @@ def _run_job(job: _Job) -> str:
     return json.dumps({**row, "key": job.key, "name": spec.key, "predictor": job.predictor,
                        "params": asdict(_WORKER.get("params") or ControllerParameters()),
                        "code_version": _WORKER["version"]})
-
-
-def worker_context() -> multiprocessing.context.BaseContext:
-    """``fork`` where it is safe, POSIX with no other thread in this process (a fork copies only the
-    calling thread, and a lock another thread held stays locked in the child): the workers start in
-    milliseconds with this process's imports, where ``spawn`` costs each one a second or more of
-    imports (scipy, PettingZoo). ``spawn`` otherwise."""
-    if "fork" in multiprocessing.get_all_start_methods() and threading.active_count() == 1:
-        return multiprocessing.get_context("fork")
-    return multiprocessing.get_context("spawn")
 
 
 def _run_task(arguments: dict[str, Any]) -> str:
