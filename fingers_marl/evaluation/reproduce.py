@@ -59,12 +59,12 @@ quick      Wessling 2 and 3 fingers on the box and the can, the        631 s (20
            Wessling trial costs 3..16 s of one core, an Allegro one    (tau_f 0, 2, 10; 3
            1..2 s); predictors evaluated at tau_f 0, 2 and 10 with     classifiers), sweep 92 s,
            logistic regression, random forest and the spectral one     report 7 s
-paper      Allegro 1..4 fingers, Wessling 1..5, the PA-10 joint hold;  target < 2 h; not measured
-           every object; every profile; 6 controllers; 2 seeds; 3 s    (the sweep alone: about
-           episodes (2880 trials, 144 of them the Wessling 4- and      1.5 h, from single trials)
-           5-finger ball, which cannot be built); the full collection;
-           the predictors evaluated on every horizon, classifier and
-           feature set at ``evaluate-predictor --quick``'s budget per
+paper      Allegro 1..4 fingers, Wessling 1..5, the PA-10 joint hold;  about 3216 s (2026-12-25,
+           every object; every profile; 6 controllers; 2 seeds; 3 s    quiet, two runs): collect
+           episodes (2880 trials, 144 of them the Wessling 4- and      298 s, train 114 s,
+           5-finger ball, which cannot be built); the full collection; evaluate-predictor 1244 s
+           the predictors evaluated on every horizon, classifier and   (2 processes), sweep
+           feature set at ``evaluate-predictor --quick``'s budget per  1548 s, report 12 s
            fit (30 trees, 15 000 rows: the budget the README's
            predictor figures are measured with)
 =========  ==========================================================  ============================
