@@ -72,8 +72,9 @@ def _env_steps_per_s(frames: int) -> float:
 
 def _bridge_run(realtime: bool, frames: int, predictor) -> dict:
     """One run through a served hand. A run that fails shows the server's log and leaves no server
-    behind (a server that stopped answering was seen in a full test run and in a direct run, its log
-    lost both times)."""
+    behind (a server that stopped answering was seen twice in session 16: it had dropped this client
+    as lost while the client built its agents, before its first start, and exited; fixed in the
+    server, ``UNSTARTED_LOST_AFTER_S``)."""
     with tempfile.TemporaryFile("w+") as log:
         server, address = _serve(realtime, log)
         try:
