@@ -370,17 +370,23 @@ def test_evaluation_writes_table_plot_and_summary(tmp_path: Path) -> None:
     assert model.extra["objects"] == ["ball", "box"]
 
 
-def test_an_interrupted_evaluation_goes_on_from_its_finished_jobs(tmp_path: Path, monkeypatch) -> None:
-    """Stopped at its 7th of 12 fits, a rerun fits only what was not finished and gives the rows of
-    an uninterrupted run; another configuration does not reuse them; success removes the file."""
-    from fingers_marl.evaluation import predictor_eval
-
-    rng = np.random.default_rng(3)
+def _one_trial_per_object(tmp_path: Path, *, seed: int) -> Path:
+    """A 1 s synthetic BioTac trial of each of ball, box and can in one collection file."""
+    rng = np.random.default_rng(seed)
     path = tmp_path / "allegro.h5"
     cfg = SyntheticConfig(duration_s=1.0, no_contact_s=0.2)
     with DatasetWriter(path, hand="allegro", sensor="biotac") as w:
         for obj in ("ball", "box", "can"):
             w.append(synthetic_trial("biotac", rng, object_name=obj, hand="allegro", config=cfg))
+    return path
+
+
+def test_an_interrupted_evaluation_goes_on_from_its_finished_jobs(tmp_path: Path, monkeypatch) -> None:
+    """Stopped at its 7th of 12 fits, a rerun fits only what was not finished and gives the rows of
+    an uninterrupted run; another configuration does not reuse them; success removes the file."""
+    from fingers_marl.evaluation import predictor_eval
+
+    path = _one_trial_per_object(tmp_path, seed=3)
     config = EvaluationConfig(tau_f_frames=(0, 10), classifiers=("random_forest", "spectral"),
                               feature_sets=(FeatureConfig("pac_band", 5),), classifier_params=SMALL,
                               progress=False)
@@ -420,12 +426,7 @@ def test_an_interrupted_evaluation_goes_on_from_its_finished_jobs(tmp_path: Path
 def test_the_grid_on_two_processes_gives_the_rows_of_one(tmp_path: Path) -> None:
     """Each feature set runs on a worker of its own; the rows, their order and the checkpoint's
     removal do not depend on how many."""
-    rng = np.random.default_rng(5)
-    path = tmp_path / "allegro.h5"
-    cfg = SyntheticConfig(duration_s=1.0, no_contact_s=0.2)
-    with DatasetWriter(path, hand="allegro", sensor="biotac") as w:
-        for obj in ("ball", "box", "can"):
-            w.append(synthetic_trial("biotac", rng, object_name=obj, hand="allegro", config=cfg))
+    path = _one_trial_per_object(tmp_path, seed=5)
     config = EvaluationConfig(tau_f_frames=(0, 2), classifiers=("random_forest", "spectral"),
                               feature_sets=(FeatureConfig("raw_delta"), FeatureConfig("pac_band", 5)),
                               classifier_params=SMALL, progress=False)

@@ -467,7 +467,8 @@ _GRID_STATE: dict[str, Any] = {}
 def _run_grid(data: dict[str, _SensorData], config: EvaluationConfig, checkpoint: _Checkpoint,
               workers: int) -> None:
     """Every job not in the checkpoint, each saved as it ends; on ``workers`` processes, one feature
-    set of one sensor at a time each (its features computed once), the largest first."""
+    set of one sensor at a time each (its features computed once), the costliest first (jobs x the
+    sensor's frames x the window's frames)."""
     todo = [job for sd in data.values() for job in _grid_jobs(sd, config)
             if checkpoint.rows(job.name) is None]
     units: dict[tuple[str, FeatureConfig], list[_GridJob]] = {}
@@ -482,7 +483,9 @@ def _run_grid(data: dict[str, _SensorData], config: EvaluationConfig, checkpoint
         return
     context = worker_context()  # before the progress bar's thread
     queue = context.SimpleQueue()
-    order = sorted(units, key=lambda u: -len(units[u]) * len(data[u[0]].trials))
+    frames = {sensor: sum(len(t.labels) for trials in sd.trials.values() for t in trials)
+              for sensor, sd in data.items()}
+    order = sorted(units, key=lambda u: -len(units[u]) * frames[u[0]] * u[1].tau_h)
     with context.Pool(min(workers, len(units)), initializer=_grid_worker_start,
                       initargs=(data, config, queue)) as pool:
         pending = [pool.apply_async(_grid_unit_in_worker, ([asdict(j) for j in units[u]],)) for u in order]
