@@ -10,7 +10,7 @@ macro_f1_vs_tau_f_<sensor>.png, summary.json. Each finished (features, tau_f, cl
 appended to ``predictor_rows.partial.jsonl`` as it ends, so a run that stops midway (the full grid
 takes hours) goes on from there when started again with the same data, configuration and code
 version; the file is removed once the outputs are written. The grid runs on every core
-(``workers``): each worker takes one feature set of one sensor at a time, the largest first, and
+(``workers``): each worker takes one feature set of one sensor at a time, the costliest first, and
 computes its features once for all its horizons and classifiers; the main process keeps the file
 and the progress bar, and the rows do not depend on the number of workers.
 
@@ -460,7 +460,7 @@ def _grid_jobs(sd: _SensorData, config: EvaluationConfig) -> list[_GridJob]:
 
 
 #: a worker's share of the grid: the loaded data, the configuration and the queue its results go to
-#: (set before the workers fork, so each inherits them)
+#: (set by each worker's initializer; under fork the data is the main process's, not a copy sent over)
 _GRID_STATE: dict[str, Any] = {}
 
 
