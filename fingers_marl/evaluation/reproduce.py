@@ -53,12 +53,12 @@ The presets (wall times on the shared 2-core machine):
 =========  ==========================================================  ============================
 preset     sweep                                                       wall time
 =========  ==========================================================  ============================
-quick      Wessling 2 and 3 fingers on the box and the can, the        457 s (2026-12-25, quiet):
-           Allegro tripod on the box (5 cells); profiles tap, push,    collect 79 s, train 29 s,
-           pull; 6 controllers; 2 seeds; 2 s episodes: 180 trials (a   evaluate-predictor 244 s
+quick      Wessling 2 and 3 fingers on the box and the can, the        420 s (2026-12-25, quiet):
+           Allegro tripod on the box (5 cells); profiles tap, push,    collect 69 s, train 30 s,
+           pull; 6 controllers; 2 seeds; 2 s episodes: 180 trials (a   evaluate-predictor 213 s
            Wessling trial costs 3..16 s of one core, an Allegro one    (tau_f 0, 2, 10; 3
            1..2 s); predictors evaluated at tau_f 0, 2 and 10 with     classifiers; 2 processes),
-           logistic regression, random forest and the spectral one     sweep 97 s, report 7 s
+           logistic regression, random forest and the spectral one     sweep 99 s, report 9 s
 paper      Allegro 1..4 fingers, Wessling 1..5, the PA-10 joint hold;  about 3216 s (2026-12-25,
            every object; every profile; 6 controllers; 2 seeds; 3 s    quiet, two runs): collect
            episodes (2880 trials, 144 of them the Wessling 4- and      298 s, train 114 s,
