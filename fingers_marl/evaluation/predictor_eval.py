@@ -491,15 +491,14 @@ def _run_grid(data: dict[str, _SensorData], config: EvaluationConfig, checkpoint
         pending = [pool.apply_async(_grid_unit_in_worker, ([asdict(j) for j in units[u]],)) for u in order]
         with _grid_bar(total, config) as bar:
             while pending:
+                done = [p for p in pending if p.ready()]  # their messages are all in the queue
                 while not queue.empty():
                     _grid_message(queue.get(), checkpoint, bar)
-                for result in [p for p in pending if p.ready()]:
-                    result.get()  # raises a worker's error here
+                for result in done:
+                    result.get()  # a worker's error, raised once its finished jobs are saved
                     pending.remove(result)
-                if pending:
+                if pending and not done:
                     pending[0].wait(GRID_POLL_S)
-            while not queue.empty():
-                _grid_message(queue.get(), checkpoint, bar)
 
 
 #: how often the main process looks for a worker's fits and results
