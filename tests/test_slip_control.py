@@ -60,6 +60,27 @@ def test_the_speed_kept_while_l_holds_is_the_laws_speed_at_every_frame():
     assert max(seen) == finger.law.l_max and min(seen) == finger.law.l_min
 
 
+@pytest.mark.parametrize("lost_contact_is_slip", [True, False])
+def test_a_lost_contact_presses_back_toward_the_object(lost_contact_is_slip):
+    """No contact before the first contact holds l (a finger still closing); after it, a lost
+    contact rises l as slip does, unless the law is the paper's form, where l holds."""
+    law = ControlLaw(lost_contact_is_slip=lost_contact_is_slip)
+    finger = LawFinger(get_hand_spec("allegro").finger("index"), law)
+    finger.reset(np.zeros(finger.spec.frame_len))
+    labels = [NO_CONTACT] * 3 + [CONTACT] * 10 + [NO_CONTACT] * 3
+    finger.label = lambda *_: labels[len(seen)]
+    seen = []
+    for _ in labels:
+        finger.tip_speed_mps(finger._frame_counts, finger._grounded)
+        seen.append(finger.l_value)
+    assert seen[:3] == [0.0] * 3  # untouched: held
+    assert seen[12] == law.l_min  # ten contact frames take l to its floor
+    rising = [min(law.l_min + k * law.s_slip, law.l_max) for k in (1, 2, 3)]
+    expected = rising if lost_contact_is_slip else [law.l_min] * 3
+    assert seen[13:] == pytest.approx(expected)
+    assert finger.last_label == NO_CONTACT  # the label itself is kept: the release sees no contact
+
+
 def test_the_finger_presses_along_its_pad_and_harder_after_predicted_slip(biotac_predictor):
     predictor, trials = biotac_predictor
     finger = get_hand_spec("allegro").finger("index")

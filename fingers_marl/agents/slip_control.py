@@ -59,7 +59,13 @@ velocity quickly goes to jittering around zero"):
    so l moves at the same rate per second on either hand. With the same steps per frame at 1 kHz, l
    reached its cap 5 ms into a predicted slip, and on the Wessling five-finger cup the fingers'
    presses pushed the compliant cup along, which kept the prediction at slip until it fell.
-6. A finger whose joint stalls at its torque limit presses no further
+6. A finger that has touched the object in the episode and then reads no contact takes that as
+   slip (``ControlLaw.lost_contact_is_slip``); the paper's l holds without contact. Found on the
+   paper preset's Allegro 4-finger ball (docs/results.md, "Who lets go"): the other fingers' presses
+   pushed the ball off the middle finger, whose l then held at 2, so it crept at 0.74 mm/s while the
+   ball moved away at 1.3 mm/s, and it ended the held trial at 0 N. Before a first contact (a finger
+   still closing) no contact holds l, as in the paper.
+7. A finger whose joint stalls at its torque limit presses no further
    (:mod:`~fingers_marl.agents.tip_control`, servo anti-windup): the paper's law has no such stop,
    and on a velocity-commanded hand its presses ran the stalled joint's set-point ahead (0.0055 rad
    on the Allegro pin), which a later back-off had to unwind before the force fell.
@@ -96,6 +102,9 @@ class ControlLaw:
     contact_pdc_counts: float = CONTACT_THRESHOLD_COUNTS
     #: the frame rate s_slip and s_noslip are steps for (the BioTac's, docs/sources.md section 2)
     frame_rate_hz: float = 100.0
+    #: a finger that touched the object this episode takes a lost contact as slip and presses back
+    #: toward it (the module docstring, item 6); False: the paper's form, l holds without contact
+    lost_contact_is_slip: bool = True
 
     def __post_init__(self) -> None:
         for name in ("s_slip", "s_noslip", "alpha", "beta_mps", "damping_m", "frame_rate_hz"):
@@ -175,12 +184,14 @@ class LawFinger(TipSpeedFinger):
         self.law = law.for_frame_rate(self.spec.frame_rate_hz)
         self.l_value = 0.0
         self.last_label = NO_CONTACT
+        self.touched = False  # a label other than no contact came this episode
         #: the speed at l = _speed_l, kept while l stays (held without contact or at a bound): no exp
         self._speed_l, self._speed_mps = self.l_value, self.law.speed_mps(self.l_value)
 
     def start_episode(self, baseline_counts: np.ndarray) -> None:
         self.l_value = 0.0
         self.last_label = NO_CONTACT
+        self.touched = False
         self._speed_l, self._speed_mps = self.l_value, self.law.speed_mps(self.l_value)
 
     def label(self, frame_counts: np.ndarray, grounded_counts: np.ndarray) -> int:
@@ -189,6 +200,10 @@ class LawFinger(TipSpeedFinger):
 
     def tip_speed_mps(self, frame_counts: np.ndarray, grounded_counts: np.ndarray) -> float:
         label = self.last_label = self.label(frame_counts, grounded_counts)
+        if label != NO_CONTACT:
+            self.touched = True
+        elif self.touched and self.law.lost_contact_is_slip:
+            label = SLIP  # the object left this finger: press back toward it
         self.l_value = self.law.update(self.l_value, label)
         if self.l_value != self._speed_l:
             self._speed_l, self._speed_mps = self.l_value, self.law.speed_mps(self.l_value)
