@@ -30,7 +30,12 @@ from fingers_marl.agents.predictors import (
 )
 from fingers_marl.errors import FingersMarlError
 from fingers_marl.evaluation.datasets import DatasetWriter, SyntheticConfig, Trial, synthetic_trial
-from fingers_marl.evaluation.predictor_eval import EvaluationConfig, evaluate_predictors, train_from_datasets
+from fingers_marl.evaluation.predictor_eval import (
+    PARTIAL_ROWS_FILE,
+    EvaluationConfig,
+    evaluate_predictors,
+    train_from_datasets,
+)
 
 SMALL = {"random_forest": {"n_estimators": 10}, "gradient_boosting": {"max_iter": 10}}
 PAC_TAU_H = {"biotac": 5, "biotac_sp": 50}
@@ -435,7 +440,6 @@ def test_the_grid_on_two_processes_gives_the_rows_of_one(tmp_path: Path) -> None
     assert json.dumps(two.rows) == json.dumps(one.rows)
     assert {r["features"] for r in two.rows} >= {"raw_delta", "pac_band"}
     assert two.summary == one.summary
-    from fingers_marl.evaluation.predictor_eval import PARTIAL_ROWS_FILE
     assert not (tmp_path / "two" / PARTIAL_ROWS_FILE).exists()
 
 
