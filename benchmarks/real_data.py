@@ -1,7 +1,7 @@
 """A real tactile recording against the project (issue 20): import, held-out real objects, sim-to-real.
 
     python benchmarks/real_data.py FILE --sensor biotac_sp --rate-hz 93 [--rest REST] [--folds 5]
-        [--sequences 60] [--trees 100] [--out DIR]
+        [--sequences 60] [--trees 100] [--seed 0] [--out DIR]
 
 FILE is a recording in the import format (docs/real_data.md): one row per frame, a sequence id, an
 object name, a label (slip / stable, per frame or constant per sequence) and one column per channel.
@@ -17,8 +17,10 @@ The benchmark
    (``real_data.electrode_statistics``), as max(sim / real, real / sim).
 
 Issue 20's targets on real recordings: sim_to_real_macro_f1 >= 0.70, real_heldout_macro_f1 >= 0.80,
-every stat factor <= 1.5. No real slip recording is on the project's machines: the tests run this on
-the real-like file of ``fingers_marl.evaluation.real_like``, whose figures say nothing about real data.
+every stat factor <= 1.5. The figures count on a real recording: docs/real_data.md, "The public BioTac SP
+recording", says how to make one from the public BioTacSP-DoS recording (not shipped: its repository
+has no licence) and what it gave. The tests run this on the real-like file of
+``fingers_marl.evaluation.real_like``, whose figures say nothing about real data.
 The last line printed is the JSON.
 """
 
@@ -48,6 +50,7 @@ def main() -> None:
     parser.add_argument("--folds", type=int, default=5)
     parser.add_argument("--sequences", type=int, default=60, help="simulated sequences per class")
     parser.add_argument("--trees", type=int, default=100)
+    parser.add_argument("--seed", type=int, default=0, help="seed of the simulated sequences")
     parser.add_argument("--out", default=None, help="keep the outputs here (default a temporary folder)")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
@@ -66,7 +69,8 @@ def main() -> None:
         summary = held.summary[args.sensor]
         print(f"held-out real objects: {json.dumps(summary)}")
         sim_config = SimToRealConfig(sensor=args.sensor, frame_rate_hz=args.rate_hz,
-                                     channels=tuple(imported.channels), sequences_per_class=args.sequences)
+                                     channels=tuple(imported.channels), sequences_per_class=args.sequences,
+                                     seed=args.seed)
         predictor = train_sim_to_real(out / "sim_to_real.model", sim_config,
                                       classifier_params=trees["random_forest"])
         predictor.check_recording(imported.channels, imported.frame_rate_hz)

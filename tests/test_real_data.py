@@ -34,6 +34,8 @@ from fingers_marl.sensors.scripted import make_contact
 from fingers_marl.spec.sensors import electrode_rest_pattern, get_sensor_spec
 
 BENCHMARK = Path(__file__).resolve().parents[1] / "benchmarks" / "real_data.py"
+#: the converter of the public BioTac SP direction-of-slip recording's layout (docs/real_data.md)
+DOS_CONVERTER = Path(__file__).resolve().parents[1] / "examples" / "biotacsp_dos_to_csv.py"
 #: a small real-like file: six objects, one stable and one slipping sequence each, short
 SMALL = RealLikeConfig(objects=("bottle", "box", "can", "cup", "mug", "sponge"), stable_per_object=1,
                        slip_per_object=1, duration_s=(0.8, 1.2))
@@ -320,6 +322,44 @@ def test_the_benchmark_prints_its_figures_on_a_real_like_file(real_like, tmp_pat
     assert set(result["stat_factors"]) >= {"frame_noise", "max_change_stable", "max_change_slip"}
     assert all(v >= 1.0 for v in result["stat_factors"].values())
     assert result["real_objects"] == len(SMALL.objects)
+
+
+def _write_dos_sequence(path: Path, rng: np.random.Generator, frames: int) -> np.ndarray:
+    """One sequence file in the public recording's layout (three sensors' electrodes a row);
+    returns the middle finger's counts."""
+    counts = rng.integers(1900, 3700, size=(frames, 72))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    header = [f"{finger}_e{k}" for finger in ("ff", "mf", "th") for k in range(1, 25)]
+    np.savetxt(path, counts, fmt="%d", delimiter=",", header=",".join(header), comments="")
+    return counts[:, 24:48]
+
+
+def test_the_public_recordings_layout_converts_to_an_import_file(tmp_path):
+    rng = np.random.default_rng(3)
+    stable = _write_dos_sequence(tmp_path / "csvs" / "t" / "bottle20.csv", rng, 12)
+    slip = _write_dos_sequence(tmp_path / "csvs" / "cw" / "sponge254.csv", rng, 9)
+    out = tmp_path / "dos.csv"
+    done = subprocess.run([sys.executable, str(DOS_CONVERTER), str(tmp_path / "csvs"), str(out),
+                           "--max-frames", "10"], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    imported = import_recording(out, tmp_path / "dos.h5", sensor="biotac_sp", rate_hz=93.0)
+    assert imported.objects == {"sponge": 1, "bottle": 1}
+    assert imported.channels == ["electrodes"] and imported.label_kind == "per_sequence"
+    with DatasetReader(tmp_path / "dos.h5") as reader:
+        trials = {t.meta.trial_id: t for t in reader.iter_trials()}
+    by_object = {t.meta.object_name: t for t in trials.values()}
+    electrodes = SP.channel_slices["electrodes"]
+    np.testing.assert_array_equal(by_object["bottle"].counts[:, electrodes], stable[:10])
+    np.testing.assert_array_equal(by_object["sponge"].counts[:, electrodes], slip)
+    assert set(by_object["bottle"].labels) == {CONTACT} and set(by_object["sponge"].labels) == {SLIP}
+
+
+def test_the_public_recordings_converter_names_a_file_it_cannot_read(tmp_path):
+    (tmp_path / "csvs" / "t").mkdir(parents=True)
+    (tmp_path / "csvs" / "t" / "bottle1.csv").write_text("ff_e1,ff_e2\n1,2\n")
+    argv = [sys.executable, str(DOS_CONVERTER), str(tmp_path / "csvs"), str(tmp_path / "o.csv")]
+    done = subprocess.run(argv, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2 and "bottle1.csv" in done.stderr and "'mf_e1'" in done.stderr
 
 
 def test_a_sim_to_real_config_refuses_a_rate_the_model_cannot_make():
