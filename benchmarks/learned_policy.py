@@ -19,7 +19,8 @@ a learned, bounded correction, starting as the law (``fingers_marl.learning.resi
    one-process run, while the workers, forked from this process, can take the worlds that run
    parked (16 envs, session 14: 7.1 s against 0.75 s of first reset and updates), so a whole-run
    ratio (``train_speedup_whole_run``, beside) credits the workers with builds they skipped. Then
-   the training proper, ``--env-steps`` on ``--workers`` processes (its own rates reported beside).
+   the training proper, ``--env-steps`` on ``--workers`` processes with PPO's seed ``--train-seed``
+   (its own rates reported beside).
 3. Evaluation: the learned policy (each finger on its own observation, the exported network in
    numpy) and the law (controller ``slip``) through the same ``evaluation.stabilize.run_trial``
    on the same trials: the stabilisation sweep's ``TrialSpec`` (grip, Allegro, 2 fingers, a human
@@ -155,10 +156,14 @@ def _parse() -> argparse.Namespace:
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--envs", type=int, default=TRAIN_ENVS, help="training envs, as the example's --envs")
     parser.add_argument("--seeds", type=int, default=5, help="evaluation trials per object")
+    parser.add_argument("--train-seed", type=int, default=0,
+                        help="PPO's seed for the training proper (another seed: another policy)")
     parser.add_argument("--speed-steps", type=int, default=600)
     parser.add_argument("--predictor", type=Path, help="the law's slip predictor (a BioTac model)")
     parser.add_argument("--out", type=Path, help="write the trained policy here (.npz)")
     args = parser.parse_args()
+    if args.train_seed < 0:
+        parser.error(f"--train-seed={args.train_seed} is not allowed; it must be >= 0")
     for flag in ("env_steps", "speed_train_steps", "speed_rounds", "workers", "envs", "seeds", "speed_steps"):
         if getattr(args, flag) < 1:
             parser.error(f"--{flag.replace('_', '-')}={getattr(args, flag)} is not allowed; it must be >= 1")
@@ -175,7 +180,8 @@ def main() -> None:
         load_before_speed = os.getloadavg()[0]
         single, multi = speed_rounds(args, predictor_path)
         load_after_speed = os.getloadavg()[0]
-        model, figures = train(args.env_steps, args.workers, predictor_path, envs=args.envs)
+        model, figures = train(args.env_steps, args.workers, predictor_path, envs=args.envs,
+                               seed=args.train_seed)
         print("trained", figures, file=sys.stderr, flush=True)
     policy = policy_from_sb3(model)
     if args.out:
@@ -206,7 +212,8 @@ def main() -> None:
         "reset_s_median": speed["reset_s_median"],
         "reset_in_env_steps": speed["reset_s_median"] / speed["step_s_median"],
         "train_env_steps": figures["train_env_steps"], "workers": args.workers, "train_envs": args.envs,
-        "seeds": args.seeds, "load_average_speed": [load_before_speed, load_after_speed],
+        "seeds": args.seeds, "train_seed": args.train_seed,
+        "load_average_speed": [load_before_speed, load_after_speed],
         "predictor": str(args.predictor) if args.predictor else "synthetic",
         "load_average": os.getloadavg()[0],
     }
