@@ -55,7 +55,7 @@ def sequences(dos_dir: Path) -> list[tuple[str, str, Path]]:
             found += [(CLASS_LABELS[folder.name], folder.name, f) for f in sorted(folder.glob("*.csv"))]
     if not found:
         fail(f"DOS_DIR={str(dos_dir)!r} has no class folder ({', '.join(CLASS_LABELS)}) "
-                         "with sequence files")
+             "with sequence files")
     return found
 
 
@@ -72,12 +72,12 @@ def convert(dos_dir: Path, out: Path, finger: str, max_frames: int | None) -> tu
                 missing = [c for c in columns if c not in (reader.fieldnames or [])]
                 if missing:
                     fail(f"{path}: no column {missing[0]!r} (columns are "
-                                     f"{', '.join(reader.fieldnames or [])[:120]})")
-                for row_number, row in enumerate(reader, start=2):
-                    if max_frames is not None and row_number - 2 >= max_frames:
+                         f"{', '.join(reader.fieldnames or [])[:120]})")
+                sequence = [f"{klass}_{path.stem}", object_name(path), label]
+                for frame, row in enumerate(reader):
+                    if max_frames is not None and frame >= max_frames:
                         break
-                    key = f"{klass}_{path.stem}"
-                    writer.writerow([key, object_name(path), label] + [row[c] for c in columns])
+                    writer.writerow(sequence + [row[c] for c in columns])
                     n_frames += 1
             n_sequences += 1
     return n_sequences, n_frames
