@@ -99,6 +99,21 @@ class HandDriver(ABC):
     def exchange(self, commands: dict[str, np.ndarray]) -> dict[str, FingerReading]:
         """Send joint velocity commands (rad/s) and return the next frame of every finger."""
 
+    def send(self, commands: dict[str, np.ndarray]) -> None:
+        """The first half of :meth:`exchange`: hand the commands over; :meth:`receive` returns the
+        frame they lead to. A driver whose hand steps on its own (a served hand) sends at once, so
+        the runner's bookkeeping runs while the hand steps, not inside the agents' next period;
+        by default the commands wait for :meth:`receive`."""
+        self._sent_commands = commands
+
+    def receive(self) -> dict[str, FingerReading]:
+        """The second half of :meth:`exchange`: the next frame of every finger."""
+        commands = getattr(self, "_sent_commands", None)
+        if commands is None:
+            raise FingersMarlError("receive() before send(); send this frame's commands first")
+        self._sent_commands = None
+        return self.exchange(commands)
+
     @property
     def done(self) -> bool:
         """True when the hand can go on no longer (a simulated object dropped, a log ran out)."""

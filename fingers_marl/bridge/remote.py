@@ -91,6 +91,7 @@ class RemoteHandDriver(HandDriver):
         self._socket.connect(f"tcp://{resolve_host(host)}:{port}")
         self._seq = 0
         self._tick = 0
+        self._exchange_frames: list[bytes] | None = None  # an exchange sent and not yet answered
         self._done, self._truth, self.holding = False, None, {}
         try:
             claim = None if fingers is None else list(fingers)
@@ -152,13 +153,21 @@ class RemoteHandDriver(HandDriver):
     def _request(self, frames: list[bytes], seq: int, op: str, timeout_s: float | None,
                  retry_s: float) -> Message | ReadingsFrame:
         """Send ``frames`` (request ``seq``) until its answer comes, again every ``retry_s``."""
+        self._send(frames)
+        return self._await(frames, seq, op, timeout_s, retry_s)
+
+    def _await(self, frames: list[bytes], seq: int, op: str, timeout_s: float | None,
+               retry_s: float) -> Message | ReadingsFrame:
+        """The answer to request ``seq``, whose ``frames`` went out already: sent again every
+        ``retry_s`` until it comes."""
         timeout_s = self.timeout_s if timeout_s is None else timeout_s
         end = time.monotonic() + timeout_s
         while (left := end - time.monotonic()) > 0:
-            self._send(frames)
             answer = self._receive(seq, min(left, retry_s))
             if answer is not None:
                 return answer
+            if end - time.monotonic() > 0:
+                self._send(frames)
         raise FingersMarlError(f"no hand server answers at {self.address} within {timeout_s} s "
                                f"({op}): none runs there, it was lost, or it is not a fingers-marl "
                                "hand server")
@@ -192,9 +201,20 @@ class RemoteHandDriver(HandDriver):
         return {f: arrays[f"{f}.baseline"] for f in self.info.fingers}
 
     def exchange(self, commands: dict[str, np.ndarray]) -> dict[str, FingerReading]:
+        self.send(commands)
+        return self.receive()
+
+    def send(self, commands: dict[str, np.ndarray]) -> None:
         self._seq += 1
         frame = encode_commands(self._seq, self._tick, self.check_commands(commands), self._key)
-        return self._readings(self._request([frame], self._seq, "exchange", None, self.retry_s))
+        self._exchange_frames = [frame]
+        self._send(self._exchange_frames)
+
+    def receive(self) -> dict[str, FingerReading]:
+        if self._exchange_frames is None:
+            raise FingersMarlError("receive() before send(); send this frame's commands first")
+        frames, self._exchange_frames = self._exchange_frames, None
+        return self._readings(self._await(frames, self._seq, "exchange", None, self.retry_s))
 
     @property
     def done(self) -> bool:

@@ -196,12 +196,12 @@ class RunLog:
 
     def record(self, readings: Mapping[str, Mapping[str, FingerReading]],
                commands: Mapping[str, Mapping[str, np.ndarray]], truth: Mapping[str, Any],
-               compute_s: float, exchange_s: float) -> None:
+               compute_s: float) -> None:
         """One frame: every finger's reading and the command it got (zeros if none), the simulator's
-        truth if any. Rows go into chunks made once, not a list of arrays per column."""
+        truth if any; its exchange's time follows in :meth:`exchanged`. Rows go into chunks made
+        once, not a list of arrays per column."""
         self._append("time_s", _frame_time(readings))
         self._append("compute_s", compute_s)
-        self._append("exchange_s", exchange_s)
         for name, by_finger in readings.items():
             for finger, r in by_finger.items():
                 keys = self._finger_keys.get((name, finger))
@@ -217,6 +217,10 @@ class RunLog:
                     self._append(keys.truth(key), value)
         if self._pending:  # one column of the last full chunk written per frame: no frame waits for all
             self._write(*self._pending.pop(0))
+
+    def exchanged(self, exchange_s: float) -> None:
+        """The exchange time of the frame :meth:`record` took in (s): its row is complete."""
+        self._append("exchange_s", exchange_s)
         if self._columns["time_s"].full:
             self._pending += [(key, column.take()) for key, column in self._columns.items() if column.count]
 
@@ -233,7 +237,10 @@ class RunLog:
             self._file.flush()
 
     def flush(self) -> None:
-        """Everything recorded, written now."""
+        """Everything recorded, written now (a frame whose exchange never ended: its time NaN)."""
+        times, exchanges = self._columns.get("time_s"), self._columns.get("exchange_s")
+        if times is not None and times.count > (exchanges.count if exchanges is not None else 0):
+            self.exchanged(float("nan"))
         self._pending += [(key, column.take()) for key, column in self._columns.items() if column.count]
         while self._pending:
             self._write(*self._pending.pop(0))
@@ -377,16 +384,21 @@ class BridgeRunner:
                                                      r.joint_velocities_rad_s)
                 commands[name][finger] = self.agents[agent].act(observation)
             t1 = time.perf_counter()
-            truth = ({name: d.ground_truth() for name, d in self.drivers.items()}  # at this frame
-                     if log is not None else {})
             ending = any(d.done for d in self.drivers.values())  # nothing more to exchange
-            frame_readings = readings
             if not ending:
-                readings = {name: d.exchange(commands[name]) for name, d in self.drivers.items()}
+                for name, d in self.drivers.items():
+                    d.send(commands[name])
             t2 = time.perf_counter()
-            state.compute[k], state.exchange[k] = t1 - t0, t2 - t1
+            if log is not None:  # while the hand steps: not in the agents' next period
+                log.record(readings, commands, {name: d.ground_truth() for name, d in self.drivers.items()},
+                           t1 - t0)
+            t3 = time.perf_counter()
+            if not ending:
+                readings = {name: d.receive() for name, d in self.drivers.items()}
+            exchange_s = t2 - t1 + time.perf_counter() - t3
             if log is not None:
-                log.record(frame_readings, commands, truth, t1 - t0, t2 - t1)
+                log.exchanged(exchange_s)
+            state.compute[k], state.exchange[k] = t1 - t0, exchange_s
             state.done = k + 1
             state.overruns += t1 - t0 > period
             if ending:
