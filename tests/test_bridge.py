@@ -172,6 +172,40 @@ def test_a_log_of_many_chunks_holds_every_frame_in_order(tmp_path, monkeypatch):
         assert np.array_equal(values, one_chunk["drivers"]["hand"]["index"][key]), key
 
 
+def test_the_log_is_written_between_sending_the_commands_and_receiving_the_next_frame(sim_log, tmp_path,
+                                                                                      monkeypatch):
+    """A served hand steps as soon as the commands come: the frame's log goes in that time, not into
+    the agents' next period. An exchange that never ends (the hand lost, Ctrl-C) logs its time NaN."""
+    import fingers_marl.bridge.runner as runner_module
+
+    path, _ = sim_log
+    calls = []
+
+    class Traced(ReplayHandDriver):
+        def send(self, commands):
+            calls.append("send")
+            super().send(commands)
+
+        def receive(self):
+            calls.append("receive")
+            if len(calls) > 3 * 4:
+                raise KeyboardInterrupt  # the fifth frame's exchange never ends
+            return super().receive()
+
+    record = runner_module.RunLog.record
+    monkeypatch.setattr(runner_module.RunLog, "record",
+                        lambda self, *args: (calls.append("log"), record(self, *args))[1])
+    runner = BridgeRunner({"hand": Traced(path)}, {"a": HoldFinger(4)}, FingerMap({"a": ("hand", "index")}))
+    report = runner.run(10, log_path=tmp_path / "traced.h5")
+    assert calls == ["send", "log", "receive"] * 5
+    assert (report.frames, report.stopped_by) == (4, "interrupted")
+    log = read_log(tmp_path / "traced.h5")
+    assert len(log["time_s"]) == len(log["exchange_s"]) == 5  # the fifth frame was logged before its exchange
+    assert np.isfinite(log["exchange_s"][:4]).all() and np.isnan(log["exchange_s"][4])
+    with pytest.raises(FingersMarlError, match="before send"):
+        ReplayHandDriver(path).receive()
+
+
 def test_fingers_no_agent_drives_hold_still_and_the_scripted_human_acts(tmp_path):
     driver = SimHandDriver(task="joint_hold", hand="pa10", fingers=1, object="box")
     assert [human.role for human in driver.env.task.humans] == ["finger"]  # scripted, not an agent
