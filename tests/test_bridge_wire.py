@@ -164,6 +164,19 @@ def test_a_frame_message_that_is_cut_padded_forged_or_of_another_kind_is_refused
     from fingers_marl.bridge.reading import FingerReading
     from fingers_marl.bridge.wire import encode_readings
 
+    reading = {"index": FingerReading(0.5, np.arange(32, dtype=np.int16), np.zeros(3), np.zeros(3))}
+    readings = encode_readings(2, 1, False, reading, {"index": None}, {"index": {"slip": 0.0}}, KEY)[:-32]
+    name_at = readings.index(b"index")  # the finger's name, after its length byte
+    code_at = name_at + len("index") + 9  # its frame dtype code: after time_s (8) and delivered (1)
+    for frames, match in [
+        ([_signed([readings[:-8]], KEY)], "a field needs bytes"),  # its truth cut off
+        ([_signed([readings[:name_at + 2]], KEY)], "a field needs bytes"),  # cut inside its name
+        ([_signed([readings, b"xy"], KEY)], "2 bytes after its last record"),
+        ([_signed([readings[:code_at], b"\x09", readings[code_at + 1:]], KEY)], "dtype code 9"),
+        ([_signed([readings[:name_at], b"\xff", readings[name_at + 1:]], KEY)], "not UTF-8"),
+    ]:
+        with pytest.raises(WireError, match=match):
+            decode(frames, KEY)
     with pytest.raises(WireError, match="dtype float64; frames travel as"):
         encode_readings(1, 0, False, {"index": FingerReading(0.0, np.zeros(32), np.zeros(3), np.zeros(3))},
                         {"index": None}, None, KEY)

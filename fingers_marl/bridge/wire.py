@@ -273,82 +273,84 @@ def encode_readings(seq: int, tick: int, done: bool, readings: Mapping[str, Fing
     return _signed(parts, key)
 
 
-class _Cursor:
-    """Reads a frame message's fields in order; any read past its end is a WireError."""
+def _short_text(data: bytes, at: int, what: str) -> tuple[str, int]:
+    """The name or reason at ``at`` (a length byte, then UTF-8) and the offset after it."""
+    n = data[at]
+    try:
+        return data[at + 1:at + 1 + n].decode(), at + 1 + n
+    except UnicodeDecodeError:
+        raise WireError(f"a {what} in the frame message is not UTF-8") from None
 
-    def __init__(self, data: bytes, start: int) -> None:
-        self.data, self.at = data, start
 
-    def take(self, n: int) -> int:
-        """The offset of the next ``n`` bytes, which it moves past."""
-        at = self.at
-        if at + n > len(self.data):
-            raise WireError(f"the frame message ends at byte {len(self.data)}; a field needs bytes "
-                            f"{at}..{at + n}")
-        self.at = at + n
-        return at
-
-    def unpack(self, layout: struct.Struct) -> tuple:
-        return layout.unpack_from(self.data, self.take(layout.size))
-
-    def text(self, what: str) -> str:
-        n = self.data[self.take(1)]
-        at = self.take(n)
-        try:
-            return self.data[at:at + n].decode()
-        except UnicodeDecodeError:
-            raise WireError(f"a {what} in the frame message is not UTF-8") from None
-
-    def array(self, dtype: np.dtype, count: int) -> np.ndarray:
-        """``count`` numbers as a native-order copy (the wire's dtypes are little-endian)."""
-        at = self.take(count * dtype.itemsize)
-        return np.frombuffer(self.data, dtype, count, at).astype(_NATIVE[dtype])
+@functools.lru_cache(maxsize=8)
+def _truth_keys(names: bytes) -> tuple[str, ...]:
+    """The truth's keys as sent (the same bytes frame after frame: decoded once)."""
+    try:
+        return tuple(names.decode().split(",")) if names else ()
+    except UnicodeDecodeError:
+        raise WireError("the truth's keys in the frame message are not UTF-8") from None
 
 
 def _decode_frame(data: bytes, key: bytes) -> Message | ReadingsFrame:
+    """A frame message, read field by field at offsets that its own counts give. A count that runs
+    past the end leaves the offset past it: one check at the end (and the reads' own, which stop
+    at the end) refuses a cut or padded message."""
     if len(data) > MAX_MESSAGE_BYTES:
         raise WireError(f"message of {len(data)} bytes; the most is {MAX_MESSAGE_BYTES}")
     if len(data) < _FRAME_HEADER.size + MAC_BYTES:
         raise WireError(f"a frame message of {len(data)} bytes; its header and MAC alone take "
                         f"{_FRAME_HEADER.size + MAC_BYTES}")
-    body = memoryview(data)[:-MAC_BYTES]
-    if not hmac.compare_digest(data[-MAC_BYTES:], _frame_mac(key, body)):
+    size = len(data) - MAC_BYTES
+    if not hmac.compare_digest(data[size:], _frame_mac(key, memoryview(data)[:size])):
         raise WireError("the message fails authentication: the sender has another key")
-    cursor = _Cursor(data[:-MAC_BYTES], 0)
-    _, kind, fingers, flags, seq, tick = cursor.unpack(_FRAME_HEADER)
-    if kind == COMMANDS_KIND:
-        commands = {}
-        for _ in range(fingers):
-            finger = cursor.text("finger name")
-            commands[finger] = cursor.array(_JOINT_DTYPE, cursor.data[cursor.take(1)])
-        message = Message("exchange", seq, {"tick": tick}, commands)
-    elif kind == READINGS_KIND:
-        (names_bytes,) = cursor.unpack(_U16)
-        at = cursor.take(names_bytes)
-        try:
-            truth_keys = cursor.data[at:at + names_bytes].decode().split(",") if names_bytes else []
-        except UnicodeDecodeError:
-            raise WireError("the truth's keys in the frame message are not UTF-8") from None
-        readings, holding, truth = {}, {}, {}
-        for _ in range(fingers):
-            finger = cursor.text("finger name")
-            time_s, delivered, code, n_joints, frame_len = cursor.unpack(_READING_FIELDS)
-            if code >= len(FRAME_DTYPES):
-                raise WireError(f"finger {finger!r}'s frame dtype code {code} is not an index of "
-                                f"{list(FRAME_DTYPES)}")
-            holding[finger] = cursor.text("holding reason") or None
-            frame = cursor.array(_FRAME_DTYPES[code], frame_len)
-            numbers = cursor.array(_JOINT_DTYPE, 2 * n_joints + len(truth_keys))  # q, qd, truth: one copy
-            q, qd = numbers[:n_joints], numbers[n_joints:2 * n_joints]
-            readings[finger] = FingerReading(time_s, frame, q, qd, bool(delivered))
-            truth[finger] = dict(zip(truth_keys, numbers[2 * n_joints:].tolist(), strict=True))
-        message = ReadingsFrame(seq, tick, bool(flags & DONE_FLAG), readings, holding,
-                                truth if truth_keys else None)
-    else:
-        raise WireError(f"frame message kind {kind} is not one of {COMMANDS_KIND} (commands), "
-                        f"{READINGS_KIND} (readings)")
-    if cursor.at != len(cursor.data):
-        raise WireError(f"the frame message has {len(cursor.data) - cursor.at} bytes after its last record")
+    data = data[:size]  # the reads stop at the body's end, not in the MAC
+    _, kind, fingers, flags, seq, tick = _FRAME_HEADER.unpack_from(data)
+    at = _FRAME_HEADER.size
+    try:
+        if kind == COMMANDS_KIND:
+            commands = {}
+            for _ in range(fingers):
+                finger, at = _short_text(data, at, "finger name")
+                n = data[at]
+                commands[finger] = np.frombuffer(data, _JOINT_DTYPE, n, at + 1).astype(_NATIVE[_JOINT_DTYPE])
+                at += 1 + n * _JOINT_DTYPE.itemsize
+            message: Message | ReadingsFrame = Message("exchange", seq, {"tick": tick}, commands)
+        elif kind == READINGS_KIND:
+            (names_bytes,) = _U16.unpack_from(data, at)
+            at += _U16.size
+            truth_keys = _truth_keys(data[at:at + names_bytes])
+            at += names_bytes
+            readings, holding, truth = {}, {}, {}
+            for _ in range(fingers):
+                finger, at = _short_text(data, at, "finger name")
+                time_s, delivered, code, n_joints, frame_len = _READING_FIELDS.unpack_from(data, at)
+                if code >= len(FRAME_DTYPES):
+                    raise WireError(f"finger {finger!r}'s frame dtype code {code} is not an index of "
+                                    f"{list(FRAME_DTYPES)}")
+                reason, at = _short_text(data, at + _READING_FIELDS.size, "holding reason")
+                holding[finger] = reason or None
+                dtype = _FRAME_DTYPES[code]
+                frame = np.frombuffer(data, dtype, frame_len, at).astype(_NATIVE[dtype])
+                at += frame_len * dtype.itemsize
+                count = 2 * n_joints + len(truth_keys)  # q, qd, truth: one copy
+                numbers = np.frombuffer(data, _JOINT_DTYPE, count, at).astype(_NATIVE[_JOINT_DTYPE])
+                at += count * _JOINT_DTYPE.itemsize
+                readings[finger] = FingerReading(time_s, frame, numbers[:n_joints],
+                                                 numbers[n_joints:2 * n_joints], bool(delivered))
+                truth[finger] = dict(zip(truth_keys, numbers[2 * n_joints:].tolist(), strict=True))
+            message = ReadingsFrame(seq, tick, bool(flags & DONE_FLAG), readings, holding,
+                                    truth if truth_keys else None)
+        else:
+            raise WireError(f"frame message kind {kind} is not one of {COMMANDS_KIND} (commands), "
+                            f"{READINGS_KIND} (readings)")
+    except WireError:
+        raise
+    except (IndexError, ValueError, struct.error):  # a read past the end
+        at = size + 1
+    if at > size:
+        raise WireError(f"the frame message ends at byte {size}; a field needs bytes past it")
+    if at < size:
+        raise WireError(f"the frame message has {size - at} bytes after its last record")
     return message
 
 
