@@ -7,7 +7,8 @@ its PID holds the grounded Pdc it starts with), about half the force the law pre
 cannot give the figure. This runs the quick preset's trials (cells, disturbance profiles, seeds,
 length) for ``slip``, ``release`` and ``pressure`` at the default grip, and for ``pressure`` at each
 ``--grips`` start grip too, in one sweep of this code, and compares each law with the ``pressure``
-arm of the lowest mean settled force at or above its own, on the same trials.
+arm of the lowest mean force at or above its own, on the same trials (each finger's force over the
+whole episode; the same comparison at the settled force, the last 0.5 s, under ``at_settled_force``).
 
     python benchmarks/equal_force_slide.py --models DATA_DIR/models [--grips 2 3 4 5]
         [--results FILE] [--workers 2] [--hands H ...] [--humans P ...] [--seeds N] [--seconds S]
@@ -39,8 +40,11 @@ from fingers_marl.agents.predictors import code_version
 from fingers_marl.errors import FingersMarlError
 from fingers_marl.evaluation.reproduce import (
     DEFAULT_START_GRIP,
+    FORCE_MEASURE_LABELS,
     PRESSURE,
+    SETTLED_FORCE,
     SLIDE_LAWS,
+    force_measure,
     get_preset,
     slide_arms,
     slide_at_equal_force,
@@ -117,13 +121,20 @@ def main() -> None:
         except FingersMarlError as error:  # a missing or damaged model, a results file in use
             parser.error(str(error))
     wall = time.perf_counter() - started
+    measure = force_measure(rows)
     arms = slide_arms(rows)
     for arm in arms:
-        print(f"{arm['arm']}: {arm['trials']} trials, mean settled force {arm['force_mean_n']:.2f} N, "
-              f"median slide {arm['slide_median_mm']:.2f} mm", flush=True)
+        print(f"{arm['arm']}: {arm['trials']} trials, {FORCE_MEASURE_LABELS[measure]} "
+              f"{arm['force_mean_n']:.2f} N, median slide {arm['slide_median_mm']:.2f} mm", flush=True)
     figure, comparisons, why = slide_at_equal_force(rows)
+    # beside it, the same comparison at the settled force (the last 0.5 s), the measure before session 24
+    settled_figure, settled_comparisons, settled_why = slide_at_equal_force(rows, SETTLED_FORCE)
     print(json.dumps({"slide_less_at_equal_force": figure, "why": why, "slide_at_equal_force": comparisons,
-                      "arms": arms, "trials": len(specs),
+                      "force_measure": measure, "arms": arms,
+                      "at_settled_force": {"slide_less_at_equal_force": settled_figure, "why": settled_why,
+                                           "slide_at_equal_force": settled_comparisons,
+                                           "arms": slide_arms(rows, SETTLED_FORCE)},
+                      "trials": len(specs),
                       "not_built": sum(row["status"] == NOT_BUILT for row in rows), "wall_s": round(wall, 1),
                       "workers": args.workers, "code_version": code_version(),
                       "load_average_before": round(load_before, 2),

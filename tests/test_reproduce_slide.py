@@ -85,3 +85,23 @@ def test_missing_controllers_and_unshared_trials_are_named():
     s = summarize_run([trial("hold", 0, (1.0, 1.0), (1.0, 1.0))], wall_s=None)
     assert s["slide_median_mm"] == {} and s["slide_less_at_equal_force"] is None
     json.dumps(s, allow_nan=False)
+
+
+def test_the_force_is_the_episodes_mean_and_a_row_without_it_takes_every_row_to_the_settled_force():
+    """The law starts light and presses late: over its episode it spends less than it settles at,
+    while the fixed grip spends its grip all along. Compared at the episode's mean, slip (2 N) meets
+    pressure@2x (2 N, sliding 3 mm) and slides less; at the settled force (4 N) it meets
+    pressure@4x (4 N, 0.5 mm) and slides more."""
+    rows = [trial("slip", s, (4.0, 4.0), (1.0, 1.0), episode_force_n=(2.0, 2.0)) for s in (0, 1)]
+    rows += [trial("release", s, (3.0, 3.0), (1.0, 1.0), episode_force_n=(1.5, 1.5)) for s in (0, 1)]
+    rows += [trial("pressure", s, (g, g), slide, grip=g, episode_force_n=(g, g))
+             for s in (0, 1) for g, slide in ((2.0, (3.0, 3.0)), (4.0, (0.5, 0.5)))]
+    figure, comparisons, why = slide_at_equal_force(rows)
+    assert why is None and figure is True
+    assert comparisons["slip"]["pressure_arm"] == "pressure@2x" and comparisons["slip"]["force_mean_n"] == 2.0
+    settled, at_settled, _ = slide_at_equal_force(rows, "settled_normal_force_n")
+    assert settled is False and at_settled["slip"]["pressure_arm"] == "pressure@4x"
+    assert summarize_run(rows, wall_s=None)["slide_force_measure"] == "mean_normal_force_n"
+    older = [*rows[:-1], trial("pressure", 1, (4.0, 4.0), (0.5, 0.5), grip=4.0)]  # no episode force
+    assert summarize_run(older, wall_s=None)["slide_force_measure"] == "settled_normal_force_n"
+    assert slide_at_equal_force(older) == (settled, at_settled, None)

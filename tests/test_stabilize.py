@@ -51,6 +51,10 @@ def test_the_slip_controller_drives_every_finger_and_only_presses(predictors):
     assert forces.shape == (row["steps"], 3)
     # the law never pulls back: forces move between fingers as the object shifts, their sum does not fall
     assert forces[-1].sum() >= 0.95 * forces[0].sum()
+    # each finger's force over the whole episode and over the settle window, the trace's own
+    window = round(0.2 / (0.6 / row["steps"]))
+    assert np.allclose(row["mean_normal_force_n"], forces.mean(axis=0), atol=1e-4)
+    assert np.allclose(row["settled_normal_force_n"], forces[-window:].mean(axis=0), atol=1e-4)
 
 
 def test_the_joint_hold_traces_its_human_finger_and_a_lone_grip_does_not():

@@ -298,9 +298,10 @@ def _controller_lines(rows: list[dict[str, Any]]) -> list[str]:
     return lines
 
 
-def plot_slide_force(arms: list[dict[str, Any]], out_dir: Path) -> Path:
-    """``slide_force.png``: each arm's median slide against its mean settled force, the ``pressure``
-    arms (one per start grip) joined by a line: the fixed grip's slide as it grips harder."""
+def plot_slide_force(arms: list[dict[str, Any]], out_dir: Path, force_label: str) -> Path:
+    """``slide_force.png``: each arm's median slide against its mean force (``force_label`` names
+    which), the ``pressure`` arms (one per start grip) joined by a line: the fixed grip's slide as it
+    grips harder."""
     plt = _pyplot()
     figure, ax = plt.subplots(figsize=PANEL_SIZE_IN)
     drawn = [a for a in arms if a["force_mean_n"] is not None and a["slide_median_mm"] is not None]
@@ -311,7 +312,7 @@ def plot_slide_force(arms: list[dict[str, Any]], out_dir: Path) -> Path:
         for a in mine:
             ax.annotate(a["arm"], (a["force_mean_n"], a["slide_median_mm"]), fontsize="x-small",
                         xytext=(3, 3), textcoords="offset points")
-    ax.set_xlabel("mean settled force per finger (N)")
+    ax.set_xlabel(f"{force_label} per finger (N)")
     ax.set_ylabel("median slide per finger (mm)")
     ax.set_title("slide against force, every trial that ran")
     if drawn:
@@ -325,9 +326,10 @@ def plot_slide_force(arms: list[dict[str, Any]], out_dir: Path) -> Path:
 
 def _slide_lines(rows: list[dict[str, Any]], summary: dict[str, Any], plot: Path) -> list[str]:
     """Each arm's force and slide, and each law's comparison at equal or lower force (or why none)."""
-    from fingers_marl.evaluation.reproduce import slide_arms
+    from fingers_marl.evaluation.reproduce import FORCE_MEASURE_LABELS, force_measure, slide_arms
 
-    lines = ["| arm | trials | mean settled force (N) | median slide (mm) |", "|---|---|---|---|"]
+    label = FORCE_MEASURE_LABELS[force_measure(rows)]
+    lines = [f"| arm | trials | {label} (N) | median slide (mm) |", "|---|---|---|---|"]
     lines += [f"| {a['arm']} | {a['trials']} | {_figure(a['force_mean_n'])} | "
               f"{_figure(a['slide_median_mm'])} |" for a in slide_arms(rows)]
     lines.append("")
@@ -389,14 +391,14 @@ def write_run_report(rows: list[dict[str, Any]], out_dir: str | Path, *, models_
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     summary = summary or summarize_run(rows, wall_s=None)
-    from fingers_marl.evaluation.reproduce import slide_arms
+    from fingers_marl.evaluation.reproduce import FORCE_MEASURE_LABELS, force_measure, slide_arms
 
     with ProgressBar(total=3, desc="report: success matrices", disable=not progress) as bar:
         matrices = plot_success_by_profile(rows, out_dir)
         bar.update()
         bar.set_description("report: distributions")
         margin, latency = plot_distributions(rows, out_dir)
-        slide = plot_slide_force(slide_arms(rows), out_dir)
+        slide = plot_slide_force(slide_arms(rows), out_dir, FORCE_MEASURE_LABELS[force_measure(rows)])
         bar.update()
         bar.set_description(f"report: re-running {min(traced, len(rows))} trial(s)")
         traces = _traced_lines(rows, out_dir, models_dir, traced, video, progress)

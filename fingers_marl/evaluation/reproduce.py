@@ -14,10 +14,11 @@ every profile and seed of the sweep, not-built trials counted but never averaged
 * ``reaction_latency_median_ms``: the median over every reaction of every finger of the ``slip``
   trials on BioTac hands (Allegro, PA-10).
 * ``slide_median_mm`` / ``slide_force_mean_n``: per arm of ``slip``, ``release`` and ``pressure``
-  (:func:`slide_arms`), the median slide of every finger and the mean settled force of every finger
-  over every trial that ran; ``slide_less_at_equal_force``: whether ``slip`` and ``release`` each
-  slide less than ``pressure`` at equal or lower mean force, ``slide_at_equal_force`` the two
-  comparisons it rests on (:func:`slide_at_equal_force`, below).
+  (:func:`slide_arms`), the median slide of every finger and the mean force of every finger over
+  every trial that ran (``slide_force_measure``: the row field it reads, below);
+  ``slide_less_at_equal_force``: whether ``slip`` and ``release`` each slide less than ``pressure``
+  at equal or lower mean force, ``slide_at_equal_force`` the two comparisons it rests on
+  (:func:`slide_at_equal_force`, below).
 * ``cells``: per cell and controller its figures (:func:`figures_of`); ``infeasible``: the cells
   that are not feasible, each with its trials' failure modes (the rows' ``failure_mode``) and the
   profiles they dropped under; ``why``: for each figure that is None, why.
@@ -35,18 +36,19 @@ as strong as the law's: ``pressure`` with a raised start grip (``TrialSpec.initi
 its target is the grounded Pdc it starts with, so the whole episode is at that grip), on the same
 trials (hand, fingers, object, profile, seed, duration). An *arm* is a controller at one start grip,
 labelled ``pressure@4x`` where that differs from the sweep's default (:data:`DEFAULT_START_GRIP`).
-For each of ``slip`` and ``release`` the arm compared is the ``pressure`` arm whose mean settled
+For each of ``slip`` and ``release`` the arm compared is the ``pressure`` arm whose mean
 force over the trials both ran is the lowest at or above the law's own; the law slides less when its
 median slide over those trials is below that arm's (the laws at the sweep's start grip). Both sides
 count every trial that ran, held or dropped (a dropped trial's slide is in its median, so its force
-is in its mean). The force is the settled one (the mean over the last ``settle_window_s``, the only
-force the rows keep). ``slip`` starts at the default grip and only presses (its commanded tip speed
-is never away from the object), so its settled force is about the most it pressed, while
-``pressure`` holds its grip from the start: for ``slip`` the comparison leans toward ``pressure``.
-``release`` backs off toward its floor after a quiet spell, so its settled force can be below its
-episode's mean: its comparison is at equal settled force. The arm is chosen by force alone, never by
-slide. The sweep's own rows hold ``pressure`` at the default grip only, below the law's force, so
-there the figure is None with its reason; ``benchmarks/equal_force_slide.py`` runs the raised arms.
+is in its mean). The force is each finger's mean over its whole episode (``mean_normal_force_n``):
+the force a grip spends, which for ``pressure`` is its start grip all along and for the laws the
+light start grip plus whatever they pressed, for as long as they pressed it. Rows of older sweeps
+keep only the settled force (the mean over the last ``settle_window_s``); a comparison over any
+such row reads every row's settled force (``slide_force_measure`` says which). ``slip`` only
+presses, so its settled force is about the most it pressed: at settled force the comparison leans
+toward ``pressure``. The arm is chosen by force alone, never by slide. The sweep's own rows hold
+``pressure`` at the default grip only, below the law's force, so there the figure is None with its
+reason; ``benchmarks/equal_force_slide.py`` runs the raised arms.
 
 The presets (wall times on the shared 2-core machine):
 
@@ -287,29 +289,44 @@ def _arms(rows: list[dict[str, Any]]) -> dict[tuple[str, float], ByTrial]:
     return dict(sorted(arms.items(), key=lambda arm: (SLIDE_CONTROLLERS.index(arm[0][0]), arm[0][1])))
 
 
-def _slide_force(by_trial: ByTrial, trials: list[tuple]) -> tuple[float | None, float | None]:
-    """The median slide (mm) and the mean settled force (N) of every finger of ``trials``."""
+#: the force each arm is judged at: every finger's mean over its whole episode; rows of sweeps
+#: before session 24 keep only the settled force (the last ``settle_window_s``), taken for all rows
+#: of a comparison when any row lacks the episode's
+EPISODE_FORCE, SETTLED_FORCE = "mean_normal_force_n", "settled_normal_force_n"
+FORCE_MEASURE_LABELS = {EPISODE_FORCE: "mean force over the episode", SETTLED_FORCE: "mean settled force"}
+
+
+def force_measure(rows: list[dict[str, Any]]) -> str:
+    """The row field the slide comparison reads forces from (:data:`EPISODE_FORCE` if every ran row
+    of the compared controllers has it, else :data:`SETTLED_FORCE`)."""
+    ran = [row for row in _ran(rows) if row["controller"] in SLIDE_CONTROLLERS]
+    return EPISODE_FORCE if ran and all(EPISODE_FORCE in row for row in ran) else SETTLED_FORCE
+
+
+def _slide_force(by_trial: ByTrial, trials: list[tuple], force_key: str) -> tuple[float | None, float | None]:
+    """The median slide (mm) and the mean force (N, row field ``force_key``) of every finger of
+    ``trials``."""
     slid = [float(v) for t in trials for v in by_trial[t].get("slip_distance_mm") or []]
-    force = [float(v) for t in trials for v in by_trial[t].get("settled_normal_force_n") or []]
+    force = [float(v) for t in trials for v in by_trial[t].get(force_key) or []]
     return _median(slid), (float(np.mean(force)) if force else None)
 
 
-def slide_arms(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+def slide_arms(rows: list[dict[str, Any]], force_key: str | None = None) -> list[dict[str, Any]]:
     """Per arm of ``slip``, ``release`` and ``pressure``: its trials that ran, their fingers' mean
-    settled force and median slide."""
-    out = []
+    force (row field ``force_key``, by default :func:`force_measure`'s) and median slide."""
+    out, force_key = [], force_key or force_measure(rows)
     for (controller, grip), by_trial in _arms(rows).items():
-        slide, force = _slide_force(by_trial, list(by_trial))
+        slide, force = _slide_force(by_trial, list(by_trial), force_key)
         out.append({"arm": arm_label(controller, grip), "controller": controller, "start_grip": grip,
                     "trials": len(by_trial), "force_mean_n": force, "slide_median_mm": slide})
     return out
 
 
-def _paired(law: ByTrial, arm: ByTrial, grip: float) -> dict[str, Any] | None:
+def _paired(law: ByTrial, arm: ByTrial, grip: float, force_key: str) -> dict[str, Any] | None:
     """The law against one ``pressure`` arm on the trials both ran (None: no such trial with figures)."""
     shared = sorted(set(law) & set(arm), key=repr)
-    slide, force = _slide_force(law, shared)
-    arm_slide, arm_force = _slide_force(arm, shared)
+    slide, force = _slide_force(law, shared, force_key)
+    arm_slide, arm_force = _slide_force(arm, shared, force_key)
     if None in (slide, force, arm_slide, arm_force):
         return None
     return {"pressure_arm": arm_label(PRESSURE, grip), "trials": len(shared),
@@ -324,18 +341,20 @@ def _mean_slide_mm(row: dict[str, Any]) -> float:
     return float(np.mean(row["slip_distance_mm"]))
 
 
-def slide_at_equal_force(rows: list[dict[str, Any]]) -> tuple[bool | None, dict[str, dict[str, Any] | None],
-                                                               str | None]:
+def slide_at_equal_force(rows: list[dict[str, Any]], force_key: str | None = None
+                         ) -> tuple[bool | None, dict[str, dict[str, Any] | None], str | None]:
     """The figure (``slip`` and ``release`` both slide less), the comparisons it rests on (for each
     law, with the ``pressure`` arm of the lowest mean force at or above its own on the trials both
-    ran; None where no arm reaches it) and why the figure is None (None when it is not)."""
-    arms = _arms(rows)
+    ran; None where no arm reaches it) and why the figure is None (None when it is not). The forces
+    are row field ``force_key`` (by default :func:`force_measure`'s)."""
+    arms, force_key = _arms(rows), force_key or force_measure(rows)
     pressure = {grip: by_trial for (c, grip), by_trial in arms.items() if c == PRESSURE}
     comparisons: dict[str, dict[str, Any] | None] = {}
     reasons = []
     for law in SLIDE_LAWS:
         mine = arms.get((law, DEFAULT_START_GRIP), {})
-        paired = [p for grip, arm in pressure.items() if (p := _paired(mine, arm, grip)) is not None]
+        paired = [p for grip, arm in pressure.items()
+                  if (p := _paired(mine, arm, grip, force_key)) is not None]
         reached = [p for p in paired if p["pressure_force_mean_n"] >= p["force_mean_n"]]
         comparisons[law] = min(reached, key=lambda p: p["pressure_force_mean_n"]) if reached else None
         if not mine:
@@ -384,6 +403,7 @@ def summarize_run(rows: list[dict[str, Any]], wall_s: float | None) -> dict[str,
         "reaction_latency_median_ms": _median(_latencies_ms(biotac)),
         "slide_median_mm": {a["arm"]: a["slide_median_mm"] for a in arms},
         "slide_force_mean_n": {a["arm"]: a["force_mean_n"] for a in arms},
+        "slide_force_measure": force_measure(rows),
         "slide_less_at_equal_force": slides_less,
         "slide_at_equal_force": comparisons,
         "feasible_cells": len(feasible),

@@ -5,7 +5,8 @@ trial is one episode of the env: it succeeds when the object is still held at th
 says little (docs/sources.md section 4), so each trial also reports the settled safety margin of every
 finger (its mean, over the last ``settle_window_s``, of its normal force over its force in the balanced
 grip that just holds the object's weight and the disturbance of that step, each contact with its own
-friction: :func:`fingers_marl.evaluation.metrics.finger_least_holding_force_n`), the fraction of time
+friction: :func:`fingers_marl.evaluation.metrics.finger_least_holding_force_n`), its normal force
+settled (that window's mean) and over the whole episode (``mean_normal_force_n``), the fraction of time
 it slipped, the object's largest displacement and, for a dropped object, how it was lost (``failure_mode``).
 
 Controllers (``fingers_marl.agents.baselines.CONTROLLERS``): ``slip`` (the paper's law,
@@ -177,6 +178,7 @@ def run_trial(spec: TrialSpec, predictors: dict[str, SlipPredictor] | None = Non
     finally:
         env.close()
     settled = forces[max(0, done - window):done].mean(axis=0) if done else np.zeros(forces.shape[1])
+    episode_mean = forces[:done].mean(axis=0) if done else np.zeros(forces.shape[1])
     least_now = metrics.finger_least_holding_force_n(record.wrench[:done], capacity, forces.shape[1])
     margin = metrics.settled_margin(forces[:done], least_now, window) if done else np.zeros(forces.shape[1])
     return {
@@ -188,6 +190,7 @@ def run_trial(spec: TrialSpec, predictors: dict[str, SlipPredictor] | None = Non
         "safety_margin": margin.round(4).tolist(),
         "failure_mode": None if dropped_at is None else record.failure_mode(env),
         "settled_normal_force_n": settled.round(4).tolist(),
+        "mean_normal_force_n": episode_mean.round(4).tolist(),
         "slip_fraction": slips[:done].mean(axis=0).round(4).tolist() if done else [],
         "max_displacement_mm": float(displacement[:done].max()) if done else 0.0,
         "fingers": list(agents),
