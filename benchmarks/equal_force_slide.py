@@ -10,7 +10,7 @@ length) for ``slip``, ``release`` and ``pressure`` at the default grip, and for 
 arm of the lowest mean force at or above its own, on the same trials (each finger's force over the
 whole episode; the same comparison at the settled force, the last 0.5 s, under ``at_settled_force``).
 
-    python benchmarks/equal_force_slide.py --models DATA_DIR/models [--grips 2 3 4 5]
+    python benchmarks/equal_force_slide.py --models DATA_DIR/models [--grips 2 2.25 2.5 ...]
         [--results FILE] [--workers 2] [--hands H ...] [--humans P ...] [--seeds N] [--seconds S]
 
 Without ``--models`` only the ``pressure`` arms run (the figure is then None, with why). ``--results``
@@ -53,9 +53,11 @@ from fingers_marl.evaluation.stabilize import TrialSpec
 from fingers_marl.evaluation.sweep import NOT_BUILT, sweep, sweep_specs
 
 #: the raised start grips (force over the least holding force) run by default: the sweep's pressure
-#: arm presses about half the law's force at 1.3 (docs/results.md, "Slide at equal or lower force"),
-#: so up to about four times that
-DEFAULT_GRIPS = (2.0, 3.0, 4.0, 5.0)
+#: arm presses about half the law's settled force at 1.3, so up to about four times that; the laws'
+#: force over the episode lies between the 2x and 3x arms, where the fixed grip's slide falls from
+#: 1.9 to 0.02 mm (docs/results.md, "Slide at equal or lower force", session 24), so that stretch in
+#: quarter steps
+DEFAULT_GRIPS = (2.0, 2.25, 2.5, 2.75, 3.0, 4.0, 5.0)
 
 
 def _grip(text: str) -> float:
