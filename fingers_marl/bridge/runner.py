@@ -198,10 +198,14 @@ class RunLog:
                commands: Mapping[str, Mapping[str, np.ndarray]], truth: Mapping[str, Any],
                compute_s: float) -> None:
         """One frame: every finger's reading and the command it got (zeros if none), the simulator's
-        truth if any; its exchange's time follows in :meth:`exchanged`. Rows go into chunks made
-        once, not a list of arrays per column."""
+        truth if any; its exchange time NaN until :meth:`exchanged` gives it (a frame whose exchange
+        never ended keeps NaN). Rows go into chunks made once, not a list of arrays per column."""
+        times = self._columns.get("time_s")
+        if times is not None and times.full:  # the chunk is done: its columns are written from now on
+            self._pending += [(key, column.take()) for key, column in self._columns.items() if column.count]
         self._append("time_s", _frame_time(readings))
         self._append("compute_s", compute_s)
+        self._append("exchange_s", float("nan"))
         for name, by_finger in readings.items():
             for finger, r in by_finger.items():
                 keys = self._finger_keys.get((name, finger))
@@ -219,10 +223,9 @@ class RunLog:
             self._write(*self._pending.pop(0))
 
     def exchanged(self, exchange_s: float) -> None:
-        """The exchange time of the frame :meth:`record` took in (s): its row is complete."""
-        self._append("exchange_s", exchange_s)
-        if self._columns["time_s"].full:
-            self._pending += [(key, column.take()) for key, column in self._columns.items() if column.count]
+        """The exchange time (s) of the frame :meth:`record` took in last."""
+        exchanges = self._columns["exchange_s"]
+        exchanges.rows[exchanges.count - 1] = exchange_s
 
     def _write(self, key: str, block: np.ndarray) -> None:
         ds = self._datasets.get(key)
@@ -237,10 +240,7 @@ class RunLog:
             self._file.flush()
 
     def flush(self) -> None:
-        """Everything recorded, written now (a frame whose exchange never ended: its time NaN)."""
-        times, exchanges = self._columns.get("time_s"), self._columns.get("exchange_s")
-        if times is not None and times.count > (exchanges.count if exchanges is not None else 0):
-            self.exchanged(float("nan"))
+        """Everything recorded, written now."""
         self._pending += [(key, column.take()) for key, column in self._columns.items() if column.count]
         while self._pending:
             self._write(*self._pending.pop(0))
