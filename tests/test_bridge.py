@@ -206,6 +206,26 @@ def test_the_log_is_written_between_sending_the_commands_and_receiving_the_next_
         ReplayHandDriver(path).receive()
 
 
+def test_a_log_fed_without_exchange_times_keeps_every_frame_with_nan_times(sim_log, tmp_path, monkeypatch):
+    import fingers_marl.bridge.runner as runner_module
+    from fingers_marl.bridge import RunLog
+
+    monkeypatch.setattr(runner_module, "LOG_CHUNK_FRAMES", 7)
+    path, _ = sim_log
+    driver = ReplayHandDriver(path)
+    readings = {"hand": driver.start()}
+    log = RunLog(tmp_path / "untimed.h5", {"hand": driver}, FingerMap({"a": ("hand", "index")}),
+                 {"hand": driver.baseline_counts()}, seed=None)
+    for _ in range(20):  # three chunks
+        log.record(readings, {"hand": {}}, {}, 0.001)
+        readings = {"hand": driver.exchange({})}
+    log.close()
+    out = read_log(tmp_path / "untimed.h5")
+    assert len(out["time_s"]) == len(out["exchange_s"]) == 20 and np.isnan(out["exchange_s"]).all()
+    assert np.array_equal(out["drivers"]["hand"]["index"]["frame_counts"],
+                          read_log(path)["drivers"]["hand"]["index"]["frame_counts"][:20])
+
+
 def test_fingers_no_agent_drives_hold_still_and_the_scripted_human_acts(tmp_path):
     driver = SimHandDriver(task="joint_hold", hand="pa10", fingers=1, object="box")
     assert [human.role for human in driver.env.task.humans] == ["finger"]  # scripted, not an agent
