@@ -124,11 +124,11 @@ def main() -> None:
             parser.error(str(error))
     wall = time.perf_counter() - started
     measure = force_measure(rows)
-    arms = slide_arms(rows)
+    arms = slide_arms(rows, measure)
     for arm in arms:
         print(f"{arm['arm']}: {arm['trials']} trials, {FORCE_MEASURE_LABELS[measure]} "
               f"{arm['force_mean_n']:.2f} N, median slide {arm['slide_median_mm']:.2f} mm", flush=True)
-    figure, comparisons, why = slide_at_equal_force(rows)
+    figure, comparisons, why = slide_at_equal_force(rows, measure)
     # beside it, the same comparison at the settled force (the last 0.5 s), the measure before session 24
     settled_figure, settled_comparisons, settled_why = slide_at_equal_force(rows, SETTLED_FORCE)
     print(json.dumps({"slide_less_at_equal_force": figure, "why": why, "slide_at_equal_force": comparisons,

@@ -82,6 +82,11 @@ class HandInfo:
                         self.frame_period_s)
 
 
+def nothing_sent() -> FingersMarlError:
+    """The error of a :meth:`HandDriver.receive` with no :meth:`HandDriver.send` before it."""
+    return FingersMarlError("receive() before send(); send this frame's commands first")
+
+
 class HandDriver(ABC):
     """One hand, finger by finger. Fingers left out of a command hold still (zero velocity)."""
 
@@ -110,7 +115,7 @@ class HandDriver(ABC):
         """The second half of :meth:`exchange`: the next frame of every finger."""
         commands = getattr(self, "_sent_commands", None)
         if commands is None:
-            raise FingersMarlError("receive() before send(); send this frame's commands first")
+            raise nothing_sent()
         self._sent_commands = None
         return self.exchange(commands)
 

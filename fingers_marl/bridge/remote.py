@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 import zmq
 
-from fingers_marl.bridge.drivers import FingerReading, HandDriver, HandInfo
+from fingers_marl.bridge.drivers import FingerReading, HandDriver, HandInfo, nothing_sent
 from fingers_marl.bridge.server import HandServer, serve_hand
 from fingers_marl.bridge.wire import (
     MAX_MESSAGE_BYTES,
@@ -212,7 +212,7 @@ class RemoteHandDriver(HandDriver):
 
     def receive(self) -> dict[str, FingerReading]:
         if self._exchange_frames is None:
-            raise FingersMarlError("receive() before send(); send this frame's commands first")
+            raise nothing_sent()
         frames, self._exchange_frames = self._exchange_frames, None
         return self._readings(self._await(frames, self._seq, "exchange", None, self.retry_s))
 

@@ -324,14 +324,12 @@ def plot_slide_force(arms: list[dict[str, Any]], out_dir: Path, force_label: str
     return path
 
 
-def _slide_lines(rows: list[dict[str, Any]], summary: dict[str, Any], plot: Path) -> list[str]:
+def _slide_lines(arms: list[dict[str, Any]], force_label: str, summary: dict[str, Any],
+                 plot: Path) -> list[str]:
     """Each arm's force and slide, and each law's comparison at equal or lower force (or why none)."""
-    from fingers_marl.evaluation.reproduce import FORCE_MEASURE_LABELS, force_measure, slide_arms
-
-    label = FORCE_MEASURE_LABELS[force_measure(rows)]
-    lines = [f"| arm | trials | {label} (N) | median slide (mm) |", "|---|---|---|---|"]
+    lines = [f"| arm | trials | {force_label} (N) | median slide (mm) |", "|---|---|---|---|"]
     lines += [f"| {a['arm']} | {a['trials']} | {_figure(a['force_mean_n'])} | "
-              f"{_figure(a['slide_median_mm'])} |" for a in slide_arms(rows)]
+              f"{_figure(a['slide_median_mm'])} |" for a in arms]
     lines.append("")
     if not any(summary["slide_at_equal_force"].values()):
         lines.append("No law met a `pressure` arm at equal or lower force (the headline table says why).")
@@ -398,7 +396,9 @@ def write_run_report(rows: list[dict[str, Any]], out_dir: str | Path, *, models_
         bar.update()
         bar.set_description("report: distributions")
         margin, latency = plot_distributions(rows, out_dir)
-        slide = plot_slide_force(slide_arms(rows), out_dir, FORCE_MEASURE_LABELS[force_measure(rows)])
+        measure = force_measure(rows)
+        arms, force_label = slide_arms(rows, measure), FORCE_MEASURE_LABELS[measure]
+        slide = plot_slide_force(arms, out_dir, force_label)
         bar.update()
         bar.set_description(f"report: re-running {min(traced, len(rows))} trial(s)")
         traces = _traced_lines(rows, out_dir, models_dir, traced, video, progress)
@@ -415,7 +415,7 @@ def write_run_report(rows: list[dict[str, Any]], out_dir: str | Path, *, models_
         lines += [f"### {profile}", "", f"![success under {profile}]({path.name})", ""]
     lines += ["## Safety margins and reaction latencies", "", f"![settled safety margins]({margin.name})", "",
               f"![reaction latencies]({latency.name})", "",
-              "## Slide against force", "", *_slide_lines(rows, summary, slide), "",
+              "## Slide against force", "", *_slide_lines(arms, force_label, summary, slide), "",
               "## Cells `centralised` does not hold", "", *_infeasible_lines(summary), "",
               "## Trials up close", "", *traces, ""]
     path = out_dir / REPORT_FILE

@@ -390,8 +390,9 @@ def summarize_run(rows: list[dict[str, Any]], wall_s: float | None) -> dict[str,
     controller_rows = {c: [r for r in rows if r["controller"] == c] for c in CONTROLLERS}
     at_rest = _settled_margins(controller_rows[LAW] + controller_rows[RELEASE])
     biotac = [r for r in controller_rows[LAW] if _sensor(r["hand"]) == LATENCY_SENSOR]
-    arms = slide_arms(rows)
-    slides_less, comparisons, unequal = slide_at_equal_force(rows)
+    measure = force_measure(rows)
+    arms = slide_arms(rows, measure)
+    slides_less, comparisons, unequal = slide_at_equal_force(rows, measure)
     summary = {
         "wall_s": None if wall_s is None else round(float(wall_s), 1),
         "hold_rate_min": min(law_rates) if law_rates else None,
@@ -403,7 +404,7 @@ def summarize_run(rows: list[dict[str, Any]], wall_s: float | None) -> dict[str,
         "reaction_latency_median_ms": _median(_latencies_ms(biotac)),
         "slide_median_mm": {a["arm"]: a["slide_median_mm"] for a in arms},
         "slide_force_mean_n": {a["arm"]: a["force_mean_n"] for a in arms},
-        "slide_force_measure": force_measure(rows),
+        "slide_force_measure": measure,
         "slide_less_at_equal_force": slides_less,
         "slide_at_equal_force": comparisons,
         "feasible_cells": len(feasible),
