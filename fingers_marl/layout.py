@@ -25,27 +25,28 @@ class ObservationLayout:
     n_joints: int  # the finger's actuated joints
     grounded: bool = False  # the frame part is counts minus the finger's rest baseline
 
-    @property
+    # the places are cached: a hardware bridge composes an observation every sensor frame
+    @cached_property
     def frame_len(self) -> int:
         return self.sensor.frame_len
 
-    @property
+    @cached_property
     def size(self) -> int:
         return self.frame_len + 2 * self.n_joints
 
-    @property
+    @cached_property
     def frame(self) -> slice:
         return slice(0, self.frame_len)
 
-    @property
+    @cached_property
     def joint_positions(self) -> slice:
         return slice(self.frame_len, self.frame_len + self.n_joints)
 
-    @property
+    @cached_property
     def joint_velocities(self) -> slice:
         return slice(self.frame_len + self.n_joints, self.size)
 
-    @property
+    @cached_property
     def joints(self) -> slice:
         """Positions then velocities."""
         return slice(self.frame_len, self.size)

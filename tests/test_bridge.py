@@ -217,7 +217,7 @@ def test_a_log_fed_without_exchange_times_keeps_every_frame_with_nan_times(sim_l
     log = RunLog(tmp_path / "untimed.h5", {"hand": driver}, FingerMap({"a": ("hand", "index")}),
                  {"hand": driver.baseline_counts()}, seed=None)
     for _ in range(20):  # three chunks
-        log.record(readings, {"hand": {}}, {}, 0.001)
+        log.record(readings["hand"]["index"].time_s, readings, {"hand": {}}, {}, 0.001)
         readings = {"hand": driver.exchange({})}
     log.close()
     out = read_log(tmp_path / "untimed.h5")

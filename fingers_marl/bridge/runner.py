@@ -116,6 +116,10 @@ class _Column:
         self.rows[self.count] = value
         self.count += 1
 
+    def append_zeros(self) -> None:
+        self.rows[self.count] = 0
+        self.count += 1
+
     def take(self) -> np.ndarray:
         """The rows so far; the next rows go into a new chunk."""
         block, self.count = self.rows[:self.count], 0
@@ -123,22 +127,40 @@ class _Column:
         return block
 
 
-class _FingerKeys:
-    """A finger's column names in the log, made once."""
+class _FingerColumns:
+    """A finger's columns in the log, found once (the log registers each under its name)."""
 
-    def __init__(self, base: str) -> None:
-        self.base = base
-        self.frame_counts = base + "frame_counts"
-        self.joint_positions_rad = base + "joint_positions_rad"
-        self.joint_velocities_rad_s = base + "joint_velocities_rad_s"
-        self.command_rad_s = base + "command_rad_s"
-        self._truth: dict[str, str] = {}
+    def __init__(self, log: RunLog, base: str) -> None:
+        self._log, self.base = log, base
+        self.frame_counts: _Column | None = None  # made from the first frame's values
+        self.joint_positions_rad: _Column | None = None
+        self.joint_velocities_rad_s: _Column | None = None
+        self.command_rad_s: _Column | None = None
+        self.truth: dict[str, _Column] = {}
 
-    def truth(self, key: str) -> str:
-        name = self._truth.get(key)
-        if name is None:
-            name = self._truth[key] = self.base + "truth_" + key
-        return name
+    def append(self, reading: FingerReading, command: np.ndarray | None,
+               truth: Mapping[str, float]) -> None:
+        if self.frame_counts is None:
+            self._make(reading)
+        self.frame_counts.append(reading.frame_counts)
+        self.joint_positions_rad.append(reading.joint_positions_rad)
+        self.joint_velocities_rad_s.append(reading.joint_velocities_rad_s)
+        if command is None:
+            self.command_rad_s.append_zeros()
+        else:
+            self.command_rad_s.append(command)
+        for key, value in truth.items():
+            column = self.truth.get(key)
+            if column is None:
+                column = self.truth[key] = self._log.column(self.base + "truth_" + key, value)
+            column.append(value)
+
+    def _make(self, reading: FingerReading) -> None:
+        column, base = self._log.column, self.base
+        self.frame_counts = column(base + "frame_counts", reading.frame_counts)
+        self.joint_positions_rad = column(base + "joint_positions_rad", reading.joint_positions_rad)
+        self.joint_velocities_rad_s = column(base + "joint_velocities_rad_s", reading.joint_velocities_rad_s)
+        self.command_rad_s = column(base + "command_rad_s", np.zeros_like(reading.joint_positions_rad))
 
 
 class RunLog:
@@ -158,7 +180,10 @@ class RunLog:
         # run that has begun (a run interrupted while its log is made leaves no log behind)
         partial = self.path.with_name(self.path.name + ".partial")
         self._columns: dict[str, _Column] = {}
-        self._finger_keys: dict[tuple[str, str], _FingerKeys] = {}
+        self._fingers: dict[tuple[str, str], _FingerColumns] = {}
+        self._times: _Column | None = None  # time_s, compute_s and exchange_s, made at the first frame
+        self._computes: _Column | None = None
+        self._exchanges: _Column | None = None
         self._pending: list[tuple[str, np.ndarray]] = []  # full chunks' columns not yet written
         self._datasets: dict[str, h5py.Dataset] = {}
         self._file = h5py.File(partial, "w")
@@ -188,43 +213,42 @@ class RunLog:
                 fg.attrs["baseline_counts"] = baselines[name][finger]
                 fg.attrs["agent"] = agent_of.get((name, finger), "")
 
-    def _append(self, key: str, value: Any) -> None:
-        column = self._columns.get(key)
-        if column is None:
-            column = self._columns[key] = _Column(value)
-        column.append(value)
+    def column(self, key: str, first: Any) -> _Column:
+        """The column ``key``, made (its rows shaped as ``first``) and registered for writing."""
+        column = self._columns[key] = _Column(first)
+        return column
 
-    def record(self, readings: Mapping[str, Mapping[str, FingerReading]],
+    def record(self, time_s: float, readings: Mapping[str, Mapping[str, FingerReading]],
                commands: Mapping[str, Mapping[str, np.ndarray]], truth: Mapping[str, Any],
                compute_s: float) -> None:
-        """One frame: every finger's reading and the command it got (zeros if none), the simulator's
-        truth if any; its exchange time NaN until :meth:`exchanged` gives it (a frame whose exchange
-        never ended keeps NaN). Rows go into chunks made once, not a list of arrays per column."""
-        times = self._columns.get("time_s")
-        if times is not None and times.full:  # the chunk is done: its columns are written from now on
+        """One frame at ``time_s``: every finger's reading and the command it got (zeros if none),
+        the simulator's truth if any; its exchange time NaN until :meth:`exchanged` gives it (a
+        frame whose exchange never ended keeps NaN). Rows go into chunks made once, each finger's
+        columns found once: a frame costs the copies."""
+        times = self._times
+        if times is None:
+            times = self._times = self.column("time_s", time_s)
+            self._computes = self.column("compute_s", compute_s)
+            self._exchanges = self.column("exchange_s", 0.0)
+        elif times.full:  # the chunk is done: its columns are written from now on
             self._pending += [(key, column.take()) for key, column in self._columns.items() if column.count]
-        self._append("time_s", _frame_time(readings))
-        self._append("compute_s", compute_s)
-        self._append("exchange_s", float("nan"))
+        times.append(time_s)
+        self._computes.append(compute_s)
+        self._exchanges.append(np.nan)
         for name, by_finger in readings.items():
+            mine, told = commands[name], truth.get(name) or {}
             for finger, r in by_finger.items():
-                keys = self._finger_keys.get((name, finger))
-                if keys is None:
-                    keys = self._finger_keys[(name, finger)] = _FingerKeys(f"drivers/{name}/{finger}/")
-                self._append(keys.frame_counts, r.frame_counts)
-                self._append(keys.joint_positions_rad, r.joint_positions_rad)
-                self._append(keys.joint_velocities_rad_s, r.joint_velocities_rad_s)
-                command = commands[name].get(finger)
-                self._append(keys.command_rad_s, np.zeros_like(r.joint_positions_rad) if command is None
-                             else command)
-                for key, value in (truth.get(name) or {}).get(finger, {}).items():
-                    self._append(keys.truth(key), value)
+                columns = self._fingers.get((name, finger))
+                if columns is None:
+                    columns = _FingerColumns(self, f"drivers/{name}/{finger}/")
+                    self._fingers[(name, finger)] = columns
+                columns.append(r, mine.get(finger), told.get(finger, {}))
         if self._pending:  # one column of the last full chunk written per frame: no frame waits for all
             self._write(*self._pending.pop(0))
 
     def exchanged(self, exchange_s: float) -> None:
         """The exchange time (s) of the frame :meth:`record` took in last."""
-        exchanges = self._columns["exchange_s"]
+        exchanges = self._exchanges
         exchanges.rows[exchanges.count - 1] = exchange_s
 
     def _write(self, key: str, block: np.ndarray) -> None:
@@ -390,8 +414,8 @@ class BridgeRunner:
                     d.send(commands[name])
             t2 = time.perf_counter()
             if log is not None:  # while the hand steps: not in the agents' next period
-                log.record(readings, commands, {name: d.ground_truth() for name, d in self.drivers.items()},
-                           t1 - t0)
+                log.record(frame_time, readings, commands,
+                           {name: d.ground_truth() for name, d in self.drivers.items()}, t1 - t0)
             t3 = time.perf_counter()
             if not ending:
                 readings = {name: d.receive() for name, d in self.drivers.items()}
