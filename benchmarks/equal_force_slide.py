@@ -9,9 +9,14 @@ length) for ``slip``, ``release`` and ``pressure`` at the default grip, and for 
 ``--grips`` start grip too, in one sweep of this code, and compares each law with the ``pressure``
 arm of the lowest mean force at or above its own, on the same trials (each finger's force over the
 whole episode; the same comparison at the settled force, the last 0.5 s, under ``at_settled_force``).
+Then, while a law's compared arm presses more than ``--force-tolerance`` (default 1 %) above its
+force, it runs ``pressure`` at the start grip that ``next_start_grip`` interpolates between the arms
+that bracket that force, at most ``--refinements`` times (default 6): a fixed grip's slide falls
+steeply with its force, so an arm 7 % stronger than the law is no comparison at equal force.
 
     python benchmarks/equal_force_slide.py --models DATA_DIR/models [--grips 2 2.25 2.5 ...]
-        [--results FILE] [--workers 2] [--hands H ...] [--humans P ...] [--seeds N] [--seconds S]
+        [--force-tolerance 0.01] [--refinements 6] [--results FILE] [--workers 2] [--hands H ...]
+        [--humans P ...] [--seeds N] [--seconds S]
 
 Without ``--models`` only the ``pressure`` arms run (the figure is then None, with why). ``--results``
 keeps the trials in a file a rerun resumes (default: a temporary file). That file has several
@@ -21,8 +26,9 @@ keeps the trials in a file a rerun resumes (default: a temporary file). That fil
 Prints each arm's trials, mean settled force and median slide, then a final JSON line with
 ``slide_less_at_equal_force`` (None where no ``pressure`` arm reaches a law's force), ``why``,
 ``slide_at_equal_force`` (per law: the arm compared, its and the law's force and slide on the trials
-both ran, and in how many of them the law slid less), ``arms``, ``trials``, ``not_built``, ``wall_s``
-and the load averages before and after.
+both ran, how much more the arm pressed, and in how many of them the law slid less), ``arms``,
+``refined_grips`` (the start grips the refinement added, in order), ``trials``, ``not_built``,
+``wall_s`` and the load averages before and after.
 """
 
 from __future__ import annotations
@@ -40,12 +46,14 @@ from fingers_marl.agents.predictors import code_version
 from fingers_marl.errors import FingersMarlError
 from fingers_marl.evaluation.reproduce import (
     DEFAULT_START_GRIP,
+    EQUAL_FORCE_TOLERANCE,
     FORCE_MEASURE_LABELS,
     PRESSURE,
     SETTLED_FORCE,
     SLIDE_LAWS,
     force_measure,
     get_preset,
+    next_start_grip,
     slide_arms,
     slide_at_equal_force,
 )
@@ -82,6 +90,26 @@ def _seconds(text: str) -> float:
     return value
 
 
+def _fraction(text: str) -> float:
+    value = float(text)
+    if not 0.0 < value < 1.0:  # also refuses nan
+        raise argparse.ArgumentTypeError(f"{text!r} is not allowed; it must be a fraction between 0 and 1")
+    return value
+
+
+def _refinements(text: str) -> int:
+    value = int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{text!r} is not allowed; it must be an integer >= 0")
+    return value
+
+
+def raised(specs: list[TrialSpec], grip: float) -> list[TrialSpec]:
+    """The default ``pressure`` trials of ``specs`` again at start grip ``grip``."""
+    return [replace(spec, initial_force_ratio=grip) for spec in specs
+            if spec.controller == PRESSURE and spec.initial_force_ratio == DEFAULT_START_GRIP]
+
+
 def specs_of(args: argparse.Namespace) -> list[TrialSpec]:
     """The quick preset's trials (narrowed by the flags) for the laws (with ``--models``) and the
     default ``pressure``, and ``pressure`` again at each raised grip."""
@@ -93,9 +121,7 @@ def specs_of(args: argparse.Namespace) -> list[TrialSpec]:
                                     humans=args.humans or preset.humans,
                                     seeds=range(args.seeds or preset.seeds), controllers=controllers,
                                     seconds=args.seconds or preset.seconds)]
-    raised = [replace(spec, initial_force_ratio=grip) for grip in args.grips if grip != DEFAULT_START_GRIP
-              for spec in base if spec.controller == PRESSURE]
-    return base + raised
+    return base + [spec for grip in args.grips if grip != DEFAULT_START_GRIP for spec in raised(base, grip)]
 
 
 def main() -> None:
@@ -104,6 +130,10 @@ def main() -> None:
                         "release); without it only the pressure arms run")
     parser.add_argument("--grips", type=_grip, nargs="+", default=list(DEFAULT_GRIPS),
                         help="pressure's raised start grips, force over the least holding force")
+    parser.add_argument("--force-tolerance", type=_fraction, default=EQUAL_FORCE_TOLERANCE,
+                        help="how far above a law's force its compared arm may press (default 0.01)")
+    parser.add_argument("--refinements", type=_refinements, default=6,
+                        help="at most this many arms added between the bracketing ones (default 6)")
     parser.add_argument("--results", default=None,
                         help="the trials' results file (resumed; default: a temporary one)")
     parser.add_argument("--workers", type=_count, default=None, help="processes (default: every core)")
@@ -118,8 +148,17 @@ def main() -> None:
     load_before, started = os.getloadavg()[0], time.perf_counter()
     with tempfile.TemporaryDirectory() as scratch:
         path = Path(args.results) if args.results else Path(scratch) / "results.jsonl"
+        refined: list[float] = []
         try:
             rows = sweep(specs, path, args.models, workers=args.workers)
+            while len(refined) < args.refinements:
+                grip = next_start_grip(rows, args.force_tolerance)
+                if grip is None or grip in refined or grip in args.grips:
+                    break
+                print(f"refining: pressure@{grip:g}x, between the arms around a law's force", flush=True)
+                refined.append(grip)
+                specs += raised(specs, grip)
+                rows = sweep(specs, path, args.models, workers=args.workers)
         except FingersMarlError as error:  # a missing or damaged model, a results file in use
             parser.error(str(error))
     wall = time.perf_counter() - started
@@ -136,7 +175,7 @@ def main() -> None:
                       "at_settled_force": {"slide_less_at_equal_force": settled_figure, "why": settled_why,
                                            "slide_at_equal_force": settled_comparisons,
                                            "arms": slide_arms(rows, SETTLED_FORCE)},
-                      "trials": len(specs),
+                      "refined_grips": refined, "force_tolerance": args.force_tolerance, "trials": len(specs),
                       "not_built": sum(row["status"] == NOT_BUILT for row in rows), "wall_s": round(wall, 1),
                       "workers": args.workers, "code_version": code_version(),
                       "load_average_before": round(load_before, 2),

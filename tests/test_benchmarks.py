@@ -32,7 +32,7 @@ RUNS = [
      {"drop_rate", "cells", "unbuildable"}),
     ("equal_force_slide.py", ["--hands", "allegro", "--humans", "push", "--seeds", "1", "--seconds", "0.6",
                               "--grips", "2", "--workers", "1"],
-     {"slide_less_at_equal_force", "why", "slide_at_equal_force", "arms", "not_built"}),
+     {"slide_less_at_equal_force", "why", "slide_at_equal_force", "arms", "refined_grips", "not_built"}),
     ("decision_latency.py", ["--frames", "300"],
      {"decision_p50_us", "decision_p99_us", "decision_cpu_p99_us", "reference_decision_p99_us",
       "labels_equal", "frames_differing"}),

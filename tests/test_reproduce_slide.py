@@ -6,9 +6,10 @@ from __future__ import annotations
 
 import json
 
+import pytest
 from slide_cases import laws, trial
 
-from fingers_marl.evaluation.reproduce import slide_arms, slide_at_equal_force, summarize_run
+from fingers_marl.evaluation.reproduce import next_start_grip, slide_arms, slide_at_equal_force, summarize_run
 
 
 def test_each_law_meets_the_lowest_pressure_arm_at_or_above_its_force():
@@ -27,7 +28,8 @@ def test_each_law_meets_the_lowest_pressure_arm_at_or_above_its_force():
     figure, comparisons, why = slide_at_equal_force(rows)
     slip, release = comparisons["slip"], comparisons["release"]
     assert slip == {"pressure_arm": "pressure@4x", "trials": 2, "force_mean_n": 4.0, "slide_median_mm": 2.5,
-                    "pressure_force_mean_n": 4.0, "pressure_slide_median_mm": 2.0, "slides_less": False,
+                    "pressure_force_mean_n": 4.0, "pressure_slide_median_mm": 2.0,
+                    "pressure_force_over_law": 1.0, "slides_less": False,
                     "trials_slid_less": 1}  # seed 0: 1.5 against 2; seed 1: 3.5 against 2
     assert release["pressure_arm"] == "pressure@3x"  # equal force counts: 3 N against 3 N
     assert release["slides_less"] is True and release["trials_slid_less"] == 2
@@ -105,3 +107,30 @@ def test_the_force_is_the_episodes_mean_and_a_row_without_it_takes_every_row_to_
     older = [*rows[:-1], trial("pressure", 1, (4.0, 4.0), (0.5, 0.5), grip=4.0)]  # no episode force
     assert summarize_run(older, wall_s=None)["slide_force_measure"] == "settled_normal_force_n"
     assert slide_at_equal_force(older) == (settled, at_settled, None)
+
+
+def _pressure_arm(grip: float, force_n: float) -> list[dict]:
+    return [trial("pressure", seed, (force_n, force_n), (1.0, 1.0), grip=grip) for seed in (0, 1)]
+
+
+def test_a_new_grip_is_interpolated_between_the_arms_around_a_laws_force():
+    """slip presses 4 N, release 3 N; arms at 2x (2 N) and 6x (6 N): force = grip, so the line gives
+    slip's 4 N x 1.005 at grip 4.02; once slip's arm is within the tolerance, release is next."""
+    rows = [*laws(), *_pressure_arm(2.0, 2.0), *_pressure_arm(6.0, 6.0)]
+    assert next_start_grip(rows) == 4.02
+    rows += _pressure_arm(4.02, 4.02)  # slip's arm 0.5 % above; release's (4.02 N) 34 % above its 3 N
+    assert next_start_grip(rows, tolerance=0.02) == 3.03  # 3 N x 1.01, between 2x and 4.02x
+    rows += _pressure_arm(3.03, 3.03)
+    assert next_start_grip(rows, tolerance=0.02) is None  # both within 2 %
+    comparisons = slide_at_equal_force(rows)[1]
+    assert comparisons["release"]["pressure_arm"] == "pressure@3.03x"
+    assert comparisons["release"]["pressure_force_over_law"] == pytest.approx(1.01)
+
+
+def test_no_grip_is_proposed_without_an_arm_on_each_side_or_room_between_them():
+    above_only = [*laws(), *_pressure_arm(6.0, 6.0)]
+    assert next_start_grip(above_only) is None  # nothing below either law to interpolate from
+    tight = [*laws(), *_pressure_arm(2.99, 2.9), *_pressure_arm(3.01, 3.5), *_pressure_arm(6.0, 6.0),
+             *_pressure_arm(3.99, 3.9), *_pressure_arm(4.01, 4.5)]
+    assert next_start_grip(tight) is None  # the bracketing grips are two steps apart: no grip between
+    assert next_start_grip(tight, tolerance=0.2) is None  # and within a wider tolerance anyway

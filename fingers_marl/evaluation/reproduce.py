@@ -48,7 +48,12 @@ such row reads every row's settled force (``slide_force_measure`` says which). `
 presses, so its settled force is about the most it pressed: at settled force the comparison leans
 toward ``pressure``. The arm is chosen by force alone, never by slide. The sweep's own rows hold
 ``pressure`` at the default grip only, below the law's force, so there the figure is None with its
-reason; ``benchmarks/equal_force_slide.py`` runs the raised arms.
+reason; ``benchmarks/equal_force_slide.py`` runs the raised arms. How equal the forces are depends on
+how close an arm comes above the law's force: a fixed grip's slide falls steeply with its force (in
+session 25, 0.47 mm at 2.31 N and 0.18 mm at 2.34 N), so the benchmark adds arms between the two
+that bracket a law's force (:func:`next_start_grip`) until the one compared presses within
+:data:`EQUAL_FORCE_TOLERANCE` of it; each comparison says how much more its arm pressed
+(``pressure_force_over_law``).
 
 The presets (wall times on the shared 2-core machine):
 
@@ -82,6 +87,7 @@ only the contacts' torsional friction resists (docs/results.md, "Disturbance cal
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from dataclasses import dataclass
 from typing import Any
@@ -110,6 +116,11 @@ SLIDE_CONTROLLERS = (*SLIDE_LAWS, PRESSURE)
 #: the start grip (force over the least holding force) of a row that does not name one, and the
 #: grip whose arm is labelled by its controller alone
 DEFAULT_START_GRIP = TrialSpec.initial_force_ratio
+#: the compared ``pressure`` arm's force may exceed a law's by this fraction and still count as equal
+#: (0.02 N at the quick preset's 2.3 N, a tenth of the step between its quarter-grip arms)
+EQUAL_FORCE_TOLERANCE = 0.01
+#: the finest step between two start grips that :func:`next_start_grip` proposes
+START_GRIP_STEP = 0.01
 #: the row's field naming how a dropped object was lost (absent in rows of older sweeps)
 FAILURE_MODE = "failure_mode"
 #: the label of a dropped trial whose row names no failure mode
@@ -332,7 +343,7 @@ def _paired(law: ByTrial, arm: ByTrial, grip: float, force_key: str) -> dict[str
     return {"pressure_arm": arm_label(PRESSURE, grip), "trials": len(shared),
             "force_mean_n": force, "slide_median_mm": slide,
             "pressure_force_mean_n": arm_force, "pressure_slide_median_mm": arm_slide,
-            "slides_less": slide < arm_slide,
+            "pressure_force_over_law": arm_force / force, "slides_less": slide < arm_slide,
             "trials_slid_less": sum(_mean_slide_mm(law[t]) < _mean_slide_mm(arm[t]) for t in shared)}
 
 
@@ -372,6 +383,37 @@ def slide_at_equal_force(rows: list[dict[str, Any]], force_key: str | None = Non
     if reasons:
         return None, comparisons, "; ".join(dict.fromkeys(reasons))  # each reason once
     return all(c["slides_less"] for c in comparisons.values()), comparisons, None
+
+
+def next_start_grip(rows: list[dict[str, Any]], tolerance: float = EQUAL_FORCE_TOLERANCE,
+                    force_key: str | None = None) -> float | None:
+    """A start grip for a new ``pressure`` arm that brings a law's comparison nearer equal force, or
+    None when every law's compared arm presses within ``tolerance`` of it (or none can be brought
+    nearer). For the first law (``slip``, then ``release``) whose compared arm presses more than
+    ``1 + tolerance`` times its force and that has an arm below its force: the grip the straight line
+    through those two arms' (grip, force) gives for ``1 + tolerance / 2`` times the law's force,
+    rounded to :data:`START_GRIP_STEP` and kept a step inside the two grips (None for that law when
+    they are two steps apart or less)."""
+    arms, force_key = _arms(rows), force_key or force_measure(rows)
+    pressure = {grip: by_trial for (c, grip), by_trial in arms.items() if c == PRESSURE}
+    for law in SLIDE_LAWS:
+        mine = arms.get((law, DEFAULT_START_GRIP), {})
+        paired = {grip: p for grip, arm in pressure.items() if (p := _paired(mine, arm, grip, force_key))}
+        above = [(p["pressure_force_mean_n"], grip, p["force_mean_n"]) for grip, p in paired.items()
+                 if p["pressure_force_mean_n"] >= p["force_mean_n"]]
+        below = [(p["pressure_force_mean_n"], grip) for grip, p in paired.items()
+                 if p["pressure_force_mean_n"] < p["force_mean_n"]]
+        if not above or not below:
+            continue
+        (force_above, grip_above, law_force), (force_below, grip_below) = min(above), max(below)
+        if force_above <= law_force * (1 + tolerance) or grip_above - grip_below <= 2 * START_GRIP_STEP:
+            continue
+        target = law_force * (1 + tolerance / 2)
+        grip = grip_below + (target - force_below) * (grip_above - grip_below) / (force_above - force_below)
+        steps = min(max(round(grip / START_GRIP_STEP), math.floor(grip_below / START_GRIP_STEP + 1e-9) + 1),
+                    math.ceil(grip_above / START_GRIP_STEP - 1e-9) - 1)
+        return round(steps * START_GRIP_STEP, 10)
+    return None
 
 
 def summarize_run(rows: list[dict[str, Any]], wall_s: float | None) -> dict[str, Any]:
