@@ -130,7 +130,8 @@ def test_a_new_grip_is_interpolated_between_the_arms_around_a_laws_force():
 def test_no_grip_is_proposed_without_an_arm_on_each_side_or_room_between_them():
     above_only = [*laws(), *_pressure_arm(6.0, 6.0)]
     assert next_start_grip(above_only) is None  # nothing below either law to interpolate from
-    tight = [*laws(), *_pressure_arm(2.99, 2.9), *_pressure_arm(3.01, 3.5), *_pressure_arm(6.0, 6.0),
-             *_pressure_arm(3.99, 3.9), *_pressure_arm(4.01, 4.5)]
-    assert next_start_grip(tight) is None  # the bracketing grips are two steps apart: no grip between
+    tight = [*laws(), *_pressure_arm(2.99, 2.9), *_pressure_arm(3.0, 3.5), *_pressure_arm(6.0, 6.0),
+             *_pressure_arm(3.99, 3.9), *_pressure_arm(4.0, 4.5)]
+    assert next_start_grip(tight) is None  # the bracketing grips are a step apart: no grip between
+    assert next_start_grip([*tight, *_pressure_arm(4.02, 4.6)]) is None  # the nearest above counts
     assert next_start_grip(tight, tolerance=0.2) is None  # and within a wider tolerance anyway

@@ -152,11 +152,11 @@ class _FingerColumns:
         for key, value in truth.items():
             column = self.truth.get(key)
             if column is None:
-                column = self.truth[key] = self._log.column(self.base + "truth_" + key, value)
+                column = self.truth[key] = self._log.new_column(self.base + "truth_" + key, value)
             column.append(value)
 
     def _make(self, reading: FingerReading) -> None:
-        column, base = self._log.column, self.base
+        column, base = self._log.new_column, self.base
         self.frame_counts = column(base + "frame_counts", reading.frame_counts)
         self.joint_positions_rad = column(base + "joint_positions_rad", reading.joint_positions_rad)
         self.joint_velocities_rad_s = column(base + "joint_velocities_rad_s", reading.joint_velocities_rad_s)
@@ -213,7 +213,7 @@ class RunLog:
                 fg.attrs["baseline_counts"] = baselines[name][finger]
                 fg.attrs["agent"] = agent_of.get((name, finger), "")
 
-    def column(self, key: str, first: Any) -> _Column:
+    def new_column(self, key: str, first: Any) -> _Column:
         """The column ``key``, made (its rows shaped as ``first``) and registered for writing."""
         column = self._columns[key] = _Column(first)
         return column
@@ -227,9 +227,9 @@ class RunLog:
         columns found once: a frame costs the copies."""
         times = self._times
         if times is None:
-            times = self._times = self.column("time_s", time_s)
-            self._computes = self.column("compute_s", compute_s)
-            self._exchanges = self.column("exchange_s", 0.0)
+            times = self._times = self.new_column("time_s", time_s)
+            self._computes = self.new_column("compute_s", compute_s)
+            self._exchanges = self.new_column("exchange_s", 0.0)
         elif times.full:  # the chunk is done: its columns are written from now on
             self._pending += [(key, column.take()) for key, column in self._columns.items() if column.count]
         times.append(time_s)

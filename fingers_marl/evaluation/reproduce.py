@@ -392,8 +392,8 @@ def next_start_grip(rows: list[dict[str, Any]], tolerance: float = EQUAL_FORCE_T
     nearer). For the first law (``slip``, then ``release``) whose compared arm presses more than
     ``1 + tolerance`` times its force and that has an arm below its force: the grip the straight line
     through those two arms' (grip, force) gives for ``1 + tolerance / 2`` times the law's force,
-    rounded to :data:`START_GRIP_STEP` and kept a step inside the two grips (None for that law when
-    they are two steps apart or less)."""
+    rounded to :data:`START_GRIP_STEP` and kept strictly between the two grips (None for that law
+    when no step lies between them)."""
     arms, force_key = _arms(rows), force_key or force_measure(rows)
     pressure = {grip: by_trial for (c, grip), by_trial in arms.items() if c == PRESSURE}
     for law in SLIDE_LAWS:
@@ -406,13 +406,14 @@ def next_start_grip(rows: list[dict[str, Any]], tolerance: float = EQUAL_FORCE_T
         if not above or not below:
             continue
         (force_above, grip_above, law_force), (force_below, grip_below) = min(above), max(below)
-        if force_above <= law_force * (1 + tolerance) or grip_above - grip_below <= 2 * START_GRIP_STEP:
+        # the steps strictly between the two grips (the small margin: grips are decimals in floats)
+        first, last = (math.floor(grip_below / START_GRIP_STEP + 1e-9) + 1,
+                       math.ceil(grip_above / START_GRIP_STEP - 1e-9) - 1)
+        if force_above <= law_force * (1 + tolerance) or first > last:
             continue
         target = law_force * (1 + tolerance / 2)
         grip = grip_below + (target - force_below) * (grip_above - grip_below) / (force_above - force_below)
-        steps = min(max(round(grip / START_GRIP_STEP), math.floor(grip_below / START_GRIP_STEP + 1e-9) + 1),
-                    math.ceil(grip_above / START_GRIP_STEP - 1e-9) - 1)
-        return round(steps * START_GRIP_STEP, 10)
+        return round(min(max(round(grip / START_GRIP_STEP), first), last) * START_GRIP_STEP, 10)
     return None
 
 
