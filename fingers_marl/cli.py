@@ -5,7 +5,9 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import signal
 import sys
+import threading
 import time
 from collections.abc import Callable, Sequence
 
@@ -938,14 +940,17 @@ def _log_to(path: str | None) -> None:
         log.addHandler(handler)
 
 
-def _on_signals(handler: Callable) -> None:
-    """SIGINT and SIGTERM call ``handler`` (the main thread only: elsewhere signals stay as they are)."""
-    import signal
-    import threading
+#: the signals a command may take for itself while it runs (:func:`_on_signals`; :func:`main` gives
+#: the caller's handlers back when the command returns)
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
+
+def _on_signals(handler: Callable) -> None:
+    """SIGINT and SIGTERM call ``handler`` until the command returns (the main thread only:
+    elsewhere signals stay as they are)."""
     if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGINT, handler)
-        signal.signal(signal.SIGTERM, handler)
+        for sig in STOP_SIGNALS:
+            signal.signal(sig, handler)
 
 
 def _serve_hand_run(args: argparse.Namespace) -> int:
@@ -1121,7 +1126,6 @@ def _agents(drivers: dict, finger_map, controllers: dict[str, str], data_dir: st
 
 def _bridge_processes(args: argparse.Namespace, log_dir: str, key: bytes | None) -> int:
     """One process per finger agent; a hand simulated here is served to them from a thread."""
-    import threading
     from pathlib import Path
 
     from fingers_marl.bridge import HandServer
@@ -1205,11 +1209,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = build_parser().parse_args(argv)
     except SystemExit as done:  # argparse: --help (0) or a bad argument (2, its message printed)
         return done.code if isinstance(done.code, int) else 0 if done.code is None else 2
+    # a command run from Python (a test, a notebook) leaves the caller's handlers as it found them: a
+    # handler left behind that does not end the process would outlive the command, and a pool's
+    # workers forked later could no longer be terminated
+    previous = ({sig: signal.getsignal(sig) for sig in STOP_SIGNALS}
+                if threading.current_thread() is threading.main_thread() else {})
     try:
         return COMMANDS[args.command][2](args)
     except FingersMarlError as error:
         print(f"fingers-marl {args.command}: error: {error}", file=sys.stderr)
         return 2
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 if __name__ == "__main__":

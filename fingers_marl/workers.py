@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import signal
 import threading
 
 
@@ -27,3 +28,12 @@ def worker_context() -> multiprocessing.context.BaseContext:
     if "fork" in multiprocessing.get_all_start_methods() and threading.active_count() == 1:
         return multiprocessing.get_context("fork")
     return multiprocessing.get_context("spawn")
+
+
+def take_worker_signals() -> None:
+    """A worker's signals, set first thing in it: SIGTERM ends it at once (a pool's ``terminate``
+    must, whatever handler the parent had when it forked: one that does not end the process left
+    a worker blocked on its queue's lock, and the pool's join hung), and Ctrl-C is the parent's
+    to handle (it stops the workers), so SIGINT is ignored."""
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import signal
 import threading
 import time
 
@@ -333,7 +334,10 @@ def test_the_bridge_command_runs_a_simulated_hand_and_replays_its_log(tmp_path, 
 
     scene = ["--task", "pin", "--hand", "allegro", "--fingers", "1", "--object", "box"]
     hold = ["--controller", "hold"]
+    before = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
     assert main(["bridge", *scene, *hold, "--frames", "20", "--data-dir", str(tmp_path)]) == 0
+    # the command took Ctrl-C and SIGTERM while it ran; run from Python, it gives them back
+    assert {sig: signal.getsignal(sig) for sig in before} == before
     report = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert report["frames"] == 20 and report["log_path"] == str(tmp_path / "bridge" / "run-0.h5")
     assert main(["bridge", "--replay", report["log_path"], *hold, "--log", str(tmp_path / "again.h5")]) == 0

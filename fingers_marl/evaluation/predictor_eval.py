@@ -61,7 +61,7 @@ from fingers_marl.errors import FingersMarlError, check_choice
 from fingers_marl.evaluation.datasets import UNLABELLED, DatasetReader, Trial, iter_trials
 from fingers_marl.evaluation.labels import LABEL_NAMES, SLIP, label_agreement
 from fingers_marl.progress import ProgressBar
-from fingers_marl.workers import default_workers, worker_context
+from fingers_marl.workers import default_workers, take_worker_signals, worker_context
 
 #: the paper's horizons (issue 5), frames
 TAU_F_FRAMES: tuple[int, ...] = (0, 1, 2, 5, 10)
@@ -515,6 +515,7 @@ def _grid_bar(total: int, config: EvaluationConfig) -> Iterator[ProgressBar]:
 
 
 def _grid_worker_start(data: dict[str, _SensorData], config: EvaluationConfig, queue: Any) -> None:
+    take_worker_signals()
     _GRID_STATE.update(data=data, config=config, queue=queue)
 
 

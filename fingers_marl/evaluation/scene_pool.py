@@ -18,13 +18,14 @@ from __future__ import annotations
 
 import json
 import multiprocessing
-import signal
 import traceback
 from collections import deque
 from collections.abc import Callable, Hashable, Iterator, Sequence
 from dataclasses import dataclass, field
 from multiprocessing.connection import Connection, wait
 from typing import Any
+
+from fingers_marl.workers import take_worker_signals
 
 #: how long a worker that was told to stop may take to end before it is terminated, s
 STOP_TIMEOUT_S = 5.0
@@ -52,9 +53,9 @@ class _Worker:
 
 def _serve(conn: Connection, start: Callable[..., None], start_args: tuple,
            run: Callable[[dict[str, Any]], str]) -> None:
-    """A worker: ``start(*start_args)`` once, then ``run`` each task it is sent until an empty message.
-    Ctrl-C is the parent's to handle (it stops the workers), so a worker ignores SIGINT."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    """A worker: ``start(*start_args)`` once, then ``run`` each task it is sent until an empty message
+    (its signals :func:`~fingers_marl.workers.take_worker_signals`'s)."""
+    take_worker_signals()
     start(*start_args)
     while True:
         message = conn.recv_bytes()
