@@ -76,11 +76,15 @@ def _grip(text: str) -> float:
     return value
 
 
-def _count(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{text!r} is not allowed; it must be an integer >= 1")
-    return value
+def _integer(minimum: int):
+    """An argparse type: an integer of at least ``minimum``."""
+    def parse(text: str) -> int:
+        value = int(text)
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"{text!r} is not allowed; it must be an integer >= {minimum}")
+        return value
+    parse.__name__ = "integer"  # argparse names the type in its message for a non-number
+    return parse
 
 
 def _seconds(text: str) -> float:
@@ -94,13 +98,6 @@ def _fraction(text: str) -> float:
     value = float(text)
     if not 0.0 < value < 1.0:  # also refuses nan
         raise argparse.ArgumentTypeError(f"{text!r} is not allowed; it must be a fraction between 0 and 1")
-    return value
-
-
-def _refinements(text: str) -> int:
-    value = int(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"{text!r} is not allowed; it must be an integer >= 0")
     return value
 
 
@@ -132,16 +129,16 @@ def main() -> None:
                         help="pressure's raised start grips, force over the least holding force")
     parser.add_argument("--force-tolerance", type=_fraction, default=EQUAL_FORCE_TOLERANCE,
                         help="how far above a law's force its compared arm may press (default 0.01)")
-    parser.add_argument("--refinements", type=_refinements, default=6,
+    parser.add_argument("--refinements", type=_integer(0), default=6,
                         help="at most this many arms added between the bracketing ones (default 6)")
     parser.add_argument("--results", default=None,
                         help="the trials' results file (resumed; default: a temporary one)")
-    parser.add_argument("--workers", type=_count, default=None, help="processes (default: every core)")
+    parser.add_argument("--workers", type=_integer(1), default=None, help="processes (default: every core)")
     parser.add_argument("--hands", nargs="+", choices=("allegro", "wessling"), default=None,
                         help="only the preset's cells of these hands")
     parser.add_argument("--humans", nargs="+", choices=DISTURBANCE_PROFILES, default=None,
                         help="disturbance profiles (default the preset's)")
-    parser.add_argument("--seeds", type=_count, default=None, help="seeds (default the preset's)")
+    parser.add_argument("--seeds", type=_integer(1), default=None, help="seeds (default the preset's)")
     parser.add_argument("--seconds", type=_seconds, default=None, help="trial length (default the preset's)")
     args = parser.parse_args()
     specs = specs_of(args)
