@@ -9,7 +9,8 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 
 from fingers_marl.agents.baselines import CONTROLLERS, PREDICTIVE_CONTROLLERS
 from fingers_marl.agents.features import FEATURE_KINDS
@@ -925,19 +926,29 @@ def _check_serve(args: argparse.Namespace):
     return key, faults
 
 
-def _log_to(path: str | None) -> None:
-    """The bridge's log (connections, refused messages, watchdog holds) on stderr and in ``path``."""
+@contextmanager
+def _bridge_log(path: str | None) -> Iterator[None]:
+    """The bridge's log (connections, refused messages, watchdog holds) on stderr and in ``path``
+    while the block runs; its handlers taken off and the file closed after (a command run twice
+    from Python would otherwise log every line twice and keep the file open)."""
     import logging
 
     handlers: list[logging.Handler] = [logging.StreamHandler(sys.stderr)]
     if path is not None:
         handlers.append(logging.FileHandler(path))
-    for handler in handlers:
-        handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
     log = logging.getLogger("fingers_marl.bridge")
+    level = log.level
     log.setLevel(logging.INFO)
     for handler in handlers:
+        handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
         log.addHandler(handler)
+    try:
+        yield
+    finally:
+        for handler in handlers:
+            log.removeHandler(handler)
+            handler.close()
+        log.setLevel(level)
 
 
 #: the signals a command may take for itself while it runs (:func:`_on_signals`; :func:`main` gives
@@ -954,10 +965,14 @@ def _on_signals(handler: Callable) -> None:
 
 
 def _serve_hand_run(args: argparse.Namespace) -> int:
+    key, faults = _check_serve(args)
+    with _bridge_log(args.log_file):
+        return _serve_hand(args, key, faults)
+
+
+def _serve_hand(args: argparse.Namespace, key: bytes, faults: list) -> int:
     from fingers_marl.bridge import HandServer
 
-    key, faults = _check_serve(args)
-    _log_to(args.log_file)
     _on_signals(_interrupt)  # while the scene builds; the server's own stop once it serves
     try:
         driver = _sim_driver(args)

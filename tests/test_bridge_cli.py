@@ -145,3 +145,18 @@ def test_a_map_file_assigns_agents_to_served_fingers_in_one_process_or_one_each(
         "right_thumb": ["right", "thumb"], "right_index": ["right", "index"]}
     assert {a: r["finger"] for a, r in results.items()} == {"right_thumb": "thumb", "right_index": "index"}
     assert all(r["report"]["frames"] == 10 for r in results.values())
+
+
+def test_the_bridge_log_is_taken_off_and_its_file_closed_when_the_command_ends(tmp_path):
+    import logging
+
+    from fingers_marl.cli import _bridge_log
+
+    log = logging.getLogger("fingers_marl.bridge")
+    before = (list(log.handlers), log.level)
+    for run in range(2):  # a command run twice from Python logs each line once
+        with _bridge_log(str(tmp_path / "serve.log")):
+            log.info("client %d connected", run)
+        assert (list(log.handlers), log.level) == before
+    lines = (tmp_path / "serve.log").read_text().splitlines()
+    assert [line.split(" INFO ")[1] for line in lines] == ["client 0 connected", "client 1 connected"]
