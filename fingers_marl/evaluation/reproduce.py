@@ -352,20 +352,31 @@ def _mean_slide_mm(row: dict[str, Any]) -> float:
     return float(np.mean(row["slip_distance_mm"]))
 
 
+def _pairings(rows: list[dict[str, Any]], force_key: str
+              ) -> tuple[dict[float, ByTrial], dict[str, tuple[ByTrial, dict[float, dict[str, Any]]]]]:
+    """The ``pressure`` arms by start grip, and per law its trials with its pairing against each of
+    those arms (by grip, in the arms' order; :func:`_paired`, arms without a shared trial left out)."""
+    arms = _arms(rows)
+    pressure = {grip: by_trial for (c, grip), by_trial in arms.items() if c == PRESSURE}
+    pairings = {}
+    for law in SLIDE_LAWS:
+        mine = arms.get((law, DEFAULT_START_GRIP), {})
+        pairings[law] = (mine, {grip: p for grip, arm in pressure.items()
+                                if (p := _paired(mine, arm, grip, force_key)) is not None})
+    return pressure, pairings
+
+
 def slide_at_equal_force(rows: list[dict[str, Any]], force_key: str | None = None
                          ) -> tuple[bool | None, dict[str, dict[str, Any] | None], str | None]:
     """The figure (``slip`` and ``release`` both slide less), the comparisons it rests on (for each
     law, with the ``pressure`` arm of the lowest mean force at or above its own on the trials both
     ran; None where no arm reaches it) and why the figure is None (None when it is not). The forces
     are row field ``force_key`` (by default :func:`force_measure`'s)."""
-    arms, force_key = _arms(rows), force_key or force_measure(rows)
-    pressure = {grip: by_trial for (c, grip), by_trial in arms.items() if c == PRESSURE}
+    pressure, pairings = _pairings(rows, force_key or force_measure(rows))
     comparisons: dict[str, dict[str, Any] | None] = {}
     reasons = []
-    for law in SLIDE_LAWS:
-        mine = arms.get((law, DEFAULT_START_GRIP), {})
-        paired = [p for grip, arm in pressure.items()
-                  if (p := _paired(mine, arm, grip, force_key)) is not None]
+    for law, (mine, by_grip) in pairings.items():
+        paired = list(by_grip.values())
         reached = [p for p in paired if p["pressure_force_mean_n"] >= p["force_mean_n"]]
         comparisons[law] = min(reached, key=lambda p: p["pressure_force_mean_n"]) if reached else None
         if not mine:
@@ -394,11 +405,8 @@ def next_start_grip(rows: list[dict[str, Any]], tolerance: float = EQUAL_FORCE_T
     through those two arms' (grip, force) gives for ``1 + tolerance / 2`` times the law's force,
     rounded to :data:`START_GRIP_STEP` and kept strictly between the two grips (None for that law
     when no step lies between them)."""
-    arms, force_key = _arms(rows), force_key or force_measure(rows)
-    pressure = {grip: by_trial for (c, grip), by_trial in arms.items() if c == PRESSURE}
-    for law in SLIDE_LAWS:
-        mine = arms.get((law, DEFAULT_START_GRIP), {})
-        paired = {grip: p for grip, arm in pressure.items() if (p := _paired(mine, arm, grip, force_key))}
+    _, pairings = _pairings(rows, force_key or force_measure(rows))
+    for _, paired in pairings.values():
         above = [(p["pressure_force_mean_n"], grip, p["force_mean_n"]) for grip, p in paired.items()
                  if p["pressure_force_mean_n"] >= p["force_mean_n"]]
         below = [(p["pressure_force_mean_n"], grip) for grip, p in paired.items()
